@@ -1,0 +1,1 @@
+"""Plane-strain micropolar (Cosserat) elasto-plastic FEM in dolfinx (DESIGN.md §6)."""
