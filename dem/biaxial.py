@@ -1,0 +1,460 @@
+"""The biaxial compression test of paper §2.2: pack, consolidate isotropically to p, shear.
+
+Specimen: grains between a bottom platen (wall 0, fixed) and a top platen (wall 1, moved by
+the servo during consolidation, at constant velocity during shearing); left and right free
+sides carry the membrane and the confining pressure p (dem.membrane); in 3-d, fixed walls 2
+and 3 normal to e3 give plane strain. Friction applies at the platens (rough platens).
+
+Quasi-static: with Table 1's dashpot the run is slow in physical time (the damping force
+D_n eps_rate d is small against p h d only for eps_rate << p h / D_n), so the density is scaled
+to rho = p (I / (eps_rate d))^2 for a target inertia number I (DESIGN.md §3): the explicit
+time step grows with the mass while I stays below 1e-3. No other numerical damping is used.
+
+Measures (compression positive, 2-d stresses per thickness h):
+- specimen: the polygon through the membrane grains' centres closed by the platens, area
+  A (2-d) and V = A h; 3-d: V = (mean x distance of the two outer layers) x H x T.
+- axial stress = platen force / (V / H), lateral stress = -(1/V) sum over every force row of
+  f_x (x_c - x_p)_x, the Love-Weber mean of the contact forces (pairs, walls, membrane links;
+  pressure loads act at the centres and add nothing), which in equilibrium equals p by the
+  virial theorem; axial strain = (H0 - H)/H0; volumetric strain = (V0 - V)/V0, both from the
+  consolidated state.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from dem import membrane as mb
+from dem.config import public
+from dem.output import HISTORY_FIELDS, DemWriter
+from dem.packing import Packing, hexagonal_lattice, inflate, jitter_radii, stacked_lattice
+
+BOTTOM, TOP = 0, 1
+
+
+def contact_params(cfg: dict):
+    from dem.contact_laws import ContactParams
+
+    m = cfg["material"]
+    return ContactParams(E_n=float(m["E_n"]), E_t=float(m["E_t"]), D_n=float(m["D_n"]),
+                         mu0=float(m["mu0"]), mu=float(m["mu"]))
+
+
+def mean_diameter(cfg: dict) -> float:
+    pk = cfg["packing"]
+    return pk["diameter"] if pk["kind"] != "inflation" else 0.5 * (pk["d_min"] + pk["d_max"])
+
+
+def scaled_density(cfg: dict, d: float | None = None) -> float:
+    """rho = p (I / (eps_rate d))^2: the density giving the target inertia number (or the
+    material density when mass scaling is off)."""
+    ld = cfg["loading"]
+    if not ld["mass_scaling"]:
+        return float(cfg["material"]["density"])
+    d = mean_diameter(cfg) if d is None else d
+    return float(ld["pressure"] * (ld["inertia_number"] / (ld["strain_rate"] * d)) ** 2)
+
+
+def inertia_number(strain_rate: float, d: float, rho: float, p: float) -> float:
+    return float(abs(strain_rate) * d * math.sqrt(rho / p))
+
+
+def hertz_overlap(E_n: float, rstar: float, force: float) -> float:
+    """Overlap carrying `force` under eq. (4) without damping: f = 4/3 E_n sqrt(r*) delta^1.5."""
+    return (3.0 * force / (4.0 * E_n * math.sqrt(rstar))) ** (2.0 / 3.0)
+
+
+def time_step(cfg: dict, d_min: float, d_mean: float, rho: float, thickness: float) -> float:
+    """Engine's stable step for the smallest grain at the overlap a contact carries under
+    about twice the confining pressure (the stiffest contacts of the run)."""
+    from dem.engine import stable_time_step
+    from dem.particles import Particles
+
+    p = cfg["loading"]["pressure"]
+    dim = cfg["dim"]
+    f = 2.0 * p * d_mean * (thickness if dim == 2 else d_mean)
+    r = 0.5 * d_min
+    ratio = hertz_overlap(cfg["material"]["E_n"], 0.5 * r, f) / r
+    one = Particles.spheres(np.zeros((2, dim)), r, rho)
+    return float(stable_time_step(one, contact_params(cfg), max_overlap_ratio=min(ratio, 0.2),
+                                  safety=cfg["loading"]["dt_safety"]))
+
+
+def estimate_steps(cfg: dict) -> dict:
+    """Time step, density and step count before any work (refused beyond loading.max_steps)."""
+    from common.config import ConfigError
+
+    ld = cfg["loading"]
+    pk = cfg["packing"]
+    d = mean_diameter(cfg)
+    dmin = pk["diameter"] * (1 - pk["radius_jitter"]) if pk["kind"] != "inflation" else pk["d_min"]
+    h = cfg["specimen"]["thickness"] or d
+    rho = scaled_density(cfg, d)
+    dt = time_step(cfg, dmin, d, rho, h)
+    n_shear = int(math.ceil(ld["final_strain"] / (ld["strain_rate"] * dt)))
+    n_cons = int(math.ceil(ld["max_consolidation_strain"] / (ld["consolidation_rate"] * dt)))
+    inertia = inertia_number(ld["strain_rate"], d, rho, ld["pressure"])
+    if inertia > ld["max_inertia_number"]:
+        raise ConfigError("loading.strain_rate", ld["strain_rate"],
+                          f"a rate giving I <= {ld['max_inertia_number']} (I = {inertia:.3g} "
+                          f"at density {rho:.3g} t/mm³; enable loading.mass_scaling)")
+    if n_shear > ld["max_steps"]:
+        raise ConfigError("loading.strain_rate", ld["strain_rate"],
+                          f"a run of <= loading.max_steps = {ld['max_steps']} steps (needs "
+                          f"{n_shear} at dt = {dt:.3g} s; raise the rate or scale the mass)")
+    return {"dt": dt, "density": rho, "n_shear_steps": n_shear, "max_consolidation_steps":
+            n_cons, "inertia_number": inertia, "thickness": h}
+
+
+# --------------------------------------------------------------------------- stage 1: pack
+def build_packing(cfg: dict, rng: np.random.Generator, progress=None) -> Packing:
+    pk = cfg["packing"]
+    dim = cfg["dim"]
+    if pk["kind"] == "hexagonal":
+        pack = hexagonal_lattice(pk["nx"], pk["ny"], pk["diameter"])
+    elif pk["kind"] in ("fcc", "hcp"):
+        pack = stacked_lattice(pk["nx"], pk["ny"], pk["nz"], pk["diameter"], pk["kind"])
+    else:
+        sp = cfg["specimen"]
+        box = np.array([sp["width"], sp["height"]] + ([sp["depth"]] if dim == 3 else []))
+        d = mean_diameter(cfg)
+        return inflate(pk["n_particles"], box, pk["d_min"], pk["d_max"],
+                       pk["target_coordination"], rate=pk["growth_rate"],
+                       initial_scale=pk["initial_scale"], max_cycles=pk["max_cycles"],
+                       balance_tol=pk["balance_tol"], params=contact_params(cfg),
+                       density=scaled_density(cfg, d), pressure=cfg["loading"]["pressure"],
+                       thickness=cfg["specimen"]["thickness"] or d, rng=rng,
+                       progress=progress)
+    pack.radius = jitter_radii(pack.radius, pk["radius_jitter"], rng)
+    return pack
+
+
+# --------------------------------------------------------------------------- platen servo
+class PlatenServo:
+    """Stage 2 hook: the top platen's velocity follows the axial stress error,
+    v = -v_max clip(gain (p - sigma_axial)/p, -1, 1), bottom platen fixed."""
+
+    def __init__(self, spec: Specimen, v_max: float, gain: float = 2.0):
+        self.spec, self.v_max, self.gain = spec, float(v_max), float(gain)
+        self.active = True
+
+    def __call__(self, sim) -> None:
+        if not self.active:
+            return
+        err = (self.spec.p - self.spec.axial_stress(sim)) / self.spec.p
+        sim.walls.velocity[TOP, 1] = -self.v_max * min(1.0, max(-1.0, self.gain * err))
+
+
+@dataclass
+class Specimen:
+    """Geometry helpers of the running specimen (membrane, platens, measures)."""
+
+    dim: int
+    p: float
+    h: float
+    membrane: mb.Membrane
+    depth: float = 1.0
+    ref: dict = field(default_factory=dict)   # H0, V0 of the consolidated state
+
+    def height(self, sim) -> float:
+        return float(sim.walls.point[TOP, 1] - sim.walls.point[BOTTOM, 1])
+
+    def volume(self, sim) -> float:
+        x = sim.particles.x
+        left, right = self.membrane.sides
+        if self.dim == 2:
+            poly = mb.specimen_polygon_2d(x, left, right, sim.walls.point[BOTTOM, 1],
+                                          sim.walls.point[TOP, 1])
+            return mb.polygon_area(poly) * self.h
+        T = float(sim.walls.point[3, 2] - sim.walls.point[2, 2])
+        return float((x[right, 0].mean() - x[left, 0].mean()) * self.height(sim) * T)
+
+    def axial_stress(self, sim) -> float:
+        f = 0.5 * (sim.walls.force[TOP, 1] - sim.walls.force[BOTTOM, 1])
+        return float(f * self.height(sim) / self.volume(sim))
+
+    def polygon(self, sim) -> np.ndarray:
+        left, right = self.membrane.sides
+        return mb.specimen_polygon_2d(sim.particles.x, left, right,
+                                      sim.walls.point[BOTTOM, 1], sim.walls.point[TOP, 1])
+
+
+def all_rows(sim, spec: Specimen) -> dict:
+    """Contact rows of the engine (kinds 0, 1) plus membrane links and pressure loads."""
+    con = sim.contacts()
+    extra = spec.membrane.contact_rows(sim.particles.x)
+    out = {}
+    for key in extra:
+        a = np.asarray(con[key])
+        out[key] = np.concatenate([a.reshape((-1,) + extra[key].shape[1:]).astype(
+            extra[key].dtype), extra[key]])
+    return out
+
+
+def love_weber_stress(rows: dict, x: np.ndarray, volume: float) -> np.ndarray:
+    """sigma = -(1/V) sum_rows f (x) (x_c - x_p) summed over both partners of pair rows
+    (compression positive): the mean stress of the contact forces."""
+    pair, f, pt = rows["pair"], rows["force"], rows["point"]
+    i, j = pair[:, 0], pair[:, 1]
+    branch = pt - x[i]
+    s = np.einsum("ca,cb->ab", f, branch)
+    inner = j >= 0
+    bj = pt[inner] - x[j[inner]]
+    s += np.einsum("ca,cb->ab", -f[inner], bj)
+    return -0.5 * (s + s.T) / volume
+
+
+# --------------------------------------------------------------------------- the run
+class BiaxialTest:
+    """Pack -> consolidate -> shear, with history, frames, checkpoints and resume."""
+
+    def __init__(self, cfg: dict, out_dir: str | Path, progress: bool | None = None):
+        self.cfg = cfg
+        self.out = Path(out_dir)
+        self.show = cfg["output"]["progress"] if progress is None else progress
+        self.history = {k: [] for k in HISTORY_FIELDS}
+        self.history["stage"] = []
+        self.stage = "consolidation"
+        self.frame_steps: list[int] = []
+        self.walls_meta = None
+
+    # ---- set-up
+    def setup(self) -> None:
+        from common.progress import Progress
+        from dem.engine import Simulation
+        from dem.particles import Particles
+        from dem.walls import Walls
+
+        cfg = self.cfg
+        self.est = estimate_steps(cfg)
+        rng = np.random.default_rng(cfg["seed"])
+        t0 = time.perf_counter()
+        pack = build_packing(cfg, rng, Progress("pack", cfg["packing"]["max_cycles"],
+                                                enabled=self.show))
+        self.pack_info = pack.info
+        self.timings = {"pack_s": time.perf_counter() - t0}
+        dim = cfg["dim"]
+        d = float(2 * pack.radius.mean())
+        h = cfg["specimen"]["thickness"] or d
+        rho = scaled_density(cfg, d)
+        self.density = rho
+        H = pack.box[1]
+        pts = [np.zeros(dim), np.eye(dim)[1] * H]
+        nrm = [np.eye(dim)[1], -np.eye(dim)[1]]
+        kinds = [1, 1]
+        names = ["bottom platen", "top platen"]
+        if dim == 3:
+            T = pack.box[2]
+            pts += [np.zeros(3), np.array([0.0, 0.0, T])]
+            nrm += [np.eye(3)[2], -np.eye(3)[2]]
+            kinds += [0, 0]
+            names += ["front wall (plane strain)", "back wall (plane strain)"]
+        walls = Walls.planes(np.array(pts), np.array(nrm), np.array(kinds))
+        nw = len(kinds)
+        pids = (-(nw + 1), -(nw + 2))
+        self.walls_meta = {"id": [-(w + 1) for w in range(nw)] + list(pids),
+                           "kind": ["platen" if k == 1 else "wall" for k in kinds]
+                           + ["pressure", "pressure"],
+                           "name": names + ["left membrane pressure", "right membrane pressure"]}
+        parts = Particles.spheres(pack.x, pack.radius, rho)
+        memb = mb.Membrane(parts.x, parts.radius, pressure=cfg["loading"]["pressure"],
+                           E_m=cfg["membrane"]["E_m"], thickness=h, platens=(BOTTOM, TOP),
+                           y_bottom=0.0, y_top=H, gap_factor=cfg["membrane"]["gap_factor"],
+                           pressure_ids=pids)
+        parts.group[memb.members()] = 1
+        self.spec = Specimen(dim, cfg["loading"]["pressure"], h, memb)
+        dt = time_step(cfg, float(2 * pack.radius.min()), d, rho, h)
+        self.servo = PlatenServo(self.spec, cfg["loading"]["consolidation_rate"] * H)
+        self.sim = Simulation(parts, walls, contact_params(cfg), dt=dt,
+                              thickness=h if dim == 2 else None)
+        self.sim.hooks = [memb, self.servo]
+        self.t_start = time.perf_counter()
+
+    def open_writer(self, resume=None) -> None:
+        p = self.sim.particles
+        attrs = {"density_scaled": self.density, "density_material": self.cfg["material"]["density"],
+                 "mass_scaling": bool(self.cfg["loading"]["mass_scaling"]),
+                 "numerical_damping": "none (contact dashpot D_n only)",
+                 "dt": self.sim.dt, "pressure": self.spec.p, "scene": "biaxial"}
+        group = p.group
+        self.writer = DemWriter(self.out / "dem.h5", config=public(self.cfg), dim=self.cfg["dim"],
+                                thickness=self.spec.h,
+                                particles={"radius": p.radius, "mass": p.mass,
+                                           "inertia": p.inertia, "group": group, "x0": p.x0},
+                                walls=self.walls_meta, attrs=attrs, resume=resume)
+
+    # ---- measurements
+    def record(self) -> None:
+        sim, spec = self.sim, self.spec
+        rows = all_rows(sim, spec)
+        V = spec.volume(sim)
+        sig = love_weber_stress(rows, sim.particles.x, V)
+        e = sim.energies()
+        H = spec.height(sim)
+        ref = spec.ref
+        H0 = ref.get("H0", H)
+        V0 = ref.get("V0", V)
+        rate = abs(sim.walls.velocity[TOP, 1] - sim.walls.velocity[BOTTOM, 1]) / H
+        d = float(2 * sim.particles.radius.mean())
+        h = self.history
+        h["t"].append(sim.t)
+        h["axial_strain"].append((H0 - H) / H0)
+        h["axial_stress"].append(spec.axial_stress(sim))
+        h["lateral_stress"].append(float(sig[0, 0]))
+        h["volumetric_strain"].append((V0 - V) / V0)
+        h["kinetic_energy"].append(float(e["kinetic"]))
+        h["elastic_energy"].append(float(e["elastic"]) + spec.membrane.energy)
+        h["dissipated_friction"].append(float(e["dissipated_friction"]))
+        h["dissipated_damping"].append(float(e["dissipated_damping"]))
+        h["inertia_number"].append(inertia_number(rate, d, self.density, spec.p))
+        h["n_contacts"].append(float(np.sum(rows["kind"] == 0)))
+        h["coordination"].append(float(sim.coordination()))
+        h["stage"].append(0 if self.stage == "consolidation" else 1)
+
+    def frame(self) -> None:
+        sim = self.sim
+        p = sim.particles
+        rows = all_rows(sim, self.spec)
+        H = self.spec.height(sim)
+        H0 = self.spec.ref.get("H0", H)
+        wp = np.full((len(self.walls_meta["id"]), self.cfg["dim"]), np.nan)
+        wn, wf = wp.copy(), wp.copy()
+        nw = sim.walls.n
+        wp[:nw], wn[:nw], wf[:nw] = sim.walls.point, sim.walls.normal, sim.walls.force
+        for side in (0, 1):   # pressure rows: the total load on each side
+            wf[nw + side] = -self.spec.membrane.loads[side].sum(axis=0)
+        self.writer.write_frame(t=sim.t, step=sim.step_count, axial_strain=(H0 - H) / H0,
+                                stage=self.stage, x=p.x, x0=p.x0, phi=p.phi, v=p.v,
+                                omega=p.omega, contacts=rows, wall_point=wp, wall_normal=wn,
+                                wall_force=wf)
+        self.frame_steps.append(sim.step_count)
+
+    # ---- checks
+    def check(self) -> None:
+        self.sim.check_state()
+        if self.cfg["dim"] == 2:
+            x = self.sim.particles.x
+            margin = float(2 * self.sim.particles.radius.max())
+            out = mb.points_outside_polygon(x, self.spec.polygon(self.sim), margin)
+            if len(out):
+                raise mb.MembraneError(self.sim.step_count, int(out[0]),
+                                       "grain left the specimen through the membrane")
+
+    def unbalanced(self) -> float:
+        from dem.packing import unbalanced_force_ratio
+        return unbalanced_force_ratio(self.sim)
+
+    # ---- stages
+    def consolidate(self) -> None:
+        from common.progress import Progress
+
+        cfg, sim, spec = self.cfg, self.sim, self.spec
+        tol = cfg["loading"]["consolidation_tol"]
+        every = cfg["output"]["history_every"]
+        max_steps = self.est["max_consolidation_steps"]
+        prog = Progress("consolidation", max_steps, enabled=self.show)
+        while sim.step_count < max_steps:
+            sim.step(every)
+            self.check()
+            self.record()
+            sa = self.history["axial_stress"][-1]
+            sl = self.history["lateral_stress"][-1]
+            ub = self.unbalanced()
+            prog.update(sim.step_count, axial=sa, lateral=sl, unbalanced=ub)
+            if abs(sa - spec.p) < tol * spec.p and abs(sl - spec.p) < tol * spec.p \
+                    and ub < 0.02:
+                break
+            self.maybe_checkpoint()
+        else:
+            raise mb.MembraneError(sim.step_count, -1, "consolidation did not reach p within "
+                                   "loading.max_consolidation_strain")
+        self.consolidation = {"steps": sim.step_count, "axial_stress": sa, "lateral_stress": sl,
+                              "unbalanced": ub, "lateral_error": (sl - spec.p) / spec.p}
+        self.servo.active = False
+        sim.walls.velocity[TOP, 1] = 0.0
+        spec.ref = {"H0": spec.height(sim), "V0": spec.volume(sim), "step0": sim.step_count}
+        self.stage = "shearing"
+        self.frame()
+        self.maybe_checkpoint(force=True)
+
+    def shear(self) -> None:
+        from common.progress import Progress
+
+        cfg, sim, spec = self.cfg, self.sim, self.spec
+        ld = cfg["loading"]
+        every = cfg["output"]["history_every"]
+        H0 = spec.ref["H0"]
+        sim.walls.velocity[TOP, 1] = -ld["strain_rate"] * H0
+        n_total = int(math.ceil(ld["final_strain"] / (ld["strain_rate"] * sim.dt)))
+        n_total = int(math.ceil(n_total / every) * every)
+        frame_every = max(every, int(round(n_total / cfg["output"]["n_frames"] / every)) * every)
+        step0 = spec.ref["step0"]
+        prog = Progress("shearing", n_total, enabled=self.show)
+        while sim.step_count - step0 < n_total:
+            sim.step(every)
+            self.check()
+            self.record()
+            done = sim.step_count - step0
+            prog.update(done, strain=self.history["axial_strain"][-1],
+                        q=self.history["axial_stress"][-1] - self.history["lateral_stress"][-1])
+            if done % frame_every == 0 or done >= n_total:
+                self.frame()
+            self.maybe_checkpoint()
+        prog.done(strain=self.history["axial_strain"][-1])
+
+    # ---- checkpoint
+    def maybe_checkpoint(self, force: bool = False) -> None:
+        from dem.checkpoint import save_checkpoint
+
+        every = self.cfg["output"]["checkpoint_every"]
+        if not every:
+            return
+        if force or self.sim.step_count % every == 0:
+            save_checkpoint(self.out / "checkpoint.npz", self)
+
+    def finish(self, status="complete") -> Path:
+        mem = self.spec.membrane
+        extra = {"membrane_events": json.dumps(mem.events),
+                 "inertia_number_max": float(np.max(self.history["inertia_number"][-max(
+                     1, len(self.history["inertia_number"]) // 2):]))
+                 if self.history["inertia_number"] else 0.0,
+                 "frame_steps": np.asarray(self.frame_steps, dtype=np.int64)}
+        if hasattr(self, "consolidation"):
+            extra["consolidation"] = json.dumps(self.consolidation)
+        if getattr(self, "pack_info", None):
+            extra["packing"] = json.dumps({k: v for k, v in self.pack_info.items()
+                                           if not isinstance(v, np.ndarray)}, default=float)
+        hist = dict(self.history)
+        for key in ("d_drawn", "d_final"):
+            if getattr(self, "pack_info", None) and key in self.pack_info:
+                hist[f"packing_{key}"] = self.pack_info[key]
+        return self.writer.close(hist, status=status, extra_attrs=extra)
+
+    def run(self) -> Path:
+        """Stages 2 and 3 after setup() (or after a resume)."""
+        try:
+            if self.stage == "consolidation":
+                self.consolidate()
+            self.shear()
+        except Exception as err:
+            from dem.engine import DivergenceError
+
+            if isinstance(err, DivergenceError | mb.MembraneError):
+                self.finish(status=f"diverged: {err}")
+            raise
+        return self.finish()
+
+
+def run_biaxial(cfg: dict, out_dir: str | Path, progress: bool | None = None) -> Path:
+    test = BiaxialTest(cfg, out_dir, progress)
+    test.setup()
+    test.open_writer()
+    test.record()
+    test.frame()
+    return test.run()

@@ -1,0 +1,100 @@
+"""Checkpoints of a biaxial run and its resume (bitwise identical to an uninterrupted run).
+
+A checkpoint is one .npz (written to a temporary name, then renamed): the engine's
+`state_dict()` under `sim/`, the membrane topology under `mem/`, and a JSON `meta` with the
+config, the stage, the reference measures, the history so far and the number of frames
+already in `dem.h5.partial` (later frames are dropped on resume and written again).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from common.h5meta import atomic_path
+
+
+def _scalar(v):
+    return v.item() if isinstance(v, np.ndarray) and v.ndim == 0 else v
+
+
+def save_checkpoint(path: str | Path, test) -> Path:
+    sim, spec = test.sim, test.spec
+    arrays = {f"sim/{k}": np.asarray(v) for k, v in sim.state_dict().items()}
+    arrays.update({f"mem/{k}": np.asarray(v) for k, v in spec.membrane.state().items()})
+    arrays.update({f"hist/{k}": np.asarray(v) for k, v in test.history.items()})
+    for key in ("d_drawn", "d_placed", "d_final"):
+        if key in test.pack_info:
+            arrays[f"pack/{key}"] = np.asarray(test.pack_info[key])
+    mem = spec.membrane
+    meta = {
+        "config": test.cfg, "stage": test.stage, "ref": spec.ref, "frame_steps": test.frame_steps,
+        "n_frames": test.writer.n_frames, "density": test.density, "est": test.est,
+        "walls_meta": test.walls_meta, "servo_active": test.servo.active,
+        "servo": [test.servo.v_max, test.servo.gain], "timings": test.timings,
+        "consolidation": getattr(test, "consolidation", None),
+        "membrane": {"p": mem.p, "E_m": mem.E_m, "h": mem.h, "platens": mem.platens,
+                     "pressure_ids": mem.pressure_ids, "gap": mem.gap,
+                     "trace_gap": mem.trace_gap, "check_every": mem.check_every,
+                     "events": mem.events, "dim": mem.dim},
+        "pack_info": {k: v for k, v in test.pack_info.items() if not isinstance(v, np.ndarray)},
+        "spec": {"dim": spec.dim, "p": spec.p, "h": spec.h},
+    }
+    arrays["meta"] = np.array(json.dumps(meta, default=float))
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as f:
+            np.savez(f, **arrays)
+    return path
+
+
+def load_checkpoint(path: str | Path) -> tuple[dict, dict]:
+    """(meta, arrays grouped by prefix) of a checkpoint file."""
+    with np.load(path, allow_pickle=False) as z:
+        meta = json.loads(str(z["meta"]))
+        groups: dict[str, dict] = {"sim": {}, "mem": {}, "hist": {}, "pack": {}}
+        for key in z.files:
+            if "/" in key:
+                g, k = key.split("/", 1)
+                groups[g][k] = _scalar(z[key])
+    return meta, groups
+
+
+def resume_test(out_dir: str | Path, progress: bool | None = None):
+    """Rebuild a BiaxialTest from DIR/checkpoint.npz, ready for `.run()`."""
+    from dem import membrane as mb
+    from dem.biaxial import BiaxialTest, PlatenServo, Specimen, contact_params
+    from dem.engine import Simulation
+
+    out_dir = Path(out_dir)
+    meta, g = load_checkpoint(out_dir / "checkpoint.npz")
+    cfg = meta["config"]
+    test = BiaxialTest(cfg, out_dir, progress)
+    m = meta["membrane"]
+    memb = mb.Membrane.__new__(mb.Membrane)
+    memb.dim, memb.p, memb.E_m, memb.h = m["dim"], m["p"], m["E_m"], m["h"]
+    memb.platens, memb.pressure_ids = tuple(m["platens"]), tuple(m["pressure_ids"])
+    memb.gap, memb.trace_gap, memb.check_every = m["gap"], m["trace_gap"], m["check_every"]
+    memb.events = [tuple(e) for e in m["events"]]
+    memb.energy = 0.0
+    memb.enabled_pressure = True
+    memb.load_state(g["mem"])
+    s = meta["spec"]
+    test.spec = Specimen(s["dim"], s["p"], s["h"], memb, ref=meta["ref"])
+    test.servo = PlatenServo(test.spec, *meta["servo"])
+    test.servo.active = meta["servo_active"]
+    test.sim = Simulation.from_state_dict(g["sim"], contact_params(cfg),
+                                          hooks=(memb, test.servo))
+    test.stage = meta["stage"]
+    test.frame_steps = list(meta["frame_steps"])
+    test.density, test.est = meta["density"], meta["est"]
+    test.walls_meta, test.timings = meta["walls_meta"], meta["timings"]
+    if meta["consolidation"] is not None:
+        test.consolidation = meta["consolidation"]
+    test.pack_info = dict(meta["pack_info"])
+    test.pack_info.update(g["pack"])
+    test.history = {k: list(np.atleast_1d(v)) for k, v in g["hist"].items()}
+    test.open_writer(resume=(meta["n_frames"], 0))
+    return test

@@ -1,0 +1,460 @@
+"""Rubber membrane and confining pressure on the free sides of the biaxial specimen (paper §2.2).
+
+The outermost layer of grains on each side is a membrane: chain (2-d) or surface-network
+(3-d) neighbours are linked by the tension-only spring of eq. (8),
+
+    f_m = E_m <|x_i - x_j| - l_ij> n,   l_ij = max(r_i + r_j, initial distance),
+
+which for touching neighbours (every lattice chain) is eq. (8) with l_ij = r_i + r_j; for
+neighbours that start apart (polydisperse chains, the 3-d net's diagonals) the rest length is
+their initial distance, so the membrane is not pre-tensioned (eq. (8) taken literally would
+pull them into contact with E_m x gap). The normal repulsive contact between membrane grains
+is the engine's ordinary contact law.
+
+Confining pressure p acts on the chain grains' centres. 2-d, chain i-1, i, i+1 ordered from
+the bottom platen to the top one, R the 90° rotation towards the specimen's inside:
+
+    F_i = (p h / 2) [R(x_{i+1} - x_i) + R(x_i - x_{i-1})]
+
+and the two chain ends also carry the strip between their centre and their foot point on the
+platen, so the pressures sum to p h x (the chord from platen to platen) exactly and the
+membrane covers the whole height between the platens. 3-d: the outer layer's (y, z) Delaunay
+triangles, each loaded by p x its area vector, one third to each vertex (sum = p x area of
+the net through the centres; the strips between the outer centres and the platens/walls,
+one radius wide, carry no pressure).
+
+Gaps: a chain link opened wider than gap_factor x the smallest diameter is flagged (grains
+can leak) and the chain is identified again from the current positions.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+from scipy.spatial import Delaunay
+
+LEFT, RIGHT = 0, 1
+
+
+# --------------------------------------------------------------------------- njit kernels
+@njit(cache=True)
+def membrane_spring_forces(x, links, rest, E_m, force, link_force):
+    """Tension-only links of eq. (8): adds into force, writes the force on links[k, 0] into
+    link_force[k], returns the stored elastic energy sum E_m/2 <stretch>^2."""
+    energy = 0.0
+    dim = x.shape[1]
+    for k in range(links.shape[0]):
+        i = links[k, 0]
+        j = links[k, 1]
+        dist2 = 0.0
+        for a in range(dim):
+            dist2 += (x[i, a] - x[j, a]) ** 2
+        dist = np.sqrt(dist2)
+        stretch = dist - rest[k]
+        if stretch <= 0.0 or dist == 0.0:   # <.>: the membrane never pushes
+            for a in range(dim):
+                link_force[k, a] = 0.0
+            continue
+        fmag = E_m * stretch
+        energy += 0.5 * E_m * stretch * stretch
+        for a in range(dim):
+            f = -fmag * (x[i, a] - x[j, a]) / dist   # on i, towards j
+            link_force[k, a] = f
+            force[i, a] += f
+            force[j, a] -= f
+    return energy
+
+
+@njit(cache=True)
+def pressure_forces_2d(x, chain, inward, p, h, y_bottom, y_top, force, load):
+    """F_i = (p h/2)[R(x_{i+1}-x_i) + R(x_i-x_{i-1})] on a chain ordered bottom -> top;
+    inward = +1 rotates a tangent (tx, ty) to (ty, -tx) (left side, inside at +x), -1 to
+    (-ty, tx) (right side). The ends add the strip to their platen foot point. Adds into
+    force and writes each chain grain's load into load[k]."""
+    n = chain.shape[0]
+    s = 0.5 * p * h
+    for k in range(n):
+        load[k, 0] = 0.0
+        load[k, 1] = 0.0
+    for k in range(n - 1):
+        i = chain[k]
+        j = chain[k + 1]
+        tx = x[j, 0] - x[i, 0]
+        ty = x[j, 1] - x[i, 1]
+        fx = s * inward * ty
+        fy = -s * inward * tx
+        load[k, 0] += fx
+        load[k, 1] += fy
+        load[k + 1, 0] += fx
+        load[k + 1, 1] += fy
+    # strips from the end centres to the platens (vertical segments, platens normal to e2)
+    i0 = chain[0]
+    load[0, 0] += 2.0 * s * inward * (x[i0, 1] - y_bottom)
+    i1 = chain[n - 1]
+    load[n - 1, 0] += 2.0 * s * inward * (y_top - x[i1, 1])
+    for k in range(n):
+        force[chain[k], 0] += load[k, 0]
+        force[chain[k], 1] += load[k, 1]
+
+
+@njit(cache=True)
+def pressure_forces_3d(x, tri, inward, p, force, load, verts):
+    """p x area vector of each triangle (oriented along inward, a unit vector), a third to each
+    vertex. verts maps triangle corners to positions in `load`. Adds into force."""
+    for k in range(load.shape[0]):
+        for a in range(3):
+            load[k, a] = 0.0
+    for t in range(tri.shape[0]):
+        ia = verts[tri[t, 0]]
+        ib = verts[tri[t, 1]]
+        ic = verts[tri[t, 2]]
+        ax = x[ib, 0] - x[ia, 0]
+        ay = x[ib, 1] - x[ia, 1]
+        az = x[ib, 2] - x[ia, 2]
+        bx = x[ic, 0] - x[ia, 0]
+        by = x[ic, 1] - x[ia, 1]
+        bz = x[ic, 2] - x[ia, 2]
+        nx = 0.5 * (ay * bz - az * by)
+        ny = 0.5 * (az * bx - ax * bz)
+        nz = 0.5 * (ax * by - ay * bx)
+        if nx * inward[0] + ny * inward[1] + nz * inward[2] < 0.0:
+            nx, ny, nz = -nx, -ny, -nz
+        for c in range(3):
+            v = tri[t, c]
+            load[v, 0] += p * nx / 3.0
+            load[v, 1] += p * ny / 3.0
+            load[v, 2] += p * nz / 3.0
+    for k in range(load.shape[0]):
+        for a in range(3):
+            force[verts[k], a] += load[k, a]
+
+
+@njit(cache=True)
+def max_link_gap(x, radius, links):
+    """Largest surface gap |x_i - x_j| - r_i - r_j over the links, and the link's index."""
+    worst = -1e300
+    where = -1
+    for k in range(links.shape[0]):
+        i = links[k, 0]
+        j = links[k, 1]
+        d2 = 0.0
+        for a in range(x.shape[1]):
+            d2 += (x[i, a] - x[j, a]) ** 2
+        g = np.sqrt(d2) - radius[i] - radius[j]
+        if g > worst:
+            worst = g
+            where = k
+    return worst, where
+
+
+# --------------------------------------------------------------------------- chain geometry
+def _outer_boundary_2d(x: np.ndarray, radius: np.ndarray, gap: float) -> list[int]:
+    """Counter-clockwise outer boundary of the grains' 'alpha shape': Delaunay triangles whose
+    edges all join grains at most `gap` apart (surface to surface)."""
+    tri = Delaunay(x).simplices
+    keep = []
+    for t in tri:
+        a, b, c = t
+        ok = True
+        for i, j in ((a, b), (b, c), (c, a)):
+            if np.linalg.norm(x[i] - x[j]) > radius[i] + radius[j] + gap:
+                ok = False
+                break
+        if ok:
+            cross = ((x[b, 0] - x[a, 0]) * (x[c, 1] - x[a, 1])
+                     - (x[b, 1] - x[a, 1]) * (x[c, 0] - x[a, 0]))
+            keep.append((a, b, c) if cross > 0 else (a, c, b))
+    count: dict[tuple[int, int], int] = {}
+    for a, b, c in keep:
+        for i, j in ((a, b), (b, c), (c, a)):
+            key = (min(i, j), max(i, j))
+            count[key] = count.get(key, 0) + 1
+    nxt: dict[int, list[int]] = {}
+    for a, b, c in keep:
+        for i, j in ((a, b), (b, c), (c, a)):
+            if count[(min(i, j), max(i, j))] == 1:
+                nxt.setdefault(int(i), []).append(int(j))
+    used: set[tuple[int, int]] = set()
+    loops = []
+    for start in list(nxt):
+        for first in nxt[start]:
+            if (start, first) in used:
+                continue
+            loop = [start]
+            prev, cur = start, first
+            used.add((start, first))
+            while cur != start and len(loop) <= len(x):
+                loop.append(cur)
+                cands = [c for c in nxt.get(cur, []) if (cur, c) not in used]
+                if not cands:
+                    break
+                if len(cands) > 1:   # pinch vertex: hug the outside (sharpest right turn)
+                    din = x[cur] - x[prev]
+                    cands.sort(key=lambda c: np.arctan2(
+                        din[0] * (x[c] - x[cur])[1] - din[1] * (x[c] - x[cur])[0],
+                        din @ (x[c] - x[cur])))
+                prev, cur = cur, cands[0]
+                used.add((prev, cur))
+            loops.append(loop)
+    if not loops:
+        raise ValueError("no connected grain boundary found")
+
+    def area(loop):
+        p = x[loop]
+        return 0.5 * np.sum(p[:, 0] * np.roll(p[:, 1], -1) - np.roll(p[:, 0], -1) * p[:, 1])
+
+    return max(loops, key=area)
+
+
+def chains_2d(x: np.ndarray, radius: np.ndarray, y_bottom: float, y_top: float,
+              gap: float, touch_tol: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Left and right membrane chains, each ordered from the bottom platen to the top one.
+
+    The outer boundary (counter-clockwise) is cut at the grains touching the platens (within
+    touch_tol, default 5 % of the smallest radius... plus the largest overlap allowed): the
+    right side is a run from a bottom grain to a top grain, the left side from a top grain to
+    a bottom grain; chain ends are the grains touching the platens.
+    """
+    if touch_tol is None:
+        touch_tol = 0.05 * radius.min() + 0.5 * gap
+    loop = _outer_boundary_2d(x, radius, gap)
+    n = len(loop)
+    lab = np.zeros(n, dtype=int)   # 1 bottom, 2 top
+    for k, i in enumerate(loop):
+        if x[i, 1] - radius[i] <= y_bottom + touch_tol:
+            lab[k] = 1
+        elif x[i, 1] + radius[i] >= y_top - touch_tol:
+            lab[k] = 2
+    if not (lab == 1).any() or not (lab == 2).any():
+        raise ValueError("the grain boundary does not touch both platens")
+    # runs of unlabelled vertices between labelled ones, with their bounding labels
+    start = int(np.flatnonzero(lab)[0])
+    order = [(start + k) % n for k in range(n)] + [start]
+    runs = []
+    k = 0
+    while k < n:
+        a = order[k]
+        m = k + 1
+        while lab[order[m]] == 0:
+            m += 1
+        b = order[m]
+        if (lab[a], lab[b]) in ((1, 2), (2, 1)):
+            runs.append((lab[a], [loop[q] for q in order[k:m + 1]]))
+        k = m
+    right = [r for la, r in runs if la == 1]
+    left = [r for la, r in runs if la == 2]
+    if not right or not left:
+        raise ValueError("could not split the grain boundary into left and right sides")
+    right_chain = max(right, key=lambda r: x[r, 0].mean())
+    left_chain = min(left, key=lambda r: x[r, 0].mean())[::-1]   # reorder bottom -> top
+    return np.asarray(left_chain, dtype=np.int64), np.asarray(right_chain, dtype=np.int64)
+
+
+def outer_layer_3d(x: np.ndarray, radius: np.ndarray, side: int) -> np.ndarray:
+    """Grains of the left (side 0, smallest x) or right outer layer: no other grain lies
+    further out within half the contact distance in the (y, z) projection."""
+    sgn = -1.0 if side == LEFT else 1.0
+    out = []
+    yz = x[:, 1:]
+    for i in range(x.shape[0]):
+        d = np.linalg.norm(yz - yz[i], axis=1)
+        shadow = (d < 0.5 * (radius + radius[i])) & (sgn * (x[:, 0] - x[i, 0]) > 0.1 * radius[i])
+        if not shadow.any():
+            out.append(i)
+    return np.asarray(out, dtype=np.int64)
+
+
+def surface_network_3d(x: np.ndarray, members: np.ndarray):
+    """(y, z) Delaunay triangles of the outer layer (indices into members) and its edges."""
+    tri = Delaunay(x[members][:, 1:]).simplices.astype(np.int64)
+    edges = set()
+    for a, b, c in tri:
+        for i, j in ((a, b), (b, c), (c, a)):
+            edges.add((min(i, j), max(i, j)))
+    e = np.array(sorted(edges), dtype=np.int64).reshape(-1, 2)
+    return tri, members[e]
+
+
+def rest_lengths(x: np.ndarray, radius: np.ndarray, links: np.ndarray) -> np.ndarray:
+    dist = np.linalg.norm(x[links[:, 0]] - x[links[:, 1]], axis=1)
+    return np.maximum(radius[links[:, 0]] + radius[links[:, 1]], dist)
+
+
+def chain_links(chain: np.ndarray) -> np.ndarray:
+    return np.column_stack([chain[:-1], chain[1:]]).astype(np.int64)
+
+
+def polygon_area(p: np.ndarray) -> float:
+    """Signed shoelace area (positive counter-clockwise)."""
+    return 0.5 * float(np.sum(p[:, 0] * np.roll(p[:, 1], -1) - np.roll(p[:, 0], -1) * p[:, 1]))
+
+
+def specimen_polygon_2d(x: np.ndarray, left: np.ndarray, right: np.ndarray, y_bottom: float,
+                        y_top: float) -> np.ndarray:
+    """Counter-clockwise polygon through the membrane centres closed by the platens (the
+    chain ends' foot points): the specimen the pressure acts on."""
+    pts = [(x[right[0], 0], y_bottom)]
+    pts += [tuple(x[i]) for i in right]
+    pts += [(x[right[-1], 0], y_top), (x[left[-1], 0], y_top)]
+    pts += [tuple(x[i]) for i in left[::-1]]
+    pts += [(x[left[0], 0], y_bottom)]
+    return np.array(pts)
+
+
+@njit(cache=True)
+def points_outside_polygon(px, poly, margin):
+    """Indices of points farther than margin outside a closed polygon (crossing rule)."""
+    n = poly.shape[0]
+    out = []
+    for k in range(px.shape[0]):
+        x0 = px[k, 0]
+        y0 = px[k, 1]
+        inside = False
+        dmin = 1e300
+        for e in range(n):
+            ax, ay = poly[e, 0], poly[e, 1]
+            bx, by = poly[(e + 1) % n, 0], poly[(e + 1) % n, 1]
+            if (ay > y0) != (by > y0):
+                xc = ax + (y0 - ay) * (bx - ax) / (by - ay)
+                if x0 < xc:
+                    inside = not inside
+            ex, ey = bx - ax, by - ay
+            L2 = ex * ex + ey * ey
+            t = 0.0 if L2 == 0.0 else ((x0 - ax) * ex + (y0 - ay) * ey) / L2
+            t = min(1.0, max(0.0, t))
+            dx, dy = x0 - ax - t * ex, y0 - ay - t * ey
+            dmin = min(dmin, np.sqrt(dx * dx + dy * dy))
+        if not inside and dmin > margin:
+            out.append(k)
+    return np.array(out, dtype=np.int64)
+
+
+# --------------------------------------------------------------------------- engine hook
+class MembraneError(RuntimeError):
+    """The membrane broke: a chain cannot be identified, or a grain left the specimen."""
+
+    def __init__(self, step: int, particle: int, cause: str):
+        self.step, self.particle, self.cause = step, particle, cause
+        super().__init__(f"membrane failure at step {step}, particle {particle}: {cause}")
+
+
+class Membrane:
+    """Engine hook: membrane springs (eq. 8) and confining pressure on both free sides.
+
+    The platens are walls `platens = (bottom, top)` of the simulation (normals +-e2);
+    `pressure_ids` are the negative ids the pressure loads carry in the contact rows.
+    """
+
+    def __init__(self, x, radius, *, pressure, E_m, thickness, platens, y_bottom, y_top,
+                 gap_factor=1.0, pressure_ids=(-100, -101), check_every=50):
+        self.dim = x.shape[1]
+        self.p, self.E_m, self.h = float(pressure), float(E_m), float(thickness or 1.0)
+        self.platens = tuple(int(w) for w in platens)
+        self.pressure_ids = tuple(int(i) for i in pressure_ids)
+        self.gap = gap_factor * 2.0 * float(radius.min())
+        # boundary tracing joins grains at most a quarter of the smallest diameter apart, so
+        # it follows the lattice's zigzag instead of bridging its notches
+        self.trace_gap = 0.5 * float(radius.min())
+        self.check_every = int(check_every)
+        self.events: list[tuple[int, str]] = []   # (step, what): gaps flagged, re-identified
+        self.energy = 0.0
+        self.enabled_pressure = True
+        self.identify(x, radius, y_bottom, y_top)
+
+    # -- topology
+    def identify(self, x, radius, y_bottom, y_top):
+        """(Re-)build the chains / nets and their links from the current positions."""
+        if self.dim == 2:
+            left, right = chains_2d(x, radius, y_bottom, y_top, self.trace_gap)
+            self.sides = [left, right]
+            links = np.vstack([chain_links(left), chain_links(right)])
+            self.tri = None
+        else:
+            self.sides, self.tri, parts = [], [], []
+            for side in (LEFT, RIGHT):
+                members = outer_layer_3d(x, radius, side)
+                tri, edges = surface_network_3d(x, members)
+                self.sides.append(members)
+                self.tri.append(tri)
+                parts.append(edges)
+            links = np.vstack(parts)
+        self.links = np.ascontiguousarray(links, dtype=np.int64)
+        self.rest = rest_lengths(x, radius, self.links)
+        self.link_force = np.zeros((len(self.links), self.dim))
+        self.loads = [np.zeros((len(s), self.dim)) for s in self.sides]
+
+    def members(self) -> np.ndarray:
+        return np.unique(np.concatenate(self.sides))
+
+    # -- the hook
+    def __call__(self, sim) -> None:
+        x = sim.particles.x
+        self.energy = membrane_spring_forces(x, self.links, self.rest, self.E_m, sim.force,
+                                             self.link_force)
+        if self.dim == 2:
+            yb = sim.walls.point[self.platens[0], 1]
+            yt = sim.walls.point[self.platens[1], 1]
+            for side, inward in ((LEFT, 1.0), (RIGHT, -1.0)):
+                pressure_forces_2d(x, self.sides[side], inward, self.p, self.h, yb, yt,
+                                   sim.force, self.loads[side])
+        else:
+            for side, sgn in ((LEFT, 1.0), (RIGHT, -1.0)):
+                members = self.sides[side]
+                pressure_forces_3d(x, self.tri[side], np.array([sgn, 0.0, 0.0]), self.p,
+                                   sim.force, self.loads[side], members)
+        if self.check_every and (sim.step_count + 1) % self.check_every == 0:
+            self.check_gaps(sim)
+
+    def check_gaps(self, sim) -> None:
+        x, r = sim.particles.x, sim.particles.radius
+        gap, k = max_link_gap(x, r, self.links)
+        if gap <= self.gap:
+            return
+        i, j = self.links[k]
+        self.events.append((int(sim.step_count), f"gap {gap:.4g} mm between {i} and {j}"))
+        yb = sim.walls.point[self.platens[0], 1]
+        yt = sim.walls.point[self.platens[1], 1]
+        try:
+            self.identify(x, r, yb, yt)
+        except ValueError as err:
+            raise MembraneError(sim.step_count, int(i), f"chain broken ({err})") from err
+        self.events.append((int(sim.step_count), "membrane re-identified"))
+
+    # -- output rows (DESIGN.md §4: kind 2 membrane links, kind 3 pressure loads)
+    def contact_rows(self, x) -> dict:
+        links = self.links
+        mid = 0.5 * (x[links[:, 0]] + x[links[:, 1]])
+        on = np.linalg.norm(self.link_force, axis=1) > 0.0   # slack links carry no force
+        pair = [links[on]]
+        force = [self.link_force[on]]
+        point = [mid[on]]
+        kind = [np.full(on.sum(), 2, np.uint8)]
+        for side in (LEFT, RIGHT):
+            s = self.sides[side]
+            pair.append(np.column_stack([s, np.full(len(s), self.pressure_ids[side])]))
+            force.append(self.loads[side])
+            point.append(x[s])
+            kind.append(np.full(len(s), 3, np.uint8))
+        pair = np.vstack(pair).astype(np.int64)
+        c = len(pair)
+        return {"pair": pair, "force": np.vstack(force), "point": np.vstack(point),
+                "state": np.zeros(c, np.uint8), "dissipation": np.zeros(c),
+                "kind": np.concatenate(kind)}
+
+    # -- checkpoint
+    def state(self) -> dict:
+        d = {"links": self.links, "rest": self.rest, "n_sides": len(self.sides)}
+        for k, s in enumerate(self.sides):
+            d[f"side{k}"] = s
+            if self.tri is not None:
+                d[f"tri{k}"] = self.tri[k]
+        return d
+
+    def load_state(self, d: dict) -> None:
+        self.links = np.ascontiguousarray(d["links"], dtype=np.int64)
+        self.rest = np.asarray(d["rest"], dtype=float).copy()
+        self.sides = [np.asarray(d[f"side{k}"], dtype=np.int64) for k in range(int(d["n_sides"]))]
+        self.tri = ([np.asarray(d[f"tri{k}"], dtype=np.int64) for k in range(len(self.sides))]
+                    if self.dim == 3 else None)
+        self.link_force = np.zeros((len(self.links), self.dim))
+        self.loads = [np.zeros((len(s), self.dim)) for s in self.sides]

@@ -1,0 +1,193 @@
+"""dem.h5 writer (DESIGN.md §4) with an XDMF sidecar for ParaView.
+
+Layout (names are the contract):
+- root attrs: format_version, units, dim, thickness, config, seed, code_version, created,
+  plus status ("complete" or "diverged: ..."), mass_scaling, density, ...
+- /particles: radius, mass, inertia, group (uint8: 0 interior, 1 membrane), x0 (N x D)
+- /frames/NNNNNN (attrs t, step, axial_strain, stage): x, u = x - x0, phi, v, omega and the
+  contact rows pair, force (on the first particle), point, state (1 stick, 2 slip, 0 not a
+  friction contact), dissipation, kind (0 pair, 1 wall/platen, 2 membrane link, 3 pressure);
+  x3 / v3 (N x 3, zero-padded in 2-d) only for the XDMF sidecar.
+- /walls: id (negative ids used in pair[:, 1]), kind (uint8 codes, names in attr
+  kind_names), name, and per frame point / normal / force (frames x W x D; NaN for
+  pressure rows, which are not planes).
+- /history: the time series named in HISTORY_FIELDS.
+
+The file grows as `dem.h5.partial` beside the target (frames flushed as they are written, so a
+checkpoint can truncate and continue it) and is renamed onto dem.h5 only when closed.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from common.h5meta import standard_attrs, write_attrs
+
+FORMAT_VERSION = "dem-1.0"
+HISTORY_FIELDS = ("t", "axial_strain", "axial_stress", "lateral_stress", "volumetric_strain",
+                  "kinetic_energy", "elastic_energy", "dissipated_friction",
+                  "dissipated_damping", "inertia_number", "n_contacts", "coordination")
+CONTACT_FIELDS = ("pair", "force", "point", "state", "dissipation", "kind")
+WALL_KINDS = {"wall": 0, "platen": 1, "pressure": 2}
+GROUP_DOC = "0 interior grain, 1 membrane grain (left/right outer layer)"
+
+
+def frame_name(k: int) -> str:
+    return f"{k:06d}"
+
+
+class DemWriter:
+    """Write dem.h5 incrementally; `close()` renames the partial file onto `path`."""
+
+    def __init__(self, path, *, config, dim, thickness, particles: dict, walls: dict,
+                 attrs: dict | None = None, resume: tuple[int, int] | None = None):
+        """particles: radius, mass, inertia, group, x0. walls: id, kind (names), name.
+        resume=(n_frames, n_wall_rows) reopens the partial file and drops later frames."""
+        self.path = Path(path)
+        self.tmp = self.path.with_name(self.path.name + ".partial")
+        self.dim = int(dim)
+        if resume is not None and self.tmp.exists():
+            self.f = h5py.File(self.tmp, "a")
+            self.n_frames = int(resume[0])
+            for name in list(self.f["frames"]):
+                if int(name) >= self.n_frames:
+                    del self.f["frames"][name]
+            for key in ("point", "normal", "force"):
+                self.f["walls"][key].resize(self.n_frames, axis=0)
+            self.f.flush()
+            return
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.f = h5py.File(self.tmp, "w")
+        seed = int(config.get("seed", 0)) if isinstance(config, dict) else 0
+        write_attrs(self.f, standard_attrs(FORMAT_VERSION, config, dim=self.dim,
+                                           thickness=float(thickness), seed=seed,
+                                           status="running", **(attrs or {})))
+        g = self.f.create_group("particles")
+        for key in ("radius", "mass", "inertia", "x0"):
+            g[key] = np.asarray(particles[key], dtype=float)
+        g["group"] = np.asarray(particles["group"], dtype=np.uint8)
+        g["group"].attrs["meaning"] = GROUP_DOC
+        self.f.create_group("frames")
+        w = self.f.create_group("walls")
+        nw = len(walls["id"])
+        w["id"] = np.asarray(walls["id"], dtype=np.int64)
+        w["kind"] = np.array([WALL_KINDS[k] for k in walls["kind"]], dtype=np.uint8)
+        w["kind"].attrs["kind_names"] = ", ".join(f"{v} {k}" for k, v in WALL_KINDS.items())
+        w["name"] = np.array(walls.get("name", walls["kind"]), dtype=h5py.string_dtype())
+        for key in ("point", "normal", "force"):
+            w.create_dataset(key, shape=(0, nw, self.dim), maxshape=(None, nw, self.dim),
+                             dtype=float, chunks=(1, max(nw, 1), self.dim))
+        self.n_frames = 0
+        self.f.flush()
+
+    def write_frame(self, *, t, step, axial_strain, stage, x, x0, phi, v, omega,
+                    contacts: dict, wall_point, wall_normal, wall_force) -> int:
+        k = self.n_frames
+        g = self.f["frames"].create_group(frame_name(k))
+        write_attrs(g, {"t": float(t), "step": int(step), "axial_strain": float(axial_strain),
+                        "stage": stage})
+        g["x"] = x
+        g["u"] = x - x0
+        g["phi"] = np.asarray(phi, dtype=float).reshape(x.shape[0], -1)
+        g["v"] = v
+        g["omega"] = np.asarray(omega, dtype=float).reshape(x.shape[0], -1)
+        for key in CONTACT_FIELDS:
+            g[key] = contacts[key]
+        if self.dim == 2:   # ParaView wants 3-component points and vectors
+            g["x3"] = np.column_stack([x, np.zeros(len(x))])
+            g["v3"] = np.column_stack([v, np.zeros(len(v))])
+        w = self.f["walls"]
+        for key, val in (("point", wall_point), ("normal", wall_normal), ("force", wall_force)):
+            w[key].resize(k + 1, axis=0)
+            w[key][k] = val
+        self.n_frames = k + 1
+        self.f.flush()
+        return k
+
+    def close(self, history: dict, status: str = "complete", extra_attrs: dict | None = None):
+        h = self.f.require_group("history")
+        for key in list(h):
+            del h[key]
+        for key in HISTORY_FIELDS:
+            h[key] = np.asarray(history.get(key, []), dtype=float)
+        for key, val in history.items():
+            if key not in HISTORY_FIELDS:
+                h[key] = np.asarray(val)
+        h.attrs["sign_convention"] = ("axial_strain, volumetric_strain and stresses positive "
+                                      "in compression")
+        self.f.attrs["status"] = status
+        for key, val in (extra_attrs or {}).items():
+            self.f.attrs[key] = val
+        self.f.close()
+        os.replace(self.tmp, self.path)
+        write_xdmf(self.path)
+        return self.path
+
+    def abandon(self) -> None:
+        """Close without renaming (the partial file stays for a resume)."""
+        if self.f.id.valid:
+            self.f.flush()
+            self.f.close()
+
+
+def write_xdmf(h5path: str | Path) -> Path:
+    """A temporal collection of polyvertex grids, one per frame: points with radius,
+    rotation, velocity, displacement attributes (ParaView: open the .xdmf, Glyph by radius)."""
+    h5path = Path(h5path)
+    name = h5path.name
+    with h5py.File(h5path, "r") as f:
+        dim = int(f.attrs["dim"])
+        n = f["particles/radius"].shape[0]
+        frames = sorted(f["frames"], key=int)
+        times = [float(f["frames"][k].attrs["t"]) for k in frames]
+        rdim = f[f"frames/{frames[0]}/phi"].shape[1] if frames else 1
+    xkey, vkey = ("x3", "v3") if dim == 2 else ("x", "v")
+    grids = []
+    for k, t in zip(frames, times, strict=True):
+        base = f"{name}:/frames/{k}"
+        rot_type = "Scalar" if rdim == 1 else "Vector"
+        grids.append(f"""      <Grid Name="frame{k}" GridType="Uniform">
+        <Time Value="{t:.10g}"/>
+        <Topology TopologyType="Polyvertex" NumberOfElements="{n}" NodesPerElement="1"/>
+        <Geometry GeometryType="XYZ">
+          <DataItem Dimensions="{n} 3" NumberType="Float" Precision="8" Format="HDF">{base}/{xkey}</DataItem>
+        </Geometry>
+        <Attribute Name="radius" AttributeType="Scalar" Center="Node">
+          <DataItem Dimensions="{n}" NumberType="Float" Precision="8" Format="HDF">{name}:/particles/radius</DataItem>
+        </Attribute>
+        <Attribute Name="group" AttributeType="Scalar" Center="Node">
+          <DataItem Dimensions="{n}" NumberType="UInt" Precision="1" Format="HDF">{name}:/particles/group</DataItem>
+        </Attribute>
+        <Attribute Name="rotation" AttributeType="{rot_type}" Center="Node">
+          <DataItem Dimensions="{n} {rdim}" NumberType="Float" Precision="8" Format="HDF">{base}/phi</DataItem>
+        </Attribute>
+        <Attribute Name="velocity" AttributeType="Vector" Center="Node">
+          <DataItem Dimensions="{n} 3" NumberType="Float" Precision="8" Format="HDF">{base}/{vkey}</DataItem>
+        </Attribute>
+      </Grid>""")
+    text = f"""<?xml version="1.0" ?>
+<Xdmf Version="3.0">
+  <Domain>
+    <Grid Name="dem" GridType="Collection" CollectionType="Temporal">
+{chr(10).join(grids)}
+    </Grid>
+  </Domain>
+</Xdmf>
+"""
+    out = h5path.with_suffix(".xdmf")
+    tmp = out.with_name(out.name + ".partial")
+    tmp.write_text(text)
+    os.replace(tmp, out)
+    return out
+
+
+def read_frame(path, k: int) -> dict:
+    with h5py.File(path, "r") as f:
+        g = f["frames"][frame_name(k)]
+        d = {key: g[key][()] for key in g}
+        d.update({key: g.attrs[key] for key in g.attrs})
+    return d
