@@ -1,0 +1,181 @@
+"""Material-point paths of the Ehlers kernel and the fit of its parameters to DEM curves.
+
+API (used by workflows to give the FEM the DEM's material, DESIGN.md §8):
+
+    element_test(params, kind="biaxial"|"triaxial", axial_strain_max=0.05, n_steps=200)
+        -> dict(axial_strain, axial_stress, lateral_stress, volumetric_strain, stress_ratio,
+                lateral_strain, mobilised_friction_deg, phi_peak_deg, psi_deg, status)
+        Lateral stress -p0 held, axial strain e22 driven (compression negative). Plane-strain
+        biaxial: e33 = 0, s11 = -p0; triaxial: s11 = s33 = -p0. Strains tension positive;
+        the returned `axial_strain` and `volumetric_strain` are compression/contraction
+        POSITIVE (as a lab curve); stress_ratio = sigma_axial / sigma_lateral (>= 1).
+
+    peak_friction_angle(stress_ratio) -> deg,  sin phi = (R - 1)/(R + 1)
+    dilatancy_angle(axial_strain, volumetric_strain, kind) -> deg, from the end slope of the
+        volumetric curve, sin psi = -d ev / (2 d e1 - d ev)
+
+    fit_ehlers_to_curves(axial_strain, stress_ratio, volumetric_strain, p, *, kind="biaxial",
+                         lateral_strain=None, base=None, internal_length=None)
+        -> (EhlersParams, report dict)
+        axial_strain, volumetric_strain: compression/contraction positive, from the DEM
+        history (same convention as element_test's output); stress_ratio = axial/lateral
+        stress; p the confining pressure [N/mm^2]. Elastic constants from the initial slope
+        (E_plane-strain or E) and, if given, the lateral strain (Poisson's ratio, else 0.25);
+        beta from the peak friction angle (by integrating the model's own biaxial path, as
+        plane strain has no closed form), psi2 from the dilatancy angle. Other parameters
+        (gamma, m, alpha, c_m, the hardening law, l) come from `base` (default_sand()).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .ehlers import EhlersParams, beta_for_friction_angle, default_sand
+from .return_map import reduced_update
+
+
+def element_test(params: EhlersParams, kind: str = "biaxial", axial_strain_max: float = 0.05,
+                 n_steps: int = 200, max_iter: int = 30) -> dict:
+    """Strain-driven axial compression at one material point with the lateral stress held."""
+    if kind not in ("biaxial", "triaxial"):
+        raise ValueError(f"kind must be 'biaxial' or 'triaxial', got {kind!r}")
+    params.validate()
+    pp = params.pack()
+    p = params.p0
+    free = [0] if kind == "biaxial" else [0, 2]  # stress-controlled components
+    er = np.zeros(6)
+    ep = np.zeros(6)
+    xi = 0.0
+    out = {k: [0.0] for k in ("axial_strain", "volumetric_strain", "lateral_strain")}
+    out["axial_stress"] = [p]
+    out["lateral_stress"] = [p]
+    status = []
+    de = -axial_strain_max / n_steps
+    for _ in range(n_steps):
+        er_new = er.copy()
+        er_new[1] += de
+        # guess the lateral strain from the last step, then Newton on s_lateral = -p
+        for _k in range(max_iter):
+            st, sig, Cr, ep_new, xi_new, _ = reduced_update(er_new, ep, xi, pp)
+            res = np.array([sig[i] + p for i in free])
+            if st < 0:
+                break
+            if np.all(np.abs(res) <= 1e-10 * max(p, 1.0)):
+                break
+            K = Cr[np.ix_(free, free)]
+            er_new[free] -= np.linalg.solve(K, res)
+        if st < 0:
+            raise RuntimeError(f"return mapping failed at axial strain {er_new[1]:.4g}")
+        er, ep, xi = er_new, ep_new, xi_new
+        status.append(st)
+        out["axial_strain"].append(-er[1])
+        out["axial_stress"].append(-sig[1])
+        out["lateral_stress"].append(-sig[0])
+        out["volumetric_strain"].append(-(er[0] + er[1] + er[2]))
+        out["lateral_strain"].append(-er[0])
+    res = {k: np.array(v) for k, v in out.items()}
+    res["status"] = np.array(status)
+    R = res["axial_stress"] / res["lateral_stress"]
+    res["stress_ratio"] = R
+    res["mobilised_friction_deg"] = np.degrees(np.arcsin((R - 1.0) / (R + 1.0)))
+    res["phi_peak_deg"] = float(res["mobilised_friction_deg"].max())
+    res["psi_deg"] = dilatancy_angle(res["axial_strain"], res["volumetric_strain"], kind,
+                                     res["lateral_strain"])
+    return res
+
+
+def peak_friction_angle(stress_ratio) -> float:
+    """Mohr-Coulomb peak friction angle [deg] from sigma_1/sigma_3 (both compressive)."""
+    R = float(np.max(stress_ratio))
+    return math.degrees(math.asin((R - 1.0) / (R + 1.0)))
+
+
+def dilatancy_angle(axial_strain, volumetric_strain, kind: str = "biaxial",
+                    lateral_strain=None, window: float = 0.2) -> float:
+    """Dilatancy angle [deg] from the end of the volumetric curve (strains compression
+    positive): sin psi = -d ev / (2 d e1 - d ev) (Vermeer & de Borst 1984; plane strain:
+    -(de1 + de3)/(de1 - de3); triaxial with de2 = de3 the same expression), the median over
+    the last `window` fraction of the path after the maximum contraction."""
+    e1 = np.asarray(axial_strain, float)
+    ev = np.asarray(volumetric_strain, float)
+    i0 = int(np.argmax(ev))  # maximum contraction
+    if i0 >= len(e1) - 3:
+        return 0.0
+    tail = max(3, int(window * (len(e1) - i0)))
+    de1 = np.diff(e1[i0:])[-tail:]
+    dev = np.diff(ev[i0:])[-tail:]
+    s = -dev / (2.0 * de1 - dev)
+    s = float(np.median(np.clip(s, -1.0, 1.0)))
+    return math.degrees(math.asin(s))
+
+
+def fit_ehlers_to_curves(axial_strain, stress_ratio, volumetric_strain, p: float, *,
+                         kind: str = "biaxial", lateral_strain=None,
+                         base: EhlersParams | None = None, internal_length: float | None = None,
+                         n_steps: int = 150) -> tuple[EhlersParams, dict]:
+    """Ehlers parameters reproducing the DEM's stiffness, peak friction and dilatancy angles.
+
+    See the module docstring. The friction and dilatancy parameters are solved so that the
+    model's own element test (same kind, same p) gives the DEM's phi_peak and psi: a secant
+    iteration on beta (started at the triaxial closed form) and on psi2."""
+    base = base or default_sand()
+    e1 = np.asarray(axial_strain, float)
+    R = np.asarray(stress_ratio, float)
+    ev = np.asarray(volumetric_strain, float)
+    if not (len(e1) == len(R) == len(ev) and len(e1) >= 5):
+        raise ValueError("axial_strain, stress_ratio, volumetric_strain: equal lengths >= 5")
+    if not p > 0:
+        raise ValueError(f"p must be > 0, got {p}")
+    phi_target = peak_friction_angle(R)
+    psi_target = dilatancy_angle(e1, ev, kind, lateral_strain)
+    # elastic: first 10 % of the way to the peak of the deviatoric stress q = p (R - 1)
+    q = p * (R - 1.0)
+    ipk = int(np.argmax(q))
+    sel = np.flatnonzero(q[: ipk + 1] <= 0.3 * q[ipk])
+    sel = sel[sel > 0] if len(sel) > 1 else np.arange(1, min(4, len(e1)))
+    slope = float(np.polyfit(e1[np.r_[0, sel]], q[np.r_[0, sel]], 1)[0])
+    nu = 0.25
+    if lateral_strain is not None:
+        el = np.asarray(lateral_strain, float)
+        dnu = -float(np.polyfit(e1[np.r_[0, sel]], el[np.r_[0, sel]], 1)[0])
+        # plane strain: -de_lat/de_ax = nu/(1 - nu); triaxial: nu
+        nu = dnu / (1.0 + dnu) if kind == "biaxial" else dnu
+        nu = min(max(nu, 0.0), 0.49)
+    E = slope * (1.0 - nu * nu) if kind == "biaxial" else slope  # plane-strain modulus
+    mu = E / (2.0 * (1.0 + nu))
+    lam = E * nu / ((1.0 + nu) * (1.0 - 2.0 * nu))
+    ratio_muc = base.mu_c / base.mu
+    kw = base.as_dict()
+    kw.update(lam=lam, mu=mu, mu_c=ratio_muc * mu, p0=p, xi_h=0.0, xi_s=0.0)
+    if internal_length is not None:
+        kw["l"] = internal_length
+    b = beta_for_friction_angle(phi_target, base.alpha, base.gamma, base.m)
+    psi2 = base.psi2
+    hist = []
+    for _ in range(12):
+        kw.update(beta=b, beta0=b, beta_res=b, psi2=psi2)
+        prm = EhlersParams(**kw)
+        res = element_test(prm, kind, axial_strain_max=max(float(e1.max()), 0.02),
+                           n_steps=n_steps)
+        hist.append((b, psi2, res["phi_peak_deg"], res["psi_deg"]))
+        dphi = phi_target - res["phi_peak_deg"]
+        dpsi = psi_target - res["psi_deg"]
+        if abs(dphi) < 0.05 and abs(dpsi) < 0.1:
+            break
+        # local sensitivities: d phi/d beta ~ from the triaxial formula, d psi / d psi2 linear
+        b *= math.tan(math.radians(min(max(phi_target, 1.0), 80.0))) / math.tan(
+            math.radians(min(max(res["phi_peak_deg"], 1.0), 80.0)))
+        sp = math.sin(math.radians(res["psi_deg"]))
+        if sp > 1e-6:
+            psi2 = min(max(psi2 * math.sin(math.radians(max(psi_target, 0.0))) / sp, 0.0), 1.0)
+        else:
+            psi2 = min(max(psi2 + 0.1 * math.copysign(1.0, dpsi), 0.0), 1.0)
+    kw.update(xi_h=base.xi_h, xi_s=base.xi_s, beta0=min(base.beta0 / base.beta * b, b),
+              beta_res=min(base.beta_res / base.beta * b, b))
+    prm = EhlersParams(**kw)
+    prm.validate()
+    report = dict(phi_target_deg=phi_target, psi_target_deg=psi_target, E=E, nu=nu,
+                  iterations=hist, phi_fit_deg=hist[-1][2], psi_fit_deg=hist[-1][3])
+    return prm, report

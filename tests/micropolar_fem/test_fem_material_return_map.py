@@ -1,0 +1,245 @@
+"""Return mapping of the micropolar Ehlers model: consistency, flow rule, tangent, apex."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from micropolar_fem.ehlers import (
+    EhlersParams,
+    plastic_potential_gradient,
+    yield_function,
+)
+from micropolar_fem.return_map import (
+    HISTORY_SIZE,
+    constitutive_update,
+    elastic_tangent,
+    initial_history,
+)
+
+# parameter sets: the default sand, a Lode-free cone with hardening, couple stress in F/G
+# with softening, and a capped surface (alpha, delta, epsilon > 0)
+PARAMS = {
+    "default": EhlersParams(),
+    "cone_hardening": EhlersParams(gamma=0.0, beta0=0.18, xi_h=0.01, kappa=0.0),
+    "couple_softening": EhlersParams(c_m=0.5, beta0=0.16, xi_h=0.005, beta_res=0.17,
+                                     xi_s=0.05),
+    "cap": EhlersParams(alpha=0.01, delta=2e-4, epsilon=1e-4, kappa=0.1, gamma=1.0, m=0.6),
+}
+
+
+def update(params, e, hist=None):
+    e = np.atleast_2d(np.asarray(e, float))
+    n = len(e)
+    h0 = initial_history(n) if hist is None else hist
+    s, C = np.zeros((n, 6)), np.zeros((n, 6, 6))
+    h1, st = np.zeros((n, HISTORY_SIZE)), np.zeros(n, np.int32)
+    constitutive_update(e, h0, params.pack(), s, C, h1, st)
+    return s, C, h1, st
+
+
+def plastic_strains(seed, n, scale=0.01):
+    """Random generalised strains with a dominant compression so most points yield."""
+    rng = np.random.default_rng(seed)
+    e = rng.normal(size=(n, 6)) * scale
+    e[:, 1] -= 3.0 * scale  # axial compression with lateral expansion: deviatoric
+    e[:, 0] += 1.5 * scale
+    # curvature [1/mm] of the order of strain / l (l = 1 mm)
+    return e
+
+
+def stress_scale(s):
+    return np.maximum(np.abs(s[:, :2]).max(axis=1), 1.0)
+
+
+@pytest.mark.parametrize("name", sorted(PARAMS))
+def test_yield_function_zero_after_return(name):
+    p = PARAMS[name]
+    s, _, h, st = update(p, plastic_strains(1, 40))
+    plastic = st == 1
+    assert plastic.sum() >= 15
+    for q in np.flatnonzero(plastic):
+        f = yield_function(s[q], h[q, 9], p, h[q, 10])
+        assert abs(f) <= 1e-8 * stress_scale(s[q : q + 1])[0], (name, q, f)
+    assert np.all(np.isfinite(s)) and np.all(st >= 0)
+
+
+@pytest.mark.parametrize("name", sorted(PARAMS))
+def test_plastic_flow_along_potential_gradient(name):
+    """de_p = dlam dG/dT at the returned stress (backward Euler); dlam = dxi."""
+    p = PARAMS[name]
+    s, _, h, st = update(p, plastic_strains(2, 30))
+    for q in np.flatnonzero(st == 1):
+        ng, n33 = plastic_potential_gradient(s[q], h[q, 9], p, h[q, 10])
+        # history order: eps11, eps22, eps12, eps21, eps33, kappa1, kappa2
+        dep = h[q, [0, 1, 2, 3, 4, 5, 6]]
+        grad = np.array([ng[0], ng[1], ng[2], ng[3], n33, ng[4], ng[5]])
+        dlam = h[q, 10]
+        assert dlam > 0
+        np.testing.assert_allclose(dep, dlam * grad, rtol=1e-7,
+                                   atol=1e-9 * np.abs(dep).max())
+
+
+def fd_tangent(params, e, hist=None, h=1e-7):
+    n = len(e)
+    C = np.zeros((n, 6, 6))
+    for j in range(6):
+        ep, em = e.copy(), e.copy()
+        ep[:, j] += h
+        em[:, j] -= h
+        C[:, :, j] = (update(params, ep, hist)[0] - update(params, em, hist)[0]) / (2 * h)
+    return C
+
+
+@pytest.mark.parametrize("name", sorted(PARAMS))
+def test_consistent_tangent_equals_finite_differences(name):
+    p = PARAMS[name]
+    e = plastic_strains(3, 12)
+    s, C, h, st = update(p, e)
+    Cfd = fd_tangent(p, e)
+    # central differences: truncation ~ h^2 |s'''| and round-off ~ eps |s| / h, both far
+    # below 1e-6 of |C| for h = 1e-7 and strains ~ 1e-2
+    for q in np.flatnonzero(st == 1):
+        err = np.abs(C[q] - Cfd[q]).max() / np.abs(C[q]).max()
+        assert err < 1e-6, (name, q, err)
+    assert (st == 1).sum() >= 6
+    # non-symmetric for non-associated flow
+    q = np.flatnonzero(st == 1)[0]
+    assert np.abs(C[q] - C[q].T).max() > 1e-3 * np.abs(C[q]).max()
+
+
+def test_couple_stress_part_of_tangent_plastic():
+    """With c_m > 0 the curvature columns couple into the force stresses and vice versa."""
+    p = PARAMS["couple_softening"]
+    e = plastic_strains(4, 8)
+    e[:, 4:] = 0.02
+    s, C, h, st = update(p, e)
+    assert np.all(st == 1)
+    assert np.all(np.abs(h[:, 5:7]) > 0)  # plastic curvature
+    Cfd = fd_tangent(p, e)
+    Ce = elastic_tangent(p)
+    for q in range(len(e)):
+        assert np.abs(C[q, :4, 4:]).max() > 1e-3 * Ce[4, 4]
+        err = np.abs(C[q] - Cfd[q]).max() / np.abs(C[q]).max()
+        assert err < 1e-6, err
+
+
+def test_elastic_tangent_and_state():
+    p = EhlersParams(mu_c=150.0, l=0.7)
+    e = np.array([[1e-4, -2e-4, 3e-5, -4e-5, 1e-4, -2e-4]])
+    s, C, h, st = update(p, e)
+    assert st[0] == 0
+    Ce = elastic_tangent(p)
+    np.testing.assert_allclose(C[0], Ce, rtol=0, atol=1e-12 * Ce.max())
+    np.testing.assert_allclose(C[0], fd_tangent(p, e)[0], rtol=0, atol=1e-6 * Ce.max())
+    s0 = np.array([-p.p0, -p.p0, 0, 0, 0, 0])
+    np.testing.assert_allclose(s[0], s0 + Ce @ e[0], rtol=1e-14, atol=1e-12)
+    # sigma33 = -p0 + lam (e11 + e22)
+    assert h[0, 9] == pytest.approx(-p.p0 + p.lam * (e[0, 0] + e[0, 1]), rel=1e-14)
+    # closed forms of the entries
+    assert Ce[2, 2] == pytest.approx(p.mu + p.mu_c) and Ce[2, 3] == pytest.approx(p.mu - p.mu_c)
+    assert Ce[4, 4] == pytest.approx(4 * p.mu * p.l**2)
+
+
+@pytest.mark.parametrize("name", sorted(PARAMS))
+def test_elastic_unloading_is_exact(name):
+    p = PARAMS[name]
+    e1 = plastic_strains(5, 20)
+    s1, _, h1, st1 = update(p, e1)
+    keep = st1 == 1
+    assert keep.sum() >= 8
+    e1, s1, h1 = e1[keep], s1[keep], h1[keep]
+    de = -0.02 * e1  # reverse 2 % of the (proportional) loading path
+    s2, C2, h2, st2 = update(p, e1 + de, h1)
+    assert np.all(st2 == 0)
+    Ce = elastic_tangent(p)
+    np.testing.assert_allclose(s2, s1 + de @ Ce.T, rtol=0, atol=1e-10 * np.abs(s1).max())
+    # plastic strains, xi, equivalent plastic strain and work unchanged
+    idx = [0, 1, 2, 3, 4, 5, 6, 7, 8, 10]
+    np.testing.assert_array_equal(h2[:, idx], h1[:, idx])
+    for q in range(len(e1)):
+        np.testing.assert_allclose(C2[q], Ce, atol=1e-12 * Ce.max())
+
+
+def test_tension_apex_cohesionless_is_stress_free():
+    """kappa = 0: a tensile trial returns to the apex I = 0 (tension cut-off), skew elastic."""
+    p = EhlersParams(kappa=0.0)
+    e = np.array([[0.05, 0.04, 0.002, -0.001, 0.0, 0.0],
+                  [0.03, 0.06, -0.004, 0.0, 0.001, 0.0]])
+    s, C, h, st = update(p, e)
+    assert np.all(st == 2)
+    skw = p.mu_c * (e[:, 2] - e[:, 3])
+    np.testing.assert_allclose(s[:, 0:2], 0.0, atol=1e-12)
+    np.testing.assert_allclose(s[:, 2], skw, rtol=1e-12)
+    np.testing.assert_allclose(s[:, 3], -skw, rtol=1e-12)
+    np.testing.assert_allclose(h[:, 9], 0.0, atol=1e-12)
+    # m elastic when c_m = 0
+    np.testing.assert_allclose(s[:, 4:], e[:, 4:] * 4 * p.mu * p.l**2, rtol=1e-12)
+
+
+def test_apex_with_cohesion_and_cap_params():
+    """alpha = 0: a true cone tip at I = kappa/beta (alpha > 0 rounds it off, no apex)."""
+    p = EhlersParams(kappa=0.5, c_m=0.3)
+    e = np.array([[0.05, 0.05, 0.0, 0.0, 0.01, 0.0]])
+    s, C, h, st = update(p, e)
+    assert st[0] == 2
+    i_apex = s[0, 0] + s[0, 1] + h[0, 9]
+    assert i_apex > 0
+    assert s[0, 0] == pytest.approx(s[0, 1]) and s[0, 0] == pytest.approx(h[0, 9])
+    assert yield_function(s[0], h[0, 9], p, h[0, 10]) == pytest.approx(0.0, abs=1e-10)
+    np.testing.assert_allclose(s[0, 4:], 0.0, atol=1e-14)  # c_m > 0: m in F, apex m = 0
+
+
+@pytest.mark.parametrize("name", sorted(PARAMS))
+def test_large_increment_converges(name):
+    """A 20 % strain increment in one call (the solver's first Newton guess can be wild)."""
+    p = PARAMS[name]
+    e = plastic_strains(6, 10, scale=0.08)
+    s, C, h, st = update(p, e)
+    assert np.all(st >= 0) and (st == 1).sum() >= 5, st
+    for q in np.flatnonzero(st == 1):
+        f = yield_function(s[q], h[q, 9], p, h[q, 10])
+        assert abs(f) <= 1e-8 * stress_scale(s[q : q + 1])[0]
+    assert np.all(np.isfinite(C))
+
+
+def test_failure_reports_status_and_trial_state():
+    """With no Newton budget and no substeps the update must fail cleanly: status -1,
+    elastic trial stress and tangent, history unchanged, no NaN."""
+    p = EhlersParams(max_iter=3, max_substeps=1, gamma=1.5, c_m=0.5, alpha=0.01)
+    e = plastic_strains(7, 10, scale=0.1)
+    hist = initial_history(len(e))
+    hist[:, 10] = 0.0
+    s, C, h, st = update(p, e, hist)
+    assert np.any(st == -1)
+    Ce = elastic_tangent(p)
+    for q in np.flatnonzero(st == -1):
+        np.testing.assert_allclose(s[q], np.array([-p.p0, -p.p0, 0, 0, 0, 0]) + Ce @ e[q])
+        keep = [k for k in range(17) if k != 9]  # [9] = sigma33 of the trial state
+        np.testing.assert_array_equal(h[q, keep], hist[q, keep])
+        np.testing.assert_array_equal(C[q], Ce)
+    assert np.all(np.isfinite(s)) and np.all(np.isfinite(C))
+
+
+def test_substepping_path_matches_small_steps_for_proportional_loading():
+    """Substeps reproduce the path integrated in separate calls (same sub-increments)."""
+    base = PARAMS["couple_softening"]
+    p = replace(base, max_iter=3, max_substeps=64)  # 3 iterations: big steps must substep
+    e_end = plastic_strains(8, 3, scale=0.05)[1:2]
+    s1, _, h1, st1 = update(p, e_end)
+    assert st1[0] >= 1
+    # find the substep count used: rerun the same sub-increments as separate calls
+    nsub_ok = None
+    for nsub in (1, 2, 4, 8, 16, 32, 64):
+        hist = initial_history(1)
+        ok = True
+        for k in range(1, nsub + 1):
+            s, _, hist, st = update(replace(p, max_substeps=1), e_end * k / nsub, hist)
+            if st[0] < 0:
+                ok = False
+                break
+        if ok:
+            nsub_ok = nsub
+            break
+    assert nsub_ok is not None and nsub_ok > 1
+    np.testing.assert_allclose(s1[0], s[0], rtol=1e-9, atol=1e-9)
