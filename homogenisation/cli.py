@@ -1,0 +1,68 @@
+"""CLI: `python -m homogenisation run DEM_H5 ...` and `python -m homogenisation plot FILE ...`.
+
+Every input is validated before any work; a bad one gets `invalid config: FIELD = VALUE;
+allowed: ...` and exit status 2 (common.config.cli_main).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from common.config import ConfigError, cli_main
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m homogenisation",
+                                description="Particle-centre homogenisation of dem.h5 frames "
+                                "(Bidier & Ehlers §3) into homog.h5.")
+    sub = p.add_subparsers(dest="cmd", required=True)
+    r = sub.add_parser("run", help="homogenise frames of a dem.h5")
+    r.add_argument("dem_h5")
+    r.add_argument("--rev-size", type=float, default=1.0,
+                   help="REV radius d in mean diameters (>= 0.5; default 1)")
+    r.add_argument("--frames", default="all",
+                   help="all | first | last | comma-separated frame numbers (negative from "
+                   "the end)")
+    r.add_argument("--centres", default="all",
+                   help="all | interior | every:K | grid:S (mm) | comma-separated indices")
+    r.add_argument("--grid", type=float, default=None,
+                   help="also interpolate onto a regular grid of this spacing (mm)")
+    r.add_argument("--grid-width", type=float, default=None,
+                   help="Gaussian kernel width s (mm; default the grid spacing)")
+    r.add_argument("--reference", default="first",
+                   help="first (total u, phi) | previous (increments) | x0 | frame number")
+    r.add_argument("--volume", default="polygon",
+                   help="polygon (the paper's V_R, default) | tessellation (unbiased)")
+    r.add_argument("--out", default=None, help="output homog.h5 (default: beside the input)")
+    r.add_argument("--quiet", action="store_true")
+    q = sub.add_parser("plot", help="maps of homogenised fields (paper Fig. 5 style)")
+    q.add_argument("homog_h5")
+    q.add_argument("--field", default="skew_stress,couple_stress,eps_dev,curvature",
+                   help="comma-separated scalar fields (derived names or components, e.g. "
+                   "T[0,1], Mbar[0])")
+    q.add_argument("--frame", type=int, default=None, help="frame number (default: last)")
+    q.add_argument("--grid", action="store_true", help="plot the stored grid fields")
+    q.add_argument("--out", default=None, help="PNG (default: FILE_<frame>.png)")
+    return p
+
+
+@cli_main
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    if args.cmd == "run":
+        from .output import run
+        out = args.out or str(Path(args.dem_h5).with_name("homog.h5"))
+        ref = args.reference
+        path = run(args.dem_h5, out, rev_size=args.rev_size, frames=args.frames,
+                   centres=args.centres, grid=args.grid, reference=ref,
+                   volume=args.volume, grid_width=args.grid_width,
+                   progress=not args.quiet)
+        print(path)
+        return 0
+    from .plot import plot_maps
+    fields = [f for f in args.field.split(",") if f]
+    if not fields:
+        raise ConfigError("--field", args.field, "one or more field names")
+    print(plot_maps(args.homog_h5, fields, frame=args.frame, out=args.out, grid=args.grid))
+    return 0

@@ -1,0 +1,297 @@
+"""REV geometry: boundary polygon / surface, boundary-measure normals, Laguerre weights.
+
+All kernels work in coordinates relative to the REV's centre particle (DESIGN.md §5).
+
+Boundary ∂R [choice]: the convex hull of the boundary particles' centres (2-d: a polygon,
+3-d: a triangulated surface). Why the hull and not an angular ordering around the centre:
+the hull is unique, never self-intersecting, defined for REVs cut by a wall (where the
+centre itself is a boundary particle and an angle about it is meaningless), and convex, so
+that the Laguerre cells can be clipped to it by half-planes. Boundary particles strictly
+inside the hull (or on an edge between two hull vertices) get a zero normal.
+
+Exactness of eq. (19) for the hull (the proof the sums rest on): let the hull vertices
+x_k carry n_k = 1/2 (N_{k-1,k} + N_{k,k+1}) (2-d; N_e = outward edge normal x edge
+length) or n_k = sum over incident triangles of a_f / 3 (3-d; a_f = outward area vector).
+Any field linear in x is integrated exactly over a straight edge / flat triangle by the
+vertex mean, so sum_k g(x_k) (x) n_k = oint g (x) n da for every affine g; with Gauss,
+oint x (x) n da = V_R I. Hence sum_k u(x_k) (x) n_k = V_R H for u = H x + c, exactly,
+for any convex (indeed any closed, consistently oriented) polygon or surface; together with
+sum v_R = V_R (the clipped Laguerre cells partition the hull) eq. (19) returns H + E.phi
+to round-off.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def _lex_less(ax, ay, bx, by):
+    return ax < bx or (ax == bx and ay < by)
+
+
+@njit(cache=True)
+def convex_hull_2d(P, out):
+    """Indices (into P) of the strict convex hull, counter-clockwise, written to `out`.
+
+    Andrew's monotone chain; collinear points are dropped. Returns the vertex count
+    (< 3 for degenerate input)."""
+    n = P.shape[0]
+    order = np.arange(n)
+    for a in range(1, n):  # insertion sort, n is small (REV boundary)
+        j = a
+        while j > 0 and _lex_less(P[order[j], 0], P[order[j], 1],
+                                  P[order[j - 1], 0], P[order[j - 1], 1]):
+            order[j], order[j - 1] = order[j - 1], order[j]
+            j -= 1
+    if n < 3:
+        for a in range(n):
+            out[a] = order[a]
+        return n
+    H = np.empty(2 * n + 1, np.int64)
+    k = 0
+    for a in range(n):
+        p = order[a]
+        while k >= 2 and _cross(P, H[k - 2], H[k - 1], p) <= 0.0:
+            k -= 1
+        H[k] = p
+        k += 1
+    lower = k + 1
+    for a in range(n - 2, -1, -1):
+        p = order[a]
+        while k >= lower and _cross(P, H[k - 2], H[k - 1], p) <= 0.0:
+            k -= 1
+        H[k] = p
+        k += 1
+    m = k - 1
+    for a in range(m):
+        out[a] = H[a]
+    return m
+
+
+@njit(cache=True)
+def _cross(P, o, a, b):
+    return ((P[a, 0] - P[o, 0]) * (P[b, 1] - P[o, 1])
+            - (P[a, 1] - P[o, 1]) * (P[b, 0] - P[o, 0]))
+
+
+@njit(cache=True)
+def polygon_area_normals(P, hull, m, normals):
+    """Area, centroid of the CCW polygon P[hull[:m]] and the vertex normals carrying
+    half of each adjacent edge's outward normal x length (added into normals[hull[k]])."""
+    A = 0.0
+    cx = 0.0
+    cy = 0.0
+    for k in range(m):
+        a = hull[k]
+        b = hull[(k + 1) % m]
+        ax, ay = P[a, 0], P[a, 1]
+        bx, by = P[b, 0], P[b, 1]
+        cr = ax * by - bx * ay
+        A += 0.5 * cr
+        cx += (ax + bx) * cr
+        cy += (ay + by) * cr
+        # outward normal x length of a CCW edge: the edge vector rotated by -90 degrees
+        nx = by - ay
+        ny = -(bx - ax)
+        normals[a, 0] += 0.5 * nx
+        normals[a, 1] += 0.5 * ny
+        normals[b, 0] += 0.5 * nx
+        normals[b, 1] += 0.5 * ny
+    if A != 0.0:
+        cx /= 6.0 * A
+        cy /= 6.0 * A
+    return A, cx, cy
+
+
+@njit(cache=True)
+def clip_halfplane(px, py, n, ax, ay, b, qx, qy):
+    """Sutherland-Hodgman: polygon (px, py)[:n] ∩ {a.x <= b} written to (qx, qy)."""
+    m = 0
+    if n == 0:
+        return 0
+    sx = px[n - 1]
+    sy = py[n - 1]
+    sin = ax * sx + ay * sy - b
+    for k in range(n):
+        ex = px[k]
+        ey = py[k]
+        ein = ax * ex + ay * ey - b
+        if ein <= 0.0:
+            if sin > 0.0:
+                t = sin / (sin - ein)
+                qx[m] = sx + t * (ex - sx)
+                qy[m] = sy + t * (ey - sy)
+                m += 1
+            qx[m] = ex
+            qy[m] = ey
+            m += 1
+        elif sin <= 0.0:
+            t = sin / (sin - ein)
+            qx[m] = sx + t * (ex - sx)
+            qy[m] = sy + t * (ey - sy)
+            m += 1
+        sx, sy, sin = ex, ey, ein
+    return m
+
+
+@njit(cache=True)
+def _area(px, py, n):
+    A = 0.0
+    for k in range(n):
+        j = (k + 1) % n
+        A += px[k] * py[j] - px[j] * py[k]
+    return 0.5 * A
+
+
+@njit(cache=True)
+def laguerre_weights_2d(P, r, hull, m, weights):
+    """Areas of the Laguerre (power) cells of the REV particles P (radii r) clipped to the
+    convex polygon P[hull[:m]]; they partition it, so sum(weights) = polygon area."""
+    n = P.shape[0]
+    cap = m + n + 4
+    px = np.empty(cap)
+    py = np.empty(cap)
+    qx = np.empty(cap)
+    qy = np.empty(cap)
+    for i in range(n):
+        k = 0
+        for a in range(m):
+            px[k] = P[hull[a], 0]
+            py[k] = P[hull[a], 1]
+            k += 1
+        for j in range(n):
+            if j == i or k == 0:
+                continue
+            # power(x, i) <= power(x, j): 2 (x_j - x_i).x <= |x_j|^2 - |x_i|^2 - r_j^2 + r_i^2
+            ax = 2.0 * (P[j, 0] - P[i, 0])
+            ay = 2.0 * (P[j, 1] - P[i, 1])
+            b = (P[j, 0] ** 2 + P[j, 1] ** 2 - P[i, 0] ** 2 - P[i, 1] ** 2
+                 - r[j] ** 2 + r[i] ** 2)
+            k = clip_halfplane(px, py, k, ax, ay, b, qx, qy)
+            px, qx = qx, px
+            py, qy = qy, py
+        weights[i] = _area(px, py, k) if k >= 3 else 0.0
+
+
+@njit(cache=True)
+def plane_facet_area(nk, ok, An, Ao, k, S):
+    """Area of the facet {n_k.y = o_k} of the convex polytope {A_l.y <= o_l for all l}
+    (unit normals). Exact duplicates of plane k with a lower index own the facet."""
+    # orthonormal basis (t1, t2) of the plane
+    if abs(nk[0]) < 0.9:
+        t1 = np.array([0.0, -nk[2], nk[1]])
+    else:
+        t1 = np.array([-nk[2], 0.0, nk[0]])
+    t1 /= np.sqrt(t1[0] ** 2 + t1[1] ** 2 + t1[2] ** 2)
+    t2 = np.array([nk[1] * t1[2] - nk[2] * t1[1], nk[2] * t1[0] - nk[0] * t1[2],
+                   nk[0] * t1[1] - nk[1] * t1[0]])
+    p0 = ok * nk
+    L = An.shape[0]
+    cap = L + 8
+    px = np.empty(cap)
+    py = np.empty(cap)
+    qx = np.empty(cap)
+    qy = np.empty(cap)
+    px[0], py[0] = -S, -S
+    px[1], py[1] = S, -S
+    px[2], py[2] = S, S
+    px[3], py[3] = -S, S
+    m = 4
+    tol = 1e-12 * S
+    for l in range(L):
+        if l == k:
+            continue
+        nl = An[l]
+        dot = nl[0] * nk[0] + nl[1] * nk[1] + nl[2] * nk[2]
+        if dot > 1.0 - 1e-12:  # parallel, same orientation
+            if Ao[l] < ok - tol or (abs(Ao[l] - ok) <= tol and l < k):
+                return 0.0
+            continue
+        if dot < -1.0 + 1e-12:  # antiparallel: a slab of thickness o_k + o_l
+            if ok + Ao[l] <= tol:  # empty or flat: no facet (both sides agree)
+                return 0.0
+            continue
+        a1 = nl[0] * t1[0] + nl[1] * t1[1] + nl[2] * t1[2]
+        a2 = nl[0] * t2[0] + nl[1] * t2[1] + nl[2] * t2[2]
+        b = Ao[l] - (nl[0] * p0[0] + nl[1] * p0[1] + nl[2] * p0[2])
+        m = clip_halfplane(px, py, m, a1, a2, b, qx, qy)
+        px, qx = qx, px
+        py, qy = qy, py
+        if m == 0:
+            return 0.0
+    return _area(px, py, m) if m >= 3 else 0.0
+
+
+@njit(cache=True)
+def polytope_volume(An, Ao, S):
+    """Volume of the bounded convex polytope {A_l.y <= o_l} (unit normals, S bounds it):
+    V = 1/3 sum_k o_k |F_k| (divergence theorem, valid for any origin)."""
+    V = 0.0
+    for k in range(An.shape[0]):
+        V += Ao[k] * plane_facet_area(An[k], Ao[k], An, Ao, k, S)
+    return V / 3.0
+
+
+@njit(cache=True)
+def laguerre_weights_3d(P, r, Hn, Ho, weights):
+    """Volumes of the Laguerre cells of the REV particles P (radii r) clipped to the convex
+    polytope {Hn.y <= Ho} (the hull's facet planes); they partition it."""
+    n = P.shape[0]
+    F = Hn.shape[0]
+    An = np.empty((F + n - 1, 3))
+    Ao = np.empty(F + n - 1)
+    An[:F] = Hn
+    Ao[:F] = Ho
+    S = 0.0
+    for i in range(n):
+        for c in range(3):
+            S = max(S, 2.0 * abs(P[i, c]) + 2.0 * r[i])
+    for i in range(n):
+        q = F
+        for j in range(n):
+            if j == i:
+                continue
+            w = 0.0
+            for c in range(3):
+                An[q, c] = 2.0 * (P[j, c] - P[i, c])
+                w += An[q, c] ** 2
+            w = np.sqrt(w)
+            b = -r[j] ** 2 + r[i] ** 2
+            for c in range(3):
+                b += P[j, c] ** 2 - P[i, c] ** 2
+            An[q] /= w
+            Ao[q] = b / w
+            q += 1
+        weights[i] = polytope_volume(An, Ao, S)
+
+
+def hull_3d(P):
+    """Convex hull of the boundary centres P (B x 3): (vertex normals B x 3 carrying a_f/3
+    of each incident triangle, volume, centroid, facet planes (normals, offsets)), or None
+    when the points are degenerate (coplanar, < 4)."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    if P.shape[0] < 4:
+        return None
+    try:
+        hull = ConvexHull(P)
+    except (QhullError, ValueError):
+        return None
+    tri = hull.simplices
+    a, b, c = P[tri[:, 0]], P[tri[:, 1]], P[tri[:, 2]]
+    area_vec = 0.5 * np.cross(b - a, c - a)
+    flip = np.einsum("ij,ij->i", area_vec, hull.equations[:, :3]) < 0.0
+    area_vec[flip] *= -1.0
+    normals = np.zeros_like(P)
+    for col in range(3):
+        np.add.at(normals, tri[:, col], area_vec / 3.0)
+    V = np.einsum("ij,ij->", (a + b + c) / 3.0, area_vec) / 3.0
+    # centroid of the solid: sum over tetrahedra (0, a, b, c)
+    vol_t = np.einsum("ij,ij->i", a, np.cross(b, c)) / 6.0
+    vol_t[flip] *= -1.0
+    centroid = (vol_t[:, None] * (a + b + c) / 4.0).sum(0) / V if V > 0 else P.mean(0)
+    Hn = np.ascontiguousarray(hull.equations[:, :3])
+    Ho = np.ascontiguousarray(-hull.equations[:, 3])
+    return normals, V, centroid, Hn, Ho

@@ -1,0 +1,224 @@
+"""Synthetic packings and a contract-conforming dem.h5 writer for the homogenisation tests.
+
+Independent of `dem`: the files follow DESIGN.md §4 only (format_version 1.0).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import h5py
+import numpy as np
+from scipy.spatial import cKDTree
+
+
+# ---------------------------------------------------------------- packings
+def hex_lattice(nx, ny, D=1.0):
+    """Monodisperse hexagonal lattice (touching, spacing D), centred on the origin."""
+    i, j = np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij")
+    x = np.stack([(i + 0.5 * (j % 2)) * D, j * D * np.sqrt(3) / 2], -1).reshape(-1, 2)
+    x -= x.mean(0)
+    return x, np.full(x.shape[0], 0.5 * D)
+
+
+def fcc_lattice(n, D=1.0):
+    """Monodisperse FCC lattice (nearest-neighbour distance D) in an n^3 block of cells."""
+    a = D * np.sqrt(2.0)
+    base = np.array([[0, 0, 0], [0.5, 0.5, 0], [0.5, 0, 0.5], [0, 0.5, 0.5]])
+    g = np.stack(np.meshgrid(*[np.arange(n)] * 3, indexing="ij"), -1).reshape(-1, 1, 3)
+    x = ((g + base[None]) * a).reshape(-1, 3)
+    x -= x.mean(0)
+    return x, np.full(x.shape[0], 0.5 * D)
+
+
+def random_packing(n, dim, seed=0, ratio=2.0, box=None):
+    """Random polydisperse non-overlapping discs/spheres by random sequential addition
+    (radii uniform in [1, ratio] x 0.5 / ... scaled to a mean diameter of about 1)."""
+    rng = np.random.default_rng(seed)
+    r_lo, r_hi = 0.5 * 2 / (1 + ratio), 0.5 * 2 * ratio / (1 + ratio)
+    if box is None:
+        vol = n * (np.pi * 0.25 if dim == 2 else np.pi / 6) / (0.5 if dim == 2 else 0.33)
+        box = vol ** (1.0 / dim)
+    xs, rs = [], []
+    tries = 0
+    while len(xs) < n and tries < 200 * n:
+        tries += 1
+        r = rng.uniform(r_lo, r_hi)
+        p = rng.uniform(r, box - r, dim)
+        if xs:
+            X = np.asarray(xs)
+            if np.any(np.sum((X - p) ** 2, 1) < (np.asarray(rs) + r) ** 2):
+                continue
+        xs.append(p)
+        rs.append(r)
+    x = np.asarray(xs)
+    return x - box / 2, np.asarray(rs)
+
+
+def near_contacts(x, radius, gap=0.35):
+    """Particle 'contacts' for the synthetic packings: pairs whose surfaces are closer than
+    `gap` x mean diameter; the contact point halfway across the gap."""
+    pairs = cKDTree(x).query_pairs(2 * radius.max() + gap * 2 * radius.mean(),
+                                   output_type="ndarray")
+    a, b = pairs[:, 0], pairs[:, 1]
+    dist = np.linalg.norm(x[a] - x[b], axis=1)
+    keep = dist - radius[a] - radius[b] < gap * 2 * radius.mean()
+    a, b = a[keep], b[keep]
+    return np.stack([a, b], 1)
+
+
+def contact_points(x, radius, pair):
+    a, b = pair[:, 0], pair[:, 1]
+    e = x[b] - x[a]
+    L = np.linalg.norm(e, axis=1, keepdims=True)
+    s = (L[:, 0] - radius[a] - radius[b]) / 2 + radius[a]   # middle of gap / overlap
+    return x[a] + e / L * s[:, None]
+
+
+def wall_rows(x, radius, margin=0.6):
+    """Rigid walls around the packing's bounding box: one row (kind 1) for each particle
+    within `margin` mean diameters of a face; returns (pair, point) with wall ids -1-face."""
+    D = x.shape[1]
+    lo, hi = (x - radius[:, None]).min(0), (x + radius[:, None]).max(0)
+    pairs, pts = [], []
+    for k in range(D):
+        for side, plane in ((0, lo[k]), (1, hi[k])):
+            gapd = (x[:, k] - radius - plane) if side == 0 else (plane - x[:, k] - radius)
+            ids = np.nonzero(np.abs(gapd) < margin * 2 * radius.mean())[0]
+            for i in ids:
+                p = x[i].copy()
+                p[k] = plane
+                pairs.append((i, -1 - (2 * k + side)))
+                pts.append(p)
+    return np.asarray(pairs, np.int64).reshape(-1, 2), np.asarray(pts).reshape(-1, D)
+
+
+def equilibrium_forces(x, pair, point, f_guess, central=False, axes=None):
+    """Contact forces closest to `f_guess` (C x D) that put every particle in force and
+    moment equilibrium (minimum-norm correction through the equilibrium matrix).
+
+    central=True: forces along `axes` (C x D unit vectors, default the branch or the
+    centre-to-point direction) only, so every l_c x f_c vanishes."""
+    N, D = x.shape
+    C = pair.shape[0]
+    P = 1 if D == 2 else 3
+    neq = N * (D + P)
+    a, b = pair[:, 0], pair[:, 1]
+    if central:
+        if axes is None:
+            axes = np.where((b >= 0)[:, None], x[np.maximum(b, 0)] - x[a], point - x[a])
+            axes = axes / np.linalg.norm(axes, axis=1, keepdims=True)
+        nun = C
+    else:
+        nun = C * D
+    A = np.zeros((neq, nun))
+
+    def add(i, sign, c, lvec):
+        rows_f = i * (D + P) + np.arange(D)
+        rows_m = i * (D + P) + D + np.arange(P)
+        if central:
+            cols = [c]
+            dirs = [axes[c]]
+        else:
+            cols = [c * D + q for q in range(D)]
+            dirs = list(np.eye(D))
+        for col, dvec in zip(cols, dirs, strict=True):
+            f = sign * dvec
+            A[rows_f, col] += f
+            if D == 2:
+                A[rows_m, col] += lvec[0] * f[1] - lvec[1] * f[0]
+            else:
+                A[rows_m, col] += np.cross(lvec, f)
+
+    for c in range(C):
+        add(a[c], 1.0, c, point[c] - x[a[c]])
+        if b[c] >= 0:
+            add(b[c], -1.0, c, point[c] - x[b[c]])
+    if central:
+        g = np.einsum("cd,cd->c", f_guess, axes)
+    else:
+        g = f_guess.reshape(-1)
+    delta = np.linalg.lstsq(A, A @ g, rcond=None)[0]
+    sol = g - delta
+    return (sol[:, None] * axes) if central else sol.reshape(C, D)
+
+
+def uniform_stress_forces(x, pair, sigma, cell_volume):
+    """Central contact forces of a lattice carrying the uniform stress sigma (tension
+    positive): sum over the lattice directions of f_k (x) b_k = sigma V_cell, with f on
+    pair[:, 0] and b = x_b - x_a; solved for the scalar tensions along the directions."""
+    a, b = pair[:, 0], pair[:, 1]
+    br = x[b] - x[a]
+    L = np.linalg.norm(br, axis=1)
+    e = br / L[:, None]
+    # lattice directions up to sign
+    first = np.argmax(np.abs(e) > 1e-9, axis=1)
+    flip = e[np.arange(len(e)), first] < 0
+    key = np.round(np.where(flip[:, None], -e, e) * 1e6).astype(np.int64)
+    dirs, inv = np.unique(key, axis=0, return_inverse=True)
+    dvec = dirs / 1e6
+    dvec /= np.linalg.norm(dvec, axis=1, keepdims=True)
+    Lm = L.mean()
+    # force on a (from b) is -t e for tension t along the direction; f (x) b = -t L e (x) e
+    D = x.shape[1]
+    E = np.stack([np.outer(v, v).reshape(-1) for v in dvec], 1) * Lm
+    t = np.linalg.lstsq(-E, np.asarray(sigma).reshape(-1) * cell_volume, rcond=None)[0]
+    return -t[inv][:, None] * e.reshape(-1, D), dvec, t
+
+
+# ---------------------------------------------------------------- dem.h5 writer
+def frame_dict(x, phi, pair, force, point, kind, t=0.0, axial_strain=0.0):
+    return dict(x=np.asarray(x, float), phi=np.asarray(phi, float), pair=np.asarray(pair),
+                force=np.asarray(force, float), point=np.asarray(point, float),
+                kind=np.asarray(kind, np.uint8), t=t, axial_strain=axial_strain)
+
+
+def write_dem_h5(path, radius, frames, dim, thickness=None, group=None, x0=None,
+                 format_version="1.0", seed=0):
+    """A dem.h5 after DESIGN.md §4 (only what the contract names)."""
+    path = Path(path)
+    N = radius.size
+    with h5py.File(path, "w") as f:
+        f.attrs.update(format_version=format_version, units="mm-N-s-t", dim=dim,
+                       config=json.dumps({"synthetic": True}), seed=seed,
+                       code_version="tests", created="2026-01-01T00:00:00")
+        if dim == 2:
+            f.attrs["thickness"] = float(thickness if thickness else 2 * radius.mean())
+        p = f.create_group("particles")
+        vol = (4 / 3) * np.pi * radius ** 3
+        p["radius"] = radius
+        p["mass"] = 2.65e-9 * vol
+        p["inertia"] = 0.4 * p["mass"][...] * radius ** 2
+        p["group"] = np.zeros(N, np.uint8) if group is None else group.astype(np.uint8)
+        p["x0"] = frames[0]["x"] if x0 is None else x0
+        for k, fr in enumerate(frames):
+            g = f.create_group(f"frames/{k:06d}")
+            g.attrs.update(t=fr["t"], step=k, axial_strain=fr["axial_strain"])
+            C = len(fr["kind"])
+            g["x"] = fr["x"]
+            g["u"] = fr["x"] - p["x0"][...]
+            g["phi"] = fr["phi"].reshape(N, 1 if dim == 2 else 3)
+            g["v"] = np.zeros((N, dim))
+            g["omega"] = np.zeros((N, 1 if dim == 2 else 3))
+            g["pair"] = fr["pair"].reshape(C, 2)
+            g["force"] = fr["force"].reshape(C, dim)
+            g["point"] = fr["point"].reshape(C, dim)
+            g["state"] = np.ones(C, np.uint8)
+            g["dissipation"] = np.zeros(C)
+            g["kind"] = fr["kind"]
+        w = f.create_group("walls")
+        w["id"] = -1 - np.arange(2 * dim)
+        w["kind"] = np.array([b"wall"] * (2 * dim))
+    return path
+
+
+def packing_with_walls(n, dim, seed=0, ratio=2.0, gap=0.35):
+    """Random packing + near contacts + wall rows: (x, radius, pair, point, kind)."""
+    x, r = random_packing(n, dim, seed=seed, ratio=ratio)
+    pp = near_contacts(x, r, gap)
+    wp, wpt = wall_rows(x, r)
+    pair = np.concatenate([pp, wp])
+    point = np.concatenate([contact_points(x, r, pp), wpt])
+    kind = np.concatenate([np.zeros(len(pp), np.uint8), np.ones(len(wp), np.uint8)])
+    return x, r, pair, point, kind
