@@ -1,0 +1,321 @@
+"""Shear-band detection from a localisation indicator on a regular grid (DESIGN.md §7).
+
+Method (one primary, straight band):
+1. Orientation guess: principal axis of the indicator's upper half (weighted second moment).
+   A band steeper than 45° is scanned along rows (x_c(y)), a shallower one along columns
+   (the grid is transposed and the result rotated back).
+2. Per scan line: background b = 25th percentile, peak = arg max with a three-point parabola
+   for the sub-grid position; lines whose peak rises less than `min_prominence` of the
+   global peak above b are skipped (no band there).
+3. Centre line: least squares x_c = a + s (y − ȳ), refitted after dropping peaks further
+   than 3 scaled MADs from the line, then a second pass searching each line only within
+   ±2 widths of the fitted centre (so a secondary band elsewhere does not capture it).
+4. Width: every grid value near the line is put at its signed normal distance
+   d = (x − x_c(y)) sin θ, averaged in bins of h/4 (h grid spacing) into one mean profile
+   across the band; the width is that profile's full width at half maximum above the
+   background (mean of the far field |d| ≥ 1.5 w), the peak taken from a parabola fit over
+   the top (noise-robust), half-level crossings interpolated linearly.
+5. Uncertainty: bootstrap over scan lines (`n_boot` resamples with the given seed): the
+   standard deviations of the inclination, the centre position and the width.
+
+Angles: `inclination_deg` is the band direction measured counter-clockwise from +x in
+[0, 180); `angle_deg` the acute angle to the horizontal (σ3 direction of the biaxial test),
+the quantity that the paper gives as 60° (mono) and 45° (poly).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+
+@dataclass
+class Band:
+    centre: tuple[float, float]       # a point on the centre line (mid of the detected extent)
+    direction: tuple[float, float]    # unit vector along the band, y component >= 0
+    inclination_deg: float            # from +x, counter-clockwise, [0, 180)
+    angle_deg: float                  # acute angle to the horizontal, [0, 90]
+    width: float                      # FWHM normal to the band (mm)
+    sigma_inclination_deg: float
+    sigma_centre: float               # normal to the band (mm)
+    sigma_width: float
+    extent: tuple[float, float]       # range of the scan coordinate (y for steep bands) used
+    n_lines: int
+    amplitude: float                  # indicator peak above background
+    background: float
+    profile_offset: list[float]       # mean profile across the band: normal distance (mm)
+    profile_value: list[float]
+
+    @property
+    def normal(self) -> np.ndarray:
+        d = np.asarray(self.direction)
+        return np.array([d[1], -d[0]])
+
+    def x_at(self, y: float) -> float:
+        """x of the centre line at height y (steep bands)."""
+        c, d = np.asarray(self.centre), np.asarray(self.direction)
+        if abs(d[1]) < 1e-12:
+            return float("nan")
+        return float(c[0] + (y - c[1]) * d[0] / d[1])
+
+    def to_json(self) -> dict:
+        out = asdict(self)
+        out["normal"] = self.normal.tolist()
+        return out
+
+
+class NoBandError(RuntimeError):
+    pass
+
+
+def detect_band(xs: np.ndarray, ys: np.ndarray, ind: np.ndarray, *, min_prominence=0.3,
+                scan_range: tuple[float, float] | None = None, n_boot: int = 200,
+                seed: int = 0) -> Band:
+    """Detect the primary band in `ind` (ny, nx) on the grid axes xs (nx), ys (ny)."""
+    xs, ys = np.asarray(xs, float), np.asarray(ys, float)
+    ind = np.asarray(ind, float)
+    if ind.shape != (ys.size, xs.size):
+        raise ValueError(f"indicator shape {ind.shape}; expected {(ys.size, xs.size)}")
+    finite = np.isfinite(ind)
+    if finite.sum() < 9:
+        raise NoBandError("indicator has fewer than 9 finite values")
+    ind = np.where(finite, ind, np.nanmin(ind))
+    steep = _orientation_deg(xs, ys, ind) >= 45.0
+    if steep:
+        res = _detect_rows(xs, ys, ind, min_prominence, scan_range, n_boot, seed)
+        return res
+    # shallow band: swap axes, detect x_c(y) as y_c(x), mirror the geometry back
+    b = _detect_rows(ys, xs, ind.T, min_prominence, scan_range, n_boot, seed)
+    cx, cy = b.centre[1], b.centre[0]
+    dx, dy = b.direction[1], b.direction[0]
+    if dy < 0:
+        dx, dy = -dx, -dy
+    inc = float(np.degrees(np.arctan2(dy, dx)) % 180.0)
+    return Band((cx, cy), (dx, dy), inc, _acute(inc), b.width, b.sigma_inclination_deg,
+                b.sigma_centre, b.sigma_width, b.extent, b.n_lines, b.amplitude, b.background,
+                b.profile_offset, b.profile_value)
+
+
+def _acute(inc_deg: float) -> float:
+    a = inc_deg % 180.0
+    return float(min(a, 180.0 - a))
+
+
+def _orientation_deg(xs, ys, ind) -> float:
+    """Acute angle to the horizontal of the principal axis of the indicator's upper half."""
+    b = np.percentile(ind, 25)
+    top = ind.max()
+    w = np.clip(ind - (b + 0.5 * (top - b)), 0.0, None)
+    X, Y = np.meshgrid(xs, ys)
+    sw = w.sum()
+    if sw <= 0:
+        return 90.0
+    mx, my = (w * X).sum() / sw, (w * Y).sum() / sw
+    cxx = (w * (X - mx) ** 2).sum() / sw
+    cyy = (w * (Y - my) ** 2).sum() / sw
+    cxy = (w * (X - mx) * (Y - my)).sum() / sw
+    evals, evecs = np.linalg.eigh(np.array([[cxx, cxy], [cxy, cyy]]))
+    v = evecs[:, np.argmax(evals)]
+    return _acute(float(np.degrees(np.arctan2(v[1], v[0]))))
+
+
+def _row_peaks(xs, ind, lo_hi=None):
+    """Per row: sub-grid peak position, peak value, background (row 25th percentile)."""
+    ny, nx = ind.shape
+    pos = np.full(ny, np.nan)
+    peak = np.full(ny, np.nan)
+    bg = np.percentile(ind, 25, axis=1)
+    for j in range(ny):
+        row = ind[j]
+        if lo_hi is not None:
+            lo, hi = lo_hi[j]
+            sel = np.nonzero((xs >= lo) & (xs <= hi))[0]
+            if sel.size < 3:
+                continue
+            k = sel[np.argmax(row[sel])]
+        else:
+            k = int(np.argmax(row))
+        peak[j] = row[k]
+        if 0 < k < nx - 1:
+            f0, f1, f2 = row[k - 1], row[k], row[k + 1]
+            den = f0 - 2 * f1 + f2
+            shift = 0.5 * (f0 - f2) / den if den < 0 else 0.0
+            shift = float(np.clip(shift, -0.5, 0.5))
+            pos[j] = xs[k] + shift * (xs[k + 1] - xs[k - 1]) / 2
+            peak[j] = f1 - 0.25 * (f0 - f2) * shift
+        else:
+            pos[j] = xs[k]
+    return pos, peak, bg
+
+
+def _robust_line(y, x, floor):
+    """x = a + s (y − ȳ): least squares, then again without peaks further than
+    max(3 scaled MADs, `floor`) from the line (floor: the peak-position resolution)."""
+    keep = np.ones(y.size, bool)
+    for _ in range(3):
+        ym = y[keep].mean()
+        s, a = np.polyfit(y[keep] - ym, x[keep], 1)
+        r = x - (a + s * (y - ym))
+        mad = 1.4826 * np.median(np.abs(r[keep] - np.median(r[keep])))
+        new = np.abs(r) <= max(3 * mad, floor)
+        if (new == keep).all() or new.sum() < 3:
+            break
+        keep = new
+    ym = y[keep].mean()
+    s, a = np.polyfit(y[keep] - ym, x[keep], 1)
+    return a, s, ym, keep
+
+
+def _fwhm(offsets, values, background):
+    """FWHM of a single-peaked profile above `background`; (width, amplitude)."""
+    k = int(np.nanargmax(values))
+    amp = values[k] - background
+    if not amp > 0:
+        return np.nan, amp
+    half = background + 0.5 * amp
+    left = right = np.nan
+    for i in range(k, 0, -1):
+        if values[i - 1] < half <= values[i]:
+            t = (values[i] - half) / (values[i] - values[i - 1])
+            left = offsets[i] - t * (offsets[i] - offsets[i - 1])
+            break
+    for i in range(k, len(values) - 1):
+        if values[i + 1] < half <= values[i]:
+            t = (values[i] - half) / (values[i] - values[i + 1])
+            right = offsets[i] + t * (offsets[i + 1] - offsets[i])
+            break
+    return right - left, amp
+
+
+def fwhm(offsets: np.ndarray, values: np.ndarray, background: float | None = None) -> float:
+    """Full width at half maximum of a sampled single-peaked profile (NaN if not bracketed)."""
+    v = np.asarray(values, float)
+    b = float(np.nanpercentile(v, 25)) if background is None else background
+    return float(_fwhm(np.asarray(offsets, float), v, b)[0])
+
+
+def _mean_profile(xs, ys, ind, rows, a, s, ym, sin_t, h, half_window):
+    """Pool values of `rows` at their normal distance to the line, averaged in h/4 bins."""
+    X = xs[None, :] - (a + s * (ys[rows] - ym))[:, None]
+    d = (X * sin_t).ravel()
+    v = ind[rows].ravel()
+    m = np.abs(d) <= half_window
+    d, v = d[m], v[m]
+    dbin = 0.25 * h * sin_t
+    edges = np.arange(-half_window, half_window + dbin, dbin)
+    idx = np.digitize(d, edges) - 1
+    nb = edges.size - 1
+    cnt = np.bincount(idx, minlength=nb)[:nb]
+    tot = np.bincount(idx, weights=v, minlength=nb)[:nb]
+    ok = cnt > 0
+    centres = 0.5 * (edges[:-1] + edges[1:])
+    return centres[ok], tot[ok] / cnt[ok]
+
+
+def _profile_width(off, val, w0):
+    """FWHM of the mean profile with noise-robust levels: background = mean of the far field
+    (|d| ≥ 1.5 w0), peak = vertex of a least-squares parabola over the top ±w0/4 (biased by
+    < 0.2 % for a Gaussian, where the plain maximum of noisy bins is biased upwards)."""
+    far = np.abs(off) >= 1.5 * w0
+    bg = float(val[far].mean()) if far.sum() >= 3 else float(np.percentile(val, 25))
+    k = int(np.argmax(val))
+    top = np.abs(off - off[k]) <= 0.25 * w0
+    peak = val[k]
+    if top.sum() >= 5:
+        c2, c1, c0 = np.polyfit(off[top] - off[k], val[top], 2)
+        if c2 < 0:
+            peak = c0 - 0.25 * c1**2 / c2
+    amp = peak - bg
+    if not amp > 0:
+        return np.nan, amp, bg
+    half = bg + 0.5 * amp
+    # crossings outwards from the peak, linear between bins
+    left = right = np.nan
+    for i in range(k, 0, -1):
+        if val[i - 1] < half <= val[i] or (i < k and val[i] < half):
+            j = i if val[i - 1] < half <= val[i] else i + 1
+            t = (val[j] - half) / (val[j] - val[j - 1])
+            left = off[j] - t * (off[j] - off[j - 1])
+            break
+    for i in range(k, len(val) - 1):
+        if val[i + 1] < half <= val[i] or (i > k and val[i] < half):
+            j = i if val[i + 1] < half <= val[i] else i - 1
+            t = (val[j] - half) / (val[j] - val[j + 1])
+            right = off[j] + t * (off[j + 1] - off[j])
+            break
+    return right - left, amp, bg
+
+
+def _estimate(xs, ys, ind, rows, pos, h, half_window, w0):
+    a, s, ym, keep = _robust_line(ys[rows], pos[rows], 0.25 * h)
+    rows_in = rows[keep]
+    inc = float(np.degrees(np.arctan2(1.0, s)))        # direction (s, 1)
+    sin_t = np.sin(np.radians(_acute(inc))) if _acute(inc) > 1e-9 else 1.0
+    off, val = _mean_profile(xs, ys, ind, rows_in, a, s, ym, sin_t, h, half_window)
+    width, amp, bg = _profile_width(off, val, w0)
+    return a, s, ym, rows_in, inc, width, amp, bg, off, val
+
+
+def _detect_rows(xs, ys, ind, min_prominence, scan_range, n_boot, seed) -> Band:
+    h = float(min(np.diff(xs).min(), np.diff(ys).min()))
+    rows_all = np.arange(ys.size)
+    if scan_range is not None:
+        rows_all = rows_all[(ys >= scan_range[0]) & (ys <= scan_range[1])]
+    pos, peak, bg = _row_peaks(xs, ind)
+    gb = float(np.percentile(ind, 25))
+    gamp = float(np.nanmax(peak[rows_all]) - gb)
+    if not gamp > 0:
+        raise NoBandError("indicator is flat: no band")
+
+    def significant(pk, b):
+        return (pk - b) >= min_prominence * gamp
+
+    rows = rows_all[significant(peak[rows_all], bg[rows_all])]
+    if rows.size < 3:
+        raise NoBandError(f"only {rows.size} scan lines show a peak above "
+                          f"{min_prominence:.2f} of the maximum")
+    # first pass: global row maxima
+    a, s, ym, keep = _robust_line(ys[rows], pos[rows], 0.25 * h)
+    half_window = 0.5 * (xs[-1] - xs[0])
+    inc = np.degrees(np.arctan2(1.0, s))
+    sin_t = np.sin(np.radians(max(_acute(inc), 1e-6)))
+    off, val = _mean_profile(xs, ys, ind, rows[keep], a, s, ym, sin_t, h, half_window)
+    w0, _ = _fwhm(off, val, gb)
+    if not np.isfinite(w0):
+        w0 = 4 * h * sin_t
+    # second pass: search near the fitted line only, within ±2 horizontal widths
+    wh = max(w0 / sin_t, 2 * h)
+    xc = a + s * (ys - ym)
+    lo_hi = np.column_stack([xc - 2 * wh, xc + 2 * wh])
+    pos, peak, bg = _row_peaks(xs, ind, lo_hi)
+    # a line where the band leaves the grid has its peak cut off: keep whole crossings only
+    inside = (xc[rows_all] >= xs[0] + 0.5 * wh) & (xc[rows_all] <= xs[-1] - 0.5 * wh)
+    ok = np.isfinite(pos[rows_all]) & significant(peak[rows_all], bg[rows_all]) & inside
+    rows = rows_all[ok]
+    if rows.size < 3:
+        raise NoBandError("band lost in the second pass (fewer than 3 scan lines)")
+    half_window = min(0.5 * (xs[-1] - xs[0]), max(3 * w0, 6 * h))
+    a, s, ym, rows_in, inc, width, amp, bgv, off, val = _estimate(
+        xs, ys, ind, rows, pos, h, half_window, w0)
+    # bootstrap over scan lines
+    rng = np.random.default_rng(seed)
+    boots = []
+    for _ in range(n_boot):
+        pick = np.sort(rng.choice(rows_in, size=rows_in.size, replace=True))
+        if np.unique(ys[pick]).size < 3:
+            continue
+        ab, sb, ymb, _, incb, wb, *_ = _estimate(xs, ys, ind, pick, pos, h, half_window, w0)
+        xb = ab + sb * (ym - ymb)  # centre x at the main fit's mid-height
+        boots.append((incb, xb, wb))
+    boots = np.asarray(boots) if boots else np.full((1, 3), np.nan)
+    sin_t = np.sin(np.radians(_acute(inc)))
+    sig_inc = float(np.nanstd(boots[:, 0], ddof=1)) if len(boots) > 1 else np.nan
+    sig_c = float(np.nanstd(boots[:, 1], ddof=1)) * sin_t if len(boots) > 1 else np.nan
+    sig_w = float(np.nanstd(boots[:, 2], ddof=1)) if len(boots) > 1 else np.nan
+    d = np.array([s, 1.0]) / np.hypot(s, 1.0)
+    y_used = ys[rows_in]
+    return Band((float(a), float(ym)), (float(d[0]), float(d[1])), float(inc % 180.0),
+                _acute(inc), float(width), sig_inc, sig_c, sig_w,
+                (float(y_used.min()), float(y_used.max())), int(rows_in.size), float(amp),
+                float(bgv), [float(o) for o in off], [float(v) for v in val])

@@ -1,0 +1,182 @@
+"""The comparison of one homogenised DEM state with one FEM state (paper section 3.3).
+
+`compare(homog_h5, fem_out, ...)`:
+1. reads a homog.h5 frame (default: the last) and the fem.h5 step nearest to its axial strain;
+2. aligns the DEM coordinates on the FEM specimen: the DEM points are translated so that the
+   centre of their bounding box is the specimen centre (W/2, H/2) (REV centroids live in the
+   current configuration and start half a grain inside the boundary; lengths stay in mm);
+3. detects the band in each model from its indicator (band.py) on a regular grid (the
+   model's own grid, else the indicator resampled at `grid_spacing`);
+4. samples every quantity of both models at the same cut points (default: horizontal through
+   the DEM band at the height of its centre, s = 0 at the DEM band's centre line);
+5. computes the agreement metrics per quantity (metrics.py) and the band differences.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from common.h5meta import atomic_h5, atomic_write_text
+
+from .band import Band, NoBandError, detect_band
+from .cuts import Cut, make_cut, parse_cut
+from .fields import DEFAULT_QUANTITIES, QUANTITIES, ModelState, indicator, read_fem, read_homog
+from .metrics import agreement
+from .sampling import grid_over, mesh_points
+
+FORMAT_VERSION = "cmp-1"
+
+
+def specimen_box(fem: ModelState) -> tuple[tuple[float, float], tuple[float, float]]:
+    W, H = fem.meta.get("width"), fem.meta.get("height")
+    lo = fem.points.min(axis=0)
+    if W is not None and H is not None:
+        return (float(lo[0]), float(lo[1])), (float(lo[0] + W), float(lo[1] + H))
+    hi = fem.points.max(axis=0)
+    return (float(lo[0]), float(lo[1])), (float(hi[0]), float(hi[1]))
+
+
+def align_on(dem: ModelState, box) -> tuple[ModelState, np.ndarray]:
+    centre = 0.5 * (np.asarray(box[0]) + np.asarray(box[1]))
+    lo, hi = dem.points.min(axis=0), dem.points.max(axis=0)
+    offset = centre - 0.5 * (lo + hi)
+    return dem.shifted(offset), offset
+
+
+def indicator_grid(state: ModelState, name: str, spacing: float | None = None):
+    """(xs, ys, values (ny, nx)) of a localisation indicator on a regular grid (cached on the
+    state)."""
+    key = ("indicator_grid", name, spacing)
+    cache = state.meta.setdefault("_cache", {})
+    if key not in cache:
+        cache[key] = _indicator_grid(state, name, spacing)
+    return cache[key]
+
+
+def _indicator_grid(state, name, spacing):
+    values = indicator(state, name)
+    if state.grid is not None and spacing is None:
+        xs, ys, index = state.grid
+        return xs, ys, np.asarray(values, float)[index]
+    h = spacing if spacing is not None else _detection_spacing(state)
+    xs, ys = grid_over(state.points, h)
+    pts = mesh_points(xs, ys)
+    return xs, ys, state.sampler(values, pts).reshape(ys.size, xs.size)
+
+
+def _detection_spacing(state: ModelState) -> float:
+    ell = state.meta.get("kernel_length")
+    return 0.5 * ell if ell else state.spacing
+
+
+def find_band(state: ModelState, name: str, spacing=None, seed=0, n_boot=200,
+              scan_range=None) -> tuple[Band | None, str | None]:
+    try:
+        xs, ys, v = indicator_grid(state, name, spacing)
+        return detect_band(xs, ys, v, seed=seed, n_boot=n_boot, scan_range=scan_range), None
+    except (NoBandError, KeyError) as err:
+        return None, str(err)
+
+
+def compare(homog_h5, fem_out, *, cut: str = "horizontal", dem_frame=None, fem_step=None,
+            dem_indicator: str = "rotation", fem_indicator: str = "plastic_strain",
+            quantities=DEFAULT_QUANTITIES, n_points: int = 201, kernel_length=None,
+            couple_source: str = "Mbar", seed: int = 0, out=None, plot: bool = True) -> dict:
+    """Run the comparison; with `out`, writes metrics.json, profiles.h5 and cmp_fig6.png."""
+    cut_spec = parse_cut(cut) if isinstance(cut, str) else cut
+    for q in quantities:
+        if q not in QUANTITIES:
+            raise KeyError(f"quantity {q!r}; allowed: {', '.join(QUANTITIES)}")
+    dem = read_homog(homog_h5, dem_frame, kernel_length=kernel_length,
+                     couple_source=couple_source)
+    if fem_step is None and np.isfinite(dem.axial_strain):
+        fem_step = ("strain", dem.axial_strain)
+    fem = read_fem(fem_out, fem_step)
+    box = specimen_box(fem)
+    dem, offset = align_on(dem, box)
+
+    band_dem, why_dem = find_band(dem, dem_indicator, seed=seed)
+    band_fem, why_fem = find_band(fem, fem_indicator, seed=seed)
+    ref = band_dem if band_dem is not None else band_fem
+    if ref is None and cut_spec["kind"] != "line" and cut_spec.get("y") is None:
+        cut_spec = {"kind": "horizontal", "y": 0.5 * (box[0][1] + box[1][1])}
+    the_cut = make_cut(cut_spec, box, ref, n_points)
+    pts, s = the_cut.points, the_cut.s
+
+    profiles, metrics = {}, {}
+    for q in quantities:
+        try:
+            d, f = dem.sample(q, pts), fem.sample(q, pts)
+        except KeyError as err:
+            metrics[q] = {"error": str(err)}
+            continue
+        profiles[q] = (d, f)
+        metrics[q] = agreement(s, d, f)
+
+    result = {
+        "format_version": FORMAT_VERSION,
+        "dem": {"file": str(dem.meta["file"]), "state": dem.label,
+                "axial_strain": dem.axial_strain, "indicator": dem_indicator,
+                "sampling": dem.meta.get("sampling"), "kernel_length": dem.meta.get("kernel_length"),
+                "couple_stress": couple_source, "alignment_offset": offset.tolist(),
+                "band": band_dem.to_json() if band_dem else None, "band_error": why_dem},
+        "fem": {"file": str(fem.meta["file"]), "state": fem.label,
+                "axial_strain": fem.axial_strain, "indicator": fem_indicator,
+                "band": band_fem.to_json() if band_fem else None, "band_error": why_fem},
+        "specimen_box": [list(box[0]), list(box[1])],
+        "cut": the_cut.to_json(),
+        "band_agreement": band_agreement(band_dem, band_fem),
+        "quantities": metrics,
+    }
+    if out is not None:
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(out / "metrics.json", json.dumps(_jsonable(result), indent=2))
+        with atomic_h5(out / "profiles.h5", FORMAT_VERSION, config=result["cut"]) as h:
+            h["s"] = s
+            h["points"] = pts
+            for q, (d, f) in profiles.items():
+                h[f"dem/{q}"] = d
+                h[f"fem/{q}"] = f
+        if plot:
+            from .plot import plot_fig6
+            plot_fig6(out / "cmp_fig6.png", dem, fem, band_dem, band_fem, the_cut, profiles,
+                      metrics, dem_indicator, fem_indicator)
+            result["figure"] = str(out / "cmp_fig6.png")
+    result["_profiles"] = {"s": s, **profiles}
+    result["_cut"] = the_cut
+    return result
+
+
+def band_agreement(bd: Band | None, bf: Band | None) -> dict | None:
+    if bd is None or bf is None:
+        return None
+    dn = bf.normal
+    return {
+        "angle_dem_deg": bd.angle_deg, "angle_fem_deg": bf.angle_deg,
+        "angle_difference_deg": bd.angle_deg - bf.angle_deg,
+        "inclination_difference_deg": ((bd.inclination_deg - bf.inclination_deg + 90) % 180) - 90,
+        "width_ratio": bd.width / bf.width if bf.width > 0 else None,
+        "centre_offset": float((np.asarray(bd.centre) - np.asarray(bf.centre)) @ dn),
+    }
+
+
+def _jsonable(obj):
+    if isinstance(obj, dict):
+        return {k: _jsonable(v) for k, v in obj.items() if not k.startswith("_")}
+    if isinstance(obj, list | tuple):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, float) and not np.isfinite(obj):
+        return None
+    if isinstance(obj, np.ndarray):
+        return _jsonable(obj.tolist())
+    return obj
+
+
+def cut_for(spec: str, box, band: Band | None, n: int = 201) -> Cut:
+    return make_cut(parse_cut(spec), box, band, n)

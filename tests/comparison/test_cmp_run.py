@@ -1,0 +1,79 @@
+"""End to end on synthetic contract files: compare() and `python -m comparison run`."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from cmp_helpers import write_fem_h5, write_homog_h5
+
+from comparison import compare
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory):
+    d = tmp_path_factory.mktemp("cmp")
+    # DEM band: 60°, FWHM 4 mm through (20, 40); FEM band: 55°, FWHM 5 mm through (21, 40)
+    write_homog_h5(d / "homog.h5", angle_deg=60.0, centre=(20.0, 40.0), width=4.0,
+                   invalid_every=17)
+    write_fem_h5(d / "fem.h5", angle_deg=55.0, centre=(21.0, 40.0), width=5.0)
+    return d
+
+
+def test_compare_recovers_both_bands_and_their_difference(files, tmp_path):
+    r = compare(files / "homog.h5", files, out=tmp_path, n_points=161)
+    bd, bf = r["dem"]["band"], r["fem"]["band"]
+    # FEM on its own 0.5 mm grid: the grid tolerances of test_cmp_band
+    assert bf["inclination_deg"] == pytest.approx(55.0, abs=0.05)
+    assert bf["width"] == pytest.approx(5.0, abs=0.05)
+    # DEM through the MLS kernel (ℓ = 0.5 mm over ~1 mm REV spacing): the kernel widens a
+    # Gaussian band to about √(w² + (2.355 ℓ)²) = 4.16 mm; angle within 0.2°
+    assert bd["inclination_deg"] == pytest.approx(60.0, abs=0.2)
+    assert bd["width"] == pytest.approx((4.0**2 + (2.355 * 0.5) ** 2) ** 0.5, rel=0.03)
+    ba = r["band_agreement"]
+    assert ba["angle_difference_deg"] == pytest.approx(5.0, abs=0.25)
+    # the synthetic DEM is aligned by its bounding box; its band centres differ by 1 mm in x,
+    # i.e. 1·sin(55°) = 0.82 mm normal to the FEM band, up to the alignment shift (< 0.3 mm)
+    assert abs(ba["centre_offset"]) == pytest.approx(0.82, abs=0.35)
+    m = json.loads((tmp_path / "metrics.json").read_text())
+    assert set(m["quantities"]) >= {"m1", "kappa1", "skew_stress", "eps11", "phi"}
+    phi = m["quantities"]["phi"]
+    assert phi["peak_sign_agrees"] and phi["correlation"] > 0.8
+    # horizontal cut at y = 40: the horizontal widths are w/sin θ
+    wd, wf = 4.16 / 0.866, 5.0 / 0.819
+    assert phi["width_ratio"] == pytest.approx(wd / wf, rel=0.05)
+    assert (tmp_path / "cmp_fig6.png").stat().st_size < 300_000
+    assert (tmp_path / "profiles.h5").exists()
+
+
+def test_same_field_in_both_models_agrees(tmp_path):
+    kw = dict(angle_deg=60.0, centre=(20.0, 40.0), width=6.0)
+    write_homog_h5(tmp_path / "homog.h5", **kw)
+    write_fem_h5(tmp_path / "fem.h5", **kw)
+    r = compare(tmp_path / "homog.h5", tmp_path / "fem.h5", cut="normal", plot=False)
+    for q in ("phi", "eps12", "skew_stress", "m1"):
+        m = r["quantities"][q]
+        assert m["correlation"] > 0.99, q
+        assert abs(m["lag"]) < 0.3, q
+
+
+def test_cli_run_and_bad_input(files, tmp_path):
+    env_py = sys.executable
+    out = tmp_path / "o"
+    p = subprocess.run([env_py, "-m", "comparison", "run", str(files / "homog.h5"),
+                        str(files), "--cut", "line:0,30,40,30", "--out", str(out),
+                        "--quantities", "phi,m1"], cwd=ROOT, capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["cut"]["kind"] == "line" and set(m["quantities"]) == {"phi", "m1"}
+    bad = subprocess.run([env_py, "-m", "comparison", "run", str(files / "homog.h5"),
+                          str(files), "--cut", "diagonal"], cwd=ROOT, capture_output=True,
+                         text=True)
+    assert bad.returncode == 2
+    assert "cut" in bad.stderr and "diagonal" in bad.stderr and "horizontal" in bad.stderr
+    missing = subprocess.run([env_py, "-m", "comparison", "run", str(tmp_path / "nope.h5"),
+                              str(files)], cwd=ROOT, capture_output=True, text=True)
+    assert missing.returncode == 2 and "homog_h5" in missing.stderr
