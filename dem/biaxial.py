@@ -71,19 +71,22 @@ def hertz_overlap(E_n: float, rstar: float, force: float) -> float:
 
 
 def time_step(cfg: dict, d_min: float, d_mean: float, rho: float, thickness: float) -> float:
-    """Engine's stable step for the smallest grain at the overlap a contact carries under
-    about twice the confining pressure (the stiffest contacts of the run)."""
-    from dem.engine import stable_time_step
+    """Stable step for the smallest grain: dt_safety x the Hertz and Rayleigh limits at the
+    overlap a contact carries under about twice the confining pressure (the stiffest
+    contacts of the run), and half the explicit-dashpot limit (a strict bound, so it needs
+    no further safety)."""
+    from dem.engine import time_step_limits
     from dem.particles import Particles
 
     p = cfg["loading"]["pressure"]
     dim = cfg["dim"]
     f = 2.0 * p * d_mean * (thickness if dim == 2 else d_mean)
     r = 0.5 * d_min
-    ratio = hertz_overlap(cfg["material"]["E_n"], 0.5 * r, f) / r
-    one = Particles.spheres(np.zeros((2, dim)), r, rho)
-    return float(stable_time_step(one, contact_params(cfg), max_overlap_ratio=min(ratio, 0.2),
-                                  safety=cfg["loading"]["dt_safety"]))
+    ratio = min(hertz_overlap(cfg["material"]["E_n"], 0.5 * r, f) / r, 0.3)
+    lim = time_step_limits(Particles.spheres(np.zeros((2, dim)), r, rho), contact_params(cfg),
+                           max_overlap_ratio=ratio)
+    safety = cfg["loading"]["dt_safety"]
+    return float(min(safety * lim["hertz"], safety * lim["rayleigh"], 0.5 * lim["dashpot"]))
 
 
 def estimate_steps(cfg: dict) -> dict:

@@ -58,13 +58,13 @@ DEFAULTS: dict = {
     },
     "loading": {
         "pressure": 20.0,        # N/mm², confining pressure p (and consolidation target)
-        "strain_rate": 5.0e-4,   # 1/s, axial strain rate of the shearing stage
+        "strain_rate": 1.0e-4,   # 1/s, axial strain rate of the shearing stage
         "final_strain": 0.10,    # axial strain at which shearing stops
         "inertia_number": 2.0e-4,  # target I = eps_rate d sqrt(rho/p) for density scaling
         "mass_scaling": True,    # scale the density to reach inertia_number
         "max_inertia_number": 1.0e-3,  # a run whose I exceeds this is refused
         "consolidation_tol": 0.01,  # |sigma - p| / p at the end of consolidation
-        "consolidation_rate": 5.0e-3,  # 1/s, platen servo speed limit (strain rate)
+        "consolidation_rate": 5.0e-4,  # 1/s, platen servo speed limit (strain rate)
         "max_consolidation_strain": 0.2,  # give up consolidating beyond this platen travel
         "dt_safety": 0.2,        # fraction of the critical time step
         "max_steps": 20_000_000,  # a run needing more steps is refused before it starts

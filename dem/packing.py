@@ -208,8 +208,7 @@ def set_radii(sim, radius: np.ndarray, density: float) -> None:
     vol = (4.0 / 3.0) * np.pi * radius**3
     p.mass[:] = density * vol
     p.inertia[:] = 0.4 * p.mass * radius**2
-    if hasattr(sim, "invalidate_neighbours"):
-        sim.invalidate_neighbours()
+    sim.invalidate()
 
 
 def relax(sim, balance_tol: float, max_steps: int, chunk: int = 100) -> float:

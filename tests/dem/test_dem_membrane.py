@@ -1,0 +1,126 @@
+"""Membrane springs (eq. 8) and confining-pressure loads (DESIGN.md §3) on plain arrays."""
+
+import numpy as np
+import pytest
+
+from dem import membrane as mb
+from dem.packing import hexagonal_lattice, stacked_lattice
+
+
+def test_membrane_spring_acts_only_in_tension():
+    r = np.array([0.5, 0.5])
+    rest = np.array([1.0])
+    links = np.array([[0, 1]])
+    for gap, expect in ((-0.05, 0.0), (0.0, 0.0), (0.02, 1e3 * 0.02)):
+        x = np.array([[0.0, 0.0], [1.0 + gap, 0.0]])
+        force = np.zeros((2, 2))
+        lf = np.zeros((1, 2))
+        energy = mb.membrane_spring_forces(x, links, rest, 1e3, force, lf)
+        # stretched: grain 0 pulled towards grain 1 (+x) by E_m * stretch; compressed: nothing
+        assert force[0, 0] == pytest.approx(expect, abs=1e-12)
+        assert force[1, 0] == pytest.approx(-expect, abs=1e-12)
+        assert energy == pytest.approx(0.5 * 1e3 * max(gap, 0.0) ** 2)
+    del r
+
+
+def test_rest_length_is_contact_distance_or_initial_gap():
+    x = np.array([[0.0, 0.0], [1.0, 0.0], [2.5, 0.0]])
+    r = np.full(3, 0.5)
+    rest = mb.rest_lengths(x, r, np.array([[0, 1], [1, 2]]))
+    assert rest.tolist() == [1.0, 1.5]
+
+
+def _chain_loads(x, chain, inward, p, h, yb, yt):
+    force = np.zeros_like(x)
+    load = np.zeros((len(chain), 2))
+    mb.pressure_forces_2d(x, chain, inward, p, h, yb, yt, force, load)
+    return force, load
+
+
+def test_pressure_on_straight_chain_sums_to_p_h_length():
+    p, h, r = 20.0, 1.3, 0.5
+    y = r + np.arange(9) * 2 * r
+    x = np.column_stack([np.full(9, r), y])
+    yt = y[-1] + r
+    force, _ = _chain_loads(x, np.arange(9), 1.0, p, h, 0.0, yt)
+    total = force.sum(axis=0)
+    assert total[0] == pytest.approx(p * h * yt, rel=1e-13)   # the whole height, platen to platen
+    assert abs(total[1]) < 1e-12
+    assert np.all(force[:, 0] > 0)                            # inward on the left side
+
+
+def test_pressure_on_zigzag_chain_is_p_h_times_rotated_chord():
+    rng = np.random.default_rng(3)
+    n = 15
+    x = np.column_stack([rng.uniform(-0.4, 0.4, n), np.sort(rng.uniform(0.6, 20, n))])
+    yb, yt = 0.1, 21.0
+    for inward, sign in ((1.0, 1.0), (-1.0, -1.0)):
+        force, load = _chain_loads(x, np.arange(n), inward, 2.0, 0.7, yb, yt)
+        # closed form: p h R(chord), chord from the bottom foot point to the top foot point
+        assert force.sum(axis=0)[0] == pytest.approx(sign * 2.0 * 0.7 * (yt - yb), rel=1e-12)
+        chord_x = x[-1, 0] - x[0, 0]
+        assert force.sum(axis=0)[1] == pytest.approx(-sign * 2.0 * 0.7 * chord_x, abs=1e-12)
+        assert np.allclose(load.sum(axis=0), force.sum(axis=0))
+
+
+def test_pressure_on_closed_ring_is_hydrostatic():
+    """Two chains closing a polygon (no platen strips): forces sum to zero and their virial
+    sum F (x) x equals -p h A I (a uniform pressure p on the polygon of area A)."""
+    n = 40
+    th = np.linspace(-np.pi / 2, np.pi / 2, n)
+    right = np.column_stack([3 * np.cos(th), 2 * np.sin(th)])
+    x = np.vstack([right, right[::-1] * [-1, 1]])   # right side up, then the left side down
+    left_idx = np.arange(2 * n - 1, n - 1, -1)       # left chain, bottom -> top
+    force = np.zeros_like(x)
+    for chain, inward in ((left_idx, 1.0), (np.arange(n), -1.0)):
+        load = np.zeros((n, 2))
+        y0, y1 = x[chain[0], 1], x[chain[-1], 1]      # strips of zero length
+        mb.pressure_forces_2d(x, chain, inward, 5.0, 1.0, y0, y1, force, load)
+    poly = np.vstack([x[:n], x[n:]])
+    area = mb.polygon_area(poly)
+    assert np.allclose(force.sum(axis=0), 0.0, atol=1e-12)
+    vir = np.einsum("ia,ib->ab", force, x)
+    assert np.allclose(vir, -5.0 * area * np.eye(2), rtol=1e-12, atol=1e-10)
+
+
+def test_pressure_3d_sums_to_p_times_net_area():
+    q = stacked_lattice(5, 6, 4, 1.0, "fcc")
+    for side, sgn in ((mb.LEFT, 1.0), (mb.RIGHT, -1.0)):
+        members = mb.outer_layer_3d(q.x, q.radius, side)
+        tri, _ = mb.surface_network_3d(q.x, members)
+        force = np.zeros_like(q.x)
+        load = np.zeros((len(members), 3))
+        mb.pressure_forces_3d(q.x, tri, np.array([sgn, 0.0, 0.0]), 20.0, force, load, members)
+        yz = q.x[members][:, 1:]
+        a = yz[tri[:, 1]] - yz[tri[:, 0]]
+        b = yz[tri[:, 2]] - yz[tri[:, 0]]
+        area = 0.5 * np.abs(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]).sum()   # projected area
+        assert force.sum(axis=0)[0] == pytest.approx(sgn * 20.0 * area, rel=1e-12)
+        assert np.all(sgn * load[:, 0] >= 0)
+
+
+def test_hexagonal_chains_follow_the_zigzag_and_end_at_the_platens():
+    pk = hexagonal_lattice(6, 9, 1.0)
+    left, right = mb.chains_2d(pk.x, pk.radius, 0.0, pk.box[1], 0.25)
+    assert left.tolist() == [6 * j for j in range(9)]            # first grain of every row
+    assert right.tolist() == [6 * j + 5 for j in range(9)]       # last grain of every row
+    links = np.vstack([mb.chain_links(left), mb.chain_links(right)])
+    d = np.linalg.norm(pk.x[links[:, 0]] - pk.x[links[:, 1]], axis=1)
+    assert np.allclose(d, 1.0)   # chain neighbours touch: eq. (8) at rest
+
+
+def test_chain_survives_a_perturbed_packing_and_polygon_contains_grains():
+    pk = hexagonal_lattice(8, 12, 1.0)
+    rng = np.random.default_rng(0)
+    x = pk.x + 0.03 * rng.standard_normal(pk.x.shape)
+    left, right = mb.chains_2d(x, pk.radius, -0.05, pk.box[1] + 0.05, 0.25)
+    poly = mb.specimen_polygon_2d(x, left, right, -0.05, pk.box[1] + 0.05)
+    assert len(mb.points_outside_polygon(x, poly, 0.01)) == 0
+    far = np.array([[-3.0, 5.0], [20.0, 5.0]])
+    assert mb.points_outside_polygon(far, poly, 1.0).tolist() == [0, 1]
+
+
+def test_gap_detection_finds_the_widest_link():
+    x = np.array([[0.0, 0.0], [1.0, 0.0], [3.2, 0.0], [4.2, 0.0]])
+    gap, k = mb.max_link_gap(x, np.full(4, 0.5), np.array([[0, 1], [1, 2], [2, 3]]))
+    assert k == 1 and gap == pytest.approx(1.2)
