@@ -341,10 +341,13 @@ def _cone_apex_predicted(sig_tr, xi_n, pp):
 
 
 @njit(cache=True)
-def _return_step(sig_tr, xi_n, pp, D, sig, Cr, w):
-    """One backward-Euler step from the trial state. Writes sig and the reduced tangent Cr.
+def _return_step(sig_tr, xi_n, pp, D, sig, Ain, zin, Cr, zout, w):
+    """One backward-Euler step from the trial state. Writes sig and the tangent Cr.
 
-    Returns (status, dlam, iterations). w: work arrays (x, xt, r, rt, n, dn, g, J, piv)."""
+    Ain = d sig_trial / d e and zin = d xi_n / d e (e: the reduced strain the caller
+    differentiates by; D and 0 for a single step, the accumulated chain for substeps); on
+    return Cr = d sig / d e and zout = d xi / d e. Returns (status, dlam, iterations).
+    w: work arrays (x, xt, r, rt, n, dn, g, J, piv, rhs)."""
     x, xt, r, rt, n, dn, g, J, piv, rhs = w
     tol = pp[P_TOL]
     maxit = int(pp[P_MAXIT])
@@ -356,8 +359,9 @@ def _return_step(sig_tr, xi_n, pp, D, sig, Cr, w):
     if r[6] <= tol * scale:  # elastic (trial inside or on F = 0)
         for a in range(6):
             sig[a] = sig_tr[a]
+            zout[a] = zin[a]
             for b in range(6):
-                Cr[a, b] = D[a, b]
+                Cr[a, b] = Ain[a, b]
         return 0, 0.0, 0
     merit = _merit(r, scale)
     ok = False
@@ -407,14 +411,19 @@ def _return_step(sig_tr, xi_n, pp, D, sig, Cr, w):
         _jacobian(x, pp, D, n, dn, g, dbeta, J)
         if not _lu_factor(J, piv, 7):
             return -1, 0.0, it
-        for b in range(6):  # column b of [J^-1]_(sig,sig) D
-            for a in range(7):
-                rhs[a] = 0.0
+        # J d(sig, dlam) = (d sig_tr, 0) - (dr/dxi_n) d xi_n, with
+        # dr_s/dxi_n = dlam D psi2 beta' dI/dsig and dr_F/dxi_n = beta' I
+        cxi = x[6] * pp[P_PSI2] * dbeta
+        fxi = dbeta * (x[0] + x[1] + x[2])
+        for b in range(6):
+            zb = zin[b]
             for a in range(6):
-                rhs[a] = D[a, b]
+                rhs[a] = Ain[a, b] - cxi * (D[a, 0] + D[a, 1] + D[a, 2]) * zb
+            rhs[6] = -fxi * zb
             _lu_solve(J, piv, rhs, 7)
             for a in range(6):
                 Cr[a, b] = rhs[a]
+            zout[b] = zb + rhs[6]
         for a in range(6):
             sig[a] = x[a]
         return 1, x[6], it
@@ -424,8 +433,11 @@ def _return_step(sig_tr, xi_n, pp, D, sig, Cr, w):
             for b in range(6):
                 Cr[a, b] = 0.0
         if pp[P_CM] <= 0.0:  # couple stress stays elastic at the apex
-            Cr[4, 4] = D[4, 4]
-            Cr[5, 5] = D[5, 5]
+            for b in range(6):
+                Cr[4, b] = Ain[4, b]
+                Cr[5, b] = Ain[5, b]
+        for a in range(6):  # d xi / d e at the apex neglected (documented)
+            zout[a] = zin[a]
         return 2, dxi, it
     return -1, 0.0, it
 
@@ -449,8 +461,8 @@ def _trial(pp, D, e, ep, sig_tr):
 
 @njit(cache=True)
 def _update_point(e, ho, pp, D, s, C, hn, w, v):
-    """One quadrature point. v: vector work arrays (sig_tr, sig, ep, dep, esub, Cr)."""
-    sig_tr, sig, ep, dep, esub, Cr = v
+    """One quadrature point. v: work arrays (sig_tr, sig, ep, dep, esub, Cr, Ain, z, zt)."""
+    sig_tr, sig, ep, dep, esub, Cr, Ain, z, zt = v
     # reduced plastic strain [e11, e22, e33, e12 + e21, k1, k2] from the history
     ep[0], ep[1], ep[2] = ho[0], ho[1], ho[4]
     ep[3] = ho[2] + ho[3]
@@ -470,6 +482,11 @@ def _update_point(e, ho, pp, D, s, C, hn, w, v):
         xi, eq, wp = ho[H_XI], ho[H_EQ], ho[H_WP]
         any_plastic = 0
         failed = False
+        # tangent chain through the substeps: d sig_tr,k / de = d sig_k-1 / de + D / nsub
+        for a in range(6):
+            z[a] = 0.0
+            for b in range(6):
+                Cr[a, b] = 0.0
         for k in range(1, nsub + 1):
             if nsub == 1:
                 for a in range(6):
@@ -479,7 +496,12 @@ def _update_point(e, ho, pp, D, s, C, hn, w, v):
                 for a in range(6):
                     esub[a] = ho[H_EN + a] + f * (e[a] - ho[H_EN + a])
             _trial(pp, D, esub, ep, sig_tr)
-            st, dl, itk = _return_step(sig_tr, xi, pp, D, sig, Cr, w)
+            for a in range(6):
+                for b in range(6):
+                    Ain[a, b] = Cr[a, b] + D[a, b] / nsub
+            st, dl, itk = _return_step(sig_tr, xi, pp, D, sig, Ain, z, Cr, zt, w)
+            for a in range(6):
+                z[a] = zt[a]
             iters += itk
             if st < 0:
                 failed = True
@@ -566,7 +588,8 @@ def constitutive_update(e, hist_old, params, s_out, C_out, hist_new, status_out)
     _reduced_stiffness(params, D)
     w = (np.empty(7), np.empty(7), np.empty(7), np.empty(7), np.empty(6), np.empty((6, 6)),
          np.empty(6), np.empty((7, 7)), np.empty(7, dtype=np.int64), np.empty(7))
-    v = (np.empty(6), np.empty(6), np.empty(6), np.empty(6), np.empty(6), np.empty((6, 6)))
+    v = (np.empty(6), np.empty(6), np.empty(6), np.empty(6), np.empty(6), np.empty((6, 6)),
+         np.empty((6, 6)), np.empty(6), np.empty(6))
     for q in range(e.shape[0]):
         st = _update_point(e[q], hist_old[q], params, D, s_out[q], C_out[q], hist_new[q], w, v)
         ok = True
@@ -603,7 +626,8 @@ def reduced_update(er, ep_old, xi_old, params):
             sig_tr[a] += D[a, b] * (er[b] - ep_old[b])
     for a in range(3):
         sig_tr[a] -= params[P_P0]
-    st, dl, it = _return_step(sig_tr, xi_old, params, D, sig, Cr, w)
+    z = np.zeros(6)
+    st, dl, it = _return_step(sig_tr, xi_old, params, D, sig, D.copy(), z, Cr, np.zeros(6), w)
     ep = ep_old.copy()
     if st > 0:
         dep = np.empty(6)

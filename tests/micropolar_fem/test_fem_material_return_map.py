@@ -243,3 +243,15 @@ def test_substepping_path_matches_small_steps_for_proportional_loading():
             break
     assert nsub_ok is not None and nsub_ok > 1
     np.testing.assert_allclose(s1[0], s[0], rtol=1e-9, atol=1e-9)
+
+
+def test_tangent_exact_through_substeps():
+    """The tangent chained through the substeps equals finite differences of the update."""
+    p = replace(PARAMS["couple_softening"], max_iter=3, max_substeps=64)
+    e = plastic_strains(9, 8, scale=0.02)
+    s, C, h, st = update(p, e)
+    assert np.all(h[st == 1, 17] > 3 * p.max_iter)  # these points were substepped
+    Cfd = fd_tangent(p, e)
+    errs = [np.abs(C[q] - Cfd[q]).max() / np.abs(C[q]).max() for q in np.flatnonzero(st == 1)]
+    assert len(errs) >= 3
+    assert np.median(errs) < 1e-6, errs
