@@ -1,0 +1,421 @@
+"""Contact laws of the paper (eqs. 2-7) and their evaluation over all contacts.
+
+Per contact between particles i and j (a wall has infinite radius, r* = r_i):
+  overlap   delta = <r_i + r_j - |x_i - x_j|>, n from j to i, r* = r_i r_j/(r_i + r_j)  (2)
+  normal    f_n = (4/3) E_n sqrt(r*) delta^{3/2} + D_n d(delta)/dt, clamped >= 0        (4)
+  tangent   trial f_t = -E_t xi, xi the accumulated tangential displacement of the
+            contact point, rotated into the current tangent plane every step        (7)
+  Coulomb   stick while |f_t| <= mu0 f_n (6); on sliding the trial force is scaled back
+            to mu f_n (return mapping, (5)) and xi reset to -f_t/E_t. A sliding contact
+            keeps the cap mu f_n while its trial force exceeds it and sticks again below
+            it (static mu0 >= kinetic mu, no stick-slip chatter). DESIGN.md §3.
+Contact point of a pair: the middle of the overlap, x_i - (r_i - delta/2) n; of a wall
+contact: the foot point of the centre on the wall. Moments l_c x f_c.
+
+Friction off (mu0 == mu == 0): no tangential history is allocated or updated.
+
+Storage (struct of arrays, one slot per neighbour-list pair, see neighbours.py):
+  state (M,) uint8   0 no contact, 1 stick, 2 slip (1 for a frictionless contact)
+  xi (M, D)          tangential spring (empty when friction is off)
+  diss (M,)          frictional work of the current contact
+  fric, damp (M,)    frictional and dashpot work accumulated in this slot (energy balance)
+  fj (M, D), tqj (M, R)   force and moment on the second particle, last step
+and per particle and wall the same arrays with shape (N, W, ...).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit, prange
+
+
+@dataclass(frozen=True)
+class ContactParams:
+    """Table 1 of the paper (mm, N, s, t)."""
+
+    E_n: float = 1.0e4  # N/mm^2, Hertz contact modulus (used as E* in eq. 4)
+    E_t: float = 1.0e2  # N/mm, tangential spring
+    D_n: float = 1.0e2  # N s/mm, normal dashpot
+    mu0: float = 0.8  # static (sticking) friction coefficient
+    mu: float = 0.6  # kinetic (sliding) friction coefficient
+
+    def __post_init__(self):
+        for name in ("E_n", "E_t", "D_n", "mu0", "mu"):
+            val = getattr(self, name)
+            if not (math.isfinite(val) and val >= 0):
+                raise ValueError(f"ContactParams.{name} = {val!r}; allowed: finite >= 0")
+        if self.E_n <= 0:
+            raise ValueError(f"ContactParams.E_n = {self.E_n!r}; allowed: > 0")
+        if self.mu0 < self.mu:
+            raise ValueError(f"ContactParams.mu0 = {self.mu0!r}; allowed: >= mu = {self.mu!r}")
+        if self.friction and self.E_t <= 0:
+            raise ValueError(f"ContactParams.E_t = {self.E_t!r}; allowed: > 0 with friction")
+
+    @property
+    def friction(self) -> bool:
+        return self.mu0 > 0.0 or self.mu > 0.0
+
+    def as_tuple(self):
+        return (float(self.E_n), float(self.E_t), float(self.D_n), float(self.mu0),
+                float(self.mu))
+
+
+@njit(cache=True, inline="always")
+def hertz_normal_force(E_n, D_n, rstar, delta, delta_dot):
+    """Eq. (4): returns (f_n clamped >= 0, elastic part f_s)."""
+    f_s = (4.0 / 3.0) * E_n * math.sqrt(rstar * delta) * delta
+    f_n = f_s + D_n * delta_dot
+    if f_n < 0.0:
+        f_n = 0.0
+    return f_n, f_s
+
+
+@njit(cache=True)
+def hertz_energy(E_n, rstar, delta):
+    """Elastic energy of the Hertz spring, integral of (4/3) E_n sqrt(r*) delta^{3/2}."""
+    return (8.0 / 15.0) * E_n * math.sqrt(rstar * delta) * delta * delta
+
+
+@njit(cache=True, inline="always")
+def coulomb_return_map(ft_trial, f_n, mu0, mu, state):
+    """Eqs. (5)-(6) with mu0/mu hysteresis. Returns (scale of the trial force, new state)."""
+    cap = mu * f_n if state == 2 else mu0 * f_n
+    if ft_trial > cap:
+        return mu * f_n / ft_trial, 2
+    return 1.0, 1
+
+
+@njit(cache=True, parallel=True)
+def particle_contact_forces(x, v, om, radius, mass, gravity, has_gravity, prm, friction,
+                            dt, update, nl, hist, walls, whist, force, torque):
+    """Sum contact forces and moments of every particle's own slots (pairs whose first
+    particle it is) and its walls; store the second particle's share in the slots.
+    update=False evaluates forces without advancing the contact history."""
+    E_n, E_t, D_n, mu0, mu = prm
+    DIM = x.shape[1]
+    row, nbr = nl[0], nl[1]
+    state, xi, diss, fric, damp, fj, tqj = hist
+    wp, wn, wv = walls
+    wstate, wxi, wdiss, wfric, wdamp, wf = whist
+    nw = wp.shape[0]
+    n = x.shape[0]
+    for i in prange(n):
+        ri = radius[i]
+        fx = 0.0
+        fy = 0.0
+        fz = 0.0
+        tx = 0.0
+        ty = 0.0
+        tz = 0.0
+        if has_gravity:
+            fx = mass[i] * gravity[0]
+            fy = mass[i] * gravity[1]
+            if DIM == 3:
+                fz = mass[i] * gravity[2]
+        xi0 = x[i, 0]
+        xi1 = x[i, 1]
+        xi2 = x[i, 2] if DIM == 3 else 0.0
+        vi0 = v[i, 0]
+        vi1 = v[i, 1]
+        vi2 = v[i, 2] if DIM == 3 else 0.0
+        wi0 = om[i, 0]
+        wi1 = om[i, 1] if DIM == 3 else 0.0
+        wi2 = om[i, 2] if DIM == 3 else 0.0
+        # --- particle pairs (i, j), j > i, in this row of the half list
+        for s in range(row[i], row[i + 1]):
+            j = nbr[s]
+            rj = radius[j]
+            dx = xi0 - x[j, 0]
+            dy = xi1 - x[j, 1]
+            d2 = dx * dx + dy * dy
+            dz = 0.0
+            if DIM == 3:
+                dz = xi2 - x[j, 2]
+                d2 += dz * dz
+            rsum = ri + rj
+            if d2 >= rsum * rsum:
+                if state[s] != 0:  # contact lost: its history ends
+                    state[s] = 0
+                    diss[s] = 0.0
+                    if friction:
+                        for k in range(DIM):
+                            xi[s, k] = 0.0
+                continue
+            dist = math.sqrt(d2)
+            nx = dx / dist
+            ny = dy / dist
+            nz = dz / dist if DIM == 3 else 0.0
+            delta = rsum - dist
+            ai = ri - 0.5 * delta  # branch lengths to the middle of the overlap
+            aj = rj - 0.5 * delta
+            rstar = ri * rj / rsum
+            # relative velocity of the contact point, v_rel = dv - (ai w_i + aj w_j) x n
+            if DIM == 3:
+                W0 = ai * wi0 + aj * om[j, 0]
+                W1 = ai * wi1 + aj * om[j, 1]
+                W2 = ai * wi2 + aj * om[j, 2]
+                vr0 = vi0 - v[j, 0] - (W1 * nz - W2 * ny)
+                vr1 = vi1 - v[j, 1] - (W2 * nx - W0 * nz)
+                vr2 = vi2 - v[j, 2] - (W0 * ny - W1 * nx)
+                vn = vr0 * nx + vr1 * ny + vr2 * nz
+            else:
+                W2 = ai * wi0 + aj * om[j, 0]
+                vr0 = vi0 - v[j, 0] + W2 * ny
+                vr1 = vi1 - v[j, 1] - W2 * nx
+                vr2 = 0.0
+                vn = vr0 * nx + vr1 * ny
+            f_n, f_s = hertz_normal_force(E_n, D_n, rstar, delta, -vn)
+            if update:
+                damp[s] += (f_n - f_s) * (-vn) * dt
+            ft0 = 0.0
+            ft1 = 0.0
+            ft2 = 0.0
+            st = 1
+            if friction:
+                ft0, ft1, ft2, st = _tangential(DIM, xi, diss, fric, s, state[s], nx, ny, nz,
+                                                vr0 - vn * nx, vr1 - vn * ny,
+                                                vr2 - vn * nz, f_n, E_t, mu0, mu, dt,
+                                                update)
+            state[s] = st
+            f0 = f_n * nx + ft0
+            f1 = f_n * ny + ft1
+            fx += f0
+            fy += f1
+            fj[s, 0] = -f0
+            fj[s, 1] = -f1
+            if DIM == 3:
+                f2 = f_n * nz + ft2
+                fz += f2
+                fj[s, 2] = -f2
+                c0 = ny * ft2 - nz * ft1  # n x f_t; l_i = -ai n, l_j = +aj n
+                c1 = nz * ft0 - nx * ft2
+                c2 = nx * ft1 - ny * ft0
+                tx -= ai * c0
+                ty -= ai * c1
+                tz -= ai * c2
+                tqj[s, 0] = -aj * c0
+                tqj[s, 1] = -aj * c1
+                tqj[s, 2] = -aj * c2
+            else:
+                c2 = nx * ft1 - ny * ft0
+                tx -= ai * c2
+                tqj[s, 0] = -aj * c2
+        # --- walls: infinite radius, contact point at the foot of the centre
+        for w in range(nw):
+            h = (xi0 - wp[w, 0]) * wn[w, 0] + (xi1 - wp[w, 1]) * wn[w, 1]
+            if DIM == 3:
+                h += (xi2 - wp[w, 2]) * wn[w, 2]
+            delta = ri - h
+            if delta <= 0.0:
+                if wstate[i, w] != 0:
+                    wstate[i, w] = 0
+                    wdiss[i, w] = 0.0
+                    if friction:
+                        for k in range(DIM):
+                            wxi[i, w, k] = 0.0
+                continue
+            nx = wn[w, 0]
+            ny = wn[w, 1]
+            nz = wn[w, 2] if DIM == 3 else 0.0
+            if DIM == 3:
+                vr0 = vi0 - wv[w, 0] - h * (wi1 * nz - wi2 * ny)
+                vr1 = vi1 - wv[w, 1] - h * (wi2 * nx - wi0 * nz)
+                vr2 = vi2 - wv[w, 2] - h * (wi0 * ny - wi1 * nx)
+                vn = vr0 * nx + vr1 * ny + vr2 * nz
+            else:
+                vr0 = vi0 - wv[w, 0] + h * wi0 * ny
+                vr1 = vi1 - wv[w, 1] - h * wi0 * nx
+                vr2 = 0.0
+                vn = vr0 * nx + vr1 * ny
+            f_n, f_s = hertz_normal_force(E_n, D_n, ri, delta, -vn)
+            if update:
+                wdamp[i, w] += (f_n - f_s) * (-vn) * dt
+            ft0 = 0.0
+            ft1 = 0.0
+            ft2 = 0.0
+            st = 1
+            if friction:
+                ft0, ft1, ft2, st = _tangential_wall(DIM, wxi, wdiss, wfric, i, w,
+                                                     wstate[i, w],
+                                                     nx, ny, nz, vr0 - vn * nx,
+                                                     vr1 - vn * ny, vr2 - vn * nz, f_n,
+                                                     E_t, mu0, mu, dt, update)
+            wstate[i, w] = st
+            f0 = f_n * nx + ft0
+            f1 = f_n * ny + ft1
+            fx += f0
+            fy += f1
+            wf[i, w, 0] = f0
+            wf[i, w, 1] = f1
+            if DIM == 3:
+                f2 = f_n * nz + ft2
+                fz += f2
+                wf[i, w, 2] = f2
+                tx -= h * (ny * ft2 - nz * ft1)
+                ty -= h * (nz * ft0 - nx * ft2)
+                tz -= h * (nx * ft1 - ny * ft0)
+            else:
+                tx -= h * (nx * ft1 - ny * ft0)
+        force[i, 0] = fx
+        force[i, 1] = fy
+        torque[i, 0] = tx
+        if DIM == 3:
+            force[i, 2] = fz
+            torque[i, 1] = ty
+            torque[i, 2] = tz
+
+@njit(cache=True, inline="always")
+def _spring_update(x0, x1, x2, nx, ny, nz, vt0, vt1, vt2, f_n, E_t, mu0, mu, dt, update,
+                   state):
+    """Rotate xi into the current tangent plane (keeping its length), add the slip
+    increment v_t dt, return-map. Returns the new xi, f_t, state and dissipated work."""
+    xn = x0 * nx + x1 * ny + x2 * nz
+    old2 = x0 * x0 + x1 * x1 + x2 * x2
+    x0 -= xn * nx
+    x1 -= xn * ny
+    x2 -= xn * nz
+    new2 = x0 * x0 + x1 * x1 + x2 * x2
+    if new2 > 0.0 and new2 != old2:
+        sc = math.sqrt(old2 / new2)
+        x0 *= sc
+        x1 *= sc
+        x2 *= sc
+    if update:
+        x0 += vt0 * dt
+        x1 += vt1 * dt
+        x2 += vt2 * dt
+    ft0 = -E_t * x0
+    ft1 = -E_t * x1
+    ft2 = -E_t * x2
+    ftn = math.sqrt(ft0 * ft0 + ft1 * ft1 + ft2 * ft2)
+    scale, st = coulomb_return_map(ftn, f_n, mu0, mu, state)
+    work = 0.0
+    if st == 2:
+        ft0 *= scale
+        ft1 *= scale
+        ft2 *= scale
+        # plastic work: cap force times the slip removed from the spring
+        work = mu * f_n * (ftn - mu * f_n) / E_t
+        x0 = -ft0 / E_t
+        x1 = -ft1 / E_t
+        x2 = -ft2 / E_t
+    return x0, x1, x2, ft0, ft1, ft2, st, work
+
+@njit(cache=True, inline="always")
+def _tangential(DIM, xi, diss, fric, s, state, nx, ny, nz, vt0, vt1, vt2, f_n, E_t, mu0, mu,
+                dt, update):
+    x2 = xi[s, 2] if DIM == 3 else 0.0
+    x0, x1, x2, ft0, ft1, ft2, st, work = _spring_update(
+        xi[s, 0], xi[s, 1], x2, nx, ny, nz, vt0, vt1, vt2, f_n, E_t, mu0, mu, dt, update,
+        state)
+    if update:
+        xi[s, 0] = x0
+        xi[s, 1] = x1
+        if DIM == 3:
+            xi[s, 2] = x2
+        diss[s] += work
+        fric[s] += work
+    return ft0, ft1, ft2, st
+
+@njit(cache=True, inline="always")
+def _tangential_wall(DIM, wxi, wdiss, wfric, i, w, state, nx, ny, nz, vt0, vt1, vt2, f_n, E_t,
+                     mu0, mu, dt, update):
+    x2 = wxi[i, w, 2] if DIM == 3 else 0.0
+    x0, x1, x2, ft0, ft1, ft2, st, work = _spring_update(
+        wxi[i, w, 0], wxi[i, w, 1], x2, nx, ny, nz, vt0, vt1, vt2, f_n, E_t, mu0, mu, dt,
+        update, state)
+    if update:
+        wxi[i, w, 0] = x0
+        wxi[i, w, 1] = x1
+        if DIM == 3:
+            wxi[i, w, 2] = x2
+        wdiss[i, w] += work
+        wfric[i, w] += work
+    return ft0, ft1, ft2, st
+
+@njit(cache=True, parallel=True)
+def gather_second_particle(tr_row, tr_slot, state, fj, tqj, force, torque):
+    """Add the slots' second-particle shares; a fixed order, so results do not depend
+    on the number of threads."""
+    n, DIM = force.shape
+    R = torque.shape[1]
+    for j in prange(n):
+        for k in range(tr_row[j], tr_row[j + 1]):
+            s = tr_slot[k]
+            if state[s] != 0:
+                for d in range(DIM):
+                    force[j, d] += fj[s, d]
+                for d in range(R):
+                    torque[j, d] += tqj[s, d]
+
+
+
+@njit(cache=True)
+def wall_reactions(wstate, wf, wv, dt, wall_force):
+    """Force BY the particles ON each wall; returns the work the walls did on the
+    particles this step (moving platens)."""
+    n, nw = wstate.shape
+    dim = wall_force.shape[1]
+    wall_force[:] = 0.0
+    for i in range(n):
+        for w in range(nw):
+            if wstate[i, w] != 0:
+                for d in range(dim):
+                    wall_force[w, d] -= wf[i, w, d]
+    work = 0.0
+    for w in range(nw):
+        for d in range(dim):
+            work -= wall_force[w, d] * wv[w, d] * dt
+    return work
+
+
+@njit(cache=True)
+def contact_elastic_energy(x, radius, nbr_first, nbr, state, xi, wp, wn, wstate, wxi, E_n,
+                           E_t, friction):
+    """Hertz energy of every open contact plus 0.5 E_t |xi|^2 of its tangential spring."""
+    e = 0.0
+    dim = x.shape[1]
+    for s in range(nbr.shape[0]):
+        if state[s] == 0:
+            continue
+        i = nbr_first[s]
+        j = nbr[s]
+        d2 = 0.0
+        for k in range(dim):
+            d2 += (x[i, k] - x[j, k]) ** 2
+        delta = radius[i] + radius[j] - math.sqrt(d2)
+        if delta > 0.0:
+            e += hertz_energy(E_n, radius[i] * radius[j] / (radius[i] + radius[j]), delta)
+        if friction:
+            for k in range(dim):
+                e += 0.5 * E_t * xi[s, k] ** 2
+    n, nw = wstate.shape
+    for i in range(n):
+        for w in range(nw):
+            if wstate[i, w] == 0:
+                continue
+            h = 0.0
+            for k in range(dim):
+                h += (x[i, k] - wp[w, k]) * wn[w, k]
+            delta = radius[i] - h
+            if delta > 0.0:
+                e += hertz_energy(E_n, radius[i], delta)
+            if friction:
+                for k in range(dim):
+                    e += 0.5 * E_t * wxi[i, w, k] ** 2
+    return e
+
+
+def empty_history(m: int, dim: int, friction: bool):
+    """Slot arrays of m pair slots (tuple order used by the kernels)."""
+    rdim = 1 if dim == 2 else 3
+    return (np.zeros(m, np.uint8), np.zeros((m if friction else 0, dim)), np.zeros(m),
+            np.zeros(m), np.zeros(m), np.zeros((m, dim)), np.zeros((m, rdim)))
+
+
+def empty_wall_history(n: int, nw: int, dim: int, friction: bool):
+    return (np.zeros((n, nw), np.uint8), np.zeros((n if friction else 0, nw, dim)),
+            np.zeros((n, nw)), np.zeros((n, nw)), np.zeros((n, nw)), np.zeros((n, nw, dim)))

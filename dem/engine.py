@@ -1,0 +1,439 @@
+"""The DEM engine: Simulation = particles + walls + contact law + neighbour list + integrator.
+
+API contract: /work/team/dem_engine_api.md (dem-core implements, dem-biaxial uses). Additions
+beyond the contract: `Simulation.invalidate()`, `Simulation.neighbour_builds`,
+`Simulation.max_overlap_ratio()`, `time_step_limits()`, energies()["potential_gravity"].
+
+A step (velocity Verlet, integrator.py): half kick + drift, walls move by velocity*dt, the
+neighbour list is rebuilt if some particle travelled more than skin/2, contact forces (plus
+gravity) are summed, hooks add their forces, second half kick. Without hooks the whole loop
+runs inside one compiled function (`_advance`), leaving it only to rebuild the list. Both
+paths execute the same floating-point operations, so results are bitwise identical whether
+or not hooks are set (and for any number of Numba threads: every sum has a fixed order).
+
+Hooks are also called once for the initial force evaluation (before the first step, with
+the contact history frozen), like LAMMPS's setup of its fixes.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+from numba import njit
+
+from .contact_laws import (
+    ContactParams,
+    contact_elastic_energy,
+    empty_history,
+    empty_wall_history,
+    gather_second_particle,
+    particle_contact_forces,
+    wall_reactions,
+)
+from .integrator import kick, kick_drift, move_walls
+from .neighbours import NeighbourList, max_travel, transfer_history, transpose
+from .particles import Particles
+from .walls import Walls
+
+# Assumed Poisson ratio for the Rayleigh time (E_n is a contact modulus E* = E/(2(1-nu^2))).
+NU_RAYLEIGH = 0.3
+# Largest eigenvalue of the normal-projected contact Laplacian of a dense packing:
+# 2 for an isolated pair, 6 for the hexagonal (2-d) and 8 for the FCC (3-d) lattice (Bloch
+# analysis). The explicit dashpot is stable for dt < 2 m / (lambda D_n): the "2 m/D_n" of a
+# single contact is NOT sufficient in a dense packing.
+DASHPOT_LAMBDA = {2: 6.0, 3: 8.0}
+
+
+class DivergenceError(RuntimeError):
+    """The run diverged: which step, which particle (-1 if none) and why."""
+
+    def __init__(self, step: int, particle: int, cause: str):
+        self.step, self.particle, self.cause = int(step), int(particle), cause
+        super().__init__(f"DEM diverged at step {step}, particle {particle}: {cause}")
+
+
+def time_step_limits(particles: Particles, params: ContactParams,
+                     max_overlap_ratio: float = 0.01) -> dict:
+    """The three stability limits (s) before any safety factor.
+
+    rayleigh: pi r sqrt(rho/G)/(0.1631 nu + 0.8766), G = (1 - nu) E_n (nu = 0.3);
+    hertz:    2/omega of the stiffest pair, omega^2 = k/m*, k = 2 E_n sqrt(r* delta) at
+              delta = max_overlap_ratio * r (equal spheres: r* = r/2, m* = m/2);
+    dashpot:  2 m/(lambda D_n), lambda = DASHPOT_LAMBDA[dim] (explicit dashpot).
+    """
+    r = particles.radius
+    m = particles.mass
+    rho = m / (4.0 / 3.0 * np.pi * r**3)
+    G = (1.0 - NU_RAYLEIGH) * params.E_n
+    t_r = float(np.min(np.pi * r * np.sqrt(rho / G) / (0.1631 * NU_RAYLEIGH + 0.8766)))
+    omega2 = 4.0 * params.E_n * r * np.sqrt(0.5 * max_overlap_ratio) / m
+    t_h = float(np.min(2.0 / np.sqrt(omega2)))
+    lam = DASHPOT_LAMBDA[particles.dim]
+    t_d = float(2.0 * np.min(m) / (lam * params.D_n)) if params.D_n > 0 else math.inf
+    return {"rayleigh": t_r, "hertz": t_h, "dashpot": t_d}
+
+
+def stable_time_step(particles: Particles, params: ContactParams,
+                     max_overlap_ratio: float = 0.01, safety: float = 0.2) -> float:
+    """safety x the smallest of the Rayleigh, Hertz-contact and explicit-dashpot limits."""
+    if not 0 < safety <= 1:
+        raise ValueError(f"safety = {safety!r}; allowed: (0, 1]")
+    return safety * min(time_step_limits(particles, params, max_overlap_ratio).values())
+
+
+@njit(cache=True)
+def compute_forces(x, v, om, radius, mass, gravity, has_gravity, prm, friction, dt, update,
+                   nl, hist, walls, whist, force, torque, wall_force, acc):
+    particle_contact_forces(x, v, om, radius, mass, gravity, has_gravity, prm, friction,
+                            dt, update, nl, hist, walls, whist, force, torque)
+    gather_second_particle(nl[2], nl[3], hist[0], hist[5], hist[6], force, torque)
+    acc[1] += wall_reactions(whist[0], whist[5], walls[2], dt, wall_force)
+
+@njit(cache=True)
+def advance(nsteps, x, v, om, phi, quat, mass, inertia, radius, gravity, has_gravity, prm,
+            friction, dt, nl, hist, walls, whist, force, torque, wall_force, acc, x_build,
+            r_build, half_skin):
+    """Up to nsteps full steps; stops after the drift of a step that needs a new
+    neighbour list (returns the number of completed steps and True then)."""
+    for k in range(nsteps):
+        kick_drift(x, v, om, phi, quat, force, torque, mass, inertia, dt)
+        move_walls(walls[0], walls[2], dt)
+        if max_travel(x, x_build, radius, r_build) > half_skin:
+            return k, True
+        compute_forces(x, v, om, radius, mass, gravity, has_gravity, prm, friction, dt,
+                       True, nl, hist, walls, whist, force, torque, wall_force, acc)
+        kick(v, om, force, torque, mass, inertia, dt)
+        acc[0] += dt
+    return nsteps, False
+
+
+
+class Simulation:
+    """A DEM run. See the module docstring and /work/team/dem_engine_api.md."""
+
+    def __init__(self, particles: Particles, walls: Walls | None, params: ContactParams, *,
+                 dt: float | None = None, dt_safety: float = 0.2, gravity=None,
+                 thickness: float | None = None, skin: float | None = None,
+                 dt_check: bool = True):
+        dim = particles.dim
+        walls = Walls.empty(dim) if walls is None else walls
+        if walls.dim != dim and walls.n > 0:
+            raise ValueError(f"walls are {walls.dim}-d; allowed: {dim}-d like the particles")
+        if walls.n == 0:
+            walls = Walls.empty(dim)
+        self.particles, self.walls, self.params = particles, walls, params
+        if dt is None:
+            dt = stable_time_step(particles, params, safety=dt_safety)
+        elif dt_check:
+            crit = stable_time_step(particles, params, safety=1.0)
+            if not 0 < dt <= crit:
+                raise ValueError(f"dt = {dt!r}; allowed: (0, {crit:.4g}] (stability limit, "
+                                 f"{time_step_limits(particles, params)})")
+        self.dt = float(dt)
+        self.dt_check = dt_check
+        g = np.zeros(dim) if gravity is None else np.asarray(gravity, dtype=np.float64)
+        if g.shape != (dim,):
+            raise ValueError(f"gravity has shape {g.shape}; allowed: ({dim},)")
+        self.gravity = g
+        rmean = float(np.mean(particles.radius))
+        if thickness is None and dim == 2:
+            thickness = 2.0 * rmean  # DESIGN.md §3: h = mean diameter
+        self.thickness = thickness
+        self.skin = 0.1 * rmean if skin is None else float(skin)
+        self.hooks: list[Callable[[Simulation], None]] = []
+        n = particles.n
+        self.force = np.zeros((n, dim))
+        self.torque = np.zeros((n, 1 if dim == 2 else 3))
+        self.step_count = 0
+        self._acc = np.zeros(2)  # t, work done by moving walls on the particles
+        self._retired = np.zeros(2)  # friction and dashpot work of dropped list slots
+        self._nl = NeighbourList(self.skin)
+        self._nl.build(particles.x, particles.radius)
+        self._hist = empty_history(self._nl.nbr.size, dim, params.friction)
+        self._whist = empty_wall_history(n, walls.n, dim, params.friction)
+        self._forces_valid = False
+
+    # ------------------------------------------------------------------ properties
+    @property
+    def t(self) -> float:
+        return float(self._acc[0])
+
+    @t.setter
+    def t(self, value: float):
+        self._acc[0] = value
+
+    @property
+    def dim(self) -> int:
+        return self.particles.dim
+
+    @property
+    def neighbour_builds(self) -> int:
+        return self._nl.n_builds
+
+    def invalidate(self):
+        """Call after changing positions or radii by hand: rebuild the list, recompute
+        the forces before the next step."""
+        self._rebuild()
+        self._forces_valid = False
+
+    # ------------------------------------------------------------------ stepping
+    def _kernel_args(self):
+        p = self.particles
+        quat = p.quat if p.quat is not None else np.zeros((0, 4))
+        return p, quat
+
+    def _walls_view(self):
+        w = self.walls
+        return (w.point, w.normal, w.velocity)
+
+    def _compute_forces(self, update: bool):
+        p = self.particles
+        compute_forces(p.x, p.v, p.omega, p.radius, p.mass, self.gravity,
+                       bool(np.any(self.gravity != 0)), self.params.as_tuple(),
+                       self.params.friction, self.dt, update, self._nl.kernel_view,
+                       self._hist, self._walls_view(), self._whist, self.force, self.torque,
+                       self.walls.force, self._acc)
+
+    def _initial_forces(self):
+        acc1 = self._acc[1]
+        self._compute_forces(update=False)
+        self._acc[1] = acc1  # no work counted for the setup evaluation
+        for hook in self.hooks:
+            hook(self)
+        self._forces_valid = True
+
+    def _rebuild(self):
+        p = self.particles
+        old_row, old_nbr, old_hist = self._nl.row, self._nl.nbr, self._hist
+        self._nl.build(p.x, p.radius)
+        new_hist = empty_history(self._nl.nbr.size, self.dim, self.params.friction)
+        kf, kd = transfer_history(old_row, old_nbr, self._nl.row, self._nl.nbr, old_hist[:5],
+                                  new_hist[:5], self.params.friction)
+        self._retired[0] += kf
+        self._retired[1] += kd
+        self._hist = new_hist
+
+    def _finish_step(self):
+        """Forces at the drifted positions, hooks, second half kick."""
+        p = self.particles
+        self._compute_forces(update=True)
+        for hook in self.hooks:
+            hook(self)
+        kick(p.v, p.omega, self.force, self.torque, p.mass, p.inertia, self.dt)
+        self._acc[0] += self.dt
+        self.step_count += 1
+
+    def step(self, n: int = 1) -> None:
+        if not self._forces_valid:
+            self._initial_forces()
+        p, quat = self._kernel_args()
+        done = 0
+        while done < n:
+            if self.hooks:
+                kick_drift(p.x, p.v, p.omega, p.phi, quat, self.force, self.torque, p.mass,
+                           p.inertia, self.dt)
+                move_walls(self.walls.point, self.walls.velocity, self.dt)
+                if self._nl.needs_rebuild(p.x, p.radius):
+                    self._rebuild()
+                self._finish_step()
+                done += 1
+                continue
+            k, mid = advance(n - done, p.x, p.v, p.omega, p.phi, quat, p.mass, p.inertia,
+                             p.radius, self.gravity, bool(np.any(self.gravity != 0)),
+                             self.params.as_tuple(), self.params.friction, self.dt,
+                             self._nl.kernel_view, self._hist, self._walls_view(),
+                             self._whist, self.force, self.torque, self.walls.force,
+                             self._acc, self._nl.x_build, self._nl.r_build,
+                             0.5 * self._nl.skin)
+            self.step_count += k
+            done += k
+            if mid:
+                self._rebuild()
+                self._finish_step()
+                done += 1
+
+    # ------------------------------------------------------------------ output
+    def contacts(self) -> dict:
+        """Snapshot of the open contacts (pairs kind 0, walls kind 1) of the last step."""
+        p = self.particles
+        state, _, diss, _, _, fj, _ = self._hist
+        s = np.nonzero(state)[0]
+        i = self._nl.first[s]
+        j = self._nl.nbr[s]
+        dx = p.x[i] - p.x[j]
+        dist = np.linalg.norm(dx, axis=1)
+        nrm = dx / dist[:, None]
+        delta = p.radius[i] + p.radius[j] - dist
+        point_p = p.x[i] - (p.radius[i] - 0.5 * delta)[:, None] * nrm
+        wstate, _, wdiss, _, _, wf = self._whist
+        iw, w = np.nonzero(wstate)
+        h = np.einsum("kd,kd->k", p.x[iw] - self.walls.point[w], self.walls.normal[w])
+        point_w = p.x[iw] - h[:, None] * self.walls.normal[w]
+        return {
+            "pair": np.concatenate([np.stack([i, j], axis=1),
+                                    np.stack([iw, -(w + 1)], axis=1)]).astype(np.int64),
+            "force": np.concatenate([-fj[s], wf[iw, w]]),
+            "point": np.concatenate([point_p, point_w]),
+            "state": np.concatenate([state[s], wstate[iw, w]]).astype(np.uint8),
+            "dissipation": np.concatenate([diss[s], wdiss[iw, w]]),
+            "kind": np.concatenate([np.zeros(s.size, np.uint8), np.ones(iw.size, np.uint8)]),
+        }
+
+    def coordination(self) -> float:
+        """Mean number of particle contacts per particle (pairs only)."""
+        return 2.0 * np.count_nonzero(self._hist[0]) / max(self.particles.n, 1)
+
+    def energies(self) -> dict:
+        p = self.particles
+        prm = self.params
+        kinetic = 0.5 * float(np.sum(p.mass * np.sum(p.v**2, axis=1))
+                              + np.sum(p.inertia * np.sum(p.omega**2, axis=1)))
+        elastic = contact_elastic_energy(p.x, p.radius, self._nl.first, self._nl.nbr,
+                                         self._hist[0], self._hist[1], self.walls.point,
+                                         self.walls.normal, self._whist[0], self._whist[1],
+                                         prm.E_n, prm.E_t, prm.friction)
+        out = {
+            "kinetic": kinetic,
+            "elastic": float(elastic),
+            "dissipated_friction": float(self._retired[0] + self._hist[3].sum()
+                                         + self._whist[3].sum()),
+            "dissipated_damping": float(self._retired[1] + self._hist[4].sum()
+                                        + self._whist[4].sum()),
+            "work_external": float(self._acc[1]),
+        }
+        if np.any(self.gravity != 0):
+            out["potential_gravity"] = float(-np.sum(p.mass * (p.x @ self.gravity)))
+        return out
+
+    def max_overlap_ratio(self) -> tuple[float, int]:
+        """Largest overlap / min radius over open contacts and the particle concerned."""
+        c = self.contacts()
+        if len(c["pair"]) == 0:
+            return 0.0, -1
+        p = self.particles
+        i, j = c["pair"][:, 0], c["pair"][:, 1]
+        wall = j < 0
+        jj = np.where(wall, 0, j)
+        dist = np.linalg.norm(p.x[i] - p.x[jj], axis=1)
+        delta = np.where(wall, 0.0, p.radius[i] + p.radius[jj] - dist)
+        rmin = np.where(wall, p.radius[i], np.minimum(p.radius[i], p.radius[jj]))
+        if np.any(wall):
+            w = -j[wall] - 1
+            h = np.einsum("kd,kd->k", p.x[i[wall]] - self.walls.point[w], self.walls.normal[w])
+            delta[wall] = p.radius[i[wall]] - h
+        ratio = delta / rmin
+        k = int(np.argmax(ratio))
+        return float(ratio[k]), int(i[k])
+
+    def check_state(self) -> None:
+        """Raise DivergenceError on NaN/inf, a particle moving more than half its radius
+        per step (kinetic-energy blow-up), an overlap above half the smaller radius, or a
+        time step above the critical step of the stiffest open contact."""
+        p = self.particles
+        for name in ("x", "v", "omega"):
+            bad = ~np.all(np.isfinite(getattr(p, name)), axis=1)
+            if np.any(bad):
+                k = int(np.argmax(bad))
+                raise DivergenceError(self.step_count, k, f"non-finite {name} = "
+                                      f"{getattr(p, name)[k].tolist()}")
+        travel = np.linalg.norm(p.v, axis=1) * self.dt / p.radius
+        k = int(np.argmax(travel))
+        if travel[k] > 0.5:
+            raise DivergenceError(self.step_count, k, f"kinetic-energy blow-up: speed "
+                                  f"{np.linalg.norm(p.v[k]):.4g} mm/s moves the particle "
+                                  f"{travel[k]:.3g} radii per step")
+        ratio, k = self.max_overlap_ratio()
+        if ratio > 0.5:
+            raise DivergenceError(self.step_count, k, f"overlap {ratio:.3g} x the smaller "
+                                  "radius > 0.5 (time step too large or load too high)")
+        if self.dt_check:
+            self._check_stiffest_contact()
+
+    def _check_stiffest_contact(self):
+        p = self.particles
+        state = self._hist[0]
+        s = np.nonzero(state)[0]
+        if s.size == 0:
+            return
+        i, j = self._nl.first[s], self._nl.nbr[s]
+        dist = np.linalg.norm(p.x[i] - p.x[j], axis=1)
+        delta = np.maximum(p.radius[i] + p.radius[j] - dist, 0.0)
+        rstar = p.radius[i] * p.radius[j] / (p.radius[i] + p.radius[j])
+        mstar = p.mass[i] * p.mass[j] / (p.mass[i] + p.mass[j])
+        k = 2.0 * self.params.E_n * np.sqrt(rstar * delta)
+        with np.errstate(divide="ignore"):
+            dt_c = 2.0 * np.sqrt(mstar / k)
+        c = int(np.argmin(dt_c))
+        if self.dt > dt_c[c]:
+            raise DivergenceError(self.step_count, int(i[c]),
+                                  f"time step {self.dt:.4g} s exceeds the critical step "
+                                  f"{dt_c[c]:.4g} s of the stiffest contact ({i[c]}, {j[c]})")
+
+    # ------------------------------------------------------------------ resume
+    def state_dict(self) -> dict:
+        """Everything needed to continue bit-identically (copies)."""
+        p, w = self.particles, self.walls
+        d = {"dim": p.dim, "step_count": self.step_count, "dt": self.dt, "skin": self.skin,
+             "thickness": math.nan if self.thickness is None else float(self.thickness),
+             "dt_check": int(self.dt_check), "forces_valid": int(self._forces_valid),
+             "n_builds": self._nl.n_builds}
+        arrays = {"x": p.x, "v": p.v, "omega": p.omega, "phi": p.phi, "radius": p.radius,
+                  "mass": p.mass, "inertia": p.inertia, "group": p.group, "x0": p.x0,
+                  "wall_point": w.point, "wall_normal": w.normal, "wall_velocity": w.velocity,
+                  "wall_kind": w.kind, "wall_force": w.force, "gravity": self.gravity,
+                  "force": self.force, "torque": self.torque, "acc": self._acc,
+                  "retired": self._retired, "nl_row": self._nl.row, "nl_nbr": self._nl.nbr,
+                  "nl_x_build": self._nl.x_build, "nl_r_build": self._nl.r_build}
+        if p.quat is not None:
+            arrays["quat"] = p.quat
+        for k, a in zip(("state", "xi", "diss", "fric", "damp", "fj", "tqj"), self._hist,
+                        strict=True):
+            arrays["hist_" + k] = a
+        for k, a in zip(("state", "xi", "diss", "fric", "damp", "f"), self._whist,
+                        strict=True):
+            arrays["whist_" + k] = a
+        d.update({k: np.array(a, copy=True) for k, a in arrays.items()})
+        return d
+
+    @classmethod
+    def from_state_dict(cls, d: dict, params: ContactParams, hooks=()) -> Simulation:
+        a = {k: (np.array(v, copy=True) if isinstance(v, np.ndarray) else v)
+             for k, v in d.items()}
+        p = Particles(x=a["x"], v=a["v"], omega=a["omega"], phi=a["phi"], radius=a["radius"],
+                      mass=a["mass"], inertia=a["inertia"], group=a["group"],
+                      quat=a.get("quat"), x0=a["x0"])
+        w = Walls(point=a["wall_point"], normal=a["wall_normal"],
+                  velocity=a["wall_velocity"], kind=a["wall_kind"], force=a["wall_force"])
+        w.normal = a["wall_normal"]  # exact bits, no renormalisation
+        saved_friction = (a["hist_xi"].shape[0] == a["hist_state"].shape[0]
+                          and a["whist_xi"].shape[0] == p.n)
+        if params.friction != saved_friction:
+            raise ValueError(f"params.friction = {params.friction} does not match the saved "
+                             f"contact history (friction = {saved_friction})")
+        sim = cls.__new__(cls)
+        sim.particles, sim.walls, sim.params = p, w, params
+        sim.dt = float(a["dt"])
+        sim.dt_check = bool(a["dt_check"])
+        sim.gravity = a["gravity"]
+        th = float(a["thickness"])
+        sim.thickness = None if math.isnan(th) else th
+        sim.skin = float(a["skin"])
+        sim.hooks = list(hooks)
+        sim.force, sim.torque = a["force"], a["torque"]
+        sim.step_count = int(a["step_count"])
+        sim._acc, sim._retired = a["acc"], a["retired"]
+        nl = NeighbourList(sim.skin)
+        nl.row, nl.nbr = a["nl_row"], a["nl_nbr"]
+        nl.first = np.repeat(np.arange(p.n, dtype=np.int64), np.diff(nl.row))
+        nl.tr_row, nl.tr_slot = transpose(p.n, nl.row, nl.nbr)
+        nl.x_build, nl.r_build = a["nl_x_build"], a["nl_r_build"]
+        nl.n_builds = int(a["n_builds"])
+        sim._nl = nl
+        sim._hist = tuple(a["hist_" + k] for k in
+                          ("state", "xi", "diss", "fric", "damp", "fj", "tqj"))
+        sim._whist = tuple(a["whist_" + k] for k in ("state", "xi", "diss", "fric", "damp",
+                                                     "f"))
+        sim._forces_valid = bool(a["forces_valid"])
+        return sim

@@ -1,0 +1,267 @@
+"""O(N) Verlet neighbour list with a skin, built from a cell list (DESIGN.md §3).
+
+A pair (i, j) enters the list when |x_i - x_j| < r_i + r_j + skin. The list is rebuilt only
+when some particle has moved (plus grown) by more than skin/2 since the last build, which
+guarantees no contact is missed in between.
+
+Polydispersity (size ratio 10 and more): the cell size comes from the mean diameter, and
+each pair is searched for by its LARGER particle only, over the cells within its own reach
+2 r_i + skin (ties broken by index). A small grain therefore scans only nearby cells while
+the few large grains scan wider boxes; the work stays O(N) for any size ratio, and the
+result is exactly the brute-force pair set (tests/dem/test_dem_neighbours.py).
+
+The list is a half list in CSR form, rows by the smaller index: nbr[row[i]:row[i+1]] are the
+j > i of particle i. The transposed index (tr_row, tr_slot) lists for each j the slots where
+it is the second particle, so forces can be gathered without write conflicts. Contact
+history lives in the slots and is carried over a rebuild by pair id (transfer_history).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+
+@njit(cache=True)
+def _cell_grid(x, h, n_max_cells):
+    n, dim = x.shape
+    lo = np.empty(dim)
+    nc = np.empty(dim, np.int64)
+    for d in range(dim):
+        lo[d] = x[:, d].min()
+    while True:
+        total = 1
+        for d in range(dim):
+            nc[d] = int((x[:, d].max() - lo[d]) / h) + 1
+            total *= nc[d]
+        if total <= n_max_cells:
+            break
+        h *= 1.26  # a sparse cloud: coarser cells keep the grid O(N)
+    return lo, nc, h
+
+
+@njit(cache=True)
+def _bin_particles(x, lo, nc, h):
+    """Counting sort of particles into cells (particles in index order within a cell)."""
+    n, dim = x.shape
+    total = 1
+    for d in range(dim):
+        total *= nc[d]
+    cell = np.empty(n, np.int64)
+    for i in range(n):
+        c = 0
+        for d in range(dim - 1, -1, -1):
+            k = min(max(int((x[i, d] - lo[d]) / h), 0), nc[d] - 1)
+            c = c * nc[d] + k
+        cell[i] = c
+    start = np.zeros(total + 1, np.int64)
+    for i in range(n):
+        start[cell[i] + 1] += 1
+    for c in range(total):
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    order = np.empty(n, np.int64)
+    for i in range(n):
+        order[fill[cell[i]]] = i
+        fill[cell[i]] += 1
+    return start, order
+
+
+@njit(cache=True, parallel=True)
+def _search(x, radius, skin, lo, nc, h, start, order, count, out_first, out_j, fill):
+    """For every particle i, the partners j it owns (r_j < r_i, or equal radii and j > i)
+    within r_i + r_j + skin. Pass 1 (fill=False) counts, pass 2 writes at out_first[i]."""
+    n, dim = x.shape
+    for i in prange(n):
+        ri = radius[i]
+        reach = 2.0 * ri + skin
+        lo_k = np.zeros(3, np.int64)
+        hi_k = np.zeros(3, np.int64)
+        for d in range(dim):
+            lo_k[d] = min(max(int(math.floor((x[i, d] - reach - lo[d]) / h)), 0), nc[d] - 1)
+            hi_k[d] = min(max(int(math.floor((x[i, d] + reach - lo[d]) / h)), 0), nc[d] - 1)
+        cnt = 0
+        pos = out_first[i] if fill else 0
+        k2_hi = hi_k[2] if dim == 3 else 0
+        for k2 in range(lo_k[2] if dim == 3 else 0, k2_hi + 1):
+            for k1 in range(lo_k[1], hi_k[1] + 1):
+                for k0 in range(lo_k[0], hi_k[0] + 1):
+                    c = (k2 * nc[1] + k1) * nc[0] + k0 if dim == 3 else k1 * nc[0] + k0
+                    for p in range(start[c], start[c + 1]):
+                        j = order[p]
+                        rj = radius[j]
+                        if rj > ri or (rj == ri and j <= i):
+                            continue
+                        d2 = 0.0
+                        for d in range(dim):
+                            d2 += (x[i, d] - x[j, d]) ** 2
+                        cut = ri + rj + skin
+                        if d2 < cut * cut:
+                            if fill:
+                                out_j[pos] = j
+                                pos += 1
+                            cnt += 1
+        count[i] = cnt
+
+
+@njit(cache=True)
+def _canonical_rows(n, own_first, own_j):
+    """Owner rows -> rows by the smaller index (i < j), deterministic order."""
+    row = np.zeros(n + 1, np.int64)
+    for o in range(n):
+        for p in range(own_first[o], own_first[o + 1]):
+            row[min(o, own_j[p]) + 1] += 1
+    for i in range(n):
+        row[i + 1] += row[i]
+    fill = row[:-1].copy()
+    nbr = np.empty(row[n], np.int64)
+    for o in range(n):
+        for p in range(own_first[o], own_first[o + 1]):
+            j = own_j[p]
+            a, b = (o, j) if o < j else (j, o)
+            nbr[fill[a]] = b
+            fill[a] += 1
+    # sort each row by j (cheap, short rows): a canonical list independent of the cell grid
+    for i in range(n):
+        seg = nbr[row[i]:row[i + 1]]
+        seg.sort()
+    return row, nbr
+
+
+@njit(cache=True)
+def transpose(n, row, nbr):
+    """For each particle j, the slots (i, j) in which it is the second particle."""
+    tr_row = np.zeros(n + 1, np.int64)
+    for s in range(nbr.shape[0]):
+        tr_row[nbr[s] + 1] += 1
+    for j in range(n):
+        tr_row[j + 1] += tr_row[j]
+    fill = tr_row[:-1].copy()
+    tr_slot = np.empty(nbr.shape[0], np.int64)
+    for i in range(n):
+        for s in range(row[i], row[i + 1]):
+            j = nbr[s]
+            tr_slot[fill[j]] = s
+            fill[j] += 1
+    return tr_row, tr_slot
+
+
+def build_pairs(x, radius, skin):
+    """Half neighbour list (row, nbr) of all pairs closer than r_i + r_j + skin."""
+    x = np.ascontiguousarray(x, dtype=np.float64)
+    n = x.shape[0]
+    if n == 0:
+        return np.zeros(1, np.int64), np.zeros(0, np.int64)
+    h = 2.0 * float(np.mean(radius)) + skin
+    lo, nc, h = _cell_grid(x, h, 4 * n + 64)
+    start, order = _bin_particles(x, lo, nc, h)
+    count = np.zeros(n, np.int64)
+    _search(x, radius, skin, lo, nc, h, start, order, count, count, count, False)
+    own_first = np.zeros(n + 1, np.int64)
+    np.cumsum(count, out=own_first[1:])
+    own_j = np.empty(own_first[n], np.int64)
+    _search(x, radius, skin, lo, nc, h, start, order, count, own_first, own_j, True)
+    return _canonical_rows(n, own_first, own_j)
+
+
+@njit(cache=True)
+def transfer_history(old_row, old_nbr, new_row, new_nbr, old, new, friction):
+    """Copy each pair's history (state, xi, diss, fric, damp) to its slot in the new list,
+    matched by pair id (rows are sorted by j). Returns the friction and dashpot work of
+    dropped slots, which the energy balance keeps."""
+    ostate, oxi, odiss, ofric, odamp = old[0], old[1], old[2], old[3], old[4]
+    nstate, nxi, ndiss, nfric, ndamp = new[0], new[1], new[2], new[3], new[4]
+    n = new_row.shape[0] - 1
+    dim = nxi.shape[1]
+    kept_fric = 0.0
+    kept_damp = 0.0
+    for i in range(n):
+        p = old_row[i]
+        pe = old_row[i + 1]
+        for s in range(new_row[i], new_row[i + 1]):
+            j = new_nbr[s]
+            while p < pe and old_nbr[p] < j:
+                kept_fric += ofric[p]
+                kept_damp += odamp[p]
+                p += 1
+            if p < pe and old_nbr[p] == j:
+                nstate[s] = ostate[p]
+                ndiss[s] = odiss[p]
+                nfric[s] = ofric[p]
+                ndamp[s] = odamp[p]
+                if friction:
+                    for d in range(dim):
+                        nxi[s, d] = oxi[p, d]
+                p += 1
+        while p < pe:
+            kept_fric += ofric[p]
+            kept_damp += odamp[p]
+            p += 1
+    return kept_fric, kept_damp
+
+
+@njit(cache=True)
+def max_travel(x, x_build, radius, r_build):
+    """Largest displacement plus radius growth since the last build."""
+    n, dim = x.shape
+    m = 0.0
+    for i in range(n):
+        d2 = 0.0
+        for d in range(dim):
+            d2 += (x[i, d] - x_build[i, d]) ** 2
+        t = math.sqrt(d2) + (radius[i] - r_build[i])
+        if t > m:
+            m = t
+    return m
+
+
+def brute_force_pairs(x, radius, skin):
+    """Reference O(N^2) pair set (P, 2), i < j, sorted: for tests only."""
+    x = np.asarray(x, dtype=np.float64)
+    n = x.shape[0]
+    out = []
+    for i in range(n - 1):
+        d = np.linalg.norm(x[i + 1:] - x[i], axis=1)
+        j = np.nonzero(d < radius[i] + radius[i + 1:] + skin)[0] + i + 1
+        out.append(np.stack([np.full(j.size, i), j], axis=1))
+    if not out:
+        return np.zeros((0, 2), np.int64)
+    return np.concatenate(out).astype(np.int64)
+
+
+class NeighbourList:
+    """Half Verlet list with skin; rebuilt when max travel > skin/2."""
+
+    def __init__(self, skin: float):
+        if not skin > 0:
+            raise ValueError(f"skin = {skin!r}; allowed: > 0")
+        self.skin = float(skin)
+        self.n_builds = 0
+        self.row = np.zeros(1, np.int64)
+        self.nbr = np.zeros(0, np.int64)
+        self.first = np.zeros(0, np.int64)
+        self.tr_row = np.zeros(1, np.int64)
+        self.tr_slot = np.zeros(0, np.int64)
+        self.x_build = np.zeros((0, 0))
+        self.r_build = np.zeros(0)
+
+    def build(self, x, radius):
+        n = x.shape[0]
+        self.row, self.nbr = build_pairs(x, radius, self.skin)
+        self.first = np.repeat(np.arange(n, dtype=np.int64), np.diff(self.row))
+        self.tr_row, self.tr_slot = transpose(n, self.row, self.nbr)
+        self.x_build = x.copy()
+        self.r_build = radius.copy()
+        self.n_builds += 1
+
+    def needs_rebuild(self, x, radius) -> bool:
+        return max_travel(x, self.x_build, radius, self.r_build) > 0.5 * self.skin
+
+    def pairs(self) -> np.ndarray:
+        return np.stack([self.first, self.nbr], axis=1)
+
+    @property
+    def kernel_view(self):
+        return (self.row, self.nbr, self.tr_row, self.tr_slot)
