@@ -42,6 +42,7 @@ class NewtonResult:
     residuals: list[float] = field(default_factory=list)  # out-of-balance norm per iteration
     reason: str = ""
     failed_points: np.ndarray | None = None  # coordinates where the return mapping failed
+    line_search_failures: int = 0
 
 
 class CosseratSolver:
@@ -206,7 +207,7 @@ class CosseratSolver:
         return out
 
     def newton(self, max_it: int = 25, rtol: float = 1e-9, atol: float = 1e-10,
-               stagnation: float = 1e3) -> NewtonResult:
+               stagnation: float = 1e3, line_search: bool = True) -> NewtonResult:
         """Full Newton with the consistent tangent; the Dirichlet increment enters by lifting.
 
         Convergence: out-of-balance force at the free dofs below rtol times the internal force
@@ -250,9 +251,27 @@ class CosseratSolver:
             self.dw.x.scatter_forward()
             self.w.x.array[:] -= self.dw.x.array
             self.w.x.scatter_forward()
+            if it > 0 and line_search:
+                self._line_search(r_free, res)
         res.iterations = max_it
         res.reason = f"no convergence in {max_it} iterations"
         return res
+
+    def _line_search(self, r_prev: float, res: NewtonResult, n_max: int = 5) -> None:
+        """w was updated by -dw; backtrack to w + (1 - alpha) dw while the residual grows."""
+        self.update_material()
+        r_new, _ = self._assemble_residual()
+        alpha = 1.0
+        for _ in range(n_max):
+            if np.isfinite(r_new) and r_new < r_prev:
+                return
+            alpha *= 0.5
+            self.w.x.array[:] += alpha * self.dw.x.array
+            self.w.x.scatter_forward()
+            if self.update_material():
+                continue
+            r_new, _ = self._assemble_residual()
+        res.line_search_failures += 1
 
     def _gather_failed(self) -> np.ndarray:
         pts = self.qpoints[self.status < 0]

@@ -1,0 +1,75 @@
+"""CLI:  python -m micropolar_fem run biaxial [--quick] [--out DIR]
+           python -m micropolar_fem run CONFIG.toml [--out DIR]
+           python -m micropolar_fem run --mesh FILE.msh --config CONFIG.toml [--out DIR]
+           python -m micropolar_fem plot RUN_DIR_OR_FEM_H5 [--step N] [--out DIR]
+
+Parallel: .venv/bin/mpirun -n 2 .venv/bin/python -m micropolar_fem run ... (NUMBA_NUM_THREADS=1).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+import dolfinx_solver  # noqa: F401  (loads the MPI library before petsc4py/dolfinx)
+
+from common.config import ConfigError, cli_main
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m micropolar_fem", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = p.add_subparsers(dest="cmd", required=True)
+    r = sub.add_parser("run", help="solve a problem")
+    r.add_argument("what", nargs="?", default=None, help='"biaxial" or a CONFIG.toml')
+    r.add_argument("--quick", action="store_true", help="coarse, short biaxial run")
+    r.add_argument("--mesh", default=None, help="gmsh .msh with named physical groups")
+    r.add_argument("--config", default=None, help="TOML config (with --mesh)")
+    r.add_argument("--out", default=None, help="output directory (default results/fem-...)")
+    r.add_argument("--quiet", action="store_true")
+    q = sub.add_parser("plot", help="PNG maps (paper Fig. 6 top row) and the load curve")
+    q.add_argument("source", help="run directory or fem.h5")
+    q.add_argument("--step", type=int, default=None, help="step number (default: last)")
+    q.add_argument("--out", default=None, help="directory for the PNGs (default: beside)")
+    return p
+
+
+@cli_main
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    if args.cmd == "plot":
+        from micropolar_fem.plot import plot_run
+
+        for path in plot_run(args.source, args.out, args.step):
+            print(path)
+        return 0
+    from micropolar_fem.config import load_config
+
+    if args.mesh is not None:
+        if args.what is not None:
+            raise ConfigError("what", args.what, "nothing when --mesh is given")
+        cfg = load_config(args.config, args.quick, mesh_file=args.mesh)
+        default_out = "results/fem-mesh"
+    elif args.what == "biaxial" or args.what is None:
+        cfg = load_config(args.config, args.quick)
+        default_out = "results/fem-biaxial" + ("-quick" if args.quick else "")
+    else:
+        cfg = load_config(args.what, args.quick)
+        default_out = "results/fem-" + cfg["problem"]
+    if cfg["problem"] == "mesh":  # named groups checked before any solve
+        from micropolar_fem.mesh import check_user_groups, msh_physical_names
+
+        check_user_groups(msh_physical_names(cfg["mesh"]["file"]), cfg["mesh"]["file"])
+    from mpi4py import MPI
+
+    from micropolar_fem.run import run
+
+    res = run(cfg, args.out or default_out, MPI.COMM_WORLD, verbose=not args.quiet)
+    if MPI.COMM_WORLD.rank == 0:
+        print(f"{'completed' if res.completed else 'STOPPED'}: {len(res.curve['step']) - 1} "
+              f"steps, {res.n_dofs} dofs, {res.wall_s:.1f} s -> {args.out or default_out}")
+    return 0 if res.completed else 3
+
+
+if __name__ == "__main__":
+    sys.exit(main())

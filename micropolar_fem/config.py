@@ -1,0 +1,165 @@
+"""Run configuration: defaults, TOML merge and validation before any work (DESIGN.md §9).
+
+The material table holds the fields of `ehlers.EhlersParams` (fem-material) plus `model`
+("ehlers" or "elastic"). The biaxial defaults below differ from `EhlersParams()` only where a
+shear band needs it (softening, dilatancy); every number is documented in the README table.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from pathlib import Path
+
+from common.config import ConfigError, check_choice, check_number, deep_merge, load_toml
+
+PROBLEMS = ("biaxial", "mesh")
+
+# Softening and a non-associated potential are what localises the biaxial test: the peak
+# friction parameter beta drops to beta_res over xi_s of accumulated plastic multiplier.
+BIAXIAL_MATERIAL = {
+    "lam": 800.0, "mu": 800.0, "mu_c": 200.0, "l": 1.0, "p0": 20.0,
+    "alpha": 0.0, "beta": 0.2154, "gamma": 1.5, "m": 0.55, "delta": 0.0, "epsilon": 0.0,
+    "kappa": 0.02, "psi1": 1.2, "psi2": 0.25, "c_m": 0.0,
+    "beta0": 0.16, "beta_res": 0.14, "xi_h": 0.002, "xi_s": 0.02,
+    "tol": 1e-10, "max_iter": 30, "max_substeps": 64,
+}
+
+DEFAULTS: dict = {
+    "problem": "biaxial",
+    "seed": 0,  # no random choice in the FEM; kept for the workflow's config hash
+    "geometry": {"width": 40.0, "height": 80.0, "h": 2.0, "structured": False},
+    "mesh": {"file": ""},
+    "material": {"model": "ehlers", **BIAXIAL_MATERIAL},
+    "trigger": {"size": 4.0, "factor": 0.9},
+    "loading": {"axial_strain": 0.04, "n_steps": 40, "max_step_factor": 4.0, "growth": 1.5,
+                "cutback": 0.5, "max_cutbacks": 10, "easy_iterations": 6},
+    "bc": {"platen_phi": 0.0, "load_u": [0.0, -1.0], "traction": [0.0, 0.0], "pressure": 0.0,
+           "couple_traction": 0.0, "fixed_phi": "free"},
+    "newton": {"max_iter": 20, "rtol": 1e-9, "atol": 1e-10},
+    "solver": {"quadrature_degree": 2, "linear_solver": "mumps"},
+    "output": {"every": 1, "grid_spacing": 1.0, "fields": True},
+}
+
+QUICK = {"geometry": {"h": 2.0}, "loading": {"axial_strain": 0.03, "n_steps": 30},
+         "output": {"every": 5}}
+
+
+def material_names() -> list[str]:
+    return [k for k in DEFAULTS["material"] if k != "model"]
+
+
+def build_config(user: dict | None = None, quick: bool = False) -> dict:
+    cfg = copy.deepcopy(DEFAULTS)
+    if quick:
+        cfg = deep_merge(cfg, QUICK)
+    if user:
+        cfg = deep_merge(cfg, user)
+    validate(cfg)
+    return cfg
+
+
+def load_config(path: str | Path | None = None, quick: bool = False,
+                mesh_file: str | None = None) -> dict:
+    """Defaults <- (quick) <- TOML file <- `--mesh FILE` (which selects problem = "mesh")."""
+    user = load_toml(path) if path else {}
+    if mesh_file is not None:
+        user["problem"] = "mesh"
+        user.setdefault("mesh", {})["file"] = str(mesh_file)
+    return build_config(user, quick)
+
+
+def _free_or_number(cfg, field):
+    from common.config import get
+
+    v = get(cfg, field)
+    if v == "free":
+        return v
+    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+        raise ConfigError(field, v, '"free" or a number')
+    return v
+
+
+def validate(cfg: dict) -> None:
+    """Every field checked; the first bad one raises ConfigError(field, value, allowed)."""
+    problem = check_choice(cfg, "problem", PROBLEMS)
+    check_number(cfg, "seed", lo=0, integer=True)
+    check_number(cfg, "geometry.width", lo=0, lo_open=True)
+    check_number(cfg, "geometry.height", lo=0, lo_open=True)
+    h = check_number(cfg, "geometry.h", lo=0, lo_open=True)
+    if not isinstance(cfg["geometry"]["structured"], bool):
+        raise ConfigError("geometry.structured", cfg["geometry"]["structured"], "true or false")
+    w, H = cfg["geometry"]["width"], cfg["geometry"]["height"]
+    if problem == "biaxial" and h > min(w, H) / 4:
+        raise ConfigError("geometry.h", h, f"(0, {min(w, H) / 4}] (at least 4 elements across)")
+    if problem == "mesh":
+        f = cfg["mesh"]["file"]
+        if not isinstance(f, str) or not f or not Path(f).is_file():
+            raise ConfigError("mesh.file", f, "an existing gmsh .msh file")
+    check_choice(cfg, "material.model", ("ehlers", "elastic"))
+    for name in material_names():
+        check_number(cfg, f"material.{name}", integer=name in ("max_iter", "max_substeps"))
+    m = cfg["material"]
+    check_number(cfg, "material.mu", lo=0, lo_open=True)
+    if m["lam"] + 2 * m["mu"] / 3 <= 0:
+        raise ConfigError("material.lam", m["lam"], f"> -2/3 mu = {-2 * m['mu'] / 3:.6g}")
+    check_number(cfg, "material.mu_c", lo=0)
+    check_number(cfg, "material.l", lo=0)
+    check_number(cfg, "material.p0", lo=0)
+    if m["model"] == "ehlers":
+        ehlers_params(cfg)  # fem-material's validation, field names prefixed
+    check_number(cfg, "trigger.size", lo=0, hi=min(w, H))
+    check_number(cfg, "trigger.factor", lo=0, hi=1, lo_open=True)
+    if m["model"] == "ehlers" and cfg["trigger"]["size"] > 0:
+        ehlers_params(cfg, weak=True)
+    ld = "loading."
+    check_number(cfg, ld + "axial_strain", lo=0, hi=0.5, lo_open=True)
+    check_number(cfg, ld + "n_steps", lo=1, hi=100000, integer=True)
+    check_number(cfg, ld + "max_step_factor", lo=1)
+    check_number(cfg, ld + "growth", lo=1)
+    check_number(cfg, ld + "cutback", lo=0, hi=1, lo_open=True, hi_open=True)
+    check_number(cfg, ld + "max_cutbacks", lo=0, hi=40, integer=True)
+    check_number(cfg, ld + "easy_iterations", lo=1, integer=True)
+    _free_or_number(cfg, "bc.platen_phi")
+    _free_or_number(cfg, "bc.fixed_phi")
+    for vec in ("load_u", "traction"):
+        v = cfg["bc"][vec]
+        if not isinstance(v, list) or len(v) != 2:
+            raise ConfigError(f"bc.{vec}", v, "a list of two entries (x, y)")
+        for k, c in enumerate(v):
+            if vec == "load_u" and c == "free":
+                continue
+            if isinstance(c, bool) or not isinstance(c, int | float) or not math.isfinite(c):
+                raise ConfigError(f"bc.{vec}[{k}]", c, "a number" + (
+                    ' or "free"' if vec == "load_u" else ""))
+    check_number(cfg, "bc.pressure")
+    check_number(cfg, "bc.couple_traction")
+    check_number(cfg, "newton.max_iter", lo=1, hi=500, integer=True)
+    check_number(cfg, "newton.rtol", lo=0, hi=1e-3, lo_open=True)
+    check_number(cfg, "newton.atol", lo=0, lo_open=True)
+    check_number(cfg, "solver.quadrature_degree", lo=2, hi=6, integer=True)
+    check_choice(cfg, "solver.linear_solver", ("mumps", "petsc"))
+    check_number(cfg, "output.every", lo=1, integer=True)
+    check_number(cfg, "output.grid_spacing", lo=0, lo_open=True)
+    if not isinstance(cfg["output"]["fields"], bool):
+        raise ConfigError("output.fields", cfg["output"]["fields"], "true or false")
+
+
+def ehlers_params(cfg: dict, weak: bool = False):
+    """EhlersParams of the config (or of its weak zone), validated by fem-material's rules."""
+    from micropolar_fem.ehlers import EhlersParams
+
+    d = {k: v for k, v in cfg["material"].items() if k != "model"}
+    if weak:
+        f = cfg["trigger"]["factor"]
+        for k in ("beta", "beta0", "beta_res"):
+            d[k] = d[k] * f
+    try:
+        p = EhlersParams(**d)
+        p.validate()
+    except ConfigError as err:
+        prefix = "trigger.factor -> material." if weak else "material."
+        raise ConfigError(prefix + err.field, err.value, err.allowed) from err
+    except TypeError as err:  # a field the installed EhlersParams does not know
+        raise ConfigError("material", sorted(d), f"the fields of EhlersParams ({err})") from err
+    return p

@@ -1,0 +1,180 @@
+"""Load-path control: steps with growth and cutbacks, outputs, and a diagnosis on failure.
+
+    result = run(cfg, out_dir)      # cfg from micropolar_fem.config (validated)
+
+Each accepted step appends a load-curve row; every `output.every` steps (and the last one)
+the fields are written to fields.xdmf and sampled for fem.h5. If Newton fails after all
+cutbacks, the run stops with a `diagnosis` (step, load factor, residual histories, where the
+return mapping failed) that is printed, written to diagnosis.json and into fem.h5, which
+still holds every step computed so far.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from mpi4py import MPI
+
+from common.h5meta import atomic_write_text
+from common.progress import Progress
+from micropolar_fem import problems
+from micropolar_fem.output import FieldOutput, PointSampler, write_fem_h5
+
+
+@dataclass
+class RunResult:
+    curve: dict[str, list] = field(default_factory=dict)
+    diagnosis: dict | None = None
+    wall_s: float = 0.0
+    n_dofs: int = 0
+    newton_time_s: float = 0.0
+    newton_total_iterations: int = 0
+    setup: object = None
+
+    @property
+    def completed(self) -> bool:
+        return self.diagnosis is None
+
+
+def build_setup(cfg: dict, comm=MPI.COMM_WORLD) -> problems.Setup:
+    if cfg["problem"] == "biaxial":
+        return problems.biaxial_setup(cfg, comm)
+    return problems.mesh_setup(cfg, comm)
+
+
+def run(cfg: dict, out_dir: str | Path | None, comm=MPI.COMM_WORLD, verbose: bool = True,
+        setup: problems.Setup | None = None) -> RunResult:
+    t_start = time.perf_counter()
+    out = Path(out_dir) if out_dir is not None else None
+    if out is not None and comm.rank == 0:
+        out.mkdir(parents=True, exist_ok=True)
+    setup = setup or build_setup(cfg, comm)
+    s = setup.solver
+    res = RunResult(setup=setup, n_dofs=s.W.dofmap.index_map.size_global)
+    write_fields = out is not None and cfg["output"]["fields"]
+    fo = FieldOutput(s, out / "fields.xdmf" if write_fields else None)
+    sampler = PointSampler(fo, setup.points) if out is not None else None
+    snapshots = []
+    ld, nw = cfg["loading"], cfg["newton"]
+    dt0 = 1.0 / ld["n_steps"]
+    dt, dt_max = dt0, ld["max_step_factor"] * dt0
+    dt_min = dt0 * ld["cutback"] ** ld["max_cutbacks"]
+    t, step = 0.0, 0
+    curve: dict[str, list] = {"step": [], "load_factor": [], "newton_iterations": []}
+    prog = Progress("micropolar_fem", 1.0, enabled=verbose and comm.rank == 0)
+    failed_attempts: list[dict] = []
+
+    def record(it):
+        row = setup.measure()
+        curve["step"].append(step)
+        curve["load_factor"].append(t)
+        curve["newton_iterations"].append(it)
+        for k, v in row.items():
+            curve.setdefault(k, []).append(v)
+        return row
+
+    def snapshot(row):
+        fo.update()
+        fo.write(t)
+        if sampler is not None:
+            fields = sampler.sample()
+            if comm.rank == 0:
+                meta = {"step": step, "load_factor": t}
+                meta.update({k: v for k, v in row.items() if k == "axial_strain"})
+                snapshots.append((meta, fields))
+
+    # step 0: the initial (isotropic) state
+    setup.set_load(0.0)
+    r0 = s.newton(nw["max_iter"], nw["rtol"], nw["atol"])
+    if r0.converged:
+        s.commit()
+        snapshot(record(r0.iterations))
+    else:
+        res.diagnosis = _diagnosis(0, 0.0, 0.0, [_attempt(0.0, r0)], "initial state")
+    while res.diagnosis is None and t < 1.0 - 1e-12:
+        dt = min(dt, 1.0 - t)
+        setup.set_load(t + dt)
+        tn = time.perf_counter()
+        r = s.newton(nw["max_iter"], nw["rtol"], nw["atol"])
+        res.newton_time_s += time.perf_counter() - tn
+        res.newton_total_iterations += len(r.residuals) - 1
+        if r.converged:
+            s.commit()
+            t += dt
+            step += 1
+            failed_attempts = []
+            row = record(r.iterations)
+            if step % cfg["output"]["every"] == 0 or t >= 1.0 - 1e-12:
+                snapshot(row)
+            prog.update(t, step=step, its=r.iterations, **{k: float(v) for k, v in row.items()
+                                                           if k in ("axial_strain",
+                                                                    "axial_stress")})
+            if r.iterations <= ld["easy_iterations"]:
+                dt = min(dt * ld["growth"], dt_max)
+            continue
+        failed_attempts.append(_attempt(t + dt, r))
+        s.restore()
+        setup.set_load(t)
+        if dt * ld["cutback"] < dt_min * (1 - 1e-9):
+            res.diagnosis = _diagnosis(step + 1, t, dt, failed_attempts,
+                                       f"Newton failed after {len(failed_attempts)} attempts")
+            break
+        dt *= ld["cutback"]
+    if res.diagnosis is not None:
+        if step % cfg["output"]["every"] != 0 and step > 0:
+            snapshot({k: v[-1] for k, v in curve.items()})
+        if comm.rank == 0:
+            print(_format_diagnosis(res.diagnosis), file=sys.stderr)
+            if out is not None:
+                atomic_write_text(out / "diagnosis.json",
+                                  json.dumps(res.diagnosis, indent=1, default=str))
+    fo.close()
+    res.curve = curve
+    if out is not None and comm.rank == 0:
+        attrs = dict(setup.attrs)
+        attrs.update(n_dofs=res.n_dofs, mpi_ranks=comm.size)
+        write_fem_h5(out / "fem.h5", cfg, attrs, setup.points, setup.spacing, curve,
+                     snapshots, res.diagnosis)
+        write_load_curve_csv(out / "load_curve.csv", curve)
+    res.wall_s = time.perf_counter() - t_start
+    prog.done(step=step)
+    return res
+
+
+def _attempt(t_target: float, r) -> dict:
+    d = {"load_factor": t_target, "reason": r.reason, "iterations": r.iterations,
+         "residuals": [float(x) for x in r.residuals]}
+    if r.failed_points is not None and len(r.failed_points):
+        d["return_map_failed_at"] = r.failed_points[:20].tolist()
+        d["return_map_failed_count"] = len(r.failed_points)
+    return d
+
+
+def _diagnosis(step, t, dt, attempts, message) -> dict:
+    return {"message": message, "step": step, "last_converged_load_factor": t,
+            "last_step_size": dt, "attempts": attempts}
+
+
+def _format_diagnosis(d: dict) -> str:
+    lines = [f"micropolar_fem: {d['message']} at step {d['step']} (last converged load factor "
+             f"{d['last_converged_load_factor']:.6g})"]
+    for a in d["attempts"]:
+        res = ", ".join(f"{x:.3e}" for x in a["residuals"])
+        lines.append(f"  t={a['load_factor']:.6g}: {a['reason']}; residuals [{res}]")
+        if "return_map_failed_at" in a:
+            lines.append(f"    return mapping failed at {a['return_map_failed_count']} points, "
+                         f"e.g. {np.round(a['return_map_failed_at'][:3], 3).tolist()}")
+    return "\n".join(lines)
+
+
+def write_load_curve_csv(path: Path, curve: dict[str, list]) -> None:
+    keys = list(curve)
+    rows = [",".join(keys)]
+    for i in range(len(curve["step"])):
+        rows.append(",".join(f"{curve[k][i]:.10g}" for k in keys))
+    atomic_write_text(path, "\n".join(rows) + "\n")
