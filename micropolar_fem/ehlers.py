@@ -75,7 +75,7 @@ class EhlersParams:
     l: float = 1.0  # internal length [mm]; couple modulus B = 4 mu l^2
     p0: float = 20.0  # initial isotropic pressure [N/mm^2] (stress -p0 in all 3 directions)
     alpha: float = 0.0  # [-]  hydrostatic term of Phi
-    beta: float = 0.2154  # [-]  friction parameter at the peak (phi_c = 35 deg with gamma, m)
+    beta: float = 0.2154  # [-]  friction scale of beta(xi) (open cone phi_c = 35 deg)
     gamma: float = 1.5  # [-]  Lode-angle term, 0 <= gamma < 3 sqrt(3)/2
     m: float = 0.55  # [-]  Lode exponent
     delta: float = 0.0  # [mm^2/N]  cap term (delta^2 I^4)
@@ -84,10 +84,10 @@ class EhlersParams:
     psi1: float = 1.2  # [-]  deviatoric flow factor of G
     psi2: float = 0.25  # [-]  dilatancy factor of G (0: isochoric flow on the cone)
     c_m: float = 0.0  # [-]  weight of the couple stress in II^D (0: couple stress elastic)
-    beta0: float = 0.2154  # [-]  beta at first yield (hardening start)
-    beta_res: float = 0.2154  # [-]  residual beta after softening
-    xi_h: float = 0.0  # [-]  hardening scale of xi (<= 0: no hardening term)
-    xi_s: float = 0.0  # [-]  softening scale of xi (<= 0: no softening term)
+    beta0: float = 0.1616  # [-]  beta at first yield (hardening start), 0.75 beta
+    beta_res: float = 0.1831  # [-]  residual beta after softening, 0.85 beta
+    xi_h: float = 0.004  # [-]  hardening scale of xi (<= 0: no hardening term)
+    xi_s: float = 0.08  # [-]  softening scale of xi (<= 0: no softening term)
     tol: float = 1e-10  # relative tolerance of the local Newton
     max_iter: int = 30  # local Newton iterations per (sub)step
     max_substeps: int = 64  # increment subdivisions before giving up (status -1)
@@ -408,3 +408,33 @@ def lode_term(sig, sig33, params) -> float:
     pp = params.pack() if isinstance(params, EhlersParams) else np.asarray(params, float)
     _, ii, iii = invariants(reduced_stress(sig, sig33), pp)
     return float(lode_theta(ii, iii))
+
+
+def beta_peak(params: EhlersParams) -> tuple[float, float]:
+    """(max over xi of beta(xi), xi at that maximum) of the hardening/softening law."""
+    pp = params.pack()
+    xs = np.concatenate([[0.0], np.geomspace(1e-8, 1e3, 2000)])
+    vals = np.array([beta_of_xi(pp, x)[0] for x in xs])
+    k = int(np.argmax(vals))
+    lo, hi = xs[max(k - 1, 0)], xs[min(k + 1, len(xs) - 1)]
+    for _ in range(100):  # golden-free bisection on beta'(xi) = 0
+        mid = 0.5 * (lo + hi)
+        if beta_of_xi(pp, mid)[1] > 0:
+            lo = mid
+        else:
+            hi = mid
+    xm = 0.5 * (lo + hi) if 0 < k < len(xs) - 1 else xs[k]
+    return float(beta_of_xi(pp, xm)[0]), float(xm)
+
+
+def softening_modulus(params: EhlersParams, pressure: float | None = None) -> float:
+    """Hardening modulus H = -dF/dxi = 3 p beta'(xi) [N/mm^2 per unit xi] at its steepest
+    after the peak of beta(xi), at the mean pressure `pressure` (default p0; I = -3 p).
+    Negative: softening (0 without a softening term). For a band-width study with l > 0
+    the ratio |H| / mu sets how brittle the response is."""
+    pp = params.pack()
+    p = params.p0 if pressure is None else pressure
+    _, xm = beta_peak(params)
+    xs = xm + np.concatenate([[0.0], np.geomspace(1e-8, 1e3, 2000)])
+    slope = min(beta_of_xi(pp, x)[1] for x in xs)
+    return float(3.0 * p * slope) if slope < 0 else 0.0

@@ -85,10 +85,12 @@ def test_yield_function_closed_form_triaxial():
     i1 = sa + 2 * sl
     ii = (sa - sl) ** 2 / 3
     phi = ii * (1 - p.gamma * THETA_MAX) ** p.m + 0.5 * p.alpha * i1**2 + p.delta**2 * i1**4
-    f = math.sqrt(phi) + p.beta * i1 + p.epsilon * i1**2 - p.kappa
-    # beta at xi = 0 is beta0 = beta in the default set
+    f = math.sqrt(phi) + p.beta0 * i1 + p.epsilon * i1**2 - p.kappa
     assert yield_function([sl, sa, 0, 0, 0, 0], sl, p) == pytest.approx(f, rel=1e-13)
-    # the skew stress does not enter F
+    # the hardening law: beta(xi) -> beta_res for xi >> xi_s
+    f_res = math.sqrt(phi) + p.beta_res * i1 + p.epsilon * i1**2 - p.kappa
+    assert yield_function([sl, sa, 0, 0, 0, 0], sl, p, xi=1e3) == pytest.approx(f_res, rel=1e-12)
+    # the skew stress does not enter F (beta at xi = 0 is beta0)
     assert yield_function([sl, sa, 3.0, -3.0, 0, 0], sl, p) == pytest.approx(f, rel=1e-13)
 
 

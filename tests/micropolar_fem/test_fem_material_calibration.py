@@ -1,0 +1,98 @@
+"""Material-point paths and the Ehlers fit to stress-strain / volumetric curves."""
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from micropolar_fem.calibration import dilatancy_angle, element_test, fit_ehlers_to_curves
+from micropolar_fem.ehlers import (
+    beta_of_xi,
+    beta_peak,
+    default_sand,
+    friction_angle_triaxial,
+    softening_modulus,
+)
+
+
+def test_biaxial_elastic_branch_closed_form():
+    """Before yield: plane-strain modulus E/(1 - nu^2) and lateral ratio nu/(1 - nu)."""
+    p = default_sand()
+    res = element_test(p, "biaxial", axial_strain_max=0.004, n_steps=4)
+    assert np.all(res["status"] == 0)
+    E = p.mu * (3 * p.lam + 2 * p.mu) / (p.lam + p.mu)
+    nu = p.lam / (2 * (p.lam + p.mu))
+    slope = (res["axial_stress"][-1] - res["axial_stress"][0]) / res["axial_strain"][-1]
+    assert slope == pytest.approx(E / (1 - nu**2), rel=1e-9)
+    ratio = -res["lateral_strain"][-1] / res["axial_strain"][-1]
+    assert ratio == pytest.approx(nu / (1 - nu), rel=1e-9)
+    np.testing.assert_allclose(res["lateral_stress"], p.p0, rtol=1e-9)
+
+
+def test_triaxial_dilatancy_angle_of_the_potential():
+    """Perfectly plastic cone: at the limit state the elastic rates vanish and the
+    volumetric/axial rate ratio is the flow direction dG/dT at triaxial compression:
+    dev/de1 = -3 psi2 beta / (sqrt(psi1/3) - psi2 beta) (compression positive)."""
+    b, ps1, ps2 = 0.22, 1.3, 0.35
+    p = replace(default_sand(), beta=b, beta0=b, beta_res=b, xi_h=0.0, xi_s=0.0, kappa=0.0,
+                psi1=ps1, psi2=ps2)
+    res = element_test(p, "triaxial", axial_strain_max=0.1, n_steps=100)
+    # G = sqrt(psi1 II) + psi2 beta I; triaxial compression: axial deviator -2a, II = 3a^2:
+    # dG/ds_ax = sqrt(psi1) (-2/3)(sqrt 3 / 2) ... written with n_ax = -sqrt(psi1/3) + psi2 b
+    n_ax = -math.sqrt(ps1 / 3.0) + ps2 * b
+    n_v = 3.0 * ps2 * b
+    sin_psi = -(-n_v) / (2 * (-n_ax) - (-n_v))  # compression-positive rates: -n
+    assert res["psi_deg"] == pytest.approx(math.degrees(math.asin(sin_psi)), abs=1e-6)
+
+
+def test_dilatancy_angle_of_a_known_curve():
+    e1 = np.linspace(0, 0.1, 101)
+    sin_psi = 0.2
+    # after the maximum contraction at e1 = 0.02 the rate dev/de1 = -2 s/(1 - s)
+    ev = np.where(e1 < 0.02, 0.3 * e1, 0.006 - 2 * sin_psi / (1 - sin_psi) * (e1 - 0.02))
+    assert dilatancy_angle(e1, ev) == pytest.approx(math.degrees(math.asin(sin_psi)), abs=1e-9)
+
+
+def test_hardening_law_limits_and_derivative():
+    p = default_sand()
+    pp = p.pack()
+    assert beta_of_xi(pp, 0.0)[0] == pytest.approx(p.beta0, rel=1e-15)
+    assert beta_of_xi(pp, 1e4)[0] == pytest.approx(p.beta_res, rel=1e-12)
+    for xi in (1e-4, 3e-3, 0.02, 0.3):
+        h = 1e-7
+        fd = (beta_of_xi(pp, xi + h)[0] - beta_of_xi(pp, xi - h)[0]) / (2 * h)
+        assert beta_of_xi(pp, xi)[1] == pytest.approx(fd, rel=1e-6)
+    bmax, xm = beta_peak(p)
+    assert p.beta_res < bmax <= p.beta and xm > 0
+    assert abs(beta_of_xi(pp, xm)[1]) < 1e-8
+    assert softening_modulus(p) < 0
+    assert softening_modulus(replace(p, xi_s=0.0)) == 0.0
+
+
+def test_peak_of_integrated_triaxial_path_is_the_cone_at_peak_beta():
+    """With hardening/softening, the triaxial peak friction is the open-cone angle at the
+    maximum of beta(xi) (kappa = 0 and the pressure dependence of the path removed)."""
+    p = replace(default_sand(), kappa=0.0)
+    res = element_test(p, "triaxial", axial_strain_max=0.12, n_steps=600)
+    bmax, _ = beta_peak(p)
+    expect = friction_angle_triaxial(p.alpha, bmax, p.gamma, p.m)
+    # the discrete path samples beta(xi) near its maximum: error ~ (dxi)^2 beta''
+    assert res["phi_peak_deg"] == pytest.approx(expect, abs=0.02)
+
+
+def test_fit_recovers_parameters_of_a_model_generated_curve():
+    true = replace(default_sand(), lam=600.0, mu=900.0, beta=0.19, beta0=0.19, beta_res=0.19,
+                   xi_h=0.0, xi_s=0.0, psi2=0.4)
+    r = element_test(true, "biaxial", 0.1, 200)
+    prm, rep = fit_ehlers_to_curves(r["axial_strain"], r["stress_ratio"],
+                                    r["volumetric_strain"], 20.0,
+                                    lateral_strain=r["lateral_strain"],
+                                    base=replace(true, beta=0.25, beta0=0.25, beta_res=0.25,
+                                                 psi2=0.2, lam=100.0, mu=100.0))
+    assert prm.lam == pytest.approx(600.0, rel=1e-6) and prm.mu == pytest.approx(900.0, rel=1e-6)
+    assert rep["phi_fit_deg"] == pytest.approx(rep["phi_target_deg"], abs=0.05)
+    assert rep["psi_fit_deg"] == pytest.approx(rep["psi_target_deg"], abs=0.1)
+    assert prm.beta == pytest.approx(0.19, rel=0.01)
+    assert prm.psi2 == pytest.approx(0.4, rel=0.02)
+    prm.validate()
