@@ -38,11 +38,13 @@ def test_triaxial_dilatancy_angle_of_the_potential():
     p = replace(default_sand(), beta=b, beta0=b, beta_res=b, xi_h=0.0, xi_s=0.0, kappa=0.0,
                 psi1=ps1, psi2=ps2)
     res = element_test(p, "triaxial", axial_strain_max=0.1, n_steps=100)
-    # G = sqrt(psi1 II) + psi2 beta I; triaxial compression: axial deviator -2a, II = 3a^2:
-    # dG/ds_ax = sqrt(psi1) (-2/3)(sqrt 3 / 2) ... written with n_ax = -sqrt(psi1/3) + psi2 b
+    # G = sqrt(psi1 II) + psi2 beta I; triaxial compression (axial deviator -2a, II = 3a^2):
+    # dG/ds_ax = psi1 (-2a) / (2 sqrt(3 psi1) a) + psi2 b = -sqrt(psi1/3) + psi2 b
     n_ax = -math.sqrt(ps1 / 3.0) + ps2 * b
-    n_v = 3.0 * ps2 * b
-    sin_psi = -(-n_v) / (2 * (-n_ax) - (-n_v))  # compression-positive rates: -n
+    n_v = 3.0 * ps2 * b  # tr dG/dT (tension positive: dilation)
+    # compression-positive rates de1 = -n_ax, dev = -n_v: sin psi = -dev / (2 de1 - dev)
+    sin_psi = n_v / (-2.0 * n_ax + n_v)
+    assert sin_psi > 0.1
     assert res["psi_deg"] == pytest.approx(math.degrees(math.asin(sin_psi)), abs=1e-6)
 
 
