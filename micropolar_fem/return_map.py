@@ -55,6 +55,7 @@ from .ehlers import (
     invariants,
     potential_gradient,
     yield_gradient,
+    yield_value,
 )
 
 HISTORY_SIZE = 18
@@ -355,14 +356,14 @@ def _return_step(sig_tr, xi_n, pp, D, sig, Ain, zin, Cr, zout, w):
     for a in range(6):
         x[a] = sig_tr[a]
     x[6] = 0.0
-    dbeta = _residual(x, sig_tr, xi_n, pp, D, n, dn, g, r)
-    if r[6] <= tol * scale:  # elastic (trial inside or on F = 0)
+    if yield_value(sig_tr, pp, beta_of_xi(pp, xi_n)[0]) <= tol * scale:  # elastic
         for a in range(6):
             sig[a] = sig_tr[a]
             zout[a] = zin[a]
             for b in range(6):
                 Cr[a, b] = Ain[a, b]
         return 0, 0.0, 0
+    dbeta = _residual(x, sig_tr, xi_n, pp, D, n, dn, g, r)
     merit = _merit(r, scale)
     ok = False
     it = 0
