@@ -1,7 +1,7 @@
 """Reading a dem.h5 through the file contract of DESIGN.md §4 only (never `import dem`).
 
 A file written by another DEM code works once it has this layout. Checked on open: the
-format_version (major version 1), `dim`, `/particles/radius`, `/frames`; per frame the
+format_version (dem-1.x; a bare 1.x is accepted too), `dim`, `/particles/radius`, `/frames`; per frame the
 arrays `x`, `phi`, `pair`, `force`, `point`, `kind`. Contact rows: `force` acts on
 `pair[:, 0]`, the opposite on `pair[:, 1]` when that id is >= 0 (a particle); kinds
 0 particle contact, 1 wall/platen, 2 membrane link, 3 pressure load.
@@ -93,9 +93,9 @@ def open_dem(path: str | Path) -> DemFile:
     with f:
         fv = f.attrs.get("format_version")
         fv = fv.decode() if isinstance(fv, bytes) else (None if fv is None else str(fv))
-        if fv is None or fv.split(".")[0] not in KNOWN_MAJOR:
+        if fv is None or fv.removeprefix("dem-").split(".")[0] not in KNOWN_MAJOR:
             raise ConfigError(f"{path}:format_version", fv,
-                              "a dem.h5 of format_version 1.x (DESIGN.md §4)")
+                              "a dem.h5 of format_version dem-1.x (DESIGN.md §4)")
         dim = int(f.attrs.get("dim", 0))
         if dim not in (2, 3):
             raise ConfigError(f"{path}:dim", dim, "2 or 3")

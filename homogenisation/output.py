@@ -16,7 +16,7 @@ from .averaging import VOLUMES, homogenise
 from .demfile import open_dem, select_frames
 from .fields import derived_fields, interpolate_to_grid
 
-FORMAT_VERSION = "1.0"
+FORMAT_VERSION = "homog-1.0"
 CONTRACT = ("centre", "x", "volume", "n_particles", "n_boundary", "T", "M", "Mbar", "eps",
             "kappa", "phi", "residual_force", "residual_moment", "valid")
 EXTRA = ("x_centre", "volume_polygon", "volume_tessellation", "T_sym", "T_skew", "pressure",

@@ -1,6 +1,6 @@
 """Synthetic packings and a contract-conforming dem.h5 writer for the homogenisation tests.
 
-Independent of `dem`: the files follow DESIGN.md §4 only (format_version 1.0).
+Independent of `dem`: the files follow DESIGN.md §4 only (format_version dem-1.0, as dem/output.py writes).
 """
 
 from __future__ import annotations
@@ -32,31 +32,38 @@ def fcc_lattice(n, D=1.0):
     return x, np.full(x.shape[0], 0.5 * D)
 
 
-def random_packing(n, dim, seed=0, ratio=2.0, box=None):
-    """Random polydisperse non-overlapping discs/spheres by random sequential addition
-    (radii uniform in [1, ratio] x 0.5 / ... scaled to a mean diameter of about 1)."""
+def random_packing(n, dim, seed=0, ratio=2.0, fraction=None, iters=400):
+    """Dense random polydisperse discs/spheres (radii uniform in [1, ratio] x r_min, mean
+    diameter 1) in a box centred on the origin: random centres at the target solid
+    fraction, then overlap removal (each overlapping pair pushed apart by half its overlap,
+    centres clamped to the box) until overlaps are < 1e-3 mean diameters."""
     rng = np.random.default_rng(seed)
-    r_lo, r_hi = 0.5 * 2 / (1 + ratio), 0.5 * 2 * ratio / (1 + ratio)
-    if box is None:
-        vol = n * (np.pi * 0.25 if dim == 2 else np.pi / 6) / (0.5 if dim == 2 else 0.33)
-        box = vol ** (1.0 / dim)
-    xs, rs = [], []
-    tries = 0
-    while len(xs) < n and tries < 200 * n:
-        tries += 1
-        r = rng.uniform(r_lo, r_hi)
-        p = rng.uniform(r, box - r, dim)
-        if xs:
-            X = np.asarray(xs)
-            if np.any(np.sum((X - p) ** 2, 1) < (np.asarray(rs) + r) ** 2):
-                continue
-        xs.append(p)
-        rs.append(r)
-    x = np.asarray(xs)
-    return x - box / 2, np.asarray(rs)
+    r = rng.uniform(1.0, ratio, n)
+    r *= 0.5 / r.mean()
+    fraction = fraction or (0.80 if dim == 2 else 0.56)
+    vol = (np.pi * r ** 2).sum() if dim == 2 else (4 / 3 * np.pi * r ** 3).sum()
+    box = (vol / fraction) ** (1.0 / dim)
+    x = rng.uniform(0, box, (n, dim))
+    for _ in range(iters):
+        x = np.clip(x, r[:, None], box - r[:, None])
+        pairs = cKDTree(x).query_pairs(2 * r.max(), output_type="ndarray")
+        a, b = pairs[:, 0], pairs[:, 1]
+        e = x[a] - x[b]
+        L = np.linalg.norm(e, axis=1)
+        ov = r[a] + r[b] - L
+        hit = ov > 0
+        if not hit.any() or ov.max() < 1e-3:
+            break
+        push = (0.5 * ov[hit] / np.maximum(L[hit], 1e-12))[:, None] * e[hit]
+        dx = np.zeros_like(x)
+        np.add.at(dx, a[hit], push)
+        np.add.at(dx, b[hit], -push)
+        x += dx
+    x = np.clip(x, r[:, None], box - r[:, None])
+    return x - box / 2, r
 
 
-def near_contacts(x, radius, gap=0.35):
+def near_contacts(x, radius, gap=0.05):
     """Particle 'contacts' for the synthetic packings: pairs whose surfaces are closer than
     `gap` x mean diameter; the contact point halfway across the gap."""
     pairs = cKDTree(x).query_pairs(2 * radius.max() + gap * 2 * radius.mean(),
@@ -113,33 +120,33 @@ def equilibrium_forces(x, pair, point, f_guess, central=False, axes=None):
     else:
         nun = C * D
     A = np.zeros((neq, nun))
-
-    def add(i, sign, c, lvec):
-        rows_f = i * (D + P) + np.arange(D)
-        rows_m = i * (D + P) + D + np.arange(P)
-        if central:
-            cols = [c]
-            dirs = [axes[c]]
-        else:
-            cols = [c * D + q for q in range(D)]
-            dirs = list(np.eye(D))
-        for col, dvec in zip(cols, dirs, strict=True):
-            f = sign * dvec
-            A[rows_f, col] += f
-            if D == 2:
-                A[rows_m, col] += lvec[0] * f[1] - lvec[1] * f[0]
-            else:
-                A[rows_m, col] += np.cross(lvec, f)
-
-    for c in range(C):
-        add(a[c], 1.0, c, point[c] - x[a[c]])
-        if b[c] >= 0:
-            add(b[c], -1.0, c, point[c] - x[b[c]])
+    ends = [(a, 1.0, point - x[a], np.ones(C, bool))]
+    has_b = b >= 0
+    ends.append((np.where(has_b, b, 0), -1.0, point - x[np.maximum(b, 0)], has_b))
+    for owner, sign, lvec, use in ends:
+        cs = np.nonzero(use)[0]
+        dirs = [axes[cs]] if central else [np.tile(np.eye(D)[q], (cs.size, 1))
+                                           for q in range(D)]
+        for q, dv in enumerate(dirs):
+            cols = cs if central else cs * D + q
+            fvec = sign * dv
+            for k in range(D):
+                np.add.at(A, (owner[cs] * (D + P) + k, cols), fvec[:, k])
+            mom = (lvec[cs, 0] * fvec[:, 1] - lvec[cs, 1] * fvec[:, 0])[:, None] if D == 2 \
+                else np.cross(lvec[cs], fvec)
+            for k in range(P):
+                np.add.at(A, (owner[cs] * (D + P) + D + k, cols), mom[:, k])
     if central:
         g = np.einsum("cd,cd->c", f_guess, axes)
     else:
         g = f_guess.reshape(-1)
-    delta = np.linalg.lstsq(A, A @ g, rcond=None)[0]
+    # minimum-norm correction delta = A^T y, (A A^T + eps I) y = A g; eps (1e-13 of the
+    # mean diagonal) only regularises equations without unknowns; residual ~ eps |y|
+    from scipy.linalg import cho_factor, cho_solve
+    AAT = A @ A.T
+    eps = 1e-13 * max(np.trace(AAT) / AAT.shape[0], 1e-300)
+    y = cho_solve(cho_factor(AAT + eps * np.eye(AAT.shape[0])), A @ g)
+    delta = A.T @ y
     sol = g - delta
     return (sol[:, None] * axes) if central else sol.reshape(C, D)
 
@@ -156,13 +163,13 @@ def uniform_stress_forces(x, pair, sigma, cell_volume):
     first = np.argmax(np.abs(e) > 1e-9, axis=1)
     flip = e[np.arange(len(e)), first] < 0
     key = np.round(np.where(flip[:, None], -e, e) * 1e6).astype(np.int64)
-    dirs, inv = np.unique(key, axis=0, return_inverse=True)
-    dvec = dirs / 1e6
-    dvec /= np.linalg.norm(dvec, axis=1, keepdims=True)
-    Lm = L.mean()
+    dirs, first_of, inv = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    inv = inv.reshape(-1)
+    dvec = np.where(flip[first_of, None], -e[first_of], e[first_of])   # exact directions
+    Lm = L[first_of]
     # force on a (from b) is -t e for tension t along the direction; f (x) b = -t L e (x) e
     D = x.shape[1]
-    E = np.stack([np.outer(v, v).reshape(-1) for v in dvec], 1) * Lm
+    E = np.stack([np.outer(v, v).reshape(-1) * Ld for v, Ld in zip(dvec, Lm, strict=True)], 1)
     t = np.linalg.lstsq(-E, np.asarray(sigma).reshape(-1) * cell_volume, rcond=None)[0]
     return -t[inv][:, None] * e.reshape(-1, D), dvec, t
 
@@ -175,7 +182,7 @@ def frame_dict(x, phi, pair, force, point, kind, t=0.0, axial_strain=0.0):
 
 
 def write_dem_h5(path, radius, frames, dim, thickness=None, group=None, x0=None,
-                 format_version="1.0", seed=0):
+                 format_version="dem-1.0", seed=0):
     """A dem.h5 after DESIGN.md §4 (only what the contract names)."""
     path = Path(path)
     N = radius.size
@@ -213,7 +220,7 @@ def write_dem_h5(path, radius, frames, dim, thickness=None, group=None, x0=None,
     return path
 
 
-def packing_with_walls(n, dim, seed=0, ratio=2.0, gap=0.35):
+def packing_with_walls(n, dim, seed=0, ratio=2.0, gap=0.05):
     """Random packing + near contacts + wall rows: (x, radius, pair, point, kind)."""
     x, r = random_packing(n, dim, seed=seed, ratio=ratio)
     pp = near_contacts(x, r, gap)
@@ -222,3 +229,41 @@ def packing_with_walls(n, dim, seed=0, ratio=2.0, gap=0.35):
     point = np.concatenate([contact_points(x, r, pp), wpt])
     kind = np.concatenate([np.zeros(len(pp), np.uint8), np.ones(len(wp), np.uint8)])
     return x, r, pair, point, kind
+
+
+def membrane_rows(x, radius, side_frac=0.08):
+    """A membrane chain on the left side (kind 2 links between height-ordered neighbours)
+    and a pressure load row (kind 3, at the centre) on each chain particle."""
+    xmin = x[:, 0].min()
+    chain = np.nonzero(x[:, 0] < xmin + side_frac * (np.ptp(x[:, 0])))[0]
+    chain = chain[np.argsort(x[chain, 1])]
+    links = np.stack([chain[:-1], chain[1:]], 1)
+    lpts = 0.5 * (x[links[:, 0]] + x[links[:, 1]])
+    pres = np.stack([chain, np.full(chain.size, -99)], 1)
+    pair = np.concatenate([links, pres])
+    point = np.concatenate([lpts, x[chain]])
+    kind = np.concatenate([np.full(len(links), 2, np.uint8), np.full(chain.size, 3, np.uint8)])
+    return pair, point, kind, chain
+
+
+def equilibrated_frame(n, dim, seed=0, central=False, membrane=False, ratio=2.0):
+    """A random polydisperse packing with walls (and optionally a membrane) carrying
+    statically admissible forces around a compressive mean state: (x, r, pair, point,
+    kind, force)."""
+    x, r, pair, point, kind = packing_with_walls(n, dim, seed=seed, ratio=ratio)
+    if membrane:
+        mp, mpt, mk, _ = membrane_rows(x, r)
+        pair, point, kind = (np.concatenate([pair, mp]), np.concatenate([point, mpt]),
+                             np.concatenate([kind, mk]))
+    rng = np.random.default_rng(seed + 1)
+    a, b = pair[:, 0], pair[:, 1]
+    e = np.where((b >= 0)[:, None], x[a] - x[np.maximum(b, 0)], x[a] - point)
+    e /= np.maximum(np.linalg.norm(e, axis=1, keepdims=True), 1e-12)
+    guess = e * rng.uniform(0.5, 1.5, (len(pair), 1)) + 0.3 * rng.normal(size=e.shape)
+    if membrane:  # pressure rows act at the centre: only their force matters
+        guess[kind == 3] = 0.0
+    axes = None
+    if central:
+        axes = np.where((kind == 3)[:, None], np.eye(dim)[0], e)
+    f = equilibrium_forces(x, pair, point, guess, central=central, axes=axes)
+    return x, r, pair, point, kind, f
