@@ -1,11 +1,12 @@
 """Shear-band detection from a localisation indicator on a regular grid (DESIGN.md §7).
 
 Method (one primary, straight band):
-1. Orientation guess: principal axis of the indicator's upper half (weighted second moment).
-   A band steeper than 45° is scanned along rows (x_c(y)), a shallower one along columns
-   (the grid is transposed and the result rotated back).
-2. Per scan line: background b = 25th percentile, peak = arg max with a three-point parabola
-   for the sub-grid position; lines whose peak rises less than `min_prominence` of the
+1. Seed line: a Hough-type search over directions (0.5° steps) for the strip of 2h holding
+   the most of the indicator's upper half (picks one band of a conjugate pair). A band
+   steeper than 45° is scanned along rows (x_c(y)), a shallower one along columns (the grid
+   is transposed and the result rotated back).
+2. Per scan line: background b = 25th percentile, peak = arg max within ±10 % of the
+   specimen width of the seed line, with a three-point parabola for the sub-grid position; lines whose peak rises less than `min_prominence` of the
    global peak above b are skipped (no band there).
 3. Centre line: least squares x_c = a + s (y − ȳ), refitted after dropping peaks further
    than 3 scaled MADs from the line, then a second pass searching each line only within
@@ -81,12 +82,14 @@ def detect_band(xs: np.ndarray, ys: np.ndarray, ind: np.ndarray, *, min_prominen
     if finite.sum() < 9:
         raise NoBandError("indicator has fewer than 9 finite values")
     ind = np.where(finite, ind, np.nanmin(ind))
-    steep = _orientation_deg(xs, ys, ind) >= 45.0
-    if steep:
-        res = _detect_rows(xs, ys, ind, min_prominence, scan_range, n_boot, seed)
-        return res
+    inc0, p0 = _hough_line(xs, ys, ind)
+    t0 = np.array([np.cos(np.radians(inc0)), np.sin(np.radians(inc0))])
+    if _acute(inc0) >= 45.0:
+        seed_line = (p0[0], t0[0] / t0[1], p0[1])           # x = a + s (y - y0)
+        return _detect_rows(xs, ys, ind, min_prominence, scan_range, n_boot, seed, seed_line)
     # shallow band: swap axes, detect x_c(y) as y_c(x), mirror the geometry back
-    b = _detect_rows(ys, xs, ind.T, min_prominence, scan_range, n_boot, seed)
+    seed_line = (p0[1], t0[1] / t0[0], p0[0])
+    b = _detect_rows(ys, xs, ind.T, min_prominence, scan_range, n_boot, seed, seed_line)
     cx, cy = b.centre[1], b.centre[0]
     dx, dy = b.direction[1], b.direction[0]
     if dy < 0:
@@ -97,27 +100,41 @@ def detect_band(xs: np.ndarray, ys: np.ndarray, ind: np.ndarray, *, min_prominen
                 b.profile_offset, b.profile_value)
 
 
+def _hough_line(xs, ys, ind, step_deg: float = 0.5):
+    """Strongest straight ridge of the indicator's upper half: for each direction θ the
+    weights are summed in strips of 2h across it; the (θ, strip) with the largest sum wins.
+    Separates crossing (conjugate) bands, where a principal-axis estimate would average them.
+    Returns (inclination in degrees, a point on the line)."""
+    h = float(min(np.diff(xs).min(), np.diff(ys).min()))
+    b = np.percentile(ind, 25)
+    w = np.clip(ind - (b + 0.5 * (ind.max() - b)), 0.0, None).ravel()
+    X, Y = np.meshgrid(xs, ys)
+    sel = w > 0
+    if not sel.any():
+        raise NoBandError("indicator is flat: no band")
+    px, py, w = X.ravel()[sel], Y.ravel()[sel], w[sel]
+    cx, cy = 0.5 * (xs[0] + xs[-1]), 0.5 * (ys[0] + ys[-1])
+    px, py = px - cx, py - cy
+    best = (-1.0, 90.0, 0.0)
+    width = 2.0 * h
+    for th in np.arange(0.0, 180.0, step_deg):
+        t = np.radians(th)
+        sn = -px * np.sin(t) + py * np.cos(t)       # distance normal to direction θ
+        k = np.floor(sn / width).astype(np.int64)
+        k0 = k.min()
+        sums = np.bincount(k - k0, weights=w)
+        pair = sums[:-1] + sums[1:] if sums.size > 1 else sums
+        j = int(np.argmax(pair))
+        if pair[j] > best[0]:
+            best = (float(pair[j]), float(th), (j + k0 + 1) * width)
+    _, th, sn = best
+    t = np.radians(th)
+    return th, (cx - sn * np.sin(t), cy + sn * np.cos(t))
+
+
 def _acute(inc_deg: float) -> float:
     a = inc_deg % 180.0
     return float(min(a, 180.0 - a))
-
-
-def _orientation_deg(xs, ys, ind) -> float:
-    """Acute angle to the horizontal of the principal axis of the indicator's upper half."""
-    b = np.percentile(ind, 25)
-    top = ind.max()
-    w = np.clip(ind - (b + 0.5 * (top - b)), 0.0, None)
-    X, Y = np.meshgrid(xs, ys)
-    sw = w.sum()
-    if sw <= 0:
-        return 90.0
-    mx, my = (w * X).sum() / sw, (w * Y).sum() / sw
-    cxx = (w * (X - mx) ** 2).sum() / sw
-    cyy = (w * (Y - my) ** 2).sum() / sw
-    cxy = (w * (X - mx) * (Y - my)).sum() / sw
-    evals, evecs = np.linalg.eigh(np.array([[cxx, cxy], [cxy, cyy]]))
-    v = evecs[:, np.argmax(evals)]
-    return _acute(float(np.degrees(np.arctan2(v[1], v[0]))))
 
 
 def _row_peaks(xs, ind, lo_hi=None):
@@ -257,25 +274,29 @@ def _estimate(xs, ys, ind, rows, pos, h, half_window, w0):
     return a, s, ym, rows_in, inc, width, amp, bg, off, val
 
 
-def _detect_rows(xs, ys, ind, min_prominence, scan_range, n_boot, seed) -> Band:
+def _detect_rows(xs, ys, ind, min_prominence, scan_range, n_boot, seed, seed_line) -> Band:
     h = float(min(np.diff(xs).min(), np.diff(ys).min()))
     rows_all = np.arange(ys.size)
     if scan_range is not None:
         rows_all = rows_all[(ys >= scan_range[0]) & (ys <= scan_range[1])]
-    pos, peak, bg = _row_peaks(xs, ind)
+    # first pass: row maxima within a generous window around the seed line
+    a0, s0, y0 = seed_line
+    win = max(0.1 * (xs[-1] - xs[0]), 4 * h) * np.hypot(s0, 1.0)
+    xc0 = a0 + s0 * (ys - y0)
+    pos, peak, bg = _row_peaks(xs, ind, np.column_stack([xc0 - win, xc0 + win]))
     gb = float(np.percentile(ind, 25))
-    gamp = float(np.nanmax(peak[rows_all]) - gb)
+    gamp = float(np.nanmax(peak[rows_all]) - gb) if np.isfinite(peak[rows_all]).any() else 0.0
     if not gamp > 0:
         raise NoBandError("indicator is flat: no band")
 
     def significant(pk, b):
         return (pk - b) >= min_prominence * gamp
 
-    rows = rows_all[significant(peak[rows_all], bg[rows_all])]
+    ok0 = np.isfinite(pos[rows_all])
+    rows = rows_all[ok0][significant(peak[rows_all][ok0], bg[rows_all][ok0])]
     if rows.size < 3:
         raise NoBandError(f"only {rows.size} scan lines show a peak above "
                           f"{min_prominence:.2f} of the maximum")
-    # first pass: global row maxima
     a, s, ym, keep = _robust_line(ys[rows], pos[rows], 0.25 * h)
     half_window = 0.5 * (xs[-1] - xs[0])
     inc = np.degrees(np.arctan2(1.0, s))

@@ -114,3 +114,13 @@ def test_fwhm_of_sampled_gaussian():
     # linear interpolation of the crossings: error <= h²/8 |f''/f'| per side (0.328/σ)
     assert fwhm(s, f, 0.0) == pytest.approx(2.3548200450309493 * sig, abs=2 * 0.1**2 / 8 * 0.33 / sig)
     assert math.isnan(fwhm(s[:80], f[:80], 0.0))  # the right crossing is missing
+
+
+def test_conjugate_crossing_bands_pick_the_stronger():
+    """An X of two bands through one point (the DEM's conjugate bands): the detector follows
+    one of them (the stronger) instead of averaging the two into a vertical line."""
+    f1, n = gaussian_band(60.0, 3.0, centre=(20.0, 40.0))
+    f2, _ = gaussian_band(120.0, 3.0, centre=(20.0, 40.0), amp=0.9)
+    b = detect_band(XS, YS, np.maximum(f1, f2), n_boot=20)
+    assert b.inclination_deg == pytest.approx(60.0, abs=0.5)
+    assert b.width == pytest.approx(3.0, rel=0.1)
