@@ -19,6 +19,7 @@ Storage (struct of arrays, one slot per neighbour-list pair, see neighbours.py):
   xi (M, D)          tangential spring (empty when friction is off)
   diss (M,)          frictional work of the current contact
   fric, damp (M,)    frictional and dashpot work accumulated in this slot (energy balance)
+  fdp (M,)           dashpot part of the normal force at the last step (for that work)
   fj (M, D), tqj (M, R)   force and moment on the second particle, last step
 and per particle and wall the same arrays with shape (N, W, ...).
 """
@@ -97,9 +98,10 @@ def particle_contact_forces(x, v, om, radius, mass, gravity, has_gravity, prm, f
     E_n, E_t, D_n, mu0, mu = prm
     DIM = x.shape[1]
     row, nbr = nl[0], nl[1]
-    state, xi, diss, fric, damp, fj, tqj = hist
+    state, xi, diss, fric, damp, fdp, fj, tqj = hist
     wp, wn, wv = walls
-    wstate, wxi, wdiss, wfric, wdamp, wf = whist
+    wstate, wxi, wdiss, wfric, wdamp, wfdp, wf = whist
+    damping = D_n > 0.0
     nw = wp.shape[0]
     n = x.shape[0]
     for i in prange(n):
@@ -140,6 +142,8 @@ def particle_contact_forces(x, v, om, radius, mass, gravity, has_gravity, prm, f
                 if state[s] != 0:  # contact lost: its history ends
                     state[s] = 0
                     diss[s] = 0.0
+                    if damping:
+                        fdp[s] = 0.0
                     if friction:
                         for k in range(DIM):
                             xi[s, k] = 0.0
@@ -168,8 +172,12 @@ def particle_contact_forces(x, v, om, radius, mass, gravity, has_gravity, prm, f
                 vr2 = 0.0
                 vn = vr0 * nx + vr1 * ny
             f_n, f_s = hertz_normal_force(E_n, D_n, rstar, delta, -vn)
-            if update:
-                damp[s] += (f_n - f_s) * (-vn) * dt
+            if damping and update:
+                # dashpot work with the trapezoid of the forces at both ends of the drift,
+                # which is exactly the work velocity Verlet does
+                fd = f_n - f_s
+                damp[s] += 0.5 * (fdp[s] + fd) * (-vn) * dt
+                fdp[s] = fd
             ft0 = 0.0
             ft1 = 0.0
             ft2 = 0.0
@@ -213,6 +221,8 @@ def particle_contact_forces(x, v, om, radius, mass, gravity, has_gravity, prm, f
                 if wstate[i, w] != 0:
                     wstate[i, w] = 0
                     wdiss[i, w] = 0.0
+                    if damping:
+                        wfdp[i, w] = 0.0
                     if friction:
                         for k in range(DIM):
                             wxi[i, w, k] = 0.0
@@ -231,8 +241,10 @@ def particle_contact_forces(x, v, om, radius, mass, gravity, has_gravity, prm, f
                 vr2 = 0.0
                 vn = vr0 * nx + vr1 * ny
             f_n, f_s = hertz_normal_force(E_n, D_n, ri, delta, -vn)
-            if update:
-                wdamp[i, w] += (f_n - f_s) * (-vn) * dt
+            if damping and update:
+                fd = f_n - f_s
+                wdamp[i, w] += 0.5 * (wfdp[i, w] + fd) * (-vn) * dt
+                wfdp[i, w] = fd
             ft0 = 0.0
             ft1 = 0.0
             ft2 = 0.0
@@ -413,9 +425,10 @@ def empty_history(m: int, dim: int, friction: bool):
     """Slot arrays of m pair slots (tuple order used by the kernels)."""
     rdim = 1 if dim == 2 else 3
     return (np.zeros(m, np.uint8), np.zeros((m if friction else 0, dim)), np.zeros(m),
-            np.zeros(m), np.zeros(m), np.zeros((m, dim)), np.zeros((m, rdim)))
+            np.zeros(m), np.zeros(m), np.zeros(m), np.zeros((m, dim)), np.zeros((m, rdim)))
 
 
 def empty_wall_history(n: int, nw: int, dim: int, friction: bool):
     return (np.zeros((n, nw), np.uint8), np.zeros((n if friction else 0, nw, dim)),
-            np.zeros((n, nw)), np.zeros((n, nw)), np.zeros((n, nw)), np.zeros((n, nw, dim)))
+            np.zeros((n, nw)), np.zeros((n, nw)), np.zeros((n, nw)), np.zeros((n, nw)),
+            np.zeros((n, nw, dim)))

@@ -88,8 +88,8 @@ def compute_forces(x, v, om, radius, mass, gravity, has_gravity, prm, friction, 
                    nl, hist, walls, whist, force, torque, wall_force, acc):
     particle_contact_forces(x, v, om, radius, mass, gravity, has_gravity, prm, friction,
                             dt, update, nl, hist, walls, whist, force, torque)
-    gather_second_particle(nl[2], nl[3], hist[0], hist[5], hist[6], force, torque)
-    acc[1] += wall_reactions(whist[0], whist[5], walls[2], dt, wall_force)
+    gather_second_particle(nl[2], nl[3], hist[0], hist[6], hist[7], force, torque)
+    acc[1] += wall_reactions(whist[0], whist[6], walls[2], dt, wall_force)
 
 @njit(cache=True)
 def advance(nsteps, x, v, om, phi, quat, mass, inertia, radius, gravity, has_gravity, prm,
@@ -209,8 +209,8 @@ class Simulation:
         old_row, old_nbr, old_hist = self._nl.row, self._nl.nbr, self._hist
         self._nl.build(p.x, p.radius)
         new_hist = empty_history(self._nl.nbr.size, self.dim, self.params.friction)
-        kf, kd = transfer_history(old_row, old_nbr, self._nl.row, self._nl.nbr, old_hist[:5],
-                                  new_hist[:5], self.params.friction)
+        kf, kd = transfer_history(old_row, old_nbr, self._nl.row, self._nl.nbr, old_hist[:6],
+                                  new_hist[:6], self.params.friction)
         self._retired[0] += kf
         self._retired[1] += kd
         self._hist = new_hist
@@ -258,7 +258,7 @@ class Simulation:
     def contacts(self) -> dict:
         """Snapshot of the open contacts (pairs kind 0, walls kind 1) of the last step."""
         p = self.particles
-        state, _, diss, _, _, fj, _ = self._hist
+        state, _, diss, _, _, _, fj, _ = self._hist
         s = np.nonzero(state)[0]
         i = self._nl.first[s]
         j = self._nl.nbr[s]
@@ -267,7 +267,7 @@ class Simulation:
         nrm = dx / dist[:, None]
         delta = p.radius[i] + p.radius[j] - dist
         point_p = p.x[i] - (p.radius[i] - 0.5 * delta)[:, None] * nrm
-        wstate, _, wdiss, _, _, wf = self._whist
+        wstate, _, wdiss, _, _, _, wf = self._whist
         iw, w = np.nonzero(wstate)
         h = np.einsum("kd,kd->k", p.x[iw] - self.walls.point[w], self.walls.normal[w])
         point_w = p.x[iw] - h[:, None] * self.walls.normal[w]
@@ -388,10 +388,12 @@ class Simulation:
                   "nl_x_build": self._nl.x_build, "nl_r_build": self._nl.r_build}
         if p.quat is not None:
             arrays["quat"] = p.quat
-        for k, a in zip(("state", "xi", "diss", "fric", "damp", "fj", "tqj"), self._hist,
+        for k, a in zip(("state", "xi", "diss", "fric", "damp", "fdp", "fj", "tqj"),
+                        self._hist,
                         strict=True):
             arrays["hist_" + k] = a
-        for k, a in zip(("state", "xi", "diss", "fric", "damp", "f"), self._whist,
+        for k, a in zip(("state", "xi", "diss", "fric", "damp", "fdp", "f"),
+                        self._whist,
                         strict=True):
             arrays["whist_" + k] = a
         d.update({k: np.array(a, copy=True) for k, a in arrays.items()})
@@ -432,8 +434,8 @@ class Simulation:
         nl.n_builds = int(a["n_builds"])
         sim._nl = nl
         sim._hist = tuple(a["hist_" + k] for k in
-                          ("state", "xi", "diss", "fric", "damp", "fj", "tqj"))
+                          ("state", "xi", "diss", "fric", "damp", "fdp", "fj", "tqj"))
         sim._whist = tuple(a["whist_" + k] for k in ("state", "xi", "diss", "fric", "damp",
-                                                     "f"))
+                                                     "fdp", "f"))
         sim._forces_valid = bool(a["forces_valid"])
         return sim

@@ -168,11 +168,11 @@ def build_pairs(x, radius, skin):
 
 @njit(cache=True)
 def transfer_history(old_row, old_nbr, new_row, new_nbr, old, new, friction):
-    """Copy each pair's history (state, xi, diss, fric, damp) to its slot in the new list,
+    """Copy each pair's history (state, xi, diss, fric, damp, fdp) to its slot in the new list,
     matched by pair id (rows are sorted by j). Returns the friction and dashpot work of
     dropped slots, which the energy balance keeps."""
-    ostate, oxi, odiss, ofric, odamp = old[0], old[1], old[2], old[3], old[4]
-    nstate, nxi, ndiss, nfric, ndamp = new[0], new[1], new[2], new[3], new[4]
+    ostate, oxi, odiss, ofric, odamp, ofdp = old[0], old[1], old[2], old[3], old[4], old[5]
+    nstate, nxi, ndiss, nfric, ndamp, nfdp = new[0], new[1], new[2], new[3], new[4], new[5]
     n = new_row.shape[0] - 1
     dim = nxi.shape[1]
     kept_fric = 0.0
@@ -191,6 +191,7 @@ def transfer_history(old_row, old_nbr, new_row, new_nbr, old, new, friction):
                 ndiss[s] = odiss[p]
                 nfric[s] = ofric[p]
                 ndamp[s] = odamp[p]
+                nfdp[s] = ofdp[p]
                 if friction:
                     for d in range(dim):
                         nxi[s, d] = oxi[p, d]

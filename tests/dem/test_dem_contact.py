@@ -1,0 +1,209 @@
+"""Contact-law verification against closed forms (DESIGN.md §3, SCENE.md 'Hertz impact').
+
+Units mm, N, s, t. The bench-peers scene constants: R = 1 mm, rho = 2650 kg/m^3,
+E* = 38.4615 GPa; a head-on impact at 1 m/s.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from dem.contact_laws import ContactParams
+from dem.engine import Simulation
+from dem.particles import Particles
+from dem.walls import Walls
+
+R = 1.0
+RHO = 2.65e-9
+E_STAR = 3.846153846e4
+V = 1000.0  # mm/s
+I_HERTZ = 0.4 * math.gamma(0.4) * math.gamma(0.5) / math.gamma(0.9)  # (2/5) B(2/5, 1/2)
+
+
+def hertz_closed_form(mstar, rstar, v=V, E_n=E_STAR):
+    """delta_max and t_c of an undamped Hertz impact, f = (4/3) E_n sqrt(r*) delta^1.5."""
+    dmax = (15.0 * mstar * v**2 / (16.0 * E_n * math.sqrt(rstar))) ** 0.4
+    return dmax, 2.0 * I_HERTZ * dmax / v
+
+
+def impact(wall, dt=None, D_n=0.0, gap=1e-3, dim=3, v=V):
+    """Run a head-on impact to separation; return (t_c, delta_max, sim, overlap series)."""
+    prm = ContactParams(E_n=E_STAR, E_t=0.0, D_n=D_n, mu0=0.0, mu=0.0)
+    z = [0.0] * (dim - 1)
+    if wall:
+        p = Particles.spheres([[R + gap, *z]], R, RHO, v=[[-v, *z]])
+        walls = Walls.planes([[0.0, *z]], [[1.0, *z]])
+    else:
+        p = Particles.spheres([[0.0, *z], [2 * R + gap, *z]], R, RHO,
+                              v=[[0.5 * v, *z], [-0.5 * v, *z]])
+        walls = None
+    sim = Simulation(p, walls, prm, dt=dt, dt_check=dt is None)
+    ts, ov = [0.0], [-gap]
+    while True:
+        sim.step(1)
+        d = R - p.x[0, 0] if wall else 2 * R - (p.x[1, 0] - p.x[0, 0])
+        ts.append(sim.t)
+        ov.append(d)
+        if d < 0 and max(ov) > 0:
+            break
+        assert len(ts) < 100000
+    ts, ov = np.array(ts), np.array(ov)
+    k = np.nonzero(ov > 0)[0]
+    a, b = k[0], k[-1]
+    t0 = ts[a - 1] - ov[a - 1] * (ts[a] - ts[a - 1]) / (ov[a] - ov[a - 1])
+    t1 = ts[b] - ov[b] * (ts[b + 1] - ts[b]) / (ov[b + 1] - ov[b])
+    m = int(np.argmax(ov))
+    c = np.polyfit(ts[m - 1:m + 2], ov[m - 1:m + 2], 2)
+    return t1 - t0, c[2] - c[1] ** 2 / (4 * c[0]), sim, ov
+
+
+def _mass():
+    return RHO * 4.0 / 3.0 * math.pi * R**3
+
+
+@pytest.mark.parametrize("wall", [False, True], ids=["sphere-sphere", "sphere-wall"])
+def test_hertz_impact_matches_closed_form_at_default_dt(wall):
+    m = _mass()
+    dmax, tc = hertz_closed_form(m if wall else 0.5 * m, R if wall else 0.5 * R)
+    # SCENE.md's reference numbers (independent check of the closed form itself)
+    assert tc == pytest.approx(6.946124e-6 if wall else 6.046952e-6, rel=2e-6)
+    t_c, d_max, sim, _ = impact(wall)
+    assert sim.dt > 1e-7  # the default step, not a hand-picked small one
+    assert t_c == pytest.approx(tc, rel=0.01)
+    assert d_max == pytest.approx(dmax, rel=0.01)
+    # undamped and frictionless: elastic up to the integrator's O((dt/t_c)^2) energy error
+    ke0 = (0.5 if wall else 0.25) * m * V**2
+    assert sim.energies()["kinetic"] == pytest.approx(ke0, rel=(sim.dt / tc) ** 2)
+
+
+@pytest.mark.parametrize("wall", [False, True], ids=["sphere-sphere", "sphere-wall"])
+def test_hertz_impact_error_is_second_order_in_dt(wall):
+    m = _mass()
+    dmax, tc = hertz_closed_form(m if wall else 0.5 * m, R if wall else 0.5 * R)
+    errs = []
+    for dt in (4e-7, 2e-7, 1e-7):
+        t_c, d_max, _, _ = impact(wall, dt=dt)
+        errs.append((abs(t_c / tc - 1), abs(d_max / dmax - 1)))
+    errs = np.array(errs)
+    order = np.log2(errs[:-1, 0] / errs[1:, 0])
+    assert np.all(order > 1.8) and np.all(order < 2.3), order  # velocity Verlet: 2
+    assert np.all(np.diff(errs[:, 1]) < 0)
+
+
+def test_dashpot_restitution_decreases_and_energy_balance():
+    """Restitution falls with D_n; kinetic energy lost = dashpot work (within 1 %)."""
+    m = _mass()
+    restitution = []
+    for D_n in (1e-4, 3e-4, 1e-3):  # critical damping ~ 2 sqrt(k m*) = 7e-3
+        _, _, sim, _ = impact(False, D_n=D_n)
+        e = sim.energies()
+        v_rel = sim.particles.v[1, 0] - sim.particles.v[0, 0]
+        restitution.append(v_rel / V)
+        lost = 0.25 * m * V**2 - e["kinetic"]
+        assert e["elastic"] == 0.0  # separated
+        assert lost > 0
+        assert e["dissipated_damping"] == pytest.approx(lost, rel=0.01)
+    assert 1.0 > restitution[0] > restitution[1] > restitution[2] > 0.0
+
+
+def test_dashpot_force_never_pulls():
+    """With strong damping the total normal force is clamped at zero, so the particles
+    separate with a non-negative speed and no attraction."""
+    _, _, sim, _ = impact(False, D_n=1e-4, dt=2e-8)
+    assert sim.particles.v[1, 0] - sim.particles.v[0, 0] >= 0.0
+    assert sim.energies()["dissipated_damping"] > 0
+
+
+def _block_on_wall(dim, mu0, mu, E_t=1e2, F_n=1e-3):
+    """A sphere pressed on the wall x_{D} = 0 by F_n at exact Hertz equilibrium overlap,
+    rotation suppressed (torque zeroed by a hook): a sliding block."""
+    prm = ContactParams(E_n=1e4, E_t=E_t, D_n=0.0, mu0=mu0, mu=mu)
+    delta0 = (3.0 * F_n / (4.0 * 1e4 * math.sqrt(R))) ** (2.0 / 3.0)
+    x = np.zeros((1, dim))
+    x[0, -1] = R - delta0
+    p = Particles.spheres(x, R, RHO)
+    normal = np.zeros(dim)
+    normal[-1] = 1.0
+    walls = Walls.planes([np.zeros(dim)], [normal])
+    sim = Simulation(p, walls, prm)
+    return sim
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_friction_sticks_below_mu0_and_slides_at_mu(dim):
+    mu0, mu, F_n, E_t = 0.8, 0.6, 1e-3, 1e2
+    sim = _block_on_wall(dim, mu0, mu, E_t, F_n)
+    m = sim.particles.mass[0]
+    period = 2 * math.pi * math.sqrt(m / E_t)
+    ramp = 40 * period  # quasi-static loading: no dynamic overshoot of the spring
+    load = {"F": 0.0}
+
+    def hook(s):
+        s.force[0, -1] -= F_n
+        s.force[0, 0] += load["F"]
+        s.torque[:] = 0.0
+
+    sim.hooks.append(hook)
+    target = 0.95 * mu0 * F_n  # above mu F_n: only the static coefficient holds it
+    nramp = int(ramp / sim.dt)
+    for k in range(nramp):
+        load["F"] = target * min(1.0, (k + 1) / nramp)
+        sim.step(1)
+    sim.step(int(5 * period / sim.dt))
+    c = sim.contacts()
+    assert c["state"].tolist() == [1]
+    # static: the spring carries the load, xi = F/E_t, no frictional dissipation
+    assert -c["force"][0, 0] == pytest.approx(target, rel=0.05)
+    assert sim.particles.x[0, 0] == pytest.approx(target / E_t, rel=0.05)
+    assert c["dissipation"][0] == 0.0
+    # now exceed mu0 F_n: it slides, the friction force drops to mu F_n exactly
+    load["F"] = 1.1 * mu0 * F_n
+    x1, t1 = sim.particles.x[0, 0], sim.t
+    sim.step(int(3 * period / sim.dt))
+    c = sim.contacts()
+    assert c["state"].tolist() == [2]
+    assert -c["force"][0, 0] == pytest.approx(mu * F_n, rel=1e-6)
+    # uniform acceleration (F - mu F_n)/m from here on
+    v0 = sim.particles.v[0, 0]
+    x0, t0 = sim.particles.x[0, 0], sim.t
+    sim.step(2000)
+    tt = sim.t - t0
+    a = (1.1 * mu0 - mu) * F_n / m
+    assert sim.particles.x[0, 0] - x0 == pytest.approx(v0 * tt + 0.5 * a * tt**2, rel=1e-3)
+    assert sim.particles.x[0, 0] > x1 and sim.t > t1
+    # frictional work = mu F_n x slip distance (spring energy is constant while sliding)
+    e = sim.energies()
+    assert e["dissipated_friction"] > 0
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_sliding_sphere_reaches_rolling_at_five_sevenths(dim):
+    """A sphere launched sliding without spin on a frictional plane under gravity ends up
+    rolling at v = 5/7 v0 (inertia 2/5 m r^2, also in 2-d)."""
+    g, mu, v0 = 9810.0, 0.5, 100.0
+    prm = ContactParams(E_n=1e4, E_t=1e2, D_n=2e-6, mu0=mu, mu=mu)
+    F_n = _mass() * g
+    delta0 = (3.0 * F_n / (4.0 * 1e4 * math.sqrt(R))) ** (2.0 / 3.0)
+    x = np.zeros((1, dim))
+    x[0, -1] = R - delta0
+    v = np.zeros((1, dim))
+    v[0, 0] = v0
+    p = Particles.spheres(x, R, RHO, v=v)
+    normal = np.zeros(dim)
+    normal[-1] = 1.0
+    grav = np.zeros(dim)
+    grav[-1] = -g
+    sim = Simulation(p, Walls.planes([np.zeros(dim)], [normal]), prm, gravity=grav)
+    t_slide = 2.0 * v0 / (7.0 * mu * g)
+    sim.step(int(1.5 * t_slide / sim.dt))
+    vs, ws = [], []
+    for _ in range(200):  # average over the tangential spring's oscillation
+        sim.step(int(0.01 * t_slide / sim.dt))
+        vs.append(sim.particles.v[0, 0])
+        ws.append(sim.particles.omega[0, 0 if dim == 2 else 1])
+    v_roll = np.mean(vs)
+    assert v_roll == pytest.approx(5.0 / 7.0 * v0, rel=0.01)
+    # rolling without slip: omega x r = -v (about e3 in 2-d, about e2 in 3-d for motion in x)
+    spin = np.mean(ws) * R
+    assert abs(spin) == pytest.approx(v_roll, rel=0.01)
