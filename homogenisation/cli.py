@@ -7,6 +7,7 @@ allowed: ...` and exit status 2 (common.config.cli_main).
 from __future__ import annotations
 
 import argparse
+import re
 from pathlib import Path
 
 from common.config import ConfigError, cli_main
@@ -61,7 +62,7 @@ def main(argv: list[str] | None = None) -> int:
         print(path)
         return 0
     from .plot import plot_maps
-    fields = [f for f in args.field.split(",") if f]
+    fields = [f for f in re.split(r",(?![^\[]*\])", args.field) if f]  # T[0,1] stays whole
     if not fields:
         raise ConfigError("--field", args.field, "one or more field names")
     print(plot_maps(args.homog_h5, fields, frame=args.frame, out=args.out, grid=args.grid))

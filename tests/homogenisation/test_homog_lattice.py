@@ -4,8 +4,13 @@ polygon volume biases <T>; the contact-associated tessellation volume removes th
 
 import numpy as np
 import pytest
-from homog_helpers import contact_points, fcc_lattice, hex_lattice, near_contacts, \
-    uniform_stress_forces
+from homog_helpers import (
+    contact_points,
+    fcc_lattice,
+    hex_lattice,
+    near_contacts,
+    uniform_stress_forces,
+)
 
 from homogenisation import homogenise
 
@@ -66,8 +71,8 @@ def test_hexagonal_polygon_bias_closed_form(k):
 def test_polygon_bias_falls_with_rev_size_and_tessellation_removes_it(lattice):
     """The bias is a shell effect (it even changes sign when a new shell joins the
     boundary), so it is not monotone in d; its envelope falls like the surface-to-volume
-    ratio, ~1/d: |bias| <= 1/(3 d/D) + 0.05 in 2-d (the hexagon law plus a margin for the
-    shells between rings), |bias| <= 1.35/(d/D) in 3-d (the envelope of the FCC shells)."""
+    ratio, ~1/d: |bias| <= 0.5/(d/D) in 2-d (1/(3k) at full rings; d = 1.5 D still holds
+    one ring), |bias| <= 1.35/(d/D) in 3-d (the envelope of the FCC shells)."""
     sig = lattice[-1]
     dim = sig.shape[0]
     sizes = [1.0, 1.5, 1.8, 2.0, 2.5, 3.0] + ([3.5, 4.0] if dim == 2 else [])
@@ -80,6 +85,6 @@ def test_polygon_bias_falls_with_rev_size_and_tessellation_removes_it(lattice):
         Tt, _ = _T(lattice, d, "tessellation")
         assert np.allclose(Tt, sig, rtol=1e-11, atol=0)
     bias, sizes = np.abs(bias), np.array(sizes)
-    env = 1 / (3 * sizes) + 0.05 if dim == 2 else 1.35 / sizes
+    env = (0.5 if dim == 2 else 1.35) / sizes
     assert np.all(bias <= env)
     assert bias[0] > 0.3 and bias[sizes >= 3.0].max() < 0.35 * bias[0]
