@@ -1,0 +1,108 @@
+"""The stage runner: cache by config hash, invalidation downstream, resume, --force, failures.
+
+Stand-in stages (small functions writing files) exercise the runner alone; the real stages
+run in test_wf_paper.py."""
+
+import json
+
+import pytest
+
+from common.config import ConfigError
+from workflows.stages import Stage, StageFailed, run_stages, status
+
+CALLS: list[str] = []
+
+
+def make(name, text="x"):
+    def fn(ctx):
+        CALLS.append(name)
+        inp = "".join((ctx.input_file(d, "out")).read_text() for d in sorted(ctx.inputs))
+        (ctx.dir / "out.txt").write_text(inp + f"{name}:{ctx.config}")
+        return {"files": {"out": "out.txt"}, "value": len(inp)}
+    return fn
+
+
+def chain(cfg_b=1, fn_b=None):
+    return [Stage("a", make("a"), {"n": 1}),
+            Stage("b", fn_b or make("b"), {"n": cfg_b}, deps=("a",)),
+            Stage("c", make("c"), {"n": 3}, deps=("b",)),
+            Stage("d", make("d"), {"n": 4}, deps=("a",))]
+
+
+@pytest.fixture(autouse=True)
+def _reset():
+    CALLS.clear()
+
+
+def test_second_run_hits_the_cache(tmp_path):
+    r1 = run_stages(chain(), tmp_path)
+    assert CALLS == ["a", "b", "c", "d"]
+    CALLS.clear()
+    r2 = run_stages(chain(), tmp_path)
+    assert CALLS == []
+    assert {k: v["key"] for k, v in r1.items()} == {k: v["key"] for k, v in r2.items()}
+    assert all(s["state"] == "cached" for s in status(chain(), tmp_path))
+    # the output of c carries the whole chain's content
+    assert (tmp_path / "c" / "out.txt").read_text().startswith("a:")
+
+
+def test_changed_config_reruns_the_stage_and_its_downstream_only(tmp_path):
+    run_stages(chain(), tmp_path)
+    CALLS.clear()
+    st = status(chain(cfg_b=2), tmp_path)
+    assert [s["state"] for s in st] == ["cached", "stale", "stale", "cached"]
+    run_stages(chain(cfg_b=2), tmp_path)
+    assert CALLS == ["b", "c"]
+
+
+def test_missing_output_file_invalidates_the_cache(tmp_path):
+    run_stages(chain(), tmp_path)
+    CALLS.clear()
+    (tmp_path / "b" / "out.txt").unlink()
+    run_stages(chain(), tmp_path)
+    assert CALLS == ["b", "c"]
+
+
+def test_interrupted_run_resumes_at_the_interrupted_stage(tmp_path):
+    def boom(ctx):
+        (ctx.dir / "partial.txt").write_text("half")
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_stages(chain(fn_b=boom), tmp_path)
+    assert CALLS == ["a"]
+    assert [s["state"] for s in status(chain(), tmp_path)][:2] == ["cached", "interrupted"]
+    CALLS.clear()
+    seen = {}
+
+    def resume_b(ctx):
+        seen["partial"] = (ctx.dir / "partial.txt").read_text()  # its partial work is kept
+        return make("b")(ctx)
+
+    run_stages(chain(fn_b=resume_b), tmp_path)
+    assert CALLS == ["b", "c", "d"] and seen["partial"] == "half"
+
+
+def test_force_reruns_one_stage_and_dependants(tmp_path):
+    run_stages(chain(), tmp_path)
+    CALLS.clear()
+    run_stages(chain(), tmp_path, force=["b"])
+    assert CALLS == ["b", "c"]
+    with pytest.raises(ConfigError, match="--force"):
+        run_stages(chain(), tmp_path, force=["nope"])
+
+
+def test_failure_names_the_stage_and_keeps_completed_ones(tmp_path):
+    def bad(ctx):
+        raise ValueError("no band found")
+
+    with pytest.raises(StageFailed) as err:
+        run_stages(chain(fn_b=bad), tmp_path)
+    assert err.value.stage == "b" and "no band found" in str(err.value)
+    assert "ValueError" in (tmp_path / "b" / "error.txt").read_text()
+    rec = json.loads((tmp_path / "a" / "stage.json").read_text())
+    assert rec["wall_s"] >= 0 and rec["config"] == {"n": 1}
+    CALLS.clear()
+    run_stages(chain(), tmp_path)
+    assert CALLS == ["b", "c", "d"]
+    assert not (tmp_path / "b" / "error.txt").exists()

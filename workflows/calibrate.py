@@ -1,0 +1,95 @@
+"""The FEM material from the DEM's curves (DESIGN.md §8 [decision]: both models describe the
+same material).
+
+- DEM curves: /history of dem.h5 (compression positive), shearing stage only (history
+  `stage` = 1), strains re-zeroed at the start of shearing; the lateral strain of the 2-d
+  plane-strain specimen is ε_lat = ε_v − ε_ax.
+- Elastic constants, peak friction angle φ_p (sin φ = (R − 1)/(R + 1), R = σ_ax/σ_lat at
+  the peak) and dilatancy angle ψ (sin ψ = −dε_v/(2 dε_ax − dε_v) at the end of the test):
+  `micropolar_fem.calibration.fit_ehlers_to_curves` (fem-material) fits λ, μ from the initial
+  slope and lateral strain, β and ψ2 by integrating the Ehlers model's own plane-strain path
+  until it reproduces φ_p and ψ; the other Ehlers parameters keep their defaults.
+- internal length l = `internal_length_factor` × the mean grain diameter (factor 1 by
+  default: the Cosserat length of a granular medium is of the order of the grain size).
+- specimen W × H from the consolidated DEM specimen (particle extent, in mm), p from the
+  DEM config; the FEM axial strain range is the DEM's (at most 10 %).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import h5py
+import numpy as np
+
+
+def dem_curves(dem_h5) -> dict:
+    """Shearing-stage curves of a dem.h5 (compression positive, re-zeroed)."""
+    with h5py.File(dem_h5, "r") as f:
+        h = f["history"]
+        e1 = h["axial_strain"][()]
+        sa, sl = h["axial_stress"][()], h["lateral_stress"][()]
+        ev = h["volumetric_strain"][()]
+        st = h["stage"][()] if "stage" in h else np.ones_like(e1)
+    sel = st >= 1
+    if sel.sum() < 5:
+        sel = np.ones_like(e1, bool)
+    e1, sa, sl, ev = e1[sel], sa[sel], sl[sel], ev[sel]
+    e1, ev = e1 - e1[0], ev - ev[0]
+    return {"axial_strain": e1, "axial_stress": sa, "lateral_stress": sl,
+            "volumetric_strain": ev, "lateral_strain": ev - e1}
+
+
+def friction_dilatancy(e1, sa, sl, ev) -> tuple[float, float]:
+    """(φ_peak, ψ) in degrees from compression-positive curves."""
+    from micropolar_fem.calibration import dilatancy_angle, peak_friction_angle
+    R = np.asarray(sa) / np.where(np.abs(sl) > 0, sl, np.nan)
+    R = R[np.isfinite(R)]
+    return peak_friction_angle(R), dilatancy_angle(e1, ev, "biaxial")
+
+
+def specimen_geometry(dem_h5) -> dict:
+    with h5py.File(dem_h5, "r") as f:
+        r = f["particles/radius"][()]
+        names = sorted(f["frames"], key=int)
+        x = f["frames"][names[0]]["x"][()]
+        cfg = json.loads(f.attrs.get("config", "{}"))
+    lo, hi = (x[:, :2] - r[:, None]).min(0), (x[:, :2] + r[:, None]).max(0)
+    p = float(cfg.get("loading", {}).get("pressure", 20.0))
+    return {"width": float(hi[0] - lo[0]), "height": float(hi[1] - lo[1]),
+            "mean_diameter": float(2 * r.mean()), "pressure": p}
+
+
+def calibrate_fem(dem_h5, cfg: dict) -> tuple[dict, dict]:
+    """(FEM config dict for `micropolar_fem run biaxial --config`, calibration report)."""
+    from micropolar_fem.calibration import fit_ehlers_to_curves
+    from micropolar_fem.config import material_names
+
+    c = dem_curves(dem_h5)
+    geo = specimen_geometry(dem_h5)
+    p = geo["pressure"]
+    R = c["axial_stress"] / c["lateral_stress"]
+    ell = cfg.get("internal_length_factor", 1.0) * geo["mean_diameter"]
+    prm, rep = fit_ehlers_to_curves(c["axial_strain"], R, c["volumetric_strain"], p,
+                                    kind="biaxial", lateral_strain=c["lateral_strain"],
+                                    internal_length=ell)
+    mat = {k: v for k, v in prm.as_dict().items() if k in material_names()}
+    fem = {"geometry": {"width": round(geo["width"], 6), "height": round(geo["height"], 6)},
+           "material": mat,
+           "loading": {"axial_strain": float(min(max(c["axial_strain"][-1], 0.005), 0.10))}}
+    over = cfg.get("fem", {})
+    for sec, vals in over.items():
+        fem.setdefault(sec, {}).update(vals)
+    # the quick/tiny mesh size must leave 4 elements across the specimen (FEM validation)
+    if "h" in fem["geometry"]:
+        fem["geometry"]["h"] = min(fem["geometry"]["h"],
+                                   min(geo["width"], geo["height"]) / 4)
+    report = {"E": rep["E"], "nu": rep["nu"], "phi_peak_dem_deg": rep["phi_target_deg"],
+              "psi_dem_deg": rep["psi_target_deg"], "phi_peak_fit_deg": rep["phi_fit_deg"],
+              "psi_fit_deg": rep["psi_fit_deg"], "internal_length": ell,
+              "pressure": p, **{f"specimen_{k}": v for k, v in geo.items()},
+              "material": mat}
+    if not all(math.isfinite(float(v)) for v in mat.values()):
+        raise ValueError(f"calibration produced a non-finite parameter: {mat}")
+    return fem, report

@@ -1,0 +1,222 @@
+"""The `paper` workflow: every stage of Bidier & Ehlers, from packings to Fig. 6.
+
+Stages (OUT/<stage>/, cached by config hash, see stages.py):
+
+| stage        | what                                                   | tool                      |
+|--------------|--------------------------------------------------------|---------------------------|
+| dem_mono2d   | 2-d monodisperse biaxial test (Fig. 1)                 | `python -m dem run`       |
+| dem_poly2d   | 2-d polydisperse (inflation) biaxial test (Figs. 2, 3) | `python -m dem run`       |
+| dem_mono3d   | 3-d monodisperse plane-strain check                    | `python -m dem run`       |
+| homog_mono2d | homogenised fields of the last 2-d mono frame (Fig. 5) | `python -m homogenisation`|
+| homog_poly2d | the same for the polydisperse run                      | `python -m homogenisation`|
+| calibrate    | FEM material from the DEM curves (DESIGN.md §8)        | calibrate.py              |
+| fem          | micropolar biaxial test with that material             | `python -m micropolar_fem`|
+| compare      | bands, cuts, agreement metrics, Fig. 6                 | `comparison.compare`      |
+| report       | figures + tables -> OUT/report.html                    | report.py                 |
+
+Every tool runs as a subprocess of the venv's Python (its own memory, its own CLI
+validation); a DEM stage that finds its checkpoint from an interrupted run resumes it.
+Sizes: `quick` (the scenes' [quick] tables, minutes on 2 cores), `full` (the paper's sizes),
+`tiny` (seconds; for the end-to-end test).
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import os
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+
+from .stages import Stage, StageContext
+from .tomlw import dumps as toml_dumps
+
+ROOT = Path(__file__).resolve().parent.parent
+DEM_SCENES = ROOT / "dem" / "scenes"
+
+SIZES = ("tiny", "quick", "full")
+
+# DEM scene overrides per size (merged on the built-in scene; quick = the scene's [quick])
+DEM_TINY = {
+    "biaxial-2d-mono": {"packing": {"nx": 10, "ny": 20}, "loading": {"final_strain": 0.01},
+                        "output": {"n_frames": 3, "progress": False}},
+    "biaxial-2d-poly": {"packing": {"n_particles": 150, "max_cycles": 40},
+                        "specimen": {"width": 10.0, "height": 20.0},
+                        "loading": {"final_strain": 0.01},
+                        "output": {"n_frames": 3, "progress": False}},
+    "biaxial-3d-mono": {"packing": {"nx": 5, "ny": 10, "nz": 2},
+                        "loading": {"final_strain": 0.005},
+                        "output": {"n_frames": 2, "progress": False}},
+}
+FEM_SIZE = {
+    "tiny": {"geometry": {"h": 2.5}, "loading": {"n_steps": 6},
+             "output": {"every": 2, "grid_spacing": 1.0}},
+    "quick": {"output": {"grid_spacing": 0.5}},
+    "full": {"geometry": {"h": 1.0}, "loading": {"n_steps": 80},
+             "output": {"every": 4, "grid_spacing": 0.5}},
+}
+HOMOG = {"tiny": {"rev_size": 1.0, "frames": "last"},
+         "quick": {"rev_size": 1.0, "frames": "last"},
+         "full": {"rev_size": 1.0, "frames": "last"}}
+
+
+def deep_update(base: dict, over: dict) -> dict:
+    out = copy.deepcopy(base)
+    for k, v in over.items():
+        if isinstance(v, dict) and isinstance(out.get(k), dict):
+            out[k] = deep_update(out[k], v)
+        else:
+            out[k] = copy.deepcopy(v)
+    return out
+
+
+def dem_scene(name: str, size: str, overrides: dict | None = None) -> dict:
+    """The resolved scene dict: built-in TOML (+ its [quick] table for quick/tiny) + size
+    overrides + user overrides; written as the stage's scene.toml."""
+    with (DEM_SCENES / f"{name}.toml").open("rb") as f:
+        scene = tomllib.load(f)
+    quick = scene.pop("quick", {})
+    if size in ("quick", "tiny"):
+        scene = deep_update(scene, quick)
+    if size == "tiny":
+        scene = deep_update(scene, DEM_TINY[name])
+    if overrides:
+        scene = deep_update(scene, overrides)
+    return scene
+
+
+# ---------------------------------------------------------------- subprocess helper
+
+
+def run_tool(ctx: StageContext, args: list[str], log_name: str = "log.txt",
+             ok_codes=(0,)) -> int:
+    """`python -m ...` in the repository root; output to the stage's log; raise on failure."""
+    env = dict(os.environ)
+    env.setdefault("NUMBA_CACHE_DIR", str(ROOT / ".cache" / "numba"))
+    env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
+    log = ctx.dir / log_name
+    cmd = [sys.executable, "-m", *args]
+    ctx.log(f"[workflow] {ctx.name}: {' '.join(cmd[2:])}")
+    with log.open("a") as fh:
+        fh.write("$ " + " ".join(cmd) + "\n")
+        fh.flush()
+        p = subprocess.run(cmd, cwd=ROOT, env=env, stdout=fh, stderr=subprocess.STDOUT)
+    if p.returncode not in ok_codes:
+        tail = "".join(log.read_text().splitlines(keepends=True)[-15:])
+        raise RuntimeError(f"`{' '.join(cmd[2:])}` exited with {p.returncode}; log "
+                           f"{log}:\n{tail}")
+    return p.returncode
+
+
+# ---------------------------------------------------------------- stage functions
+
+
+def stage_dem(ctx: StageContext) -> dict:
+    """One DEM biaxial test; resumes from DIR/checkpoint.npz after an interruption."""
+    d = ctx.dir
+    if (d / "checkpoint.npz").is_file() and not (d / "dem.h5").is_file():
+        run_tool(ctx, ["dem", "resume", str(d), "--no-progress"])
+    else:
+        (d / "scene.toml").write_text(toml_dumps(ctx.config["scene"]))
+        run_tool(ctx, ["dem", "run", str(d / "scene.toml"), "--out", str(d), "--no-progress"])
+    from .figures import dem_summary
+    return {"files": {"dem_h5": "dem.h5", "scene": "scene.toml"},
+            **dem_summary(d / "dem.h5")}
+
+
+def stage_homog(ctx: StageContext) -> dict:
+    c = ctx.config
+    src = ctx.input_file(c["dem"], "dem_h5")
+    run_tool(ctx, ["homogenisation", "run", str(src), "--rev-size", str(c["rev_size"]),
+                   "--frames", str(c["frames"]), "--out", str(ctx.dir / "homog.h5"),
+                   "--quiet"])
+    return {"files": {"homog_h5": "homog.h5"}}
+
+
+def stage_calibrate(ctx: StageContext) -> dict:
+    from .calibrate import calibrate_fem
+    dem_h5 = ctx.input_file("dem_mono2d", "dem_h5")
+    fem_cfg, report = calibrate_fem(dem_h5, ctx.config)
+    (ctx.dir / "fem.toml").write_text(toml_dumps(fem_cfg))
+    (ctx.dir / "calibration.json").write_text(json.dumps(report, indent=1, default=float))
+    return {"files": {"fem_toml": "fem.toml", "calibration": "calibration.json"},
+            "calibration": report}
+
+
+def stage_fem(ctx: StageContext) -> dict:
+    cfg_path = ctx.input_file("calibrate", "fem_toml")
+    args = ["micropolar_fem", "run", "biaxial", "--config", str(cfg_path), "--out",
+            str(ctx.dir), "--quiet"]
+    if ctx.config.get("quick"):
+        args.insert(3, "--quick")
+    # exit 3: the FEM stopped (Newton failure after cutbacks) and kept the steps so far
+    code = run_tool(ctx, args, ok_codes=(0, 3))
+    if not (ctx.dir / "fem.h5").is_file():
+        raise RuntimeError(f"micropolar_fem exited with {code} and wrote no fem.h5")
+    return {"files": {"fem_h5": "fem.h5"}, "completed": code == 0}
+
+
+def stage_compare(ctx: StageContext) -> dict:
+    from comparison import compare
+    homog = ctx.input_file("homog_mono2d", "homog_h5")
+    fem = ctx.input_file("fem", "fem_h5")
+    res = compare(homog, fem, out=ctx.dir, **ctx.config)
+    return {"files": {"metrics": "metrics.json", "figure": "cmp_fig6.png",
+                      "profiles": "profiles.h5"},
+            "band_agreement": res["band_agreement"]}
+
+
+def stage_report(ctx: StageContext) -> dict:
+    from .report import write_report
+    path = write_report(ctx.workflow_out, ctx.inputs, ctx.dir, ctx.config)
+    return {"files": {"report": os.path.relpath(path, ctx.dir)}}
+
+
+# ---------------------------------------------------------------- the workflow
+
+
+def paper_stages(size: str = "quick", overrides: dict | None = None) -> list[Stage]:
+    """The stage list; `overrides` maps a stage name to a config update (or, with key
+    'fn', a replacement stage function - the tests' stand-ins)."""
+    if size not in SIZES:
+        from common.config import ConfigError
+        raise ConfigError("size", size, ", ".join(SIZES))
+    ov = overrides or {}
+    fem_over = FEM_SIZE[size]
+    stages = [
+        Stage("dem_mono2d", stage_dem, {"scene": dem_scene("biaxial-2d-mono", size)},
+              doc="2-d monodisperse biaxial test (Fig. 1)"),
+        Stage("dem_poly2d", stage_dem, {"scene": dem_scene("biaxial-2d-poly", size)},
+              doc="2-d polydisperse biaxial test (Figs. 2, 3)"),
+        Stage("dem_mono3d", stage_dem, {"scene": dem_scene("biaxial-3d-mono", size)},
+              doc="3-d monodisperse plane-strain check"),
+        Stage("homog_mono2d", stage_homog, {"dem": "dem_mono2d", **HOMOG[size]},
+              deps=("dem_mono2d",), doc="homogenised 2-d mono fields (Fig. 5)"),
+        Stage("homog_poly2d", stage_homog, {"dem": "dem_poly2d", **HOMOG[size]},
+              deps=("dem_poly2d",), doc="homogenised 2-d poly fields"),
+        Stage("calibrate", stage_calibrate,
+              {"fem": fem_over, "quick": size != "full", "internal_length_factor": 1.0},
+              deps=("dem_mono2d",), doc="Ehlers parameters from the DEM curves"),
+        Stage("fem", stage_fem, {"quick": size != "full"}, deps=("calibrate",),
+              doc="micropolar FEM biaxial test"),
+        Stage("compare", stage_compare, {"cut": "horizontal", "seed": 0},
+              deps=("homog_mono2d", "fem"), doc="bands, cut, metrics (Fig. 6)"),
+        Stage("report", stage_report, {"size": size},
+              deps=("dem_mono2d", "dem_poly2d", "dem_mono3d", "homog_mono2d",
+                    "homog_poly2d", "calibrate", "fem", "compare"),
+              doc="report.html"),
+    ]
+    for st in stages:
+        o = ov.get(st.name)
+        if not o:
+            continue
+        o = dict(o)
+        if "fn" in o:
+            st.fn = o.pop("fn")
+        st.config = deep_update(st.config, o)
+    return stages
+
+
+WORKFLOWS = {"paper": paper_stages}

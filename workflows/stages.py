@@ -1,0 +1,169 @@
+"""Stage graph runner with caching by config hash and resume (DESIGN.md §8).
+
+A workflow is an ordered list of `Stage`s. Each stage runs in its own directory OUT/<name>/
+and, when it succeeds, writes OUT/<name>/stage.json (atomically) with its key, config, input
+keys, wall time and a JSON summary (including the output files it promises). The key is
+`config_hash(name, config, {dep: key of dep})`, so a changed config or a changed upstream
+stage invalidates everything downstream and nothing else.
+
+- cached: stage.json exists, its key equals the current key and its files exist -> skipped;
+- interrupted: the directory exists without stage.json -> the stage runs again (stage
+  functions may continue partial work themselves, e.g. the DEM resumes from its checkpoint);
+- `force`: the named stages run even if cached (their downstream stages then run too, since
+  their input record is rewritten - keys are unchanged for deterministic stages, but a forced
+  run of stage X also reruns the stages that read X's files, to keep them consistent).
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import sys
+import time
+import traceback
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from common.config import config_hash
+from common.h5meta import atomic_write_text, code_version
+
+RECORD = "stage.json"
+
+
+@dataclass
+class Stage:
+    name: str
+    fn: Callable[[StageContext], dict]
+    config: dict
+    deps: tuple[str, ...] = ()
+    doc: str = ""
+
+
+@dataclass
+class StageContext:
+    name: str
+    dir: Path
+    config: dict
+    inputs: dict[str, dict]          # dep name -> its stage record (dir, summary, ...)
+    workflow_out: Path
+    log: Callable[[str], None] = print
+
+    def input_dir(self, dep: str) -> Path:
+        return Path(self.inputs[dep]["dir"])
+
+    def input_file(self, dep: str, key: str) -> Path:
+        return Path(self.inputs[dep]["dir"]) / self.inputs[dep]["summary"]["files"][key]
+
+
+@dataclass
+class StageFailed(RuntimeError):
+    stage: str
+    message: str
+    completed: list[str] = field(default_factory=list)
+
+    def __str__(self):
+        return f"stage {self.stage!r} failed: {self.message}"
+
+
+def stage_key(stage: Stage, dep_keys: dict[str, str]) -> str:
+    return config_hash(stage.name, stage.config, dep_keys)
+
+
+def read_record(out: Path, name: str) -> dict | None:
+    p = Path(out) / name / RECORD
+    if not p.is_file():
+        return None
+    try:
+        return json.loads(p.read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+
+
+def record_valid(rec: dict | None, key: str) -> bool:
+    if rec is None or rec.get("key") != key:
+        return False
+    d = Path(rec["dir"])
+    return all((d / f).exists() for f in rec.get("summary", {}).get("files", {}).values())
+
+
+def status(stages: list[Stage], out: Path) -> list[dict]:
+    """Per stage: cached | stale (config or inputs changed) | interrupted | missing."""
+    keys: dict[str, str] = {}
+    rows = []
+    for st in stages:
+        key = stage_key(st, {d: keys[d] for d in st.deps})
+        keys[st.name] = key
+        rec = read_record(out, st.name)
+        if record_valid(rec, key):
+            state = "cached"
+        elif rec is not None:
+            state = "stale"
+        elif (Path(out) / st.name).exists():
+            state = "interrupted"
+        else:
+            state = "missing"
+        rows.append({"stage": st.name, "state": state, "key": key,
+                     "wall_s": rec.get("wall_s") if rec else None,
+                     "finished": rec.get("finished") if rec else None})
+    return rows
+
+
+def run_stages(stages: list[Stage], out: str | Path, force=(), only=None,
+               log: Callable[[str], None] | None = None) -> dict[str, dict]:
+    """Run (or reuse) every stage in order; returns name -> record. `only`: stop after it."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
+    names = [s.name for s in stages]
+    for f in force:
+        if f not in names:
+            from common.config import ConfigError
+            raise ConfigError("--force", f, "one of " + ", ".join(names))
+    records: dict[str, dict] = {}
+    keys: dict[str, str] = {}
+    rerun: set[str] = set()
+    for st in stages:
+        key = stage_key(st, {d: keys[d] for d in st.deps})
+        keys[st.name] = key
+        rec = read_record(out, st.name)
+        forced = st.name in force or any(d in rerun for d in st.deps)
+        if not forced and record_valid(rec, key):
+            log(f"[workflow] {st.name}: cached ({key})")
+            records[st.name] = rec
+            continue
+        sdir = out / st.name
+        if rec is not None:           # stale or forced: drop the old record, keep the dir
+            (sdir / RECORD).unlink()
+        state = "resuming" if sdir.exists() and rec is None else "running"
+        sdir.mkdir(parents=True, exist_ok=True)
+        log(f"[workflow] {st.name}: {state} ({key})")
+        ctx = StageContext(st.name, sdir, st.config, {d: records[d] for d in st.deps}, out, log)
+        t0 = time.perf_counter()
+        try:
+            summary = st.fn(ctx) or {}
+        except KeyboardInterrupt:
+            log(f"[workflow] {st.name}: interrupted; rerun the same command to resume")
+            raise
+        except Exception as err:  # noqa: BLE001 - reported with the stage name, then re-raised
+            (sdir / "error.txt").write_text(traceback.format_exc())
+            raise StageFailed(st.name, f"{type(err).__name__}: {err}",
+                              list(records)) from err
+        wall = time.perf_counter() - t0
+        summary.setdefault("files", {})
+        rec = {"name": st.name, "key": key, "dir": str(sdir.resolve()), "config": st.config,
+               "inputs": {d: keys[d] for d in st.deps}, "wall_s": wall,
+               "finished": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+               "code_version": code_version(), "summary": summary}
+        atomic_write_text(sdir / RECORD, json.dumps(rec, indent=1, default=str))
+        (sdir / "error.txt").unlink(missing_ok=True)
+        log(f"[workflow] {st.name}: done in {wall:.1f} s")
+        records[st.name] = rec
+        rerun.add(st.name)
+        if only is not None and st.name == only:
+            break
+    return records
+
+
+def clean_stage(out: Path, name: str) -> None:
+    shutil.rmtree(Path(out) / name, ignore_errors=True)
