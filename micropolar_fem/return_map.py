@@ -50,6 +50,8 @@ from .ehlers import (
     P_P0,
     P_PSI2,
     P_TOL,
+    P_XIH,
+    P_XIS,
     EhlersParams,
     beta_of_xi,
     invariants,
@@ -328,17 +330,118 @@ def _return_apex(sig_tr, xi_n, pp, sig, dep):
 
 @njit(cache=True)
 def _cone_apex_predicted(sig_tr, xi_n, pp):
-    """Exact apex test of the open cone (alpha = delta = epsilon = c_m = 0, fixed beta):
-    the radial return reaches II^D = 0 before F = 0 iff I(dlam*) >= I_apex."""
-    if pp[5] != 0.0 or pp[9] != 0.0 or pp[10] != 0.0 or pp[P_CM] > 0.0:
+    """Exact apex test of the open cone (alpha = delta = epsilon = 0, beta at xi_n).
+
+    Backward Euler on G = sqrt(psi1 II^D) + psi2 beta I scales the deviator by
+    1/(1 + a u) and m by 1/(1 + b u) (u = dlam / sqrt(II^D), a = mu sqrt(psi1),
+    b = 4 mu sqrt(psi1) c_m); II^D -> 0 at dlam* = sqrt(II_s,tr/a^2 + c_m m_tr.m_tr/(l b)^2).
+    The return ends at the apex iff I(dlam*) = I_tr - 9 K psi2 beta dlam* >= I_apex."""
+    if pp[5] != 0.0 or pp[9] != 0.0 or pp[10] != 0.0:
         return False
     beta, _ = beta_of_xi(pp, xi_n)
     lam, mu = pp[P_LAM], pp[P_MU]
     K = lam + 2.0 * mu / 3.0
-    i_tr, ii, _ = invariants(sig_tr, pp)
-    dl = math.sqrt(max(ii, 0.0)) / (mu * math.sqrt(pp[12]))
+    i_tr = sig_tr[0] + sig_tr[1] + sig_tr[2]
+    d0, d1, d2 = sig_tr[0] - i_tr / 3.0, sig_tr[1] - i_tr / 3.0, sig_tr[2] - i_tr / 3.0
+    ii_s = 0.5 * (d0 * d0 + d1 * d1 + d2 * d2) + sig_tr[3] * sig_tr[3]
+    a = mu * math.sqrt(pp[12])
+    dl2 = ii_s / (a * a)
+    cm = pp[P_CM]
+    if cm > 0.0:
+        b = 4.0 * a * cm
+        dl2 += cm * (sig_tr[4] ** 2 + sig_tr[5] ** 2) / (pp[P_L] * b) ** 2
     ia = pp[11] / beta
-    return i_tr - 9.0 * K * pp[P_PSI2] * beta * dl >= ia
+    return i_tr - 9.0 * K * pp[P_PSI2] * beta * math.sqrt(dl2) >= ia
+
+
+@njit(cache=True)
+def _newton(x, sig_tr, xi_n, pp, D, scale, maxit, w):
+    """Local Newton on (sig, dlam) from the start x, backtracking on |r|^2 (Armijo).
+    Returns (converged, iterations, beta'(xi) at x); leaves n, dn, g at x."""
+    _, xt, r, rt, n, dn, g, J, piv, rhs = w
+    tol = pp[P_TOL]
+    dbeta = _residual(x, sig_tr, xi_n, pp, D, n, dn, g, r)
+    merit = _merit(r, scale)
+    it = 0
+    while it < maxit:
+        it += 1
+        _jacobian(x, pp, D, n, dn, g, dbeta, J)
+        if not _lu_factor(J, piv, 7):
+            return False, it, dbeta
+        for a in range(7):
+            rhs[a] = -r[a]
+        _lu_solve(J, piv, rhs, 7)
+        t = 1.0
+        mt = merit
+        for _ls in range(12):
+            for a in range(7):
+                xt[a] = x[a] + t * rhs[a]
+            if xt[6] < 0.0:
+                xt[6] = 0.0
+            dbeta = _residual(xt, sig_tr, xi_n, pp, D, n, dn, g, rt)
+            mt = _merit(rt, scale)
+            if mt <= (1.0 - 2e-4 * t) * merit:
+                break
+            t *= 0.5
+        for a in range(7):
+            x[a] = xt[a]
+            r[a] = rt[a]
+        merit = mt
+        if _converged(r, scale, tol):
+            return True, it, dbeta
+    return False, it, dbeta
+
+
+@njit(cache=True)
+def _valid_return(x, sig_tr, pp, scale):
+    """A smooth return keeps the deviator's orientation (no jump over the apex), dlam >= 0."""
+    i_tr = sig_tr[0] + sig_tr[1] + sig_tr[2]
+    i1 = x[0] + x[1] + x[2]
+    dot = 0.0
+    for a in range(3):
+        dot += (x[a] - i1 / 3.0) * (sig_tr[a] - i_tr / 3.0)
+    dot += 2.0 * x[3] * sig_tr[3]
+    if pp[P_CM] > 0.0:
+        dot += 2.0 * pp[P_CM] * (x[4] * sig_tr[4] + x[5] * sig_tr[5]) / pp[P_L] ** 2
+    _, ii, _ = invariants(x[:6], pp)
+    return dot > 0.0 and ii > (1e-9 * scale) ** 2 and x[6] >= 0.0
+
+
+@njit(cache=True)
+def _tip_start(sig_tr, xi_n, pp, x, work):
+    """Start for a trial beyond a rounded tip of F (Psi > 0 there): the hydrostatic apex
+    stress, dlam from the volumetric return and the deviator scaled as in a radial return.
+    False where the tip is a true cone apex or the trial is not beyond it."""
+    if _return_apex(sig_tr, xi_n, pp, work, x[:6]) < 0.0:
+        return False
+    ia = work[0] + work[1] + work[2]
+    al, de, ep = pp[5], pp[9], pp[10]
+    psi_a = 0.5 * al * ia * ia + de * de * ia**4
+    if psi_a <= 0.0:
+        return False
+    beta, _ = beta_of_xi(pp, xi_n)
+    sq = math.sqrt(psi_a)
+    dgdi = (al * ia + 4.0 * de * de * ia**3) / (2.0 * sq) + pp[P_PSI2] * beta + 2.0 * ep * ia
+    K = pp[P_LAM] + 2.0 * pp[P_MU] / 3.0
+    i_tr = sig_tr[0] + sig_tr[1] + sig_tr[2]
+    dl = (i_tr - ia) / (9.0 * K * dgdi)
+    if not dl > 0.0:
+        return False
+    ps1, mu = pp[12], pp[P_MU]
+    f = 1.0 / (1.0 + dl * mu * ps1 / sq)
+    for a in range(3):
+        x[a] = ia / 3.0 + f * (sig_tr[a] - i_tr / 3.0)
+    x[3] = f * sig_tr[3]
+    if pp[P_CM] > 0.0:
+        B = 4.0 * mu * pp[P_L] ** 2
+        fm = 1.0 / (1.0 + dl * B * ps1 * pp[P_CM] / (pp[P_L] ** 2 * sq))
+        x[4] = fm * sig_tr[4]
+        x[5] = fm * sig_tr[5]
+    else:
+        x[4] = sig_tr[4]
+        x[5] = sig_tr[5]
+    x[6] = dl
+    return True
 
 
 @njit(cache=True)
@@ -363,51 +466,20 @@ def _return_step(sig_tr, xi_n, pp, D, sig, Ain, zin, Cr, zout, w):
             for b in range(6):
                 Cr[a, b] = Ain[a, b]
         return 0, 0.0, 0
-    dbeta = _residual(x, sig_tr, xi_n, pp, D, n, dn, g, r)
-    merit = _merit(r, scale)
     ok = False
     it = 0
+    dbeta = 0.0
     if _cone_apex_predicted(sig_tr, xi_n, pp):
-        maxit = 0
-    while it < maxit:
-        it += 1
-        _jacobian(x, pp, D, n, dn, g, dbeta, J)
-        if not _lu_factor(J, piv, 7):
-            break
-        for a in range(7):
-            rhs[a] = -r[a]
-        _lu_solve(J, piv, rhs, 7)
-        t = 1.0
-        for _ls in range(12):
-            for a in range(7):
-                xt[a] = x[a] + t * rhs[a]
-            if xt[6] < 0.0:
-                xt[6] = 0.0
-            dbeta = _residual(xt, sig_tr, xi_n, pp, D, n, dn, g, rt)
-            mt = _merit(rt, scale)
-            if mt <= (1.0 - 2e-4 * t) * merit:
-                break
-            t *= 0.5
-        for a in range(7):
-            x[a] = xt[a]
-            r[a] = rt[a]
-        merit = mt
-        if _converged(r, scale, tol):
-            ok = True
-            break
-    if ok:
-        # a valid smooth return keeps the deviator's orientation (no jump over the apex)
-        i_tr = sig_tr[0] + sig_tr[1] + sig_tr[2]
-        i1 = x[0] + x[1] + x[2]
-        dot = 0.0
-        for a in range(3):
-            dot += (x[a] - i1 / 3.0) * (sig_tr[a] - i_tr / 3.0)
-        dot += 2.0 * x[3] * sig_tr[3]
-        if pp[P_CM] > 0.0:
-            dot += 2.0 * pp[P_CM] * (x[4] * sig_tr[4] + x[5] * sig_tr[5]) / pp[P_L] ** 2
-        _, ii, _ = invariants(x[:6], pp)
-        if not (dot > 0.0 and ii > (1e-9 * scale) ** 2 and x[6] >= 0.0):
-            ok = False
+        # exact without hardening; with beta(xi) varying a smooth return may still exist
+        maxit = 0 if (pp[P_XIH] <= 0.0 and pp[P_XIS] <= 0.0) else min(maxit, 8)
+    if maxit > 0:
+        ok, it, dbeta = _newton(x, sig_tr, xi_n, pp, D, scale, maxit, w)
+        ok = ok and _valid_return(x, sig_tr, pp, scale)
+        if not ok and _tip_start(sig_tr, xi_n, pp, x, rt):
+            # second start near the rounded tip (alpha, delta > 0): the far-tension returns
+            ok, it2, dbeta = _newton(x, sig_tr, xi_n, pp, D, scale, maxit, w)
+            it += it2
+            ok = ok and _valid_return(x, sig_tr, pp, scale)
     if ok:
         _jacobian(x, pp, D, n, dn, g, dbeta, J)
         if not _lu_factor(J, piv, 7):
