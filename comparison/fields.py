@@ -188,9 +188,10 @@ def read_fem(path: str | Path, step=None, order: int = 1) -> ModelState:
 
 
 def read_homog(path: str | Path, frame=None, kernel_length: float | None = None,
-               couple_source: str = "Mbar", use_grid: bool = True, order: int = 1) -> ModelState:
-    """One frame of homog.h5: its regular grid if present (and `use_grid`), else the valid
-    REVs sampled by the MLS kernel (length `kernel_length`, default rev_size/2)."""
+               couple_source: str = "Mbar", use_grid: bool = False, order: int = 1) -> ModelState:
+    """One frame of homog.h5: by default the valid REVs sampled by the MLS kernel (length
+    `kernel_length`, default rev_size/2; exact for linear fields); with `use_grid` the file's
+    own regular grid (homogenisation's Shepard-Gaussian grid, bilinear between its nodes)."""
     path = Path(path)
     if couple_source not in ("Mbar", "M"):
         raise ValueError(f"couple_source {couple_source!r}; allowed: 'Mbar', 'M'")

@@ -42,6 +42,11 @@ def regular_grid_axes(points: np.ndarray, rtol: float = 1e-6):
     return xs, ys, order
 
 
+def _cell(axis: np.ndarray, v: np.ndarray):
+    i = np.clip(np.searchsorted(axis, v, side="right") - 1, 0, axis.size - 2)
+    return i, (v - axis[i]) / (axis[i + 1] - axis[i])
+
+
 def _unique_sorted(v: np.ndarray, tol: float) -> np.ndarray:
     s = np.sort(v)
     keep = np.concatenate([[True], np.diff(s) > tol])
@@ -60,6 +65,9 @@ class GridSampler:
         self.index = index
         self.spacing = float(min(np.diff(self.xs).min(), np.diff(self.ys).min()))
 
+    def _bilinear(self, flat, tgt):
+        return _bilinear_impl(self.xs, self.ys, flat, tgt)
+
     def __call__(self, values: np.ndarray, targets: np.ndarray) -> np.ndarray:
         values = np.asarray(values, float)
         if self.index is not None:
@@ -70,12 +78,27 @@ class GridSampler:
         inside = ((tgt[:, 0] >= self.xs[0]) & (tgt[:, 0] <= self.xs[-1])
                   & (tgt[:, 1] >= self.ys[0]) & (tgt[:, 1] <= self.ys[-1]))
         out = np.full((tgt.shape[0], flat.shape[2]), np.nan)
-        k = self.order
+        if self.order == 1:
+            out[inside] = self._bilinear(flat, tgt[inside])
+            return out.reshape((tgt.shape[0],) + trailing)
         for c in range(flat.shape[2]):
-            # tensor-product spline of degree k through the nodes (k = 1: bilinear)
-            spl = RectBivariateSpline(self.ys, self.xs, flat[:, :, c], kx=k, ky=k, s=0)
+            comp = flat[:, :, c]
+            if not np.isfinite(comp).all():
+                raise ValueError("cubic interpolation needs a grid without NaN; use order 1")
+            # tensor-product cubic spline through the nodes
+            spl = RectBivariateSpline(self.ys, self.xs, comp, kx=3, ky=3, s=0)
             out[inside, c] = spl.ev(tgt[inside, 1], tgt[inside, 0])
         return out.reshape((tgt.shape[0],) + trailing)
+
+
+def _bilinear_impl(xs, ys, flat, tgt):
+    """Bilinear interpolation in the cell holding each target (a NaN node spoils only the
+    four cells around it)."""
+    i, tx = _cell(xs, tgt[:, 0])
+    j, ty = _cell(ys, tgt[:, 1])
+    tx, ty = tx[:, None], ty[:, None]
+    return ((1 - tx) * (1 - ty) * flat[j, i] + tx * (1 - ty) * flat[j, i + 1]
+            + (1 - tx) * ty * flat[j + 1, i] + tx * ty * flat[j + 1, i + 1])
 
 
 class ScatteredLinearSampler:

@@ -164,17 +164,20 @@ def write_homog_h5(path, centres=None, rev_size=1.0, strains=(0.01, 0.02, 0.03),
             g["residual_force"] = np.zeros(R)
             g["residual_moment"] = np.zeros(R)
             g["valid"] = valid
-            if with_grid_spacing:
+            if with_grid_spacing:  # homogenisation's layout: nodes (G, 2), fields (G, ...)
                 xs = np.arange(0.5, 40.0 - 0.5 + 1e-9, with_grid_spacing)
                 ys = np.arange(0.5, 80.0 - 0.5 + 1e-9, with_grid_spacing)
-                X, Y = np.meshgrid(xs, ys)
-                gp = np.stack([X, Y], axis=-1)
-                fg = field_fn(gp.reshape(-1, 2), e)
+                X, Y = np.meshgrid(xs, ys, indexing="ij")
+                gp = np.column_stack([X.ravel(), Y.ravel()])
+                fg = field_fn(gp, e)
                 gg = g.create_group("grid")
                 gg["x"] = gp
+                gg["shape"] = np.array(X.shape)
                 for key in ("T", "eps", "kappa"):
-                    gg[key] = fg[key].reshape(X.shape + fg[key].shape[1:])
-                gg["Mbar"] = fg["M"].reshape(X.shape + (2,))
-                gg["M"] = -1e3 * gg["Mbar"][()]
-                gg["phi"] = fg["phi"].reshape(X.shape)
+                    gg[key] = fg[key]
+                gg["Mbar"] = fg["M"]
+                gg["M"] = -1e3 * fg["M"]
+                phi = fg["phi"][:, None].copy()
+                phi[0] = np.nan   # an empty node (no REV near it), as homogenisation marks it
+                gg["phi"] = phi
     return path

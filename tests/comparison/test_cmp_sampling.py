@@ -104,3 +104,18 @@ def test_fem_and_homog_files_sample_same_analytic_field(tmp_path):
     assert np.allclose(homog.sample("m1", tgt), exact["M"][:, 0], atol=0.05 * np.abs(exact["M"]).max())
     skew = 0.5 * (exact["T"][:, 0, 1] - exact["T"][:, 1, 0])
     assert np.allclose(fem.sample("skew_stress", tgt), skew, atol=0.01 * np.abs(skew).max())
+
+
+def test_homog_grid_sampling_with_empty_nodes(tmp_path):
+    """The optional homog.h5 grid (nodes (G, 2)): bilinear between nodes, exact at the nodes
+    and for linear fields; a NaN node spoils only the cells around it."""
+    kw = dict(angle_deg=60.0, centre=(20.0, 40.0), width=6.0)
+    path = write_homog_h5(tmp_path / "h.h5", with_grid_spacing=0.5, **kw)
+    st = read_homog(path, use_grid=True)
+    assert st.meta["sampling"] == "homog.h5 grid"
+    tgt = np.column_stack([np.linspace(5, 35, 61), np.full(61, 40.0)])  # on grid nodes in y
+    exact = band_fields(tgt, **kw)
+    sig = 6.0 / 2.3548
+    assert np.allclose(st.sample("phi", tgt), exact["phi"], atol=0.5**2 / 8 * 0.02 / sig**2 * 2)
+    near_nan = st.sample("phi", np.array([[0.6, 0.6], [1.2, 1.2]]))
+    assert np.isnan(near_nan[0]) and np.isfinite(near_nan[1])
