@@ -370,8 +370,8 @@ class BiaxialTest:
             sl = self.history["lateral_stress"][-1]
             ub = self.unbalanced()
             prog.update(sim.step_count, axial=sa, lateral=sl, unbalanced=ub)
-            if abs(sa - spec.p) < tol * spec.p and abs(sl - spec.p) < tol * spec.p \
-                    and ub < 0.02:
+            # the lateral stress is NOT a criterion: that it equals p is the check (virial)
+            if abs(sa - spec.p) < tol * spec.p and ub < 0.02:
                 break
             self.maybe_checkpoint()
         else:

@@ -37,7 +37,7 @@ def save_checkpoint(path: str | Path, test) -> Path:
         "consolidation": getattr(test, "consolidation", None),
         "membrane": {"p": mem.p, "E_m": mem.E_m, "h": mem.h, "platens": mem.platens,
                      "pressure_ids": mem.pressure_ids, "gap": mem.gap,
-                     "trace_gap": mem.trace_gap, "check_every": mem.check_every,
+                     "check_every": mem.check_every,
                      "events": mem.events, "dim": mem.dim},
         "pack_info": {k: v for k, v in test.pack_info.items() if not isinstance(v, np.ndarray)},
         "spec": {"dim": spec.dim, "p": spec.p, "h": spec.h},
@@ -76,7 +76,7 @@ def resume_test(out_dir: str | Path, progress: bool | None = None):
     memb = mb.Membrane.__new__(mb.Membrane)
     memb.dim, memb.p, memb.E_m, memb.h = m["dim"], m["p"], m["E_m"], m["h"]
     memb.platens, memb.pressure_ids = tuple(m["platens"]), tuple(m["pressure_ids"])
-    memb.gap, memb.trace_gap, memb.check_every = m["gap"], m["trace_gap"], m["check_every"]
+    memb.gap, memb.check_every = m["gap"], m["check_every"]
     memb.events = [tuple(e) for e in m["events"]]
     memb.energy = 0.0
     memb.enabled_pressure = True

@@ -148,106 +148,59 @@ def max_link_gap(x, radius, links):
 
 
 # --------------------------------------------------------------------------- chain geometry
-def _outer_boundary_2d(x: np.ndarray, radius: np.ndarray, gap: float) -> list[int]:
-    """Counter-clockwise outer boundary of the grains' 'alpha shape': Delaunay triangles whose
-    edges all join grains at most `gap` apart (surface to surface)."""
-    tri = Delaunay(x).simplices
-    keep = []
-    for t in tri:
-        a, b, c = t
-        ok = True
-        for i, j in ((a, b), (b, c), (c, a)):
-            if np.linalg.norm(x[i] - x[j]) > radius[i] + radius[j] + gap:
-                ok = False
-                break
-        if ok:
-            cross = ((x[b, 0] - x[a, 0]) * (x[c, 1] - x[a, 1])
-                     - (x[b, 1] - x[a, 1]) * (x[c, 0] - x[a, 0]))
-            keep.append((a, b, c) if cross > 0 else (a, c, b))
-    count: dict[tuple[int, int], int] = {}
-    for a, b, c in keep:
-        for i, j in ((a, b), (b, c), (c, a)):
-            key = (min(i, j), max(i, j))
-            count[key] = count.get(key, 0) + 1
-    nxt: dict[int, list[int]] = {}
-    for a, b, c in keep:
-        for i, j in ((a, b), (b, c), (c, a)):
-            if count[(min(i, j), max(i, j))] == 1:
-                nxt.setdefault(int(i), []).append(int(j))
-    used: set[tuple[int, int]] = set()
-    loops = []
-    for start in list(nxt):
-        for first in nxt[start]:
-            if (start, first) in used:
-                continue
-            loop = [start]
-            prev, cur = start, first
-            used.add((start, first))
-            while cur != start and len(loop) <= len(x):
-                loop.append(cur)
-                cands = [c for c in nxt.get(cur, []) if (cur, c) not in used]
-                if not cands:
-                    break
-                if len(cands) > 1:   # pinch vertex: hug the outside (sharpest right turn)
-                    din = x[cur] - x[prev]
-                    cands.sort(key=lambda c: np.arctan2(
-                        din[0] * (x[c] - x[cur])[1] - din[1] * (x[c] - x[cur])[0],
-                        din @ (x[c] - x[cur])))
-                prev, cur = cur, cands[0]
-                used.add((prev, cur))
-            loops.append(loop)
-    if not loops:
-        raise ValueError("no connected grain boundary found")
-
-    def area(loop):
-        p = x[loop]
-        return 0.5 * np.sum(p[:, 0] * np.roll(p[:, 1], -1) - np.roll(p[:, 0], -1) * p[:, 1])
-
-    return max(loops, key=area)
+def side_layer_2d(x: np.ndarray, radius: np.ndarray, y_bottom: float, y_top: float,
+                  side: int) -> list[int]:
+    """The outermost grains of one side in order of height: horizontal rays from outside
+    (spaced a quarter of the smallest radius) each hit one grain first; consecutive hits
+    are the chain."""
+    sgn = -1.0 if side == LEFT else 1.0
+    dy = 0.25 * float(radius.min())
+    ys = np.arange(y_bottom + 0.5 * dy, y_top, dy)
+    dyi = ys[None, :] - x[:, 1:2]                         # (N, rays)
+    half = np.sqrt(np.maximum(radius[:, None] ** 2 - dyi**2, 0.0))
+    reach = np.where(np.abs(dyi) < radius[:, None], sgn * x[:, 0:1] + half, -np.inf)
+    hit = np.argmax(reach, axis=0)                        # farthest-out surface per ray
+    hit = hit[np.isfinite(reach[hit, np.arange(len(ys))])]
+    chain = [int(hit[0])] if len(hit) else []
+    for i in hit[1:]:
+        if i != chain[-1]:
+            chain.append(int(i))
+    seen: set[int] = set()
+    return [i for i in chain if not (i in seen or seen.add(i))]   # a grain appears once
 
 
-def chains_2d(x: np.ndarray, radius: np.ndarray, y_bottom: float, y_top: float,
-              gap: float, touch_tol: float | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Left and right membrane chains, each ordered from the bottom platen to the top one.
-
-    The outer boundary (counter-clockwise) is cut at the grains touching the platens (within
-    touch_tol, default 5 % of the smallest radius... plus the largest overlap allowed): the
-    right side is a run from a bottom grain to a top grain, the left side from a top grain to
-    a bottom grain; chain ends are the grains touching the platens.
-    """
-    if touch_tol is None:
-        touch_tol = 0.05 * radius.min() + 0.5 * gap
-    loop = _outer_boundary_2d(x, radius, gap)
-    n = len(loop)
-    lab = np.zeros(n, dtype=int)   # 1 bottom, 2 top
-    for k, i in enumerate(loop):
-        if x[i, 1] - radius[i] <= y_bottom + touch_tol:
-            lab[k] = 1
-        elif x[i, 1] + radius[i] >= y_top - touch_tol:
-            lab[k] = 2
-    if not (lab == 1).any() or not (lab == 2).any():
-        raise ValueError("the grain boundary does not touch both platens")
-    # runs of unlabelled vertices between labelled ones, with their bounding labels
-    start = int(np.flatnonzero(lab)[0])
-    order = [(start + k) % n for k in range(n)] + [start]
-    runs = []
-    k = 0
-    while k < n:
-        a = order[k]
-        m = k + 1
-        while lab[order[m]] == 0:
-            m += 1
-        b = order[m]
-        if (lab[a], lab[b]) in ((1, 2), (2, 1)):
-            runs.append((lab[a], [loop[q] for q in order[k:m + 1]]))
-        k = m
-    right = [r for la, r in runs if la == 1]
-    left = [r for la, r in runs if la == 2]
-    if not right or not left:
-        raise ValueError("could not split the grain boundary into left and right sides")
-    right_chain = max(right, key=lambda r: x[r, 0].mean())
-    left_chain = min(left, key=lambda r: x[r, 0].mean())[::-1]   # reorder bottom -> top
+def chains_2d(x: np.ndarray, radius: np.ndarray, y_bottom: float,
+              y_top: float) -> tuple[np.ndarray, np.ndarray]:
+    """Left and right membrane chains, each ordered from the bottom platen to the top one:
+    the outermost grains of each side in order of height (`side_layer_2d`), plus any grain
+    whose centre would lie outside the polygon through the chain centres (a small grain
+    nestled between two large ones), inserted at its nearest link. The chain ends are the
+    lowest and highest outer grains, the ones touching the platens."""
+    left_chain = side_layer_2d(x, radius, y_bottom, y_top, LEFT)
+    right_chain = side_layer_2d(x, radius, y_bottom, y_top, RIGHT)
+    if len(left_chain) < 2 or len(right_chain) < 2:
+        raise ValueError("fewer than two grains on a side")
+    if set(left_chain) & set(right_chain):
+        raise ValueError("the left and right membranes share grains (specimen too narrow)")
+    for _ in range(len(x)):
+        poly = specimen_polygon_2d(x, left_chain, right_chain, y_bottom, y_top)
+        out = points_outside_polygon(x, poly, 0.0)
+        out = [int(i) for i in out if i not in left_chain and i not in right_chain]
+        if not out:
+            break
+        for i in out:
+            chain = left_chain if x[i, 0] < 0.5 * (x[left_chain, 0].mean()
+                                                   + x[right_chain, 0].mean()) else right_chain
+            seg = np.array([_segment_distance(x[i], x[chain[k]], x[chain[k + 1]])
+                            for k in range(len(chain) - 1)])
+            chain.insert(int(np.argmin(seg)) + 1, i)
     return np.asarray(left_chain, dtype=np.int64), np.asarray(right_chain, dtype=np.int64)
+
+
+def _segment_distance(p, a, b) -> float:
+    e = b - a
+    t = 0.0 if e @ e == 0 else float(np.clip((p - a) @ e / (e @ e), 0.0, 1.0))
+    return float(np.linalg.norm(p - a - t * e))
 
 
 def outer_layer_3d(x: np.ndarray, radius: np.ndarray, side: int) -> np.ndarray:
@@ -352,9 +305,6 @@ class Membrane:
         self.platens = tuple(int(w) for w in platens)
         self.pressure_ids = tuple(int(i) for i in pressure_ids)
         self.gap = gap_factor * 2.0 * float(radius.min())
-        # boundary tracing joins grains at most a quarter of the smallest diameter apart, so
-        # it follows the lattice's zigzag instead of bridging its notches
-        self.trace_gap = 0.5 * float(radius.min())
         self.check_every = int(check_every)
         self.events: list[tuple[int, str]] = []   # (step, what): gaps flagged, re-identified
         self.energy = 0.0
@@ -365,7 +315,7 @@ class Membrane:
     def identify(self, x, radius, y_bottom, y_top):
         """(Re-)build the chains / nets and their links from the current positions."""
         if self.dim == 2:
-            left, right = chains_2d(x, radius, y_bottom, y_top, self.trace_gap)
+            left, right = chains_2d(x, radius, y_bottom, y_top)
             self.sides = [left, right]
             links = np.vstack([chain_links(left), chain_links(right)])
             self.tri = None

@@ -56,8 +56,9 @@ class DemWriter:
             for name in list(self.f["frames"]):
                 if int(name) >= self.n_frames:
                     del self.f["frames"][name]
-            for key in ("point", "normal", "force"):
-                self.f["walls"][key].resize(self.n_frames, axis=0)
+            if len(self.f["walls/id"]):
+                for key in ("point", "normal", "force"):
+                    self.f["walls"][key].resize(self.n_frames, axis=0)
             self.f.flush()
             return
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -79,8 +80,11 @@ class DemWriter:
         w["kind"].attrs["kind_names"] = ", ".join(f"{v} {k}" for k, v in WALL_KINDS.items())
         w["name"] = np.array(walls.get("name", walls["kind"]), dtype=h5py.string_dtype())
         for key in ("point", "normal", "force"):
-            w.create_dataset(key, shape=(0, nw, self.dim), maxshape=(None, nw, self.dim),
-                             dtype=float, chunks=(1, max(nw, 1), self.dim))
+            if nw:
+                w.create_dataset(key, shape=(0, nw, self.dim), maxshape=(None, nw, self.dim),
+                                 dtype=float, chunks=(1, nw, self.dim))
+            else:   # no walls: empty, fixed-size datasets
+                w.create_dataset(key, shape=(0, 0, self.dim), dtype=float)
         self.n_frames = 0
         self.f.flush()
 
@@ -101,9 +105,11 @@ class DemWriter:
             g["x3"] = np.column_stack([x, np.zeros(len(x))])
             g["v3"] = np.column_stack([v, np.zeros(len(v))])
         w = self.f["walls"]
-        for key, val in (("point", wall_point), ("normal", wall_normal), ("force", wall_force)):
-            w[key].resize(k + 1, axis=0)
-            w[key][k] = val
+        if len(w["id"]):
+            for key, val in (("point", wall_point), ("normal", wall_normal),
+                             ("force", wall_force)):
+                w[key].resize(k + 1, axis=0)
+                w[key][k] = val
         self.n_frames = k + 1
         self.f.flush()
         return k

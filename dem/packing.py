@@ -185,14 +185,17 @@ def inflate(n: int, box: np.ndarray, d_min: float, d_max: float, target: float, 
         sigma = mean_wall_stress(sim.walls.force, box, sim.walls.point, h)
         if progress is not None:
             progress.update(cycles, coordination=mean_c, stress=sigma)
-        if mean_c >= target and sigma >= pressure:
+        if sigma >= pressure:   # the packing carries p: stop (c is reported either way)
             break
         r_old = sim.particles.radius
+        # once the grains carry stress, the growth per cycle is capped so that the overlaps
+        # (delta/r ~ (sigma/E)^(2/3), a few % at p) approach the target without overshoot
+        cap = rate if sigma < 0.02 * pressure else 0.01 * (1.0 - sigma / pressure)
         if mean_c >= target:   # connected enough: grow uniformly to the target stress
-            grow = np.full(n, 1.0 + 0.1 * rate * min(1.0, (pressure - sigma) / pressure + 0.1))
-            r_new = r_old * grow
+            r_new = r_old * (1.0 + cap)
         else:
-            r_new = inflation_growth(r_old, c_i, target, rate)
+            r_new = r_old * np.minimum(inflation_growth(r_old, c_i, target, rate) / r_old,
+                                       1.0 + cap)
         set_radii(sim, r_new, density)
     final = sim.particles
     info = {"kind": "inflation", "d_drawn": d0, "d_placed": 2 * radius,

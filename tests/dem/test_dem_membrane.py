@@ -101,7 +101,7 @@ def test_pressure_3d_sums_to_p_times_net_area():
 
 def test_hexagonal_chains_follow_the_zigzag_and_end_at_the_platens():
     pk = hexagonal_lattice(6, 9, 1.0)
-    left, right = mb.chains_2d(pk.x, pk.radius, 0.0, pk.box[1], 0.25)
+    left, right = mb.chains_2d(pk.x, pk.radius, 0.0, pk.box[1])
     assert left.tolist() == [6 * j for j in range(9)]            # first grain of every row
     assert right.tolist() == [6 * j + 5 for j in range(9)]       # last grain of every row
     links = np.vstack([mb.chain_links(left), mb.chain_links(right)])
@@ -113,7 +113,7 @@ def test_chain_survives_a_perturbed_packing_and_polygon_contains_grains():
     pk = hexagonal_lattice(8, 12, 1.0)
     rng = np.random.default_rng(0)
     x = pk.x + 0.03 * rng.standard_normal(pk.x.shape)
-    left, right = mb.chains_2d(x, pk.radius, -0.05, pk.box[1] + 0.05, 0.25)
+    left, right = mb.chains_2d(x, pk.radius, -0.05, pk.box[1] + 0.05)
     poly = mb.specimen_polygon_2d(x, left, right, -0.05, pk.box[1] + 0.05)
     assert len(mb.points_outside_polygon(x, poly, 0.01)) == 0
     far = np.array([[-3.0, 5.0], [20.0, 5.0]])

@@ -1,0 +1,77 @@
+"""The biaxial test's consolidation and measures (paper §2.2, DESIGN.md §3)."""
+
+import numpy as np
+import pytest
+from dem_helpers import small_biaxial_cfg
+
+from dem.biaxial import BiaxialTest, all_rows, inertia_number, love_weber_stress
+
+
+@pytest.fixture(scope="module")
+def consolidated(tmp_path_factory):
+    test = BiaxialTest(small_biaxial_cfg(), tmp_path_factory.mktemp("cons"), progress=False)
+    test.setup()
+    test.open_writer()
+    test.record()
+    test.consolidate()
+    yield test
+    test.writer.abandon()
+
+
+def test_consolidated_lateral_stress_from_contacts_equals_p(consolidated):
+    """The stop criterion is the axial (platen) stress only; that the contact forces carry
+    the membrane pressure p laterally follows from equilibrium (virial theorem)."""
+    t = consolidated
+    sim, spec = t.sim, t.spec
+    rows = all_rows(sim, spec)
+    sig = love_weber_stress(rows, sim.particles.x, spec.volume(sim))
+    assert abs(sig[0, 0] - 20.0) / 20.0 < 0.02
+    assert abs(t.history["axial_stress"][-1] - 20.0) / 20.0 < 0.005
+    # an independent measure: the normal force transmitted across a vertical cut through the
+    # middle, over the specimen height (per thickness h)
+    x = sim.particles.x
+    pair = rows["pair"]
+    inner = (rows["kind"] == 0) & (pair[:, 1] >= 0)
+    i, j = pair[inner, 0], pair[inner, 1]
+    xc = 0.5 * (x[:, 0].min() + x[:, 0].max())
+    cross_l = (x[i, 0] < xc) & (x[j, 0] >= xc)    # force on the left grain i, from the right
+    cross_r = (x[i, 0] >= xc) & (x[j, 0] < xc)
+    f = rows["force"][inner]
+    fx = -f[cross_l, 0].sum() + f[cross_r, 0].sum()
+    sigma_cut = fx / (spec.height(sim) * spec.h)
+    assert abs(sigma_cut - 20.0) / 20.0 < 0.02
+
+
+def test_consolidated_specimen_is_static(consolidated):
+    t = consolidated
+    assert t.unbalanced() < 0.02
+    assert t.spec.membrane.events == []          # no membrane gap opened
+    assert np.all(t.sim.particles.group[t.spec.membrane.members()] == 1)
+
+
+def test_inertia_number_definition():
+    # I = eps_rate d sqrt(rho/p): DESIGN.md §3's example, dt 1e-5 s, m = 2e-3 t (d = 1 mm)
+    rho = 2e-3 / (np.pi / 6)
+    assert inertia_number(1e-7 / 1e-5, 1.0, rho, 20.0) == pytest.approx(1.0e-2 * np.sqrt(
+        rho / 20.0))
+
+
+def test_shearing_keeps_inertia_number_below_limit_and_loads_the_specimen(tmp_path):
+    cfg = small_biaxial_cfg(loading={"final_strain": 0.01})
+    test = BiaxialTest(cfg, tmp_path, progress=False)
+    test.setup()
+    test.open_writer()
+    test.record()
+    test.frame()
+    test.run()
+    h = test.history
+    shear = np.array(h["stage"]) == 1
+    assert np.max(np.array(h["inertia_number"])[shear]) < 1e-3
+    assert np.max(np.array(h["inertia_number"])[shear]) == pytest.approx(
+        cfg["loading"]["inertia_number"], rel=0.05)
+    eps = np.array(h["axial_strain"])[shear]
+    assert eps[-1] == pytest.approx(0.01, rel=0.02)
+    sa = np.array(h["axial_stress"])[shear]
+    assert sa[-1] > 25.0                          # the deviator builds up
+    lat = np.array(h["lateral_stress"])[shear]
+    assert np.all(np.abs(lat - 20.0) < 0.1 * 20.0)   # the membrane keeps the confinement

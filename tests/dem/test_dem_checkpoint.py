@@ -1,0 +1,60 @@
+"""Checkpoint + resume continues to the bitwise-same final state as an uninterrupted run."""
+
+import h5py
+import numpy as np
+import pytest
+from dem_helpers import small_biaxial_cfg
+
+from dem.biaxial import run_biaxial
+from dem.checkpoint import resume_test
+
+
+class Kill(Exception):
+    pass
+
+
+def _killer(at_step):
+    def hook(sim):
+        if sim.step_count >= at_step:
+            raise Kill()
+    return hook
+
+
+def _final(path):
+    with h5py.File(path) as f:
+        frames = sorted(f["frames"], key=int)
+        g = f["frames"][frames[-1]]
+        out = {k: g[k][()] for k in ("x", "v", "phi", "omega", "force", "pair")}
+        out["history"] = {k: f["history"][k][()] for k in f["history"]}
+        out["n_frames"] = len(frames)
+        out["t"] = g.attrs["t"]
+    return out
+
+
+@pytest.mark.parametrize("kill_stage", ["consolidation", "shearing"])
+def test_resume_after_kill_is_bitwise_identical(tmp_path, kill_stage):
+    cfg = small_biaxial_cfg(output={"checkpoint_every": 400, "history_every": 100})
+    ref = _final(run_biaxial(cfg, tmp_path / "ref", progress=False))
+    cons_steps = int(ref["history"]["stage"].tolist().index(1)) * 100
+    kill_at = 1250 if kill_stage == "consolidation" else cons_steps + 1250
+    assert kill_at < len(ref["history"]["t"]) * 100
+
+    from dem.biaxial import BiaxialTest
+    test = BiaxialTest(cfg, tmp_path / "cut", progress=False)
+    test.setup()
+    test.sim.hooks.append(_killer(kill_at))
+    test.open_writer()
+    test.record()
+    test.frame()
+    with pytest.raises(Kill):
+        test.run()
+    test.writer.abandon()            # the process dies: dem.h5.partial + checkpoint remain
+    assert not (tmp_path / "cut" / "dem.h5").exists()
+    resumed = resume_test(tmp_path / "cut", progress=False)
+    assert resumed.sim.step_count < kill_at
+    got = _final(resumed.run())
+    assert got["n_frames"] == ref["n_frames"] and got["t"] == ref["t"]
+    for key in ("x", "v", "phi", "omega", "force", "pair"):
+        assert np.array_equal(got[key], ref[key]), key
+    for key, val in ref["history"].items():
+        assert np.array_equal(got["history"][key], val), key

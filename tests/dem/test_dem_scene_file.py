@@ -1,0 +1,100 @@
+"""The generic scene from files: a two-grain collision read from CSV (and HDF5)."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from dem.config import load_config
+from dem.scene_file import read_particles, run_scene
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _write_scene(tmp_path, csv_text, duration=6e-4, dim=2, extra=""):
+    (tmp_path / "grains.csv").write_text(csv_text)
+    toml = tmp_path / "scene.toml"
+    toml.write_text(f"""scene = "file"
+dim = {dim}
+[material]
+density = 2.6e-9
+mu0 = 0.8
+mu = 0.6
+D_n = 0.0
+[file]
+particles = "grains.csv"
+duration = {duration}
+n_frames = 10
+{extra}
+[output]
+history_every = 2
+progress = false
+""")
+    return toml
+
+
+def test_two_particle_collision_conserves_momentum(tmp_path):
+    # unequal grains, oblique impact with spin: friction acts and rotations change
+    csv_text = ("x,y,radius,vx,vy,omega,density\n"
+                "0.0,0.0,0.5,1000.0,50.0,300.0,2.6e-9\n"
+                "1.2,0.3,0.3,-800.0,0.0,0.0,5.0e-9\n")
+    cfg = load_config(_write_scene(tmp_path, csv_text))
+    path = run_scene(cfg, tmp_path / "out", progress=False)
+    with h5py.File(path) as f:
+        p = f["history/momentum"][()]
+        L = f["history/angular_momentum"][()][:, 0]
+        ke = f["history/kinetic_energy"][()]
+        nc = f["history/n_contacts"][()]
+        frames = sorted(f["frames"], key=int)
+        v0 = f["frames"][frames[0]]["v"][()]
+        v1 = f["frames"][frames[-1]]["v"][()]
+    assert nc.max() == 1 and nc[-1] == 0           # they collided and separated
+    assert np.allclose(p, p[0], rtol=0, atol=1e-12 * np.abs(p[0]).max())
+    assert np.allclose(L, L[0], rtol=0, atol=1e-12 * np.abs(L[0]))
+    assert ke[-1] < ke[0]                          # friction dissipates (no dashpot here)
+    assert v1[0, 0] < v0[0, 0] and v1[1, 0] > v0[1, 0]
+
+
+def test_head_on_elastic_collision_swaps_velocities_via_cli(tmp_path):
+    csv_text = "x,y,radius,vx\n0.0,0.0,0.5,500.0\n1.5,0.0,0.5,-500.0\n"
+    toml = _write_scene(tmp_path, csv_text, duration=1.2e-3)
+    res = subprocess.run([sys.executable, "-m", "dem", "run", str(toml), "--out",
+                          str(tmp_path / "o")], cwd=ROOT, capture_output=True, text=True,
+                         timeout=300)
+    assert res.returncode == 0, res.stderr
+    with h5py.File(tmp_path / "o" / "dem.h5") as f:
+        v = f["frames"][sorted(f["frames"], key=int)[-1]]["v"][()]
+        dt = f.attrs["dt"]
+        m = f["particles/mass"][0]
+    # equal masses, no damping, central impact: the velocities exchange (Hertz is elastic);
+    # velocity Verlet's energy error over the impact is O((dt/t_c)^2), t_c the Hertz
+    # contact duration 2.868 (m*^2 / (r* E_n^2 v))^(1/5)
+    t_c = 2.868 * ((0.5 * m) ** 2 / (0.25 * 1e4**2 * 1000.0)) ** 0.2
+    tol = (dt / t_c) ** 2
+    assert 1e-4 < tol < 0.01
+    assert v[0, 0] == pytest.approx(-500.0, rel=tol)
+    assert v[1, 0] == pytest.approx(500.0, rel=tol)
+    assert v[0, 0] + v[1, 0] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_hdf5_input_matches_csv(tmp_path):
+    x = np.array([[0.0, 0.0], [1.2, 0.3]])
+    with h5py.File(tmp_path / "g.h5", "w") as f:
+        f["x"] = x
+        f["radius"] = [0.5, 0.3]
+        f["v"] = [[1.0, 0.0], [0.0, 0.0]]
+    p = read_particles(tmp_path / "g.h5", 2, 2.6e-9)
+    assert np.array_equal(p["x"], x) and p["omega"].shape == (2, 1)
+    assert np.all(p["density"] == 2.6e-9)
+
+
+def test_bad_particle_file_is_a_config_error(tmp_path):
+    toml = _write_scene(tmp_path, "x,y,radius\n0.0,0.0,-0.5\n")
+    res = subprocess.run([sys.executable, "-m", "dem", "run", str(toml), "--out",
+                          str(tmp_path / "o")], cwd=ROOT, capture_output=True, text=True,
+                         timeout=300)
+    assert res.returncode == 2 and "radius" in res.stderr
+    assert not (tmp_path / "o").exists()
