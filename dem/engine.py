@@ -20,6 +20,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 
+import numba
 import numpy as np
 from numba import njit
 
@@ -44,6 +45,8 @@ NU_RAYLEIGH = 0.3
 # analysis). The explicit dashpot is stable for dt < 2 m / (lambda D_n): the "2 m/D_n" of a
 # single contact is NOT sufficient in a dense packing.
 DASHPOT_LAMBDA = {2: 6.0, 3: 8.0}
+# Below this many particles a step runs on one thread (parallel start-up costs dominate).
+SERIAL_BELOW = 4000
 
 
 class DivergenceError(RuntimeError):
@@ -226,6 +229,19 @@ class Simulation:
         self.step_count += 1
 
     def step(self, n: int = 1) -> None:
+        """Advance n steps. Small scenes run on one thread: a parallel region costs more
+        than it saves below a few thousand particles (the results are the same bits)."""
+        threads = numba.get_num_threads()
+        if threads > 1 and self.particles.n < SERIAL_BELOW:
+            numba.set_num_threads(1)
+            try:
+                self._step(n)
+            finally:
+                numba.set_num_threads(threads)
+        else:
+            self._step(n)
+
+    def _step(self, n: int) -> None:
         if not self._forces_valid:
             self._initial_forces()
         p, quat = self._kernel_args()

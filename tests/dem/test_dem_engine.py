@@ -105,28 +105,25 @@ def test_time_step_respects_hertz_and_dashpot_limits():
 
 @pytest.mark.parametrize("factor, stable", [(0.9, True), (1.1, False)])
 def test_explicit_dashpot_stability_limit(factor, stable):
-    """A grain squeezed between two walls, dashpot-dominated (D_n far above critical):
-    two contacts give the eigenvalue 2 D_n/m, so the explicit step is stable exactly
-    below dt = m/D_n."""
-    E_n, D_n = 1e4, 1e-3
-    p = Particles.spheres([[0.0, 0.0]], 1.0, RHO, v=[[10.0, 0.0]])
+    """A grain held between two walls with both contacts compressed and a dashpot far
+    above critical: the damping eigenvalue is 2 D_n/m, so the explicit step is stable
+    exactly below dt = m/D_n (the 'lambda' of time_step_limits, here 2)."""
+    E_n, D_n, v0 = 1e4, 1e-1, 1e-4
+    p = Particles.spheres([[0.0, 0.0]], 1.0, RHO, v=[[v0, 0.0]])
     m = p.mass[0]
     walls = Walls.planes([[-0.999, 0.0], [0.999, 0.0]], [[1.0, 0.0], [-1.0, 0.0]])
     prm = ContactParams(E_n=E_n, E_t=0.0, D_n=D_n, mu0=0.0, mu=0.0)
     sim = Simulation(p, walls, prm, dt=factor * m / D_n, dt_check=False)
-    assert sim.dt > 50 * 2 * math.sqrt(m / (2 * E_n * math.sqrt(1e-3)))  # spring: resolved?
-    for _ in range(200):
+    k = 2 * E_n * math.sqrt(1e-3)
+    assert sim.dt < 0.05 * 2 * math.sqrt(m / k)  # the spring is resolved: damping decides
+    v = []
+    for _ in range(16):
         sim.step(1)
-    v = abs(sim.particles.v[0, 0])
-    if stable:
-        assert v < 10.0
-    else:
-        assert v > 1e3 or not np.isfinite(v)
-
-
-def test_explicit_dashpot_stability_limit_is_about_damping_not_stiffness():
-    """Same set-up with a stiffness low enough that only the dashpot matters."""
-    # the assertion inside the parametrised test above checks the spring is soft
+        v.append(abs(sim.particles.v[0, 0]))
+    growth = (v[-1] / v[0]) ** (1.0 / 15)
+    # the velocity mode is multiplied by (1 - 2 D dt/m) = -0.8 or -1.2 per step
+    assert growth == pytest.approx(abs(1 - 2 * factor), rel=0.02)
+    assert (growth < 1.0) == stable
 
 
 @pytest.mark.parametrize("dim", [2, 3])
@@ -167,10 +164,13 @@ def test_resume_is_bitwise_identical_and_paths_agree(dim):
         np.testing.assert_array_equal(ref.particles.quat, resumed.particles.quat)
     # the state_dict holds copies
     d["x"][:] = 0.0
-    assert np.all(split.particles.x != 0.0) or True
+    assert not np.shares_memory(d["x"], split.particles.x)
 
 
-def test_results_do_not_depend_on_thread_count():
+def test_results_do_not_depend_on_thread_count(monkeypatch):
+    import dem.engine
+
+    monkeypatch.setattr(dem.engine, "SERIAL_BELOW", 0)  # use the threads even for small N
     prm = ContactParams(E_n=1e4, E_t=1e2, D_n=1e-5, mu0=0.6, mu=0.5)
     out = []
     nthreads = numba.config.NUMBA_NUM_THREADS
@@ -197,20 +197,32 @@ def test_check_state_names_step_particle_and_cause():
     with pytest.raises(DivergenceError) as err:
         sim.check_state()
     assert (err.value.step, err.value.particle) == (3, 4) and "non-finite v" in err.value.cause
-    # a head-on impact far too fast for its time step: deep overlap is diagnosed
-    p = Particles.spheres([[0.0, 0.0], [2.001, 0.0]], 1.0, RHO, v=[[2e5, 0.0], [-2e5, 0.0]])
-    sim = Simulation(p, None, prm, dt=2e-8, dt_check=False)
-    with pytest.raises(DivergenceError, match="overlap|time step|blow-up") as err:
-        for _ in range(200):
-            sim.step(1)
-            sim.check_state()
-    assert err.value.particle in (0, 1)
+    # deep overlap (60 % of the radius)
+    p = Particles.spheres([[0.0, 0.0], [1.4, 0.0]], 1.0, RHO)
+    sim = Simulation(p, None, prm, dt=1e-9)
+    sim.step(1)
+    with pytest.raises(DivergenceError, match="overlap") as err:
+        sim.check_state()
+    assert err.value.particle == 0
+    # a particle crossing more than half its radius per step
+    p = Particles.spheres([[0.0, 0.0], [5.0, 0.0]], 1.0, RHO, v=[[0.0, 0.0], [0.0, 1e7]])
+    sim = Simulation(p, None, prm)
+    sim.step(1)
+    with pytest.raises(DivergenceError, match="blow-up") as err:
+        sim.check_state()
+    assert err.value.particle == 1
 
 
 def test_stiffest_contact_check_at_run_time():
     prm = ContactParams(E_n=1e4, E_t=0.0, D_n=0.0, mu0=0.0, mu=0.0)
-    p = Particles.spheres([[0.0, 0.0], [1.9, 0.0]], 1.0, RHO)  # 5 % overlap, at rest
-    sim = Simulation(p, None, prm, dt=2.5e-7, dt_check=True)
+    p = Particles.spheres([[0.0, 0.0], [1.6, 0.0]], 1.0, RHO)  # 40 % overlap, at rest
+    lim = time_step_limits(p, prm)
+    sim = Simulation(p, None, prm, dt=0.99 * lim["rayleigh"], dt_check=True)
+
+    def hold(s):  # an external load keeps the pair pressed together
+        s.force[:] = 0.0
+
+    sim.hooks.append(hold)
     sim.step(1)
     with pytest.raises(DivergenceError, match="stiffest contact"):
         sim.check_state()
@@ -220,13 +232,14 @@ def test_wall_reaction_and_moving_platen():
     """A grain settled on a floor under gravity: the floor carries m g; a platen moves
     by velocity * dt per step."""
     g = 9810.0
-    p = Particles.spheres([[0.0, 0.99]], 1.0, RHO)
+    m = RHO * 4 / 3 * np.pi
+    delta0 = (3.0 * m * g / (4.0 * 1e4)) ** (2.0 / 3.0)  # static Hertz overlap
+    p = Particles.spheres([[0.0, 1.0 - delta0]], 1.0, RHO)
     walls = Walls.planes([[0.0, 0.0], [0.0, 10.0]], [[0.0, 1.0], [0.0, -1.0]], kinds=[0, 1])
     walls.velocity[1, 1] = -50.0
     prm = ContactParams(E_n=1e4, E_t=1e2, D_n=2e-5, mu0=0.5, mu=0.5)
     sim = Simulation(p, walls, prm, gravity=[0.0, -g])
     sim.step(4000)
-    m = p.mass[0]
     assert walls.force[0, 1] == pytest.approx(-m * g, rel=1e-3)  # pushed down on the floor
     assert walls.force[1, 1] == 0.0
     assert walls.point[1, 1] == pytest.approx(10.0 - 50.0 * sim.t, rel=1e-12)
@@ -239,7 +252,7 @@ def test_hook_force_and_gravity_free_flight():
     """A hook's constant force F and gravity give x = x0 + (F/m + g) t^2/2 (exact for
     velocity Verlet with constant force)."""
     p = Particles.spheres([[0.0, 0.0, 0.0]], 1.0, RHO)
-    sim = Simulation(p, None, ContactParams(), gravity=[0.0, 0.0, -9810.0], dt=1e-6)
+    sim = Simulation(p, None, ContactParams(D_n=0.0), gravity=[0.0, 0.0, -9810.0], dt=1e-6)
     F = np.array([1e-6, 0.0, 0.0])
 
     def push(s):
