@@ -255,3 +255,59 @@ def test_tangent_exact_through_substeps():
     errs = [np.abs(C[q] - Cfd[q]).max() / np.abs(C[q]).max() for q in np.flatnonzero(st == 1)]
     assert len(errs) >= 3
     assert np.median(errs) < 1e-6, errs
+
+
+def rotate_generalised(v, ang):
+    """In-plane rotation of [a11, a22, a12, a21, b1, b2]: A -> Q A Q^T, b -> Q b."""
+    c, s_ = np.cos(ang), np.sin(ang)
+    Q = np.array([[c, -s_], [s_, c]])
+    out = np.empty_like(v)
+    for q in range(len(v)):
+        A = np.array([[v[q, 0], v[q, 2]], [v[q, 3], v[q, 1]]])
+        Ar = Q @ A @ Q.T
+        out[q, :4] = [Ar[0, 0], Ar[1, 1], Ar[0, 1], Ar[1, 0]]
+        out[q, 4:] = Q @ v[q, 4:]
+    return out
+
+
+@pytest.mark.parametrize("name", ["default", "couple_softening"])
+def test_isotropy_under_in_plane_rotation(name):
+    """Rotating the strain (non-symmetric eps and kappa) rotates the stress (T and m) and
+    leaves sigma33 and the scalar history unchanged: catches any mix-up of T12/T21."""
+    p = PARAMS[name]
+    e = plastic_strains(10, 12)
+    ang = 0.7
+    s, _, h, st = update(p, e)
+    sr, _, hr, str_ = update(p, rotate_generalised(e, ang))
+    assert np.all(st == str_) and (st == 1).sum() >= 6
+    np.testing.assert_allclose(sr, rotate_generalised(s, ang), rtol=0,
+                               atol=1e-9 * np.abs(s).max())
+    np.testing.assert_allclose(hr[:, [7, 8, 9, 10]], h[:, [7, 8, 9, 10]], rtol=1e-9, atol=1e-12)
+
+
+def test_sigma33_is_the_plane_strain_elastic_stress():
+    """sigma33 = -p0 + lam tr(eps_e) + 2 mu eps33_e with eps33 = 0, eps_e = e - e_p."""
+    p = PARAMS["default"]
+    e = plastic_strains(11, 10)
+    s, _, h, st = update(p, e)
+    assert (st == 1).sum() >= 5
+    ee11, ee22, ee33 = e[:, 0] - h[:, 0], e[:, 1] - h[:, 1], -h[:, 4]
+    s33 = -p.p0 + p.lam * (ee11 + ee22 + ee33) + 2 * p.mu * ee33
+    np.testing.assert_allclose(h[:, 9], s33, rtol=1e-12, atol=1e-10)
+    s11 = -p.p0 + p.lam * (ee11 + ee22 + ee33) + 2 * p.mu * ee11
+    np.testing.assert_allclose(s[:, 0], s11, rtol=1e-12, atol=1e-10)
+    assert np.any(np.abs(h[:, 4]) > 1e-4)  # the out-of-plane plastic strain is active
+
+
+def test_backward_euler_path_converges_first_order():
+    """Integrating a biaxial path with n steps: the stress at the end converges to the
+    fine-step limit at rate ~1 (backward Euler), with hardening and softening active."""
+    from micropolar_fem.calibration import element_test
+
+    p = PARAMS["default"]
+    ref = element_test(p, "biaxial", axial_strain_max=0.06, n_steps=3200)["axial_stress"][-1]
+    errs = []
+    for n in (25, 50, 100, 200):
+        errs.append(abs(element_test(p, "biaxial", 0.06, n)["axial_stress"][-1] - ref))
+    rates = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
+    assert np.all(rates > 0.8) and np.all(rates < 1.3), (errs, rates)
