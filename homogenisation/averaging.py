@@ -31,33 +31,34 @@ VOLUMES = ("polygon", "tessellation")
 @njit(cache=True)
 def rev_averages(x, u, phi, centres, start, count, idx, bnd, mf, mm, mn, mv, Vk, Vs, ok,
                  T, M, Mb, eps, kap, phib, resf, resm):
+    """Output arrays must come in zeroed."""
     D = x.shape[1]
     P = phi.shape[1]
     X = np.empty(D)
     xf = np.empty(P)
+    sf = np.empty(D)
+    sm = np.empty(P)
     for r in range(centres.size):
         if not ok[r]:
-            T[r] = np.nan
-            M[r] = np.nan
-            Mb[r] = np.nan
-            eps[r] = np.nan
-            kap[r] = np.nan
-            phib[r] = np.nan
+            for k in range(D):
+                for j in range(D):
+                    T[r, k, j] = np.nan
+                    eps[r, k, j] = np.nan
+            for k in range(P):
+                phib[r, k] = np.nan
+                for j in range(D):
+                    M[r, k, j] = np.nan
+                    Mb[r, k, j] = np.nan
+                    kap[r, k, j] = np.nan
             resf[r] = np.nan
             resm[r] = np.nan
             continue
         c = centres[r]
         s = start[r]
-        sf = np.zeros(D)
-        sm = np.zeros(P)
+        sf[:] = 0.0
+        sm[:] = 0.0
         nf = 0.0
         nm = 0.0
-        T[r] = 0.0
-        M[r] = 0.0
-        Mb[r] = 0.0
-        eps[r] = 0.0
-        kap[r] = 0.0
-        phib[r] = 0.0
         for a in range(count[r]):
             q = s + a
             i = idx[q]
@@ -88,19 +89,26 @@ def rev_averages(x, u, phi, centres, start, count, idx, bnd, mf, mm, mn, mv, Vk,
                         Mb[r, k, j] += mm[q, k] * X[j]
                 nf += np.sqrt(fn)
                 nm += Xn * np.sqrt(fn) + np.sqrt(mn_)
-            for k in range(D):
-                for j in range(D):
-                    eps[r, k, j] += u[i, k] * mn[q, j]          # eq. (19), boundary sum
+                for k in range(D):
+                    for j in range(D):
+                        eps[r, k, j] += u[i, k] * mn[q, j]      # eq. (19), boundary sum
+                for k in range(P):
+                    for j in range(D):
+                        kap[r, k, j] += phi[i, k] * mn[q, j]
             for k in range(P):
                 phib[r, k] += phi[i, k] * mv[q]
-                for j in range(D):
-                    kap[r, k, j] += phi[i, k] * mn[q, j]
-        T[r] /= Vs[r]
-        M[r] /= Vs[r]
-        Mb[r] /= Vs[r]
-        eps[r] /= Vk[r]
-        kap[r] /= Vk[r]
-        phib[r] /= Vk[r]
+        iVs = 1.0 / Vs[r]
+        iVk = 1.0 / Vk[r]
+        for k in range(D):
+            for j in range(D):
+                T[r, k, j] *= iVs
+                eps[r, k, j] *= iVk
+        for k in range(P):
+            phib[r, k] *= iVk
+            for j in range(D):
+                M[r, k, j] *= iVs
+                Mb[r, k, j] *= iVs
+                kap[r, k, j] *= iVk
         # + E.<phi>: eps_ij += e_ijk phi_k
         if D == 2:
             eps[r, 0, 1] += phib[r, 0]
@@ -112,8 +120,14 @@ def rev_averages(x, u, phi, centres, start, count, idx, bnd, mf, mm, mn, mv, Vk,
             eps[r, 2, 1] -= phib[r, 0]
             eps[r, 2, 0] += phib[r, 1]
             eps[r, 0, 2] -= phib[r, 1]
-        resf[r] = np.sqrt(np.sum(sf * sf)) / nf if nf > 0.0 else 0.0   # eq. (9)
-        resm[r] = np.sqrt(np.sum(sm * sm)) / nm if nm > 0.0 else 0.0   # eq. (10)
+        a2 = 0.0
+        for k in range(D):
+            a2 += sf[k] * sf[k]
+        b2 = 0.0
+        for k in range(P):
+            b2 += sm[k] * sm[k]
+        resf[r] = np.sqrt(a2) / nf if nf > 0.0 else 0.0   # eq. (9)
+        resm[r] = np.sqrt(b2) / nm if nm > 0.0 else 0.0   # eq. (10)
 
 
 def homogenise(x, radius, phi, pair, kind, force, point, *, u, phi_ref=None, d,

@@ -32,13 +32,13 @@ def _lex_less(ax, ay, bx, by):
 
 
 @njit(cache=True)
-def convex_hull_2d(P, out):
-    """Indices (into P) of the strict convex hull, counter-clockwise, written to `out`.
+def convex_hull_2d(P, n, out, order, H):
+    """Indices (into P[:n]) of the strict convex hull, counter-clockwise, written to `out`.
 
-    Andrew's monotone chain; collinear points are dropped. Returns the vertex count
-    (< 3 for degenerate input)."""
-    n = P.shape[0]
-    order = np.arange(n)
+    Andrew's monotone chain; collinear points are dropped. `order` (n) and `H` (2n + 1)
+    are work buffers. Returns the vertex count (< 3 for degenerate input)."""
+    for a in range(n):
+        order[a] = a
     for a in range(1, n):  # insertion sort, n is small (REV boundary)
         j = a
         while j > 0 and _lex_less(P[order[j], 0], P[order[j], 1],
@@ -49,7 +49,6 @@ def convex_hull_2d(P, out):
         for a in range(n):
             out[a] = order[a]
         return n
-    H = np.empty(2 * n + 1, np.int64)
     k = 0
     for a in range(n):
         p = order[a]
@@ -146,21 +145,17 @@ def _area(px, py, n):
 
 
 @njit(cache=True)
-def laguerre_weights_2d(P, r, hull, m, weights):
-    """Areas of the Laguerre (power) cells of the REV particles P (radii r) clipped to the
-    convex polygon P[hull[:m]]; they partition it, so sum(weights) = polygon area."""
-    n = P.shape[0]
-    cap = m + n + 4
-    px = np.empty(cap)
-    py = np.empty(cap)
-    qx = np.empty(cap)
-    qy = np.empty(cap)
+def laguerre_weights_2d(P, r, n, hull, m, weights, px, py, qx, qy):
+    """Areas of the Laguerre (power) cells of the REV particles P[:n] (radii r) clipped to
+    the convex polygon P[hull[:m]]; they partition it, so sum(weights) = polygon area.
+    px, py, qx, qy: work buffers of length >= m + n + 4."""
     for i in range(n):
         k = 0
         for a in range(m):
             px[k] = P[hull[a], 0]
             py[k] = P[hull[a], 1]
             k += 1
+        src = True  # the current polygon lives in (px, py)
         for j in range(n):
             if j == i or k == 0:
                 continue
@@ -169,10 +164,17 @@ def laguerre_weights_2d(P, r, hull, m, weights):
             ay = 2.0 * (P[j, 1] - P[i, 1])
             b = (P[j, 0] ** 2 + P[j, 1] ** 2 - P[i, 0] ** 2 - P[i, 1] ** 2
                  - r[j] ** 2 + r[i] ** 2)
-            k = clip_halfplane(px, py, k, ax, ay, b, qx, qy)
-            px, qx = qx, px
-            py, qy = qy, py
-        weights[i] = _area(px, py, k) if k >= 3 else 0.0
+            if src:
+                k = clip_halfplane(px, py, k, ax, ay, b, qx, qy)
+            else:
+                k = clip_halfplane(qx, qy, k, ax, ay, b, px, py)
+            src = not src
+        if k < 3:
+            weights[i] = 0.0
+        elif src:
+            weights[i] = _area(px, py, k)
+        else:
+            weights[i] = _area(qx, qy, k)
 
 
 @njit(cache=True)

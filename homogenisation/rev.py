@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import numpy as np
 from numba import njit
-from scipy.spatial import cKDTree
 
 from .demfile import KIND_PARTICLE
 from .geometry import convex_hull_2d, laguerre_weights_2d, polygon_area_normals
@@ -25,36 +24,108 @@ def contact_csr(N: int, pair: np.ndarray, kind: np.ndarray):
     """Per-particle contact entries: (ptr, row, other, sign). `other` is the partner's
     index for particle contacts and -1 for rows that always count as outside; `sign` +1 on
     pair[:, 0] (the force acts on it) and -1 on pair[:, 1]."""
-    C = pair.shape[0]
-    a, b = pair[:, 0], pair[:, 1]
-    is_pp = (kind == KIND_PARTICLE) & (b >= 0)
-    second = b >= 0
-    owner = np.concatenate([a, b[second]])
-    row = np.concatenate([np.arange(C), np.nonzero(second)[0]])
-    other = np.concatenate([np.where(is_pp, b, -1), np.where(is_pp, a, -1)[second]])
-    sign = np.concatenate([np.ones(C), -np.ones(int(second.sum()))])
-    if owner.size and (owner.min() < 0 or owner.max() >= N):
-        bad = owner[(owner < 0) | (owner >= N)][0]
+    a = pair[:, 0]
+    if a.size and (a.min() < 0 or a.max() >= N or pair[:, 1].max() >= N):
+        bad = pair[(a < 0) | (a >= N) | (pair[:, 1] >= N)][0].tolist()
         from common.config import ConfigError
-        raise ConfigError("pair", int(bad), f"particle ids 0..{N - 1} (first column) or a "
+        raise ConfigError("pair", bad, f"particle ids 0..{N - 1} (first column) or a "
                           "negative wall id (second column)")
-    order = np.argsort(owner, kind="stable")
+    cnt = np.bincount(a, minlength=N) + np.bincount(pair[:, 1][pair[:, 1] >= 0], minlength=N)
     ptr = np.zeros(N + 1, np.int64)
-    np.cumsum(np.bincount(owner, minlength=N), out=ptr[1:])
-    return (ptr, row[order].astype(np.int64), other[order].astype(np.int64),
-            sign[order].astype(np.float64))
+    np.cumsum(cnt, out=ptr[1:])
+    tot = int(ptr[-1])
+    row = np.empty(tot, np.int64)
+    other = np.empty(tot, np.int64)
+    sign = np.empty(tot)
+    _fill_contact_csr(pair, kind, ptr, row, other, sign)
+    return ptr, row, other, sign
 
 
-def neighbour_csr(x: np.ndarray, d: float):
-    """CSR of all particle pairs closer than d (both directions)."""
-    N = x.shape[0]
-    pairs = cKDTree(x).query_pairs(d * (1.0 + D_TOL), output_type="ndarray")
-    i = np.concatenate([pairs[:, 0], pairs[:, 1]])
-    j = np.concatenate([pairs[:, 1], pairs[:, 0]])
-    order = np.argsort(i, kind="stable")
-    ptr = np.zeros(N + 1, np.int64)
-    np.cumsum(np.bincount(i, minlength=N), out=ptr[1:])
-    return ptr, j[order].astype(np.int64)
+@njit(cache=True)
+def _fill_contact_csr(pair, kind, ptr, row, other, sign):
+    fill = ptr[:-1].copy()
+    for k in range(pair.shape[0]):
+        a = pair[k, 0]
+        b = pair[k, 1]
+        pp = kind[k] == KIND_PARTICLE and b >= 0
+        q = fill[a]
+        row[q] = k
+        other[q] = b if pp else -1
+        sign[q] = 1.0
+        fill[a] += 1
+        if b >= 0:
+            q = fill[b]
+            row[q] = k
+            other[q] = a if pp else -1
+            sign[q] = -1.0
+            fill[b] += 1
+
+
+def neighbour_csr(x: np.ndarray, d: float, queries=None):
+    """CSR (ptr, idx) of the particles within d (relative tolerance D_TOL) of each query
+    particle (default: all), the query itself excluded; O(N) cell list."""
+    N, D = x.shape
+    queries = np.arange(N) if queries is None else np.asarray(queries, np.int64)
+    lo = x.min(0)
+    span = x.max(0) - lo
+    cs = max(d * (1.0 + D_TOL), 1e-12)
+    while np.prod(np.floor(span / cs) + 1) > 8 * N + 64:   # sparse domains: coarser cells
+        cs *= 2.0
+    ncell = (np.floor(span / cs) + 1).astype(np.int64)
+    cell = np.minimum(((x - lo) / cs).astype(np.int64), ncell - 1)
+    lin = cell[:, 0] + ncell[0] * cell[:, 1]
+    if D == 3:
+        lin = lin + ncell[0] * ncell[1] * cell[:, 2]
+    order = np.argsort(lin, kind="stable")
+    cstart = np.zeros(int(np.prod(ncell)) + 1, np.int64)
+    np.cumsum(np.bincount(lin, minlength=cstart.size - 1), out=cstart[1:])
+    cnt = np.zeros(queries.size, np.int64)
+    d2 = (d * (1.0 + D_TOL)) ** 2
+    _cell_pass(x, queries, cell, ncell, cstart, order, d2, cnt, cnt, False)
+    ptr = np.zeros(queries.size + 1, np.int64)
+    np.cumsum(cnt, out=ptr[1:])
+    idx = np.empty(int(ptr[-1]), np.int64)
+    _cell_pass(x, queries, cell, ncell, cstart, order, d2, ptr, idx, True)
+    return ptr, idx
+
+
+@njit(cache=True)
+def _cell_pass(x, queries, cell, ncell, cstart, order, d2, ptr_or_cnt, idx, fill):
+    D = x.shape[1]
+    for r in range(queries.size):
+        i = queries[r]
+        n = 0
+        c0 = cell[i, 0]
+        c1 = cell[i, 1]
+        c2 = cell[i, 2] if D == 3 else 0
+        for dz in range(-1 if D == 3 else 0, 2 if D == 3 else 1):
+            z = c2 + dz
+            if D == 3 and (z < 0 or z >= ncell[2]):
+                continue
+            for dy in range(-1, 2):
+                y = c1 + dy
+                if y < 0 or y >= ncell[1]:
+                    continue
+                for dx in range(-1, 2):
+                    xx = c0 + dx
+                    if xx < 0 or xx >= ncell[0]:
+                        continue
+                    lin = xx + ncell[0] * y
+                    if D == 3:
+                        lin += ncell[0] * ncell[1] * z
+                    for q in range(cstart[lin], cstart[lin + 1]):
+                        j = order[q]
+                        if j == i:
+                            continue
+                        dd = 0.0
+                        for k in range(D):
+                            dd += (x[j, k] - x[i, k]) ** 2
+                        if dd <= d2:
+                            if fill:
+                                idx[ptr_or_cnt[r] + n] = j
+                            n += 1
+        if not fill:
+            ptr_or_cnt[r] = n
 
 
 @njit(cache=True)
@@ -70,7 +141,7 @@ def rev_members(x, centres, nb_ptr, nb_idx, c_ptr, c_row, c_other, c_sign, kind,
         stamp[c] = r
         mem_idx[s] = c
         n = 1
-        for q in range(nb_ptr[c], nb_ptr[c + 1]):
+        for q in range(nb_ptr[r], nb_ptr[r + 1]):
             j = nb_idx[q]
             if stamp[j] != r:
                 stamp[j] = r
@@ -130,55 +201,60 @@ def rev_geometry_2d(x, radius, centres, mem_start, mem_count, mem_idx, mem_bnd,
                     mem_n, mem_v, area, centroid, n_bnd, ok):
     """Hull polygon through the boundary centres, its boundary-measure normals, area and
     centroid, and the clipped Laguerre weights (all in centre coordinates)."""
+    nmax = 1
+    for r in range(centres.size):
+        nmax = max(nmax, mem_count[r])
+    P = np.empty((nmax, 2))
+    rr = np.empty(nmax)
+    B = np.empty((nmax, 2))
+    bidx = np.empty(nmax, np.int64)
+    hull = np.empty(nmax, np.int64)
+    hullP = np.empty(nmax, np.int64)
+    order = np.empty(nmax, np.int64)
+    H = np.empty(2 * nmax + 1, np.int64)
+    nrm = np.empty((nmax, 2))
+    w = np.empty(nmax)
+    cap = 2 * nmax + 4
+    px = np.empty(cap)
+    py = np.empty(cap)
+    qx = np.empty(cap)
+    qy = np.empty(cap)
     for r in range(centres.size):
         c = centres[r]
         s = mem_start[r]
         n = mem_count[r]
-        P = np.empty((n, 2))
-        rr = np.empty(n)
         nb = 0
         for a in range(n):
             i = mem_idx[s + a]
             P[a, 0] = x[i, 0] - x[c, 0]
             P[a, 1] = x[i, 1] - x[c, 1]
             rr[a] = radius[i]
-            mem_n[s + a, 0] = 0.0
-            mem_n[s + a, 1] = 0.0
-            mem_v[s + a] = 0.0
             if mem_bnd[s + a]:
+                B[nb, 0] = P[a, 0]
+                B[nb, 1] = P[a, 1]
+                bidx[nb] = a
+                nrm[nb, 0] = 0.0
+                nrm[nb, 1] = 0.0
                 nb += 1
         n_bnd[r] = nb
-        B = np.empty((nb, 2))
-        bidx = np.empty(nb, np.int64)
-        q = 0
-        for a in range(n):
-            if mem_bnd[s + a]:
-                B[q] = P[a]
-                bidx[q] = a
-                q += 1
-        hull = np.empty(max(nb, 1), np.int64)
-        m = convex_hull_2d(B, hull) if nb >= 3 else 0
+        m = convex_hull_2d(B, nb, hull, order, H) if nb >= 3 else 0
+        centroid[r, 0] = x[c, 0]
+        centroid[r, 1] = x[c, 1]
         if m < 3:
             ok[r] = False
             area[r] = 0.0
-            centroid[r, 0] = x[c, 0]
-            centroid[r, 1] = x[c, 1]
             continue
-        nrm = np.zeros((nb, 2))
         A, cx, cy = polygon_area_normals(B, hull, m, nrm)
         ok[r] = A > 0.0
         area[r] = A
-        centroid[r, 0] = x[c, 0] + cx
-        centroid[r, 1] = x[c, 1] + cy
+        centroid[r, 0] += cx
+        centroid[r, 1] += cy
         for q in range(nb):
             mem_n[s + bidx[q], 0] = nrm[q, 0]
             mem_n[s + bidx[q], 1] = nrm[q, 1]
-        # hull vertices as indices into P for the clipping
-        hullP = np.empty(m, np.int64)
         for k in range(m):
             hullP[k] = bidx[hull[k]]
-        w = np.empty(n)
-        laguerre_weights_2d(P, rr, hullP, m, w)
+        laguerre_weights_2d(P, rr, n, hullP, m, w, px, py, qx, qy)
         for a in range(n):
             mem_v[s + a] = w[a]
 
@@ -187,10 +263,10 @@ def build_revs(x, radius, pair, kind, force, point, centres, d, contact_vol=None
     """Stage A for all REVs: returns a dict of member arrays (CSR by REV)."""
     N, D = x.shape
     centres = np.ascontiguousarray(centres, dtype=np.int64)
-    nb_ptr, nb_idx = neighbour_csr(x, d)
+    nb_ptr, nb_idx = neighbour_csr(x, d, centres)
     c_ptr, c_row, c_other, c_sign = contact_csr(N, pair, kind)
     # upper bound on the members: the centre, its d-neighbours, its contact partners
-    ub = 1 + (nb_ptr[centres + 1] - nb_ptr[centres]) + (c_ptr[centres + 1] - c_ptr[centres])
+    ub = 1 + np.diff(nb_ptr) + (c_ptr[centres + 1] - c_ptr[centres])
     mem_start = np.zeros(centres.size + 1, np.int64)
     np.cumsum(ub, out=mem_start[1:])
     tot = int(mem_start[-1])
