@@ -132,8 +132,8 @@ class EhlersParams:
         i0 = -3.0 * self.p0
         f0 = (math.sqrt(0.5 * self.alpha * i0 * i0 + self.delta**2 * i0**4) + self.beta0 * i0
               + self.epsilon * i0 * i0 - self.kappa)
-        _check("p0", self.p0, f"an isotropic state -p0 inside the yield surface (F = {f0:.4g})",
-               f0 < 0)
+        _check("p0", self.p0, f"an isotropic state -p0 inside or on the yield surface "
+               f"(F = {f0:.4g} > 0)", f0 <= 0)
 
     def pack(self) -> np.ndarray:
         """float64 vector for the Numba kernels (indices P_* of this module)."""

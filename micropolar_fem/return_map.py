@@ -675,6 +675,15 @@ def constitutive_update(e, hist_old, params, s_out, C_out, hist_new, status_out)
         if not ok:  # never hand NaN to the solver: the elastic trial state instead
             st = -1
             _elastic_trial_state(e[q], hist_old[q], params, D, s_out[q], C_out[q], v[0], v[2])
+            finite = True
+            for a in range(6):
+                if not math.isfinite(s_out[q, a]):
+                    finite = False
+            if not finite:  # a non-finite strain: the stress of the last converged state
+                for a in range(6):
+                    v[4][a] = hist_old[q, H_EN + a]
+                _elastic_trial_state(v[4], hist_old[q], params, D, s_out[q], C_out[q], v[0],
+                                     v[2])
             for k in range(hist_old.shape[1]):
                 hist_new[q, k] = hist_old[q, k]
         status_out[q] = st

@@ -311,3 +311,30 @@ def test_backward_euler_path_converges_first_order():
         errs.append(abs(element_test(p, "biaxial", 0.06, n)["axial_stress"][-1] - ref))
     rates = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
     assert np.all(rates > 0.8) and np.all(rates < 1.3), (errs, rates)
+
+
+def test_non_finite_strain_never_gives_nan():
+    """A NaN/inf strain (a diverged global iterate) gives status -1 and the stress of the
+    last converged state, finite everywhere."""
+    p = PARAMS["default"]
+    e1 = plastic_strains(12, 3)
+    s1, _, h1, st1 = update(p, e1)
+    e2 = e1.copy()
+    e2[0, 1] = np.nan
+    e2[1, 0] = np.inf
+    s2, C2, h2, st2 = update(p, e2, h1)
+    assert list(st2[:2]) == [-1, -1]
+    assert np.all(np.isfinite(s2)) and np.all(np.isfinite(C2)) and np.all(np.isfinite(h2))
+    np.testing.assert_allclose(s2[:2], s1[:2], rtol=1e-12, atol=1e-12)
+    np.testing.assert_array_equal(h2[:2, :9], h1[:2, :9])
+
+
+def test_cohesionless_unconfined_start_on_the_apex():
+    """kappa = p0 = 0: the initial state is the apex; compression then shear is plastic."""
+    p = replace(PARAMS["default"], kappa=0.0, p0=0.0)
+    p.validate()
+    e = np.array([[0.0, -1e-3, 0.0, 0.0, 0.0, 0.0], [2e-3, -1e-3, 0.0, 0.0, 0.0, 0.0]])
+    s, C, h, st = update(p, e)
+    assert np.all(st >= 0) and np.all(np.isfinite(s))
+    for q in np.flatnonzero(st == 1):
+        assert abs(yield_function(s[q], h[q, 9], p, h[q, 10])) < 1e-9 * np.abs(s[q]).max()
