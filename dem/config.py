@@ -44,7 +44,7 @@ DEFAULTS: dict = {
         "n_particles": 800,      # inflation: number of grains
         "d_min": 0.5,            # inflation: smallest diameter of the drawn distribution, mm
         "d_max": 1.5,            # inflation: largest diameter, mm
-        "target_coordination": 4.0,   # inflation: mean coordination c* to reach
+        "target_coordination": 3.8,   # inflation: mean coordination c* to reach
         "growth_rate": 0.15,     # inflation: g in r <- r [1 + g max(0, c* - c_i)/c*]
         "initial_scale": 0.5,    # inflation: radii scaled by this at placement
         "max_cycles": 120,       # inflation: growth cycles before giving up

@@ -151,7 +151,7 @@ def inflate(n: int, box: np.ndarray, d_min: float, d_max: float, target: float, 
     """Constructive inflation in the rigid box [0, box] (frictionless relaxation per cycle).
 
     Stops when the mean coordination (pairs) reaches `target` and the mean wall stress
-    reaches the confining pressure, or after `max_cycles`. Returns the packing with
+    reaches the confining pressure, or after `max_cycles` (info says what was reached). Returns the packing with
     info['d_initial'] (drawn diameters) and info['d_final'].
     """
     from dem.contact_laws import ContactParams
@@ -175,25 +175,33 @@ def inflate(n: int, box: np.ndarray, d_min: float, d_max: float, target: float, 
     parts = Particles.spheres(x, radius, density)
     sim = Simulation(parts, walls, frictionless, dt_check=True)
     h = thickness
+    d_mean = float(2 * radius.mean() / initial_scale)
+    f_p = pressure * d_mean * (h if dim == 2 else d_mean)
+    ratio_p = (3 * f_p / (4 * params.E_n * np.sqrt(0.25 * d_mean))) ** (2 / 3) / (0.5 * d_mean)
     cycles = 0
     mean_c, sigma = 0.0, 0.0
     for cycles in range(1, max_cycles + 1):
         relax(sim, balance_tol, max_relax_steps)
         con = sim.contacts()
         c_i = particle_coordination(con["pair"], n)
-        mean_c = float(c_i.mean())
+        mean_c = float(c_i.mean())          # pairs only, the engine's coordination
+        # a grain pressed against a wall is held: its wall contacts count for its growth
+        c_i += np.bincount(con["pair"][con["pair"][:, 1] < 0, 0], minlength=n)
         sigma = mean_wall_stress(sim.walls.force, box, sim.walls.point, h)
         if progress is not None:
             progress.update(cycles, coordination=mean_c, stress=sigma)
-        if sigma >= pressure:   # the packing carries p: stop (c is reported either way)
+        if mean_c >= target and sigma >= pressure:
             break
         r_old = sim.particles.radius
-        # once the grains carry stress, the growth per cycle is capped so that the overlaps
-        # (delta/r ~ (sigma/E)^(2/3), a few % at p) approach the target without overshoot
-        cap = rate if sigma < 0.02 * pressure else 0.01 * (1.0 - sigma / pressure)
+        # once a skeleton forms, the growth per cycle is a quarter of the overlap a contact
+        # carries at p (delta_p / r, a few %), less as the stress approaches p: no overshoot
+        if mean_c < 1.0 and sigma < 0.02 * pressure:
+            cap = rate
+        else:
+            cap = max(0.25 * ratio_p * (1.0 - sigma / pressure), 0.02 * ratio_p)
         if mean_c >= target:   # connected enough: grow uniformly to the target stress
             r_new = r_old * (1.0 + cap)
-        else:
+        else:                  # eq.-type rule: poorly connected grains grow
             r_new = r_old * np.minimum(inflation_growth(r_old, c_i, target, rate) / r_old,
                                        1.0 + cap)
         set_radii(sim, r_new, density)

@@ -1,5 +1,9 @@
 """Checkpoint + resume continues to the bitwise-same final state as an uninterrupted run."""
 
+import subprocess
+import sys
+from pathlib import Path
+
 import h5py
 import numpy as np
 import pytest
@@ -7,6 +11,8 @@ from dem_helpers import small_biaxial_cfg
 
 from dem.biaxial import run_biaxial
 from dem.checkpoint import resume_test
+
+ROOT = Path(__file__).resolve().parents[2]
 
 
 class Kill(Exception):
@@ -33,10 +39,11 @@ def _final(path):
 
 @pytest.mark.parametrize("kill_stage", ["consolidation", "shearing"])
 def test_resume_after_kill_is_bitwise_identical(tmp_path, kill_stage):
-    cfg = small_biaxial_cfg(output={"checkpoint_every": 400, "history_every": 100})
+    cfg = small_biaxial_cfg(output={"checkpoint_every": 400, "history_every": 100},
+                            loading={"final_strain": 0.01})
     ref = _final(run_biaxial(cfg, tmp_path / "ref", progress=False))
-    cons_steps = int(ref["history"]["stage"].tolist().index(1)) * 100
-    kill_at = 1250 if kill_stage == "consolidation" else cons_steps + 1250
+    cons_steps = (int(ref["history"]["stage"].tolist().index(1)) - 1) * 100
+    kill_at = 1250 if kill_stage == "consolidation" else cons_steps + 650
     assert kill_at < len(ref["history"]["t"]) * 100
 
     from dem.biaxial import BiaxialTest
@@ -50,9 +57,17 @@ def test_resume_after_kill_is_bitwise_identical(tmp_path, kill_stage):
         test.run()
     test.writer.abandon()            # the process dies: dem.h5.partial + checkpoint remain
     assert not (tmp_path / "cut" / "dem.h5").exists()
-    resumed = resume_test(tmp_path / "cut", progress=False)
-    assert resumed.sim.step_count < kill_at
-    got = _final(resumed.run())
+    if kill_stage == "consolidation":   # the Python API
+        resumed = resume_test(tmp_path / "cut", progress=False)
+        assert resumed.sim.step_count < kill_at
+        path = resumed.run()
+    else:                               # the command line
+        res = subprocess.run([sys.executable, "-m", "dem", "resume", str(tmp_path / "cut"),
+                              "--no-progress"], cwd=ROOT, capture_output=True, text=True,
+                             timeout=300)
+        assert res.returncode == 0, res.stderr
+        path = tmp_path / "cut" / "dem.h5"
+    got = _final(path)
     assert got["n_frames"] == ref["n_frames"] and got["t"] == ref["t"]
     for key in ("x", "v", "phi", "omega", "force", "pair"):
         assert np.array_equal(got[key], ref[key]), key

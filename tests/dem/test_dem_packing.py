@@ -4,8 +4,14 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from dem.packing import (hexagonal_lattice, inflation_growth, jitter_radii,
-                         particle_coordination, random_placement, stacked_lattice)
+from dem.packing import (
+    hexagonal_lattice,
+    inflation_growth,
+    jitter_radii,
+    particle_coordination,
+    random_placement,
+    stacked_lattice,
+)
 
 
 def _neighbours(pk, tol=1e-9):

@@ -98,3 +98,18 @@ def test_bad_particle_file_is_a_config_error(tmp_path):
                          timeout=300)
     assert res.returncode == 2 and "radius" in res.stderr
     assert not (tmp_path / "o").exists()
+
+
+def test_divergence_stops_with_diagnosis_and_keeps_frames(tmp_path):
+    # a grain fired at 1e8 mm/s travels many radii per step: the engine's blow-up check
+    csv_text = "x,y,radius,vx\n0.0,0.0,0.5,1.0e8\n1.5,0.0,0.5,0.0\n"
+    toml = _write_scene(tmp_path, csv_text, duration=1e-3)
+    res = subprocess.run([sys.executable, "-m", "dem", "run", str(toml), "--out",
+                          str(tmp_path / "o")], cwd=ROOT, capture_output=True, text=True,
+                         timeout=300)
+    assert res.returncode == 3, res.stderr
+    assert "diverged" in res.stderr and "particle" in res.stderr
+    with h5py.File(tmp_path / "o" / "dem.h5") as f:
+        assert f.attrs["status"].startswith("diverged")
+        assert len(f["frames"]) >= 1
+        assert np.all(np.isfinite(f["frames/000000/x"][()]))
