@@ -44,7 +44,9 @@ class FieldOutput:
         self.u.interpolate(u)
         self.phi.interpolate(phi)
         sig, eps = s.cell_average(s.stress()), s.cell_average(s.strain())
-        vals = {"T": sig[:, :4], "M": sig[:, 4:], "eps": eps[:, :4], "kappa": eps[:, 4:],
+        rowmajor = [0, 2, 3, 1]  # contract order (11, 22, 12, 21) -> (11, 12, 21, 22)
+        vals = {"T": sig[:, rowmajor], "M": sig[:, 4:], "eps": eps[:, rowmajor],
+                "kappa": eps[:, 4:],
                 "eps_p_eq": s.cell_average(s.hist_new[:, 7]),
                 "yield_state": s.cell_average((s.status > 0).astype(float))}
         for name, f in self.dg.items():
@@ -65,7 +67,14 @@ class FieldOutput:
 
 
 class PointSampler:
-    """Values of the output functions at fixed points, gathered on rank 0 (point order)."""
+    """Values of the output functions at fixed points, gathered on rank 0 (point order).
+
+    A point on a cell edge lies in several cells: cell fields are averaged over all of them
+    (found on any rank), so the samples do not depend on the partition or the cell order.
+    """
+
+    SHAPES = {"u": (2,), "phi": (), "T": (2, 2), "M": (2,), "eps": (2, 2), "kappa": (2,),
+              "eps_p_eq": (), "yield_state": ()}
 
     def __init__(self, out: FieldOutput, points: np.ndarray):
         msh = out.s.msh
@@ -79,23 +88,17 @@ class PointSampler:
         idx, cells = [], []
         for i in range(len(points)):
             c = hits.links(i)
-            c = c[c < n_owned]
-            if len(c):
+            for cc in c[c < n_owned]:
                 idx.append(i)
-                cells.append(c[0])
+                cells.append(cc)
         self.idx = np.array(idx, dtype=np.int64)
         self.cells = np.array(cells, dtype=np.int32)
         self.pts3 = pts3[self.idx]
-        all_idx = self.comm.gather(self.idx, root=0)
         self.n = len(points)
+        all_idx = self.comm.gather(self.idx, root=0)
         if self.comm.rank == 0:
-            cat = np.concatenate(all_idx)
-            # a point on an inter-rank face is found on both ranks: keep the first
-            _, first = np.unique(cat, return_index=True)
-            self.keep = np.sort(first)
-            self.order = cat[self.keep]
-            self.found = np.zeros(self.n, dtype=bool)
-            self.found[self.order] = True
+            self.all_idx = np.concatenate(all_idx)
+            self.count = np.bincount(self.all_idx, minlength=self.n).astype(float)
 
     def sample(self) -> dict[str, np.ndarray] | None:
         o = self.out
@@ -109,16 +112,17 @@ class PointSampler:
         gathered = {k: self.comm.gather(v, root=0) for k, v in local.items()}
         if self.comm.rank != 0:
             return None
-        shapes = {"u": (2,), "phi": (), "T": (2, 2), "M": (2,), "eps": (2, 2), "kappa": (2,),
-                  "eps_p_eq": (), "yield_state": ()}
         res = {}
-        for k, parts in gathered.items():
-            cat = np.concatenate([p.reshape((len(p),) + shapes[k]) for p in parts])[self.keep]
-            full = np.full((self.n,) + shapes[k], np.nan)
-            full[self.order] = cat
-            res[k] = full
+        with np.errstate(invalid="ignore"):
+            for k, parts in gathered.items():
+                shape = self.SHAPES[k]
+                cat = np.concatenate([p.reshape(len(p), -1) for p in parts])
+                acc = np.zeros((self.n, cat.shape[1]))
+                np.add.at(acc, self.all_idx, cat)
+                acc /= self.count[:, None]  # points outside the mesh: NaN
+                res[k] = acc.reshape((self.n,) + shape)
         res["yield_state"] = np.where(np.isnan(res["yield_state"]), 0,
-                                      res["yield_state"] > 0.5).astype(np.int8)
+                                      res["yield_state"] >= 0.5).astype(np.int8)
         return res
 
 

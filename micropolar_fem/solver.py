@@ -186,6 +186,8 @@ class CosseratSolver:
             loc.set(0.0)
         fpetsc.assemble_vector(self.b, self.F_form)
         self.b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+        with self.b.localForm() as loc:  # ghosts were added to their owners: clear them so
+            loc.array[self.n_owned:] = 0.0  # the lifting's reverse scatter adds only its own
         r = self.b.array_r[: self.n_owned]
         free2 = float(np.dot(r[self.free], r[self.free]))
         all2 = float(np.dot(r, r))

@@ -1,0 +1,96 @@
+"""CLI: bad input rejected before any work (exit 2, message naming field, value, range);
+a small run writes fem.h5 per the contract, and plot writes the PNGs."""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _cli(*args, cwd=ROOT):
+    env = dict(os.environ, NUMBA_NUM_THREADS="1")
+    return subprocess.run([sys.executable, "-m", "micropolar_fem", *map(str, args)], cwd=cwd,
+                          capture_output=True, text=True, env=env, timeout=300)
+
+
+@pytest.mark.parametrize("toml,field", [
+    ("[material]\ngamma = 2.6\n", "material.gamma"),          # >= 3 sqrt(3)/2
+    ("[material]\nmu = -5.0\n", "material.mu"),
+    ("[material]\npsi2 = 1.5\n", "material.psi2"),
+    ("[geometry]\nwidht = 40.0\n", "geometry.widht"),          # typo: unknown key
+    ("[loading]\ncutback = 1.0\n", "loading.cutback"),
+    ("[trigger]\nfactor = 0.0\n", "trigger.factor"),
+])
+def test_invalid_config_rejected_before_any_work(tmp_path, toml, field):
+    cfg = tmp_path / "bad.toml"
+    cfg.write_text(toml)
+    out = tmp_path / "out"
+    r = _cli("run", cfg, "--out", out)
+    assert r.returncode == 2, r.stderr
+    assert field in r.stderr and "allowed" in r.stderr
+    assert not out.exists()
+
+
+def test_mesh_without_named_groups_rejected(tmp_path):
+    import gmsh
+
+    path = tmp_path / "nogroups.msh"
+    gmsh.initialize(["-noenv"])
+    gmsh.option.setNumber("General.Terminal", 0)
+    gmsh.model.add("m")
+    gmsh.model.occ.addRectangle(0, 0, 0, 1, 1)
+    gmsh.model.occ.synchronize()
+    gmsh.model.addPhysicalGroup(2, [1], 1, name="domain")
+    gmsh.model.addPhysicalGroup(1, [1], 2, name="bottom_edge")  # not a convention name
+    gmsh.model.mesh.generate(2)
+    gmsh.write(str(path))
+    gmsh.finalize()
+    out = tmp_path / "out"
+    r = _cli("run", "--mesh", path, "--out", out)
+    assert r.returncode == 2
+    assert "mesh" in r.stderr and "symmetry_x" in r.stderr and "bottom_edge" in r.stderr
+    assert not out.exists()
+    r = _cli("run", "--mesh", tmp_path / "missing.msh")
+    assert r.returncode == 2 and "mesh.file" in r.stderr
+
+
+def test_small_run_writes_contract_fem_h5_and_plots(tmp_path):
+    cfg = tmp_path / "el.toml"
+    cfg.write_text('[material]\nmodel = "elastic"\n[geometry]\nh = 4.0\n'
+                   '[loading]\naxial_strain = 0.004\nn_steps = 2\n[output]\ngrid_spacing = 2.0\n')
+    out = tmp_path / "run"
+    r = _cli("run", cfg, "--out", out, "--quiet")
+    assert r.returncode == 0, r.stderr
+    with h5py.File(out / "fem.h5") as f:
+        for a in ("format_version", "units", "created", "code_version", "config", "dim",
+                  "width", "height", "pressure", "internal_length"):
+            assert a in f.attrs
+        assert f.attrs["units"] == "mm-N-s-t" and f.attrs["dim"] == 2
+        lc = f["load_curve"]
+        for k in ("step", "axial_strain", "axial_stress", "lateral_strain",
+                  "volumetric_strain", "newton_iterations"):
+            assert lc[k].shape == (3,)
+        p = f.attrs["pressure"]
+        # the initial state -p I is in equilibrium with the lateral pressure: platen stress p
+        assert lc["axial_stress"][0] == pytest.approx(p, rel=1e-9)
+        assert lc["axial_strain"][-1] == pytest.approx(0.004)
+        assert lc["volumetric_strain"][-1] < 0 < lc["lateral_strain"][-1]  # compression
+        P = f["points"].shape[0]
+        assert f["points"].attrs["spacing"] == 2.0 and P == 20 * 40
+        g = f["steps/000000"]
+        assert g["T"].shape == (P, 2, 2) and g["M"].shape == (P, 2) and g["u"].shape == (P, 2)
+        assert np.allclose(g["T"][:], [[-p, 0], [0, -p]], atol=1e-8 * p)
+        last = f["steps"][sorted(f["steps"])[-1]]
+        T = last["T"][:]
+        assert np.all(T[:, 1, 1] < -p)  # axial compression beyond the confinement
+        assert last["yield_state"].dtype == np.int8 and not last["yield_state"][:].any()
+    r = _cli("plot", out)
+    assert r.returncode == 0, r.stderr
+    for name in ("fem_maps.png", "fem_load_curve.png"):
+        assert (out / name).stat().st_size > 10_000

@@ -1,0 +1,36 @@
+"""Global Newton with the consistent tangent converges quadratically in a plastic step
+(biaxial specimen, hardening branch, most quadrature points plastic)."""
+
+import numpy as np
+
+from micropolar_fem.config import build_config
+from micropolar_fem.problems import biaxial_setup
+
+
+def test_newton_quadratic_in_plastic_step():
+    cfg = build_config({"geometry": {"h": 4.0}, "trigger": {"size": 0.0}})
+    st = biaxial_setup(cfg)
+    s = st.solver
+    end = cfg["loading"]["axial_strain"]
+    st.set_load(0.0)
+    assert s.newton().converged
+    s.commit()
+    st.set_load(0.012 / end)  # elastic: one correction solves it exactly
+    r = s.newton()
+    assert r.converged and r.iterations == 1 and (s.status == 0).all()
+    s.commit()
+    for eps in (0.018, 0.022):  # into the plastic hardening branch
+        st.set_load(eps / end)
+        r = s.newton()
+        assert r.converged
+        s.commit()
+    assert np.mean(s.status > 0) > 0.5
+    rho = np.array(r.residuals[1:]) / r.residuals[1]  # after the first correction
+    assert r.iterations <= 6, r.residuals
+    assert rho[-1] < 1e-8
+    # quadratic: rho_{k+1} <= C rho_k^2 once in the convergence basin (rho_k < 0.1)
+    basin = np.flatnonzero(rho[:-1] < 0.1)
+    assert len(basin) >= 2, rho
+    assert np.all(rho[basin + 1] <= 1.0 * rho[basin] ** 2), rho
+    order = np.log(rho[-1] / rho[-2]) / np.log(rho[-2] / rho[-3])
+    assert order > 1.7, (rho, order)
