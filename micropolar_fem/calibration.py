@@ -21,9 +21,11 @@ API (used by workflows to give the FEM the DEM's material, DESIGN.md §8):
         history (same convention as element_test's output); stress_ratio = axial/lateral
         stress; p the confining pressure [N/mm^2]. Elastic constants from the initial slope
         (E_plane-strain or E) and, if given, the lateral strain (Poisson's ratio, else 0.25);
-        beta from the peak friction angle (by integrating the model's own biaxial path, as
-        plane strain has no closed form), psi2 from the dilatancy angle. Other parameters
-        (gamma, m, alpha, c_m, the hardening law, l) come from `base` (default_sand()).
+        beta from the peak friction angle (by integrating the model's own path of the same
+        kind, as plane strain has no closed form; base's hardening law is kept in shape:
+        beta0/beta, beta_res/beta, xi_h, xi_s), psi2 from the dilatancy angle. Other
+        parameters (gamma, m, alpha, c_m, l) come from `base` (default_sand()) or
+        internal_length. The strain at the peak is not fitted (xi_h is base's).
 """
 
 from __future__ import annotations
@@ -118,8 +120,9 @@ def fit_ehlers_to_curves(axial_strain, stress_ratio, volumetric_strain, p: float
     """Ehlers parameters reproducing the DEM's stiffness, peak friction and dilatancy angles.
 
     See the module docstring. The friction and dilatancy parameters are solved so that the
-    model's own element test (same kind, same p) gives the DEM's phi_peak and psi: a secant
-    iteration on beta (started at the triaxial closed form) and on psi2."""
+    model's own element test (same kind, same p) gives the DEM's phi_peak and psi: a
+    fixed-point iteration on beta (tan phi ratio, started at the triaxial closed form) and on
+    psi2 (sin psi ratio)."""
     base = base or default_sand()
     e1 = np.asarray(axial_strain, float)
     R = np.asarray(stress_ratio, float)
@@ -148,14 +151,15 @@ def fit_ehlers_to_curves(axial_strain, stress_ratio, volumetric_strain, p: float
     lam = E * nu / ((1.0 + nu) * (1.0 - 2.0 * nu))
     ratio_muc = base.mu_c / base.mu
     kw = base.as_dict()
-    kw.update(lam=lam, mu=mu, mu_c=ratio_muc * mu, p0=p, xi_h=0.0, xi_s=0.0)
+    kw.update(lam=lam, mu=mu, mu_c=ratio_muc * mu, p0=p)
+    r0, rr = base.beta0 / base.beta, base.beta_res / base.beta  # hardening law kept in shape
     if internal_length is not None:
         kw["l"] = internal_length
     b = beta_for_friction_angle(phi_target, base.alpha, base.gamma, base.m)
     psi2 = base.psi2
     hist = []
     for _ in range(12):
-        kw.update(beta=b, beta0=b, beta_res=b, psi2=psi2)
+        kw.update(beta=b, beta0=r0 * b, beta_res=rr * b, psi2=psi2)
         prm = EhlersParams(**kw)
         res = element_test(prm, kind, axial_strain_max=max(float(e1.max()), 0.02),
                            n_steps=n_steps)
@@ -172,8 +176,6 @@ def fit_ehlers_to_curves(axial_strain, stress_ratio, volumetric_strain, p: float
             psi2 = min(max(psi2 * math.sin(math.radians(max(psi_target, 0.0))) / sp, 0.0), 1.0)
         else:
             psi2 = min(max(psi2 + 0.1 * math.copysign(1.0, dpsi), 0.0), 1.0)
-    kw.update(xi_h=base.xi_h, xi_s=base.xi_s, beta0=min(base.beta0 / base.beta * b, b),
-              beta_res=min(base.beta_res / base.beta * b, b))
     prm = EhlersParams(**kw)
     prm.validate()
     report = dict(phi_target_deg=phi_target, psi_target_deg=psi_target, E=E, nu=nu,

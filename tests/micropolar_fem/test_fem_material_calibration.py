@@ -98,3 +98,18 @@ def test_fit_recovers_parameters_of_a_model_generated_curve():
     assert prm.beta == pytest.approx(0.19, rel=0.01)
     assert prm.psi2 == pytest.approx(0.4, rel=0.02)
     prm.validate()
+
+
+def test_fit_with_hardening_law_matches_peak_and_dilatancy():
+    """A DEM-like curve (model-generated with softening); the fit keeps base's hardening
+    shape and must reproduce the peak friction and the dilatancy angles of the curve."""
+    true = replace(default_sand(), beta=0.2, beta0=0.15, beta_res=0.17, psi2=0.3)
+    r = element_test(true, "biaxial", 0.12, 240)
+    prm, rep = fit_ehlers_to_curves(r["axial_strain"], r["stress_ratio"],
+                                    r["volumetric_strain"], 20.0,
+                                    lateral_strain=r["lateral_strain"])
+    assert rep["phi_fit_deg"] == pytest.approx(r["phi_peak_deg"], abs=0.05)
+    assert rep["psi_fit_deg"] == pytest.approx(r["psi_deg"], abs=0.1)
+    check = element_test(prm, "biaxial", 0.12, 240)
+    assert check["phi_peak_deg"] == pytest.approx(r["phi_peak_deg"], abs=0.1)
+    assert prm.beta0 / prm.beta == pytest.approx(default_sand().beta0 / default_sand().beta)
