@@ -176,7 +176,7 @@ def _robust_line(y, x, floor):
         r = x - (a + s * (y - ym))
         mad = 1.4826 * np.median(np.abs(r[keep] - np.median(r[keep])))
         new = np.abs(r) <= max(3 * mad, floor)
-        if (new == keep).all() or new.sum() < 3:
+        if (new == keep).all() or np.unique(y[new]).size < 3:
             break
         keep = new
     ym = y[keep].mean()
@@ -314,7 +314,7 @@ def _detect_rows(xs, ys, ind, min_prominence, scan_range, n_boot, seed, seed_lin
     inside = (xc[rows_all] >= xs[0] + 0.5 * wh) & (xc[rows_all] <= xs[-1] - 0.5 * wh)
     ok = np.isfinite(pos[rows_all]) & significant(peak[rows_all], bg[rows_all]) & inside
     rows = rows_all[ok]
-    if rows.size < 3:
+    if np.unique(ys[rows]).size < 3:
         raise NoBandError("band lost in the second pass (fewer than 3 scan lines)")
     half_window = min(0.5 * (xs[-1] - xs[0]), max(3 * w0, 6 * h))
     a, s, ym, rows_in, inc, width, amp, bgv, off, val = _estimate(
@@ -326,7 +326,10 @@ def _detect_rows(xs, ys, ind, min_prominence, scan_range, n_boot, seed, seed_lin
         pick = np.sort(rng.choice(rows_in, size=rows_in.size, replace=True))
         if np.unique(ys[pick]).size < 3:
             continue
-        ab, sb, ymb, _, incb, wb, *_ = _estimate(xs, ys, ind, pick, pos, h, half_window, w0)
+        try:
+            ab, sb, ymb, _, incb, wb, *_ = _estimate(xs, ys, ind, pick, pos, h, half_window, w0)
+        except (np.linalg.LinAlgError, ValueError):
+            continue
         xb = ab + sb * (ym - ymb)  # centre x at the main fit's mid-height
         boots.append((incb, xb, wb))
     boots = np.asarray(boots) if boots else np.full((1, 3), np.nan)

@@ -74,6 +74,8 @@ def agreement(s: np.ndarray, dem: np.ndarray, fem: np.ndarray) -> dict:
     if ok.sum() < 3:
         return {"n_points": int(ok.sum()), "peak_offset": None, "width_ratio": None,
                 "correlation": None, "l2": None, "peak_sign_agrees": None}
+    idx = np.flatnonzero(ok)
+    contiguous = bool(np.all(np.diff(idx) == 1))    # uniform spacing kept for the lag
     s, dem, fem = s[ok], np.asarray(dem, float)[ok], np.asarray(fem, float)[ok]
     dn, db, da = normalise(dem)
     fn, fb, fa = normalise(fem)
@@ -93,6 +95,6 @@ def agreement(s: np.ndarray, dem: np.ndarray, fem: np.ndarray) -> dict:
         width_ratio=(w_d / w_f) if np.isfinite(w_d) and np.isfinite(w_f) and w_f > 0 else None,
         correlation=corr, l2=float(np.sqrt(np.mean((dn - fn) ** 2))),
         peak_sign_agrees=bool(np.sign(dn[kd]) == np.sign(fn[kf])),
-        lag=xcorr_lag(s, dn, fn) if ok.all() else None,
+        lag=xcorr_lag(s, dn, fn) if contiguous else None,
     )
     return out

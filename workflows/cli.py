@@ -25,6 +25,8 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--out", default=None, help="output directory (default results/<wf>-<size>)")
     r.add_argument("--force", action="append", default=[], metavar="STAGE",
                    help="rerun this stage (and what depends on it) even if cached")
+    r.add_argument("-j", "--jobs", type=int, default=2,
+                   help="stages run concurrently when their inputs are ready (default 2)")
     sub.add_parser("list", help="named workflows and their stages")
     s = sub.add_parser("status", help="which stages of a run directory are cached")
     s.add_argument("workflow", nargs="?", default="paper")
@@ -88,7 +90,9 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{r['stage']:<13} {r['state']:<12} {r['key']}  {w}")
         return 0
     try:
-        recs = run_stages(stages, out, force=a.force)
+        if not 1 <= a.jobs <= 16:
+            raise ConfigError("--jobs", a.jobs, "an integer in [1, 16]")
+        recs = run_stages(stages, out, force=a.force, jobs=a.jobs)
     except StageFailed as err:
         print(f"error: {err}\n(completed stages are cached; fix and rerun the same command)",
               file=sys.stderr)

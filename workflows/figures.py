@@ -43,7 +43,7 @@ def particle_band(dem_h5, frame: int = -1, field: str = "rotation"):
     grid = ks(ind, mesh_points(xs, ys)).reshape(ys.size, xs.size)
     try:
         return detect_band(xs, ys, grid, n_boot=100)
-    except NoBandError:
+    except (NoBandError, np.linalg.LinAlgError, ValueError):
         return None
 
 

@@ -109,9 +109,12 @@ def status(stages: list[Stage], out: Path) -> list[dict]:
     return rows
 
 
-def run_stages(stages: list[Stage], out: str | Path, force=(), only=None,
+def run_stages(stages: list[Stage], out: str | Path, force=(), jobs: int = 1,
                log: Callable[[str], None] | None = None) -> dict[str, dict]:
-    """Run (or reuse) every stage in order; returns name -> record. `only`: stop after it."""
+    """Run (or reuse) every stage; returns name -> record (in stage order).
+
+    `jobs` > 1 runs stages whose inputs are ready concurrently (a thread per stage; the
+    stages themselves are subprocesses), e.g. the three DEM runs of the paper workflow."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
@@ -120,19 +123,22 @@ def run_stages(stages: list[Stage], out: str | Path, force=(), only=None,
         if f not in names:
             from common.config import ConfigError
             raise ConfigError("--force", f, "one of " + ", ".join(names))
-    records: dict[str, dict] = {}
     keys: dict[str, str] = {}
-    rerun: set[str] = set()
+    todo: set[str] = set()
+    records: dict[str, dict] = {}
     for st in stages:
-        key = stage_key(st, {d: keys[d] for d in st.deps})
-        keys[st.name] = key
+        keys[st.name] = key = stage_key(st, {d: keys[d] for d in st.deps})
         rec = read_record(out, st.name)
-        forced = st.name in force or any(d in rerun for d in st.deps)
-        if not forced and record_valid(rec, key):
+        if st.name in force or any(d in todo for d in st.deps) or not record_valid(rec, key):
+            todo.add(st.name)
+        else:
             log(f"[workflow] {st.name}: cached ({key})")
             records[st.name] = rec
-            continue
-        sdir = out / st.name
+    by_name = {s.name: s for s in stages}
+
+    def execute(st: Stage) -> dict:
+        key, sdir = keys[st.name], out / st.name
+        rec = read_record(out, st.name)
         if rec is not None:           # stale or forced: drop the old record, keep the dir
             (sdir / RECORD).unlink()
         state = "resuming" if sdir.exists() and rec is None else "running"
@@ -147,8 +153,7 @@ def run_stages(stages: list[Stage], out: str | Path, force=(), only=None,
             raise
         except Exception as err:  # noqa: BLE001 - reported with the stage name, then re-raised
             (sdir / "error.txt").write_text(traceback.format_exc())
-            raise StageFailed(st.name, f"{type(err).__name__}: {err}",
-                              list(records)) from err
+            raise StageFailed(st.name, f"{type(err).__name__}: {err}", list(records)) from err
         wall = time.perf_counter() - t0
         summary.setdefault("files", {})
         rec = {"name": st.name, "key": key, "dir": str(sdir.resolve()), "config": st.config,
@@ -158,11 +163,35 @@ def run_stages(stages: list[Stage], out: str | Path, force=(), only=None,
         atomic_write_text(sdir / RECORD, json.dumps(rec, indent=1, default=str))
         (sdir / "error.txt").unlink(missing_ok=True)
         log(f"[workflow] {st.name}: done in {wall:.1f} s")
-        records[st.name] = rec
-        rerun.add(st.name)
-        if only is not None and st.name == only:
-            break
-    return records
+        return rec
+
+    pending = [n for n in names if n in todo]
+    if jobs <= 1:
+        for n in pending:
+            records[n] = execute(by_name[n])
+    else:
+        from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
+        running: dict = {}
+        failure = None
+        with ThreadPoolExecutor(max_workers=jobs) as pool:
+            while pending or running:
+                if failure is None:
+                    for n in list(pending):
+                        if len(running) < jobs and all(d in records for d in by_name[n].deps):
+                            pending.remove(n)
+                            running[pool.submit(execute, by_name[n])] = n
+                if not running:
+                    break
+                done, _ = wait(running, return_when=FIRST_COMPLETED)
+                for fut in done:
+                    n = running.pop(fut)
+                    try:
+                        records[n] = fut.result()
+                    except BaseException as err:  # noqa: BLE001 - re-raised after the others
+                        failure = failure or err
+        if failure is not None:
+            raise failure
+    return {n: records[n] for n in names if n in records}
 
 
 def clean_stage(out: Path, name: str) -> None:

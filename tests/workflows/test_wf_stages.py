@@ -106,3 +106,25 @@ def test_failure_names_the_stage_and_keeps_completed_ones(tmp_path):
     run_stages(chain(), tmp_path)
     assert CALLS == ["b", "c", "d"]
     assert not (tmp_path / "b" / "error.txt").exists()
+
+
+def test_parallel_jobs_give_the_same_records_and_respect_dependencies(tmp_path):
+    r1 = run_stages(chain(), tmp_path / "serial")
+    CALLS.clear()
+    r2 = run_stages(chain(), tmp_path / "parallel", jobs=2)
+    assert sorted(CALLS) == ["a", "b", "c", "d"]
+    assert CALLS.index("a") < CALLS.index("b") < CALLS.index("c")
+    assert CALLS.index("a") < CALLS.index("d")
+    assert {k: v["key"] for k, v in r1.items()} == {k: v["key"] for k, v in r2.items()}
+    assert (tmp_path / "parallel" / "c" / "out.txt").read_text() == \
+        (tmp_path / "serial" / "c" / "out.txt").read_text()
+
+
+def test_parallel_failure_is_raised_after_running_stages_finish(tmp_path):
+    def bad(ctx):
+        raise ValueError("broken")
+
+    with pytest.raises(StageFailed, match="broken"):
+        run_stages(chain(fn_b=bad), tmp_path, jobs=2)
+    assert (tmp_path / "d" / "stage.json").exists()   # d ran beside the failing b
+    assert not (tmp_path / "c").exists()

@@ -1,0 +1,101 @@
+"""The paper workflow end to end on its `tiny` size with the real stages: every stage runs,
+the outputs obey the file contracts, the report lists every figure, a rerun hits the cache,
+and an interrupted run resumes where it stopped."""
+
+import json
+import re
+
+import h5py
+import pytest
+
+from workflows.paper import paper_stages
+from workflows.report import FIGURES
+from workflows.stages import run_stages, status
+
+pytestmark = pytest.mark.slow   # DEM x3 + FEM: minutes on 2 shared cores
+
+DEM_FRAME = ("x", "u", "phi", "v", "omega", "pair", "force", "point", "state", "dissipation",
+             "kind")
+HOMOG_FRAME = ("centre", "x", "volume", "n_particles", "n_boundary", "T", "M", "Mbar", "eps",
+               "kappa", "phi", "residual_force", "residual_moment", "valid")
+FEM_STEP = ("u", "phi", "T", "M", "eps", "kappa", "eps_p_eq", "yield_state")
+ROOT_ATTRS = ("format_version", "units", "created", "code_version", "config")
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("paper_tiny")
+    logs = []
+    recs = run_stages(paper_stages("tiny"), out, log=logs.append)
+    return out, recs, logs
+
+
+def _check_root(f):
+    for a in ROOT_ATTRS:
+        assert a in f.attrs, a
+    assert f.attrs["units"] == "mm-N-s-t"
+
+
+def test_every_stage_ran_and_outputs_obey_the_contracts(run):
+    out, recs, logs = run
+    assert list(recs) == [s.name for s in paper_stages("tiny")]
+    assert not any("cached" in m for m in logs)
+    for name in ("dem_mono2d", "dem_poly2d", "dem_mono3d"):
+        with h5py.File(out / name / "dem.h5") as f:
+            _check_root(f)
+            assert f.attrs["dim"] == (3 if "3d" in name else 2)
+            last = f["frames"][sorted(f["frames"], key=int)[-1]]
+            assert all(k in last for k in DEM_FRAME)
+            assert all(k in f["history"] for k in ("axial_strain", "axial_stress",
+                                                    "volumetric_strain"))
+    for name in ("homog_mono2d", "homog_poly2d"):
+        with h5py.File(out / name / "homog.h5") as f:
+            _check_root(f)
+            assert "rev_size" in f.attrs and "source" in f.attrs
+            g = f["frames"][sorted(f["frames"], key=int)[-1]]
+            assert all(k in g for k in HOMOG_FRAME)
+    with h5py.File(out / "fem" / "fem.h5") as f:
+        _check_root(f)
+        for a in ("width", "height", "pressure", "internal_length"):
+            assert a in f.attrs
+        step = f["steps"][sorted(f["steps"], key=int)[-1]]
+        assert all(k in step for k in FEM_STEP)
+        # the FEM got the DEM's specimen, pressure and calibrated material
+        cal = json.loads((out / "calibrate" / "calibration.json").read_text())
+        assert f.attrs["width"] == pytest.approx(cal["specimen_width"], rel=1e-5)
+        assert f.attrs["pressure"] == pytest.approx(cal["pressure"])
+    assert abs(cal["phi_peak_fit_deg"] - cal["phi_peak_dem_deg"]) < 0.5
+    m = json.loads((out / "compare" / "metrics.json").read_text())
+    assert {"dem", "fem", "cut", "quantities"} <= set(m)
+
+
+def test_report_lists_every_figure(run):
+    out, recs, _ = run
+    page = (out / "report.html").read_text()
+    for key, _cap in FIGURES:
+        assert f"id='{key}'" in page, key
+    assert page.count("data:image/png;base64,") >= 6
+    for name in recs:
+        assert name in page   # the per-stage wall-time table
+
+
+def test_rerun_hits_the_cache_and_interrupted_run_resumes(run):
+    out, _, _ = run
+    logs = []
+    run_stages(paper_stages("tiny"), out, log=logs.append)
+    assert all(s["state"] == "cached" for s in status(paper_stages("tiny"), out))
+    assert sum("cached" in m for m in logs) == len(paper_stages("tiny"))
+
+    def interrupted(ctx):
+        raise KeyboardInterrupt
+
+    stages = paper_stages("tiny", {"compare": {"fn": interrupted}})
+    with pytest.raises(KeyboardInterrupt):
+        run_stages(stages, out, force=["compare"])
+    st = {s["stage"]: s["state"] for s in status(paper_stages("tiny"), out)}
+    assert st["compare"] == "interrupted" and st["fem"] == "cached"
+    logs.clear()
+    run_stages(paper_stages("tiny"), out, log=logs.append)
+    ran = [mt.group(1) for m in logs
+           if (mt := re.match(r"^\[workflow\] (\w+): (running|resuming) \(", m))]
+    assert ran == ["compare", "report"]
