@@ -338,3 +338,25 @@ def test_cohesionless_unconfined_start_on_the_apex():
     assert np.all(st >= 0) and np.all(np.isfinite(s))
     for q in np.flatnonzero(st == 1):
         assert abs(yield_function(s[q], h[q, 9], p, h[q, 10])) < 1e-9 * np.abs(s[q]).max()
+
+
+def test_point_loop_is_allocation_free():
+    """NRT allocations per call do not grow with the number of points (work arrays are
+    allocated once per call), for a mix of elastic, plastic, apex and substepped points."""
+    from numba.core.runtime import _nrt_python, rtsys
+
+    _nrt_python.memsys_enable_stats()
+    p = PARAMS["couple_softening"]
+    counts = []
+    for n in (10, 400):
+        e = plastic_strains(13, n)
+        e[::7] *= 4.0
+        e[::5, 0] += 0.05  # tension: apex
+        args = (e, initial_history(n), p.pack(), np.zeros((n, 6)), np.zeros((n, 6, 6)),
+                np.zeros((n, HISTORY_SIZE)), np.zeros(n, np.int32))
+        constitutive_update(*args)
+        before = rtsys.get_allocation_stats().alloc
+        constitutive_update(*args)
+        counts.append(rtsys.get_allocation_stats().alloc - before)
+        assert set(np.unique(args[-1])) >= {1, 2}
+    assert counts[0] == counts[1], counts
