@@ -1,5 +1,8 @@
 """Material-point paths of the Ehlers kernel and the fit of its parameters to DEM curves.
 
+CLI: `python -m micropolar_fem.calibration [--kind biaxial|triaxial] [--set beta=0.2 ...]
+[--csv curves.csv]` prints the peak friction and dilatancy angles of a parameter set.
+
 API (used by workflows to give the FEM the DEM's material, DESIGN.md §8):
 
     element_test(params, kind="biaxial"|"triaxial", axial_strain_max=0.05, n_steps=200)
@@ -34,7 +37,16 @@ import math
 
 import numpy as np
 
-from .ehlers import EhlersParams, beta_for_friction_angle, default_sand
+from common.config import ConfigError, cli_main
+from common.h5meta import atomic_write_text
+
+from .ehlers import (
+    EhlersParams,
+    beta_for_friction_angle,
+    beta_peak,
+    default_sand,
+    friction_angle_triaxial,
+)
 from .return_map import reduced_update
 
 
@@ -181,3 +193,61 @@ def fit_ehlers_to_curves(axial_strain, stress_ratio, volumetric_strain, p: float
     report = dict(phi_target_deg=phi_target, psi_target_deg=psi_target, E=E, nu=nu,
                   iterations=hist, phi_fit_deg=hist[-1][2], psi_fit_deg=hist[-1][3])
     return prm, report
+
+
+def _parse_assignments(items) -> dict:
+    out = {}
+    for it in items or []:
+        if "=" not in it:
+            raise ConfigError("--set", it, "NAME=VALUE with NAME a field of EhlersParams")
+        k, v = it.split("=", 1)
+        try:
+            out[k.strip()] = int(v) if k.strip() in ("max_iter", "max_substeps") else float(v)
+        except ValueError as err:
+            raise ConfigError(k.strip(), v, "a number") from err
+    return out
+
+
+@cli_main
+def main(argv=None):
+    """Element test of an Ehlers parameter set: peak friction and dilatancy angles.
+
+    python -m micropolar_fem.calibration [--kind biaxial|triaxial] [--strain 0.2]
+        [--steps 400] [--set beta=0.2 --set psi2=0.3 ...] [--csv curves.csv]
+    """
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="python -m micropolar_fem.calibration",
+                                 description=main.__doc__.splitlines()[0])
+    ap.add_argument("--kind", default="biaxial", choices=("biaxial", "triaxial"))
+    ap.add_argument("--strain", type=float, default=0.2, help="final axial strain")
+    ap.add_argument("--steps", type=int, default=400)
+    ap.add_argument("--set", action="append", metavar="NAME=VALUE",
+                    help="override a field of the default set (repeatable)")
+    ap.add_argument("--csv", help="write axial strain, stress ratio, volumetric strain")
+    a = ap.parse_args(argv)
+    if not (0 < a.strain <= 1):
+        raise ConfigError("--strain", a.strain, "0 < strain <= 1")
+    if a.steps < 1:
+        raise ConfigError("--steps", a.steps, "an integer >= 1")
+    prm = EhlersParams.from_dict({**default_sand().as_dict(), **_parse_assignments(a.set)})
+    res = element_test(prm, a.kind, a.strain, a.steps)
+    bmax, _ = beta_peak(prm)
+    ipk = int(np.argmax(res["stress_ratio"]))
+    print(f"{a.kind}: peak friction {res['phi_peak_deg']:.2f} deg at axial strain "
+          f"{res['axial_strain'][ipk]:.4f}, final {res['mobilised_friction_deg'][-1]:.2f} deg, "
+          f"dilatancy {res['psi_deg']:.2f} deg")
+    cone = [friction_angle_triaxial(prm.alpha, b, prm.gamma, prm.m)
+            for b in (prm.beta, bmax, prm.beta_res)]
+    print(f"open-cone triaxial angles: beta {cone[0]:.2f}, max beta(xi) {cone[1]:.2f}, "
+          f"beta_res {cone[2]:.2f} deg")
+    if a.csv:
+        data = np.column_stack([res["axial_strain"], res["stress_ratio"],
+                                res["volumetric_strain"], res["lateral_strain"]])
+        atomic_write_text(a.csv, "axial_strain,stress_ratio,volumetric_strain,lateral_strain\n"
+                          + "\n".join(",".join(f"{v:.10g}" for v in row) for row in data) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

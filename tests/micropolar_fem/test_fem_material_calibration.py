@@ -113,3 +113,19 @@ def test_fit_with_hardening_law_matches_peak_and_dilatancy():
     check = element_test(prm, "biaxial", 0.12, 240)
     assert check["phi_peak_deg"] == pytest.approx(r["phi_peak_deg"], abs=0.1)
     assert prm.beta0 / prm.beta == pytest.approx(default_sand().beta0 / default_sand().beta)
+
+
+def test_calibration_cli(tmp_path, capsys):
+    from micropolar_fem.calibration import main
+
+    out = tmp_path / "c.csv"
+    assert main(["--kind", "triaxial", "--steps", "60", "--set", "kappa=0", "--set", "xi_h=0",
+                 "--set", "xi_s=0", "--set", "beta0=0.2154", "--set", "beta_res=0.2154",
+                 "--csv", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "peak friction 35.00 deg" in text  # perfectly plastic cone: the closed form
+    data = np.loadtxt(out, delimiter=",", skiprows=1)
+    assert data.shape == (61, 4) and data[-1, 0] == pytest.approx(0.2)
+    assert main(["--set", "gamma=3"]) == 2
+    assert "gamma" in capsys.readouterr().err
+    assert main(["--set", "bta=0.1"]) == 2
