@@ -225,6 +225,8 @@ def main(argv=None):
     ap.add_argument("--set", action="append", metavar="NAME=VALUE",
                     help="override a field of the default set (repeatable)")
     ap.add_argument("--csv", help="write axial strain, stress ratio, volumetric strain")
+    ap.add_argument("--plot", help="PNG of both paths (biaxial and triaxial) and the yield "
+                                   "surface in the deviatoric plane")
     a = ap.parse_args(argv)
     if not (0 < a.strain <= 1):
         raise ConfigError("--strain", a.strain, "0 < strain <= 1")
@@ -246,7 +248,56 @@ def main(argv=None):
                                 res["volumetric_strain"], res["lateral_strain"]])
         atomic_write_text(a.csv, "axial_strain,stress_ratio,volumetric_strain,lateral_strain\n"
                           + "\n".join(",".join(f"{v:.10g}" for v in row) for row in data) + "\n")
+    if a.plot:
+        plot_element_tests(prm, a.plot, a.strain, a.steps)
     return 0
+
+
+def plot_element_tests(prm: EhlersParams, path: str, strain: float = 0.2, steps: int = 400):
+    """Stress ratio and volumetric strain of both paths, and F = 0 in the deviatoric plane."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .ehlers import yield_function
+
+    fig, ax = plt.subplots(1, 3, figsize=(12, 3.6))
+    for kind, c in (("biaxial", "C0"), ("triaxial", "C1")):
+        r = element_test(prm, kind, strain, steps)
+        ax[0].plot(100 * r["axial_strain"], r["mobilised_friction_deg"], c,
+                   label=f"{kind}: peak {r['phi_peak_deg']:.1f}°")
+        ax[1].plot(100 * r["axial_strain"], 100 * r["volumetric_strain"], c,
+                   label=f"{kind}: ψ = {r['psi_deg']:.1f}°")
+    ax[0].set(xlabel="axial strain [%]", ylabel="mobilised friction angle [deg]")
+    ax[1].set(xlabel="axial strain [%]", ylabel="volumetric strain [%] (contraction +)")
+    for a_ in ax[:2]:
+        a_.legend(fontsize=8)
+        a_.grid(alpha=0.3)
+    # deviatoric section at the mean stress -p0 (principal stresses s1, s2 = s22, s3 = s33)
+    p = prm.p0
+    th = np.linspace(0, 2 * np.pi, 361)
+    for xi, ls, lab in ((0.0, ":", "first yield"), (beta_peak(prm)[1], "-", "peak"),
+                        (1e3, "--", "residual")):
+        rad = []
+        for t in th:
+            d = np.array([np.cos(t), np.cos(t - 2 * np.pi / 3), np.cos(t + 2 * np.pi / 3)])
+            lo, hi = 0.0, 10.0 * p
+            for _ in range(60):  # bisection on the radius of F = 0
+                mid = 0.5 * (lo + hi)
+                s = -p + mid * d
+                f = yield_function([s[0], s[1], 0, 0, 0, 0], s[2], prm, xi)
+                lo, hi = (mid, hi) if f < 0 else (lo, mid)
+            rad.append(lo)
+        rad = np.array(rad)
+        ax[2].plot(rad * np.cos(th + np.pi / 2), rad * np.sin(th + np.pi / 2), "k" + ls,
+                   label=lab)
+    ax[2].set_aspect("equal")
+    ax[2].set(title=f"F = 0, deviatoric plane, p = {p:g}", xlabel="N/mm² (σ11 axis up)")
+    ax[2].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
 
 
 if __name__ == "__main__":
