@@ -18,7 +18,8 @@ API (used by workflows to give the FEM the DEM's material, DESIGN.md §8):
         volumetric curve, sin psi = -d ev / (2 d e1 - d ev)
 
     fit_ehlers_to_curves(axial_strain, stress_ratio, volumetric_strain, p, *, kind="biaxial",
-                         lateral_strain=None, base=None, internal_length=None)
+                         lateral_strain=None, base=None, internal_length=None,
+                         n_steps=150, fit_softening=True)
         -> (EhlersParams, report dict)
         axial_strain, volumetric_strain: compression/contraction positive, from the DEM
         history (same convention as element_test's output); stress_ratio = axial/lateral
@@ -28,7 +29,9 @@ API (used by workflows to give the FEM the DEM's material, DESIGN.md §8):
         kind, as plane strain has no closed form; base's hardening law is kept in shape:
         beta0/beta, beta_res/beta, xi_h, xi_s), psi2 from the dilatancy angle. Other
         parameters (gamma, m, alpha, c_m, l) come from `base` (default_sand()) or
-        internal_length. The strain at the peak is not fitted (xi_h is base's).
+        internal_length. fit_softening also fits beta_res (friction at the curve's end) and
+        xi_h (strain at the peak). Report keys: phi/psi/phi_end/peak_strain targets and fits,
+        E, nu, iterations.
 """
 
 from __future__ import annotations
@@ -128,13 +131,16 @@ def dilatancy_angle(axial_strain, volumetric_strain, kind: str = "biaxial",
 def fit_ehlers_to_curves(axial_strain, stress_ratio, volumetric_strain, p: float, *,
                          kind: str = "biaxial", lateral_strain=None,
                          base: EhlersParams | None = None, internal_length: float | None = None,
-                         n_steps: int = 150) -> tuple[EhlersParams, dict]:
+                         n_steps: int = 150, fit_softening: bool = True
+                         ) -> tuple[EhlersParams, dict]:
     """Ehlers parameters reproducing the DEM's stiffness, peak friction and dilatancy angles.
 
     See the module docstring. The friction and dilatancy parameters are solved so that the
     model's own element test (same kind, same p) gives the DEM's phi_peak and psi: a
     fixed-point iteration on beta (tan phi ratio, started at the triaxial closed form) and on
-    psi2 (sin psi ratio)."""
+    psi2 (sin psi ratio). With fit_softening (and base.xi_h, base.xi_s > 0), also beta_res
+    (to the curve's friction angle at its last point, if it softens by > 0.5 deg) and xi_h
+    (to its strain at the peak); xi_s and beta0/beta stay base's."""
     base = base or default_sand()
     e1 = np.asarray(axial_strain, float)
     R = np.asarray(stress_ratio, float)
@@ -169,30 +175,60 @@ def fit_ehlers_to_curves(axial_strain, stress_ratio, volumetric_strain, p: float
         kw["l"] = internal_length
     b = beta_for_friction_angle(phi_target, base.alpha, base.gamma, base.m)
     psi2 = base.psi2
+    xi_h = base.xi_h
+    # the shape of the curve: strain at the peak (-> xi_h) and friction at the end (-> beta_res)
+    mob = np.degrees(np.arcsin(np.clip((R - 1.0) / (R + 1.0), -1.0, 1.0)))
+    end_target = float(mob[-1])
+    peak_strain = float(e1[ipk])
+    fit_res = fit_softening and base.xi_s > 0 and end_target < phi_target - 0.5
+    fit_peak = fit_softening and base.xi_h > 0
+    e_el = q[ipk] / slope  # elastic part of the strain at the peak
+    tol_phi, tol_psi, tol_end, tol_pk = 0.05, 0.1, 0.1, 0.03
     hist = []
-    for _ in range(12):
-        kw.update(beta=b, beta0=r0 * b, beta_res=rr * b, psi2=psi2)
+    for _ in range(30):
+        kw.update(beta=b, beta0=r0 * b, beta_res=rr * b, psi2=psi2, xi_h=xi_h)
         prm = EhlersParams(**kw)
         res = element_test(prm, kind, axial_strain_max=max(float(e1.max()), 0.02),
                            n_steps=n_steps)
-        hist.append((b, psi2, res["phi_peak_deg"], res["psi_deg"]))
+        m_pk = float(res["axial_strain"][int(np.argmax(res["stress_ratio"]))])
+        m_end = float(np.interp(e1[-1], res["axial_strain"], res["mobilised_friction_deg"]))
+        hist.append(dict(beta=b, psi2=psi2, beta_res=rr * b, xi_h=xi_h,
+                         phi_peak=res["phi_peak_deg"], psi=res["psi_deg"], phi_end=m_end,
+                         peak_strain=m_pk))
         dphi = phi_target - res["phi_peak_deg"]
         dpsi = psi_target - res["psi_deg"]
-        if abs(dphi) < 0.05 and abs(dpsi) < 0.1:
+        dend = end_target - m_end if fit_res else 0.0
+        dpk = (peak_strain - m_pk) / max(peak_strain, 1e-12) if fit_peak else 0.0
+        if (abs(dphi) < tol_phi and abs(dpsi) < tol_psi and abs(dend) < tol_end
+                and abs(dpk) < tol_pk):
             break
-        # local sensitivities: d phi/d beta ~ from the triaxial formula, d psi / d psi2 linear
-        b *= math.tan(math.radians(min(max(phi_target, 1.0), 80.0))) / math.tan(
-            math.radians(min(max(res["phi_peak_deg"], 1.0), 80.0)))
+        # fixed-point updates with the leading-order sensitivities
+        b *= _tan_ratio(phi_target, res["phi_peak_deg"])
         sp = math.sin(math.radians(res["psi_deg"]))
         if sp > 1e-6:
             psi2 = min(max(psi2 * math.sin(math.radians(max(psi_target, 0.0))) / sp, 0.0), 1.0)
         else:
             psi2 = min(max(psi2 + 0.1 * math.copysign(1.0, dpsi), 0.0), 1.0)
+        if fit_res:
+            rr = min(max(rr * _tan_ratio(end_target, m_end),
+                         1.01 * math.sqrt(base.alpha / 2.0) / b), 1.0)
+        if fit_peak and m_pk > e_el:
+            f = (max(peak_strain - e_el, 1e-6)) / (m_pk - e_el)
+            xi_h = float(xi_h * min(max(f, 0.2), 5.0))
     prm = EhlersParams(**kw)
     prm.validate()
+    last = hist[-1]
     report = dict(phi_target_deg=phi_target, psi_target_deg=psi_target, E=E, nu=nu,
-                  iterations=hist, phi_fit_deg=hist[-1][2], psi_fit_deg=hist[-1][3])
+                  phi_end_target_deg=end_target, peak_strain_target=peak_strain,
+                  iterations=hist, phi_fit_deg=last["phi_peak"], psi_fit_deg=last["psi"],
+                  phi_end_fit_deg=last["phi_end"], peak_strain_fit=last["peak_strain"],
+                  fitted_softening=fit_res, fitted_peak_strain=fit_peak)
     return prm, report
+
+
+def _tan_ratio(target_deg, model_deg):
+    t = math.tan(math.radians(min(max(target_deg, 1.0), 80.0)))
+    return t / math.tan(math.radians(min(max(model_deg, 1.0), 80.0)))
 
 
 def _parse_assignments(items) -> dict:

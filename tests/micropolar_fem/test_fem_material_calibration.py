@@ -129,3 +129,20 @@ def test_calibration_cli(tmp_path, capsys):
     assert main(["--set", "gamma=3"]) == 2
     assert "gamma" in capsys.readouterr().err
     assert main(["--set", "bta=0.1"]) == 2
+
+
+def test_fit_softening_shape_of_a_noisy_curve():
+    """A softening curve with 0.3 % noise on the stress ratio and a different hardening
+    shape than the base: peak angle, dilatancy, end angle and peak strain are matched."""
+    true = replace(default_sand(), lam=500.0, mu=1000.0, beta=0.24, beta0=0.15, beta_res=0.16,
+                   xi_h=0.01, xi_s=0.05, psi2=0.35)
+    r = element_test(true, "biaxial", 0.15, 300)
+    R = r["stress_ratio"] * (1 + 0.003 * np.random.default_rng(0).normal(size=len(r["stress_ratio"])))
+    prm, rep = fit_ehlers_to_curves(r["axial_strain"], R, r["volumetric_strain"], 20.0,
+                                    lateral_strain=r["lateral_strain"])
+    assert rep["fitted_softening"] and rep["fitted_peak_strain"]
+    assert rep["phi_fit_deg"] == pytest.approx(rep["phi_target_deg"], abs=0.1)
+    assert rep["psi_fit_deg"] == pytest.approx(rep["psi_target_deg"], abs=0.1)
+    assert rep["phi_end_fit_deg"] == pytest.approx(rep["phi_end_target_deg"], abs=0.2)
+    assert rep["peak_strain_fit"] == pytest.approx(rep["peak_strain_target"], rel=0.05)
+    assert prm.mu == pytest.approx(1000.0, rel=0.02)
