@@ -32,6 +32,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit, prange
 
+from .integrator import CHUNK
+
 
 @dataclass(frozen=True)
 class ContactParams:
@@ -91,7 +93,7 @@ def coulomb_return_map(ft_trial, f_n, mu0, mu, state):
 
 @njit(cache=True, parallel=True)
 def particle_contact_forces(x, v, om, radius, mass, gravity, has_gravity, prm, friction,
-                            dt, update, nl, hist, walls, whist, force, torque):
+                            dt, update, nl, hist, walls, whist, force, torque, chunk_wf):
     """Sum contact forces and moments of every particle's own slots (pairs whose first
     particle it is) and its walls; store the second particle's share in the slots.
     update=False evaluates forces without advancing the contact history."""
@@ -104,180 +106,187 @@ def particle_contact_forces(x, v, om, radius, mass, gravity, has_gravity, prm, f
     damping = D_n > 0.0
     nw = wp.shape[0]
     n = x.shape[0]
-    for i in prange(n):
-        ri = radius[i]
-        fx = 0.0
-        fy = 0.0
-        fz = 0.0
-        tx = 0.0
-        ty = 0.0
-        tz = 0.0
-        if has_gravity:
-            fx = mass[i] * gravity[0]
-            fy = mass[i] * gravity[1]
-            if DIM == 3:
-                fz = mass[i] * gravity[2]
-        xi0 = x[i, 0]
-        xi1 = x[i, 1]
-        xi2 = x[i, 2] if DIM == 3 else 0.0
-        vi0 = v[i, 0]
-        vi1 = v[i, 1]
-        vi2 = v[i, 2] if DIM == 3 else 0.0
-        wi0 = om[i, 0]
-        wi1 = om[i, 1] if DIM == 3 else 0.0
-        wi2 = om[i, 2] if DIM == 3 else 0.0
-        # --- particle pairs (i, j), j > i, in this row of the half list
-        for s in range(row[i], row[i + 1]):
-            j = nbr[s]
-            rj = radius[j]
-            dx = xi0 - x[j, 0]
-            dy = xi1 - x[j, 1]
-            d2 = dx * dx + dy * dy
-            dz = 0.0
-            if DIM == 3:
-                dz = xi2 - x[j, 2]
-                d2 += dz * dz
-            rsum = ri + rj
-            if d2 >= rsum * rsum:
-                if state[s] != 0:  # contact lost: its history ends
-                    state[s] = 0
-                    diss[s] = 0.0
-                    if damping:
-                        fdp[s] = 0.0
-                    if friction:
-                        for k in range(DIM):
-                            xi[s, k] = 0.0
-                continue
-            dist = math.sqrt(d2)
-            nx = dx / dist
-            ny = dy / dist
-            nz = dz / dist if DIM == 3 else 0.0
-            delta = rsum - dist
-            ai = ri - 0.5 * delta  # branch lengths to the middle of the overlap
-            aj = rj - 0.5 * delta
-            rstar = ri * rj / rsum
-            # relative velocity of the contact point, v_rel = dv - (ai w_i + aj w_j) x n
-            if DIM == 3:
-                W0 = ai * wi0 + aj * om[j, 0]
-                W1 = ai * wi1 + aj * om[j, 1]
-                W2 = ai * wi2 + aj * om[j, 2]
-                vr0 = vi0 - v[j, 0] - (W1 * nz - W2 * ny)
-                vr1 = vi1 - v[j, 1] - (W2 * nx - W0 * nz)
-                vr2 = vi2 - v[j, 2] - (W0 * ny - W1 * nx)
-                vn = vr0 * nx + vr1 * ny + vr2 * nz
-            else:
-                W2 = ai * wi0 + aj * om[j, 0]
-                vr0 = vi0 - v[j, 0] + W2 * ny
-                vr1 = vi1 - v[j, 1] - W2 * nx
-                vr2 = 0.0
-                vn = vr0 * nx + vr1 * ny
-            f_n, f_s = hertz_normal_force(E_n, D_n, rstar, delta, -vn)
-            if damping and update:
-                # dashpot work with the trapezoid of the forces at both ends of the drift,
-                # which is exactly the work velocity Verlet does
-                fd = f_n - f_s
-                damp[s] += 0.5 * (fdp[s] + fd) * (-vn) * dt
-                fdp[s] = fd
-            ft0 = 0.0
-            ft1 = 0.0
-            ft2 = 0.0
-            st = 1
-            if friction:
-                ft0, ft1, ft2, st = _tangential(DIM, xi, diss, fric, s, state[s], nx, ny, nz,
-                                                vr0 - vn * nx, vr1 - vn * ny,
-                                                vr2 - vn * nz, f_n, E_t, mu0, mu, dt,
-                                                update)
-            state[s] = st
-            f0 = f_n * nx + ft0
-            f1 = f_n * ny + ft1
-            fx += f0
-            fy += f1
-            fj[s, 0] = -f0
-            fj[s, 1] = -f1
-            if DIM == 3:
-                f2 = f_n * nz + ft2
-                fz += f2
-                fj[s, 2] = -f2
-                c0 = ny * ft2 - nz * ft1  # n x f_t; l_i = -ai n, l_j = +aj n
-                c1 = nz * ft0 - nx * ft2
-                c2 = nx * ft1 - ny * ft0
-                tx -= ai * c0
-                ty -= ai * c1
-                tz -= ai * c2
-                tqj[s, 0] = -aj * c0
-                tqj[s, 1] = -aj * c1
-                tqj[s, 2] = -aj * c2
-            else:
-                c2 = nx * ft1 - ny * ft0
-                tx -= ai * c2
-                tqj[s, 0] = -aj * c2
-        # --- walls: infinite radius, contact point at the foot of the centre
+    for c in prange(chunk_wf.shape[0]):
         for w in range(nw):
-            h = (xi0 - wp[w, 0]) * wn[w, 0] + (xi1 - wp[w, 1]) * wn[w, 1]
+            for d in range(DIM):
+                chunk_wf[c, w, d] = 0.0
+        for i in range(c * CHUNK, min(n, (c + 1) * CHUNK)):
+            ri = radius[i]
+            fx = 0.0
+            fy = 0.0
+            fz = 0.0
+            tx = 0.0
+            ty = 0.0
+            tz = 0.0
+            if has_gravity:
+                fx = mass[i] * gravity[0]
+                fy = mass[i] * gravity[1]
+                if DIM == 3:
+                    fz = mass[i] * gravity[2]
+            xi0 = x[i, 0]
+            xi1 = x[i, 1]
+            xi2 = x[i, 2] if DIM == 3 else 0.0
+            vi0 = v[i, 0]
+            vi1 = v[i, 1]
+            vi2 = v[i, 2] if DIM == 3 else 0.0
+            wi0 = om[i, 0]
+            wi1 = om[i, 1] if DIM == 3 else 0.0
+            wi2 = om[i, 2] if DIM == 3 else 0.0
+            # --- particle pairs (i, j), j > i, in this row of the half list
+            for s in range(row[i], row[i + 1]):
+                j = nbr[s]
+                rj = radius[j]
+                dx = xi0 - x[j, 0]
+                dy = xi1 - x[j, 1]
+                d2 = dx * dx + dy * dy
+                dz = 0.0
+                if DIM == 3:
+                    dz = xi2 - x[j, 2]
+                    d2 += dz * dz
+                rsum = ri + rj
+                if d2 >= rsum * rsum:
+                    if state[s] != 0:  # contact lost: its history ends
+                        state[s] = 0
+                        diss[s] = 0.0
+                        if damping:
+                            fdp[s] = 0.0
+                        if friction:
+                            for k in range(DIM):
+                                xi[s, k] = 0.0
+                    continue
+                dist = math.sqrt(d2)
+                nx = dx / dist
+                ny = dy / dist
+                nz = dz / dist if DIM == 3 else 0.0
+                delta = rsum - dist
+                ai = ri - 0.5 * delta  # branch lengths to the middle of the overlap
+                aj = rj - 0.5 * delta
+                rstar = ri * rj / rsum
+                # relative velocity of the contact point, v_rel = dv - (ai w_i + aj w_j) x n
+                if DIM == 3:
+                    W0 = ai * wi0 + aj * om[j, 0]
+                    W1 = ai * wi1 + aj * om[j, 1]
+                    W2 = ai * wi2 + aj * om[j, 2]
+                    vr0 = vi0 - v[j, 0] - (W1 * nz - W2 * ny)
+                    vr1 = vi1 - v[j, 1] - (W2 * nx - W0 * nz)
+                    vr2 = vi2 - v[j, 2] - (W0 * ny - W1 * nx)
+                    vn = vr0 * nx + vr1 * ny + vr2 * nz
+                else:
+                    W2 = ai * wi0 + aj * om[j, 0]
+                    vr0 = vi0 - v[j, 0] + W2 * ny
+                    vr1 = vi1 - v[j, 1] - W2 * nx
+                    vr2 = 0.0
+                    vn = vr0 * nx + vr1 * ny
+                f_n, f_s = hertz_normal_force(E_n, D_n, rstar, delta, -vn)
+                if damping and update:
+                    # dashpot work with the trapezoid of the forces at both ends of the drift,
+                    # which is exactly the work velocity Verlet does
+                    fd = f_n - f_s
+                    damp[s] += 0.5 * (fdp[s] + fd) * (-vn) * dt
+                    fdp[s] = fd
+                ft0 = 0.0
+                ft1 = 0.0
+                ft2 = 0.0
+                st = 1
+                if friction:
+                    ft0, ft1, ft2, st = _tangential(DIM, xi, diss, fric, s, state[s], nx, ny, nz,
+                                                    vr0 - vn * nx, vr1 - vn * ny,
+                                                    vr2 - vn * nz, f_n, E_t, mu0, mu, dt,
+                                                    update)
+                state[s] = st
+                f0 = f_n * nx + ft0
+                f1 = f_n * ny + ft1
+                fx += f0
+                fy += f1
+                fj[s, 0] = -f0
+                fj[s, 1] = -f1
+                if DIM == 3:
+                    f2 = f_n * nz + ft2
+                    fz += f2
+                    fj[s, 2] = -f2
+                    c0 = ny * ft2 - nz * ft1  # n x f_t; l_i = -ai n, l_j = +aj n
+                    c1 = nz * ft0 - nx * ft2
+                    c2 = nx * ft1 - ny * ft0
+                    tx -= ai * c0
+                    ty -= ai * c1
+                    tz -= ai * c2
+                    tqj[s, 0] = -aj * c0
+                    tqj[s, 1] = -aj * c1
+                    tqj[s, 2] = -aj * c2
+                else:
+                    c2 = nx * ft1 - ny * ft0
+                    tx -= ai * c2
+                    tqj[s, 0] = -aj * c2
+            # --- walls: infinite radius, contact point at the foot of the centre
+            for w in range(nw):
+                h = (xi0 - wp[w, 0]) * wn[w, 0] + (xi1 - wp[w, 1]) * wn[w, 1]
+                if DIM == 3:
+                    h += (xi2 - wp[w, 2]) * wn[w, 2]
+                delta = ri - h
+                if delta <= 0.0:
+                    if wstate[i, w] != 0:
+                        wstate[i, w] = 0
+                        wdiss[i, w] = 0.0
+                        if damping:
+                            wfdp[i, w] = 0.0
+                        if friction:
+                            for k in range(DIM):
+                                wxi[i, w, k] = 0.0
+                    continue
+                nx = wn[w, 0]
+                ny = wn[w, 1]
+                nz = wn[w, 2] if DIM == 3 else 0.0
+                if DIM == 3:
+                    vr0 = vi0 - wv[w, 0] - h * (wi1 * nz - wi2 * ny)
+                    vr1 = vi1 - wv[w, 1] - h * (wi2 * nx - wi0 * nz)
+                    vr2 = vi2 - wv[w, 2] - h * (wi0 * ny - wi1 * nx)
+                    vn = vr0 * nx + vr1 * ny + vr2 * nz
+                else:
+                    vr0 = vi0 - wv[w, 0] + h * wi0 * ny
+                    vr1 = vi1 - wv[w, 1] - h * wi0 * nx
+                    vr2 = 0.0
+                    vn = vr0 * nx + vr1 * ny
+                f_n, f_s = hertz_normal_force(E_n, D_n, ri, delta, -vn)
+                if damping and update:
+                    fd = f_n - f_s
+                    wdamp[i, w] += 0.5 * (wfdp[i, w] + fd) * (-vn) * dt
+                    wfdp[i, w] = fd
+                ft0 = 0.0
+                ft1 = 0.0
+                ft2 = 0.0
+                st = 1
+                if friction:
+                    ft0, ft1, ft2, st = _tangential_wall(DIM, wxi, wdiss, wfric, i, w,
+                                                         wstate[i, w],
+                                                         nx, ny, nz, vr0 - vn * nx,
+                                                         vr1 - vn * ny, vr2 - vn * nz, f_n,
+                                                         E_t, mu0, mu, dt, update)
+                wstate[i, w] = st
+                f0 = f_n * nx + ft0
+                f1 = f_n * ny + ft1
+                fx += f0
+                fy += f1
+                wf[i, w, 0] = f0
+                wf[i, w, 1] = f1
+                chunk_wf[c, w, 0] += f0
+                chunk_wf[c, w, 1] += f1
+                if DIM == 3:
+                    f2 = f_n * nz + ft2
+                    fz += f2
+                    wf[i, w, 2] = f2
+                    chunk_wf[c, w, 2] += f2
+                    tx -= h * (ny * ft2 - nz * ft1)
+                    ty -= h * (nz * ft0 - nx * ft2)
+                    tz -= h * (nx * ft1 - ny * ft0)
+                else:
+                    tx -= h * (nx * ft1 - ny * ft0)
+            force[i, 0] = fx
+            force[i, 1] = fy
+            torque[i, 0] = tx
             if DIM == 3:
-                h += (xi2 - wp[w, 2]) * wn[w, 2]
-            delta = ri - h
-            if delta <= 0.0:
-                if wstate[i, w] != 0:
-                    wstate[i, w] = 0
-                    wdiss[i, w] = 0.0
-                    if damping:
-                        wfdp[i, w] = 0.0
-                    if friction:
-                        for k in range(DIM):
-                            wxi[i, w, k] = 0.0
-                continue
-            nx = wn[w, 0]
-            ny = wn[w, 1]
-            nz = wn[w, 2] if DIM == 3 else 0.0
-            if DIM == 3:
-                vr0 = vi0 - wv[w, 0] - h * (wi1 * nz - wi2 * ny)
-                vr1 = vi1 - wv[w, 1] - h * (wi2 * nx - wi0 * nz)
-                vr2 = vi2 - wv[w, 2] - h * (wi0 * ny - wi1 * nx)
-                vn = vr0 * nx + vr1 * ny + vr2 * nz
-            else:
-                vr0 = vi0 - wv[w, 0] + h * wi0 * ny
-                vr1 = vi1 - wv[w, 1] - h * wi0 * nx
-                vr2 = 0.0
-                vn = vr0 * nx + vr1 * ny
-            f_n, f_s = hertz_normal_force(E_n, D_n, ri, delta, -vn)
-            if damping and update:
-                fd = f_n - f_s
-                wdamp[i, w] += 0.5 * (wfdp[i, w] + fd) * (-vn) * dt
-                wfdp[i, w] = fd
-            ft0 = 0.0
-            ft1 = 0.0
-            ft2 = 0.0
-            st = 1
-            if friction:
-                ft0, ft1, ft2, st = _tangential_wall(DIM, wxi, wdiss, wfric, i, w,
-                                                     wstate[i, w],
-                                                     nx, ny, nz, vr0 - vn * nx,
-                                                     vr1 - vn * ny, vr2 - vn * nz, f_n,
-                                                     E_t, mu0, mu, dt, update)
-            wstate[i, w] = st
-            f0 = f_n * nx + ft0
-            f1 = f_n * ny + ft1
-            fx += f0
-            fy += f1
-            wf[i, w, 0] = f0
-            wf[i, w, 1] = f1
-            if DIM == 3:
-                f2 = f_n * nz + ft2
-                fz += f2
-                wf[i, w, 2] = f2
-                tx -= h * (ny * ft2 - nz * ft1)
-                ty -= h * (nz * ft0 - nx * ft2)
-                tz -= h * (nx * ft1 - ny * ft0)
-            else:
-                tx -= h * (nx * ft1 - ny * ft0)
-        force[i, 0] = fx
-        force[i, 1] = fy
-        torque[i, 0] = tx
-        if DIM == 3:
-            force[i, 2] = fz
-            torque[i, 1] = ty
-            torque[i, 2] = tz
+                force[i, 2] = fz
+                torque[i, 1] = ty
+                torque[i, 2] = tz
 
 @njit(cache=True, inline="always")
 def _spring_update(x0, x1, x2, nx, ny, nz, vt0, vt1, vt2, f_n, E_t, mu0, mu, dt, update,
@@ -348,35 +357,17 @@ def _tangential_wall(DIM, wxi, wdiss, wfric, i, w, state, nx, ny, nz, vt0, vt1, 
         wfric[i, w] += work
     return ft0, ft1, ft2, st
 
-@njit(cache=True, parallel=True)
-def gather_second_particle(tr_row, tr_slot, state, fj, tqj, force, torque):
-    """Add the slots' second-particle shares; a fixed order, so results do not depend
-    on the number of threads."""
-    n, DIM = force.shape
-    R = torque.shape[1]
-    for j in prange(n):
-        for k in range(tr_row[j], tr_row[j + 1]):
-            s = tr_slot[k]
-            if state[s] != 0:
-                for d in range(DIM):
-                    force[j, d] += fj[s, d]
-                for d in range(R):
-                    torque[j, d] += tqj[s, d]
-
-
-
 @njit(cache=True)
-def wall_reactions(wstate, wf, wv, dt, wall_force):
-    """Force BY the particles ON each wall; returns the work the walls did on the
-    particles this step (moving platens)."""
-    n, nw = wstate.shape
+def wall_reactions(chunk_wf, wv, dt, wall_force):
+    """Force BY the particles ON each wall from the per-chunk sums of the force kernel;
+    returns the work the moving walls did on the particles this step."""
+    nw = wall_force.shape[0]
     dim = wall_force.shape[1]
     wall_force[:] = 0.0
-    for i in range(n):
+    for c in range(chunk_wf.shape[0]):
         for w in range(nw):
-            if wstate[i, w] != 0:
-                for d in range(dim):
-                    wall_force[w, d] -= wf[i, w, d]
+            for d in range(dim):
+                wall_force[w, d] -= chunk_wf[c, w, d]
     work = 0.0
     for w in range(nw):
         for d in range(dim):

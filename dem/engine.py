@@ -29,12 +29,19 @@ from .contact_laws import (
     contact_elastic_energy,
     empty_history,
     empty_wall_history,
-    gather_second_particle,
     particle_contact_forces,
     wall_reactions,
 )
-from .integrator import kick, kick_drift, move_walls
-from .neighbours import NeighbourList, max_travel, transfer_history, transpose
+from .integrator import (
+    gather_kick,
+    gather_kick_kick_drift,
+    gather_second_particle,
+    kick,
+    kick_drift,
+    move_walls,
+    n_chunks,
+)
+from .neighbours import NeighbourList, transfer_history, transpose
 from .particles import Particles
 from .walls import Walls
 
@@ -88,29 +95,41 @@ def stable_time_step(particles: Particles, params: ContactParams,
 
 @njit(cache=True)
 def compute_forces(x, v, om, radius, mass, gravity, has_gravity, prm, friction, dt, update,
-                   nl, hist, walls, whist, force, torque, wall_force, acc):
+                   nl, hist, walls, whist, force, torque, wall_force, acc, chunk_wf):
+    """Contact forces on the first particle of each slot and the walls' reactions; the
+    second-particle shares wait in the slots for the gather."""
     particle_contact_forces(x, v, om, radius, mass, gravity, has_gravity, prm, friction,
-                            dt, update, nl, hist, walls, whist, force, torque)
-    gather_second_particle(nl[2], nl[3], hist[0], hist[6], hist[7], force, torque)
-    acc[1] += wall_reactions(whist[0], whist[6], walls[2], dt, wall_force)
+                            dt, update, nl, hist, walls, whist, force, torque, chunk_wf)
+    acc[1] += wall_reactions(chunk_wf, walls[2], dt, wall_force)
+
 
 @njit(cache=True)
 def advance(nsteps, x, v, om, phi, quat, mass, inertia, radius, gravity, has_gravity, prm,
             friction, dt, nl, hist, walls, whist, force, torque, wall_force, acc, x_build,
-            r_build, half_skin):
-    """Up to nsteps full steps; stops after the drift of a step that needs a new
-    neighbour list (returns the number of completed steps and True then)."""
+            r_build, half_skin, chunk_max, chunk_wf):
+    """Up to nsteps full steps without hooks, two passes over memory per step. Stops
+    after the drift of a step that needs a new neighbour list and returns the number of
+    completed steps and True then. On entry the forces are complete (gathered)."""
+    tr_row, tr_slot = nl[2], nl[3]
+    state, fj, tqj = hist[0], hist[6], hist[7]
+    lim2 = half_skin * half_skin
+    kick_drift(x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build, r_build,
+               radius, chunk_max)
     for k in range(nsteps):
-        kick_drift(x, v, om, phi, quat, force, torque, mass, inertia, dt)
         move_walls(walls[0], walls[2], dt)
-        if max_travel(x, x_build, radius, r_build) > half_skin:
+        if chunk_max.max() > lim2:
             return k, True
         compute_forces(x, v, om, radius, mass, gravity, has_gravity, prm, friction, dt,
-                       True, nl, hist, walls, whist, force, torque, wall_force, acc)
-        kick(v, om, force, torque, mass, inertia, dt)
+                       True, nl, hist, walls, whist, force, torque, wall_force, acc, chunk_wf)
         acc[0] += dt
+        if k == nsteps - 1:
+            gather_kick(tr_row, tr_slot, state, fj, tqj, force, torque, v, om, mass, inertia,
+                        dt)
+        else:
+            gather_kick_kick_drift(tr_row, tr_slot, state, fj, tqj, x, v, om, phi, quat,
+                                   force, torque, mass, inertia, dt, x_build, r_build, radius,
+                                   chunk_max)
     return nsteps, False
-
 
 
 class Simulation:
@@ -197,7 +216,17 @@ class Simulation:
                        bool(np.any(self.gravity != 0)), self.params.as_tuple(),
                        self.params.friction, self.dt, update, self._nl.kernel_view,
                        self._hist, self._walls_view(), self._whist, self.force, self.torque,
-                       self.walls.force, self._acc)
+                       self.walls.force, self._acc, self._chunk_wf())
+        nl = self._nl
+        gather_second_particle(nl.tr_row, nl.tr_slot, self._hist[0], self._hist[6],
+                               self._hist[7], self.force, self.torque)
+
+    def _chunk_wf(self):
+        shape = (n_chunks(self.particles.n), self.walls.n, self.dim)
+        if getattr(self, "_cwf", None) is None or self._cwf.shape != shape:
+            self._cwf = np.zeros(shape)
+            self._cmax = np.zeros(shape[0])
+        return self._cwf
 
     def _initial_forces(self):
         acc1 = self._acc[1]
@@ -247,11 +276,14 @@ class Simulation:
         p, quat = self._kernel_args()
         done = 0
         while done < n:
+            cwf = self._chunk_wf()
+            half_skin = 0.5 * self._nl.skin
             if self.hooks:
                 kick_drift(p.x, p.v, p.omega, p.phi, quat, self.force, self.torque, p.mass,
-                           p.inertia, self.dt)
+                           p.inertia, self.dt, self._nl.x_build, self._nl.r_build, p.radius,
+                           self._cmax)
                 move_walls(self.walls.point, self.walls.velocity, self.dt)
-                if self._nl.needs_rebuild(p.x, p.radius):
+                if self._cmax.max() > half_skin * half_skin:
                     self._rebuild()
                 self._finish_step()
                 done += 1
@@ -261,8 +293,8 @@ class Simulation:
                              self.params.as_tuple(), self.params.friction, self.dt,
                              self._nl.kernel_view, self._hist, self._walls_view(),
                              self._whist, self.force, self.torque, self.walls.force,
-                             self._acc, self._nl.x_build, self._nl.r_build,
-                             0.5 * self._nl.skin)
+                             self._acc, self._nl.x_build, self._nl.r_build, half_skin,
+                             self._cmax, cwf)
             self.step_count += k
             done += k
             if mid:

@@ -6,6 +6,11 @@ rotation vector DESIGN.md §3 asks for), and in 3-d advance the orientation quat
 q <- exp(omega dt/2) q (visualisation only); then new forces, then the second half kick.
 The dashpot acts on the half-step velocities, as in LAMMPS/LIGGGHTS nve/sphere.
 2-d: D = 2 translational and one rotational component (about e3); no 3-d work.
+
+Loops run over fixed chunks of CHUNK particles so that every reduction (largest travel
+since the last neighbour build, wall reactions) has an order independent of the number
+of threads. The fused kernels gather the second-particle shares of the contact forces
+(see contact_laws.py) and apply the kicks in the same pass over memory.
 """
 
 from __future__ import annotations
@@ -14,61 +19,143 @@ import math
 
 from numba import njit, prange
 
+CHUNK = 256
 
-@njit(cache=True, parallel=True)
-def kick_drift(x, v, om, phi, quat, force, torque, mass, inertia, dt):
-    """First half kick and drift."""
-    n, dim = x.shape
-    rdim = om.shape[1]
-    h = 0.5 * dt
-    for i in prange(n):
-        a = h / mass[i]
-        for d in range(dim):
-            v[i, d] += a * force[i, d]
-            x[i, d] += dt * v[i, d]
-        b = h / inertia[i]
-        for d in range(rdim):
-            om[i, d] += b * torque[i, d]
-            phi[i, d] += dt * om[i, d]
-        if rdim == 3:
-            _rotate_quaternion(quat, i, om[i, 0], om[i, 1], om[i, 2], dt)
+
+def n_chunks(n: int) -> int:
+    return max(1, (n + CHUNK - 1) // CHUNK)
 
 
 @njit(cache=True, inline="always")
 def _rotate_quaternion(q, i, w0, w1, w2, dt):
-    """q <- dq q with dq = (cos(|w|dt/2), sin(|w|dt/2) w/|w|), renormalised."""
-    wn = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
-    if wn == 0.0:
+    """q <- dq q, dq = (cos(|w|dt/2), sin(|w|dt/2) w/|w|); series for the small angles of a
+    DEM step (exact to round-off below 1e-3 rad), then a Newton renormalisation."""
+    a2 = 0.25 * dt * dt * (w0 * w0 + w1 * w1 + w2 * w2)
+    if a2 == 0.0:
         return
-    ang = 0.5 * wn * dt
-    c = math.cos(ang)
-    s = math.sin(ang) / wn
-    a0, a1, a2, a3 = c, s * w0, s * w1, s * w2
+    if a2 < 1e-6:
+        c = 1.0 - a2 * (0.5 - a2 * (1.0 / 24.0 - a2 / 720.0))
+        s = 0.5 * dt * (1.0 - a2 * (1.0 / 6.0 - a2 * (1.0 / 120.0 - a2 / 5040.0)))
+    else:
+        ang = math.sqrt(a2)
+        c = math.cos(ang)
+        s = 0.5 * dt * math.sin(ang) / ang
+    a0, a1, a2_, a3 = c, s * w0, s * w1, s * w2
     b0, b1, b2, b3 = q[i, 0], q[i, 1], q[i, 2], q[i, 3]
-    r0 = a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3
-    r1 = a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2
-    r2 = a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1
-    r3 = a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0
-    nrm = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2 + r3 * r3)
-    q[i, 0] = r0 / nrm
-    q[i, 1] = r1 / nrm
-    q[i, 2] = r2 / nrm
-    q[i, 3] = r3 / nrm
+    r0 = a0 * b0 - a1 * b1 - a2_ * b2 - a3 * b3
+    r1 = a0 * b1 + a1 * b0 + a2_ * b3 - a3 * b2
+    r2 = a0 * b2 - a1 * b3 + a2_ * b0 + a3 * b1
+    r3 = a0 * b3 + a1 * b2 - a2_ * b1 + a3 * b0
+    f = 0.5 * (3.0 - (r0 * r0 + r1 * r1 + r2 * r2 + r3 * r3))
+    q[i, 0] = r0 * f
+    q[i, 1] = r1 * f
+    q[i, 2] = r2 * f
+    q[i, 3] = r3 * f
+
+
+@njit(cache=True, inline="always")
+def _kick_drift_one(i, x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build,
+                    r_build, radius):
+    """Half kick + drift of particle i; returns its squared travel since the last build
+    (radius growth added)."""
+    dim = x.shape[1]
+    rdim = om.shape[1]
+    h = 0.5 * dt
+    a = h / mass[i]
+    d2 = 0.0
+    for d in range(dim):
+        v[i, d] += a * force[i, d]
+        x[i, d] += dt * v[i, d]
+        e = x[i, d] - x_build[i, d]
+        d2 += e * e
+    b = h / inertia[i]
+    for d in range(rdim):
+        om[i, d] += b * torque[i, d]
+        phi[i, d] += dt * om[i, d]
+    if rdim == 3:
+        _rotate_quaternion(quat, i, om[i, 0], om[i, 1], om[i, 2], dt)
+    g = radius[i] - r_build[i]
+    if g > 0.0:
+        t = math.sqrt(d2) + g
+        return t * t
+    return d2
+
+
+@njit(cache=True, inline="always")
+def _kick_one(i, v, om, force, torque, mass, inertia, dt):
+    h = 0.5 * dt
+    a = h / mass[i]
+    for d in range(v.shape[1]):
+        v[i, d] += a * force[i, d]
+    b = h / inertia[i]
+    for d in range(om.shape[1]):
+        om[i, d] += b * torque[i, d]
+
+
+@njit(cache=True, inline="always")
+def _gather_one(j, tr_row, tr_slot, state, fj, tqj, force, torque):
+    for k in range(tr_row[j], tr_row[j + 1]):
+        s = tr_slot[k]
+        if state[s] != 0:
+            for d in range(force.shape[1]):
+                force[j, d] += fj[s, d]
+            for d in range(torque.shape[1]):
+                torque[j, d] += tqj[s, d]
+
+
+@njit(cache=True, parallel=True)
+def kick_drift(x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build, r_build,
+               radius, chunk_max):
+    """First half kick and drift; chunk_max[c] = largest squared travel in chunk c."""
+    n = x.shape[0]
+    for c in prange(chunk_max.shape[0]):
+        m = 0.0
+        for i in range(c * CHUNK, min(n, (c + 1) * CHUNK)):
+            t2 = _kick_drift_one(i, x, v, om, phi, quat, force, torque, mass, inertia, dt,
+                                 x_build, r_build, radius)
+            if t2 > m:
+                m = t2
+        chunk_max[c] = m
 
 
 @njit(cache=True, parallel=True)
 def kick(v, om, force, torque, mass, inertia, dt):
     """Second half kick with the new forces."""
-    n, dim = v.shape
-    rdim = om.shape[1]
-    h = 0.5 * dt
-    for i in prange(n):
-        a = h / mass[i]
-        for d in range(dim):
-            v[i, d] += a * force[i, d]
-        b = h / inertia[i]
-        for d in range(rdim):
-            om[i, d] += b * torque[i, d]
+    for i in prange(v.shape[0]):
+        _kick_one(i, v, om, force, torque, mass, inertia, dt)
+
+
+@njit(cache=True, parallel=True)
+def gather_second_particle(tr_row, tr_slot, state, fj, tqj, force, torque):
+    """Add the slots' second-particle shares (fixed order: thread-count independent)."""
+    for j in prange(force.shape[0]):
+        _gather_one(j, tr_row, tr_slot, state, fj, tqj, force, torque)
+
+
+@njit(cache=True, parallel=True)
+def gather_kick(tr_row, tr_slot, state, fj, tqj, force, torque, v, om, mass, inertia, dt):
+    """Gather + second half kick in one pass (no hooks)."""
+    for j in prange(force.shape[0]):
+        _gather_one(j, tr_row, tr_slot, state, fj, tqj, force, torque)
+        _kick_one(j, v, om, force, torque, mass, inertia, dt)
+
+
+@njit(cache=True, parallel=True)
+def gather_kick_kick_drift(tr_row, tr_slot, state, fj, tqj, x, v, om, phi, quat, force,
+                           torque, mass, inertia, dt, x_build, r_build, radius, chunk_max):
+    """End of step n (gather, second half kick) and start of step n+1 (first half kick,
+    drift) in one pass: the same operations, in the same order, as the separate kernels."""
+    n = x.shape[0]
+    for c in prange(chunk_max.shape[0]):
+        m = 0.0
+        for j in range(c * CHUNK, min(n, (c + 1) * CHUNK)):
+            _gather_one(j, tr_row, tr_slot, state, fj, tqj, force, torque)
+            _kick_one(j, v, om, force, torque, mass, inertia, dt)
+            t2 = _kick_drift_one(j, x, v, om, phi, quat, force, torque, mass, inertia, dt,
+                                 x_build, r_build, radius)
+            if t2 > m:
+                m = t2
+        chunk_max[c] = m
 
 
 @njit(cache=True)
