@@ -269,7 +269,7 @@ class BiaxialTest:
         memb = mb.Membrane(parts.x, parts.radius, pressure=cfg["loading"]["pressure"],
                            E_m=cfg["membrane"]["E_m"], thickness=h, platens=(BOTTOM, TOP),
                            y_bottom=0.0, y_top=H, gap_factor=cfg["membrane"]["gap_factor"],
-                           pressure_ids=pids)
+                           pressure_ids=pids, walls=walls)
         parts.group[memb.members()] = 1
         self.spec = Specimen(dim, cfg["loading"]["pressure"], h, memb)
         dt = time_step(cfg, float(2 * pack.radius.min()), d, rho, h)
@@ -369,7 +369,7 @@ class BiaxialTest:
             sa = self.history["axial_stress"][-1]
             sl = self.history["lateral_stress"][-1]
             ub = self.unbalanced()
-            prog.update(sim.step_count, axial=sa, lateral=sl, unbalanced=ub)
+            prog.update(sim.step_count, step=sim.step_count, axial=sa, lateral=sl, unbalanced=ub)
             # the lateral stress is NOT a criterion: that it equals p is the check (virial)
             if abs(sa - spec.p) < tol * spec.p and ub < 0.02:
                 break
@@ -404,7 +404,7 @@ class BiaxialTest:
             self.check()
             self.record()
             done = sim.step_count - step0
-            prog.update(done, strain=self.history["axial_strain"][-1],
+            prog.update(done, step=sim.step_count, strain=self.history["axial_strain"][-1],
                         q=self.history["axial_stress"][-1] - self.history["lateral_stress"][-1])
             if done % frame_every == 0 or done >= n_total:
                 self.frame()

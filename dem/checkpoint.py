@@ -80,6 +80,7 @@ def resume_test(out_dir: str | Path, progress: bool | None = None):
     memb.events = [tuple(e) for e in m["events"]]
     memb.energy = 0.0
     memb.enabled_pressure = True
+    memb.bounds = None
     memb.load_state(g["mem"])
     s = meta["spec"]
     test.spec = Specimen(s["dim"], s["p"], s["h"], memb, ref=meta["ref"])

@@ -19,9 +19,9 @@ the bottom platen to the top one, R the 90° rotation towards the specimen's ins
 and the two chain ends also carry the strip between their centre and their foot point on the
 platen, so the pressures sum to p h x (the chord from platen to platen) exactly and the
 membrane covers the whole height between the platens. 3-d: the outer layer's (y, z) Delaunay
-triangles, each loaded by p x its area vector, one third to each vertex (sum = p x area of
-the net through the centres; the strips between the outer centres and the platens/walls,
-one radius wide, carry no pressure).
+triangles, each loaded by p x its area vector, one third to each vertex, plus the strips
+between the net's hull and the platens / e3 walls (half to each hull-edge end) and the
+corner patches, so the pressures sum to p x the membrane's area between the planes.
 
 Gaps: a chain link opened wider than gap_factor x the smallest diameter is flagged (grains
 can leak) and the chain is identified again from the current positions.
@@ -228,6 +228,61 @@ def surface_network_3d(x: np.ndarray, members: np.ndarray):
     return tri, members[e]
 
 
+def boundary_strips_3d(x: np.ndarray, members: np.ndarray, tri: np.ndarray,
+                       plane_point: np.ndarray, plane_normal: np.ndarray):
+    """The net's hull edges (a, b) (indices into members) with the bounding plane each faces
+    (platens and e3 walls), and the hull corners (v, plane1, plane2) where consecutive edges
+    face different planes. Their strips to the planes carry pressure too."""
+    count: dict[tuple[int, int], int] = {}
+    for t in tri:
+        for i, j in ((t[0], t[1]), (t[1], t[2]), (t[2], t[0])):
+            key = (min(i, j), max(i, j))
+            count[key] = count.get(key, 0) + 1
+    hull = [k for k, c in count.items() if c == 1]
+    xm = x[members]
+    strips = []
+    for a, b in hull:
+        dist = [max(abs((xm[a] - plane_point[w]) @ plane_normal[w]),
+                    abs((xm[b] - plane_point[w]) @ plane_normal[w]))
+                for w in range(len(plane_point))]
+        strips.append((a, b, int(np.argmin(dist))))
+    by_vertex: dict[int, set[int]] = {}
+    for a, b, w in strips:
+        by_vertex.setdefault(a, set()).add(w)
+        by_vertex.setdefault(b, set()).add(w)
+    corners = [(v, *sorted(ws)[:2]) for v, ws in by_vertex.items() if len(ws) >= 2]
+    return (np.array(strips, dtype=np.int64).reshape(-1, 3),
+            np.array(corners, dtype=np.int64).reshape(-1, 3))
+
+
+def strip_loads_3d(x, members, strips, corners, wall_point, wall_normal, inward, p, load):
+    """p x the area vectors of the strips between the net's hull and the bounding planes
+    (half to each edge end) and of the corner patches (to the corner grain); adds into load
+    (rows = members)."""
+    xa = x[members[strips[:, 0]]]
+    xb = x[members[strips[:, 1]]]
+    P, N = wall_point[strips[:, 2]], wall_normal[strips[:, 2]]
+    fa, fb = _foot_rows(xa, P, N), _foot_rows(xb, P, N)
+    area = 0.5 * np.cross(fb - xa, fa - xb)
+    area *= np.sign(area @ inward)[:, None]
+    np.add.at(load, strips[:, 0], 0.5 * p * area)
+    np.add.at(load, strips[:, 1], 0.5 * p * area)
+    if len(corners):
+        xv = x[members[corners[:, 0]]]
+        P1, N1 = wall_point[corners[:, 1]], wall_normal[corners[:, 1]]
+        P2, N2 = wall_point[corners[:, 2]], wall_normal[corners[:, 2]]
+        f1 = _foot_rows(xv, P1, N1)
+        f2 = _foot_rows(xv, P2, N2)
+        f12 = _foot_rows(f1, P2, N2)
+        area = 0.5 * np.cross(f12 - xv, f2 - f1)
+        area *= np.sign(area @ inward)[:, None]
+        np.add.at(load, corners[:, 0], p * area)
+
+
+def _foot_rows(x, point, normal):
+    return x - np.einsum("kd,kd->k", x - point, normal)[:, None] * normal
+
+
 def rest_lengths(x: np.ndarray, radius: np.ndarray, links: np.ndarray) -> np.ndarray:
     dist = np.linalg.norm(x[links[:, 0]] - x[links[:, 1]], axis=1)
     return np.maximum(radius[links[:, 0]] + radius[links[:, 1]], dist)
@@ -299,7 +354,7 @@ class Membrane:
     """
 
     def __init__(self, x, radius, *, pressure, E_m, thickness, platens, y_bottom, y_top,
-                 gap_factor=1.0, pressure_ids=(-100, -101), check_every=50):
+                 gap_factor=1.0, pressure_ids=(-100, -101), check_every=50, walls=None):
         self.dim = x.shape[1]
         self.p, self.E_m, self.h = float(pressure), float(E_m), float(thickness or 1.0)
         self.platens = tuple(int(w) for w in platens)
@@ -309,6 +364,7 @@ class Membrane:
         self.events: list[tuple[int, str]] = []   # (step, what): gaps flagged, re-identified
         self.energy = 0.0
         self.enabled_pressure = True
+        self.bounds = None if walls is None else (walls.point.copy(), walls.normal.copy())
         self.identify(x, radius, y_bottom, y_top)
 
     # -- topology
@@ -320,12 +376,15 @@ class Membrane:
             links = np.vstack([chain_links(left), chain_links(right)])
             self.tri = None
         else:
-            self.sides, self.tri, parts = [], [], []
+            self.sides, self.tri, self.strips, self.corners, parts = [], [], [], [], []
             for side in (LEFT, RIGHT):
                 members = outer_layer_3d(x, radius, side)
                 tri, edges = surface_network_3d(x, members)
                 self.sides.append(members)
                 self.tri.append(tri)
+                st, co = boundary_strips_3d(x, members, tri, *self.bounds)
+                self.strips.append(st)
+                self.corners.append(co)
                 parts.append(edges)
             links = np.vstack(parts)
         self.links = np.ascontiguousarray(links, dtype=np.int64)
@@ -350,8 +409,14 @@ class Membrane:
         else:
             for side, sgn in ((LEFT, 1.0), (RIGHT, -1.0)):
                 members = self.sides[side]
-                pressure_forces_3d(x, self.tri[side], np.array([sgn, 0.0, 0.0]), self.p,
-                                   sim.force, self.loads[side], members)
+                inward = np.array([sgn, 0.0, 0.0])
+                pressure_forces_3d(x, self.tri[side], inward, self.p, sim.force,
+                                   self.loads[side], members)
+                strip = np.zeros_like(self.loads[side])
+                strip_loads_3d(x, members, self.strips[side], self.corners[side],
+                               sim.walls.point, sim.walls.normal, inward, self.p, strip)
+                self.loads[side] += strip
+                sim.force[members] += strip
         if self.check_every and (sim.step_count + 1) % self.check_every == 0:
             self.check_gaps(sim)
 
@@ -398,6 +463,8 @@ class Membrane:
             d[f"side{k}"] = s
             if self.tri is not None:
                 d[f"tri{k}"] = self.tri[k]
+                d[f"strips{k}"] = self.strips[k]
+                d[f"corners{k}"] = self.corners[k]
         return d
 
     def load_state(self, d: dict) -> None:
@@ -406,5 +473,10 @@ class Membrane:
         self.sides = [np.asarray(d[f"side{k}"], dtype=np.int64) for k in range(int(d["n_sides"]))]
         self.tri = ([np.asarray(d[f"tri{k}"], dtype=np.int64) for k in range(len(self.sides))]
                     if self.dim == 3 else None)
+        if self.dim == 3:
+            self.strips = [np.asarray(d[f"strips{k}"], dtype=np.int64).reshape(-1, 3)
+                           for k in range(len(self.sides))]
+            self.corners = [np.asarray(d[f"corners{k}"], dtype=np.int64).reshape(-1, 3)
+                            for k in range(len(self.sides))]
         self.link_force = np.zeros((len(self.links), self.dim))
         self.loads = [np.zeros((len(s), self.dim)) for s in self.sides]

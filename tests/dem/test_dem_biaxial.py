@@ -75,3 +75,21 @@ def test_shearing_keeps_inertia_number_below_limit_and_loads_the_specimen(tmp_pa
     assert sa[-1] > 25.0                          # the deviator builds up
     lat = np.array(h["lateral_stress"])[shear]
     assert np.all(np.abs(lat - 20.0) < 0.1 * 20.0)   # the membrane keeps the confinement
+
+
+def test_3d_plane_strain_consolidation_lateral_stress_equals_p(tmp_path):
+    """3-d FCC specimen between e3 walls: the membrane net's pressure (with its strips to
+    the platens and walls) gives a lateral contact stress p."""
+    cfg = small_biaxial_cfg(dim=3, packing={"kind": "fcc", "nx": 6, "ny": 10, "nz": 3})
+    test = BiaxialTest(cfg, tmp_path, progress=False)
+    test.setup()
+    test.open_writer()
+    test.record()
+    test.consolidate()
+    sim, spec = test.sim, test.spec
+    sig = love_weber_stress(all_rows(sim, spec), sim.particles.x, spec.volume(sim))
+    test.writer.abandon()
+    assert abs(sig[0, 0] - 20.0) / 20.0 < 0.02
+    assert abs(test.history["axial_stress"][-1] - 20.0) / 20.0 < 0.005
+    # plane strain: the e3 walls carry the out-of-plane stress
+    assert abs(sim.walls.force[2, 2]) > 0 and abs(sim.walls.force[3, 2]) > 0

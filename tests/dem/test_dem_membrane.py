@@ -124,3 +124,25 @@ def test_gap_detection_finds_the_widest_link():
     x = np.array([[0.0, 0.0], [1.0, 0.0], [3.2, 0.0], [4.2, 0.0]])
     gap, k = mb.max_link_gap(x, np.full(4, 0.5), np.array([[0, 1], [1, 2], [2, 3]]))
     assert k == 1 and gap == pytest.approx(1.2)
+
+
+def test_pressure_3d_with_strips_sums_to_p_times_full_face():
+    """A flat square net of grains between two platens (y) and two e3 walls (z), spaced a
+    radius from them: net + strips + corners = the whole face H x T."""
+    r = 0.5
+    ys, zs = np.meshgrid(r + np.arange(7) * 1.0, r + np.arange(4) * 1.0, indexing="ij")
+    x = np.column_stack([np.full(ys.size, r), ys.ravel(), zs.ravel()])
+    H, T = 7.0, 4.0
+    wp = np.array([[0, 0, 0], [0, H, 0], [0, 0, 0], [0, 0, T]], float)
+    wn = np.array([[0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float)
+    members = np.arange(len(x))
+    tri, _ = mb.surface_network_3d(x, members)
+    strips, corners = mb.boundary_strips_3d(x, members, tri, wp, wn)
+    assert len(corners) == 4
+    force = np.zeros_like(x)
+    load = np.zeros_like(x)
+    inward = np.array([1.0, 0.0, 0.0])
+    mb.pressure_forces_3d(x, tri, inward, 20.0, force, load, members)
+    mb.strip_loads_3d(x, members, strips, corners, wp, wn, inward, 20.0, load)
+    assert load.sum(axis=0) == pytest.approx([20.0 * H * T, 0.0, 0.0], abs=1e-9)
+    assert np.all(load[:, 0] > 0) and np.allclose(load[:, 1:], 0.0, atol=1e-12)
