@@ -7,7 +7,8 @@ Cases (default sand of micropolar_fem.ehlers unless noted), n points each:
   plastic_large  a 5e-2 strain increment from the initial state (first guess of a big step)
   couple         plastic_step with c_m = 0.5 (couple stress in F and G)
 Writes benchmarks/results/fem_return_map.json and .md: min and median of `repeat` timings
-in µs per point, and the local Newton iterations per point (mean, max).
+in µs per point (wall clock, and process CPU time, which a shared machine disturbs less),
+and the local Newton iterations per point (mean, max).
 
     .venv/bin/python benchmarks/fem_return_map.py [--n 20000] [--repeat 7]
 """
@@ -51,9 +52,9 @@ def run(pp, e, h0):
     n = len(e)
     s, C = np.empty((n, 6)), np.empty((n, 6, 6))
     h1, st = np.empty((n, HISTORY_SIZE)), np.empty(n, np.int32)
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     constitutive_update(e, h0, pp, s, C, h1, st)
-    return time.perf_counter() - t, h1, st
+    return (time.perf_counter() - t, time.process_time() - c), h1, st
 
 
 def case(name, params, e, h0, repeat):
@@ -64,8 +65,10 @@ def case(name, params, e, h0, repeat):
         dt, h1, st = run(pp, e, h0)
         times.append(dt)
     n = len(e)
-    us = np.array(times) / n * 1e6
+    us = np.array(times)[:, 0] / n * 1e6
+    cpu = np.array(times)[:, 1] / n * 1e6
     return dict(case=name, n=n, us_min=float(us.min()), us_median=float(np.median(us)),
+                cpu_us_min=float(cpu.min()),
                 iters_mean=float(h1[:, 17].mean()), iters_max=int(h1[:, 17].max()),
                 frac_plastic=float(np.mean(st >= 1)), frac_apex=float(np.mean(st == 2)),
                 frac_failed=float(np.mean(st < 0)))
@@ -96,10 +99,12 @@ def main():
                 note="shared 2-core machine: min and median of repeats")
     OUT.mkdir(parents=True, exist_ok=True)
     (OUT / "fem_return_map.json").write_text(json.dumps(dict(meta=meta, rows=rows), indent=2))
-    lines = ["| case | points | µs/point min | µs/point median | local its mean | max | "
-             "plastic | apex | failed |", "|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| case | points | µs/point min | µs/point median | CPU µs/point min | "
+             "local its mean | max | plastic | apex | failed |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['case']} | {r['n']} | {r['us_min']:.2f} | {r['us_median']:.2f} | "
+                     f"{r['cpu_us_min']:.2f} | "
                      f"{r['iters_mean']:.2f} | {r['iters_max']} | {r['frac_plastic']:.2f} | "
                      f"{r['frac_apex']:.3f} | {r['frac_failed']:.3f} |")
     md = "\n".join(lines) + "\n"

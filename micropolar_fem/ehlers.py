@@ -247,7 +247,7 @@ def lode_theta(ii, iii):
     """theta = III^D / II^D^(3/2), clipped to its bound against round-off; 0 at II^D = 0."""
     if ii <= 1e-300:
         return 0.0
-    th = iii / ii**1.5
+    th = iii / (ii * math.sqrt(ii))
     return min(max(th, -THETA_MAX), THETA_MAX)
 
 
@@ -257,7 +257,8 @@ def yield_value(sr, pp, beta):
     i1, ii, iii = invariants(sr, pp)
     th = lode_theta(ii, iii)
     al, ga, mm, de = pp[P_ALPHA], pp[P_GAMMA], pp[P_M], pp[P_DELTA]
-    phi = ii * (1.0 + ga * th) ** mm + 0.5 * al * i1 * i1 + de * de * i1**4
+    i2 = i1 * i1
+    phi = ii * (1.0 + ga * th) ** mm + 0.5 * al * i2 + de * de * i2 * i2
     return math.sqrt(max(phi, 0.0)) + beta * i1 + pp[P_EPS] * i1 * i1 - pp[P_KAPPA]
 
 
@@ -285,15 +286,17 @@ def yield_gradient(sr, pp, beta, g):
     d1, d2, d3 = sr[0] - i1 / 3.0, sr[1] - i1 / 3.0, sr[2] - i1 / 3.0
     s12 = sr[3]
     _dii(sr, pp, g)
+    sii = math.sqrt(ii) if ii > 0.0 else 0.0
     if ii > 1e-300:
-        th = iii / ii**1.5
+        th = iii / (ii * sii)
         th = min(max(th, -THETA_MAX), THETA_MAX)
     else:
         th = 0.0
     lt = 1.0 + ga * th
-    ltm = lt**mm
-    phi = ii * ltm + 0.5 * al * i1 * i1 + de * de * i1**4
-    dphi_di = al * i1 + 4.0 * de * de * i1**3
+    ltm = lt**mm if ga != 0.0 else 1.0
+    i2 = i1 * i1
+    phi = ii * ltm + 0.5 * al * i2 + de * de * i2 * i2
+    dphi_di = al * i1 + 4.0 * de * de * i2 * i1
     if phi <= 1e-300:  # the apex of a pure cone: no gradient, caller handles it
         for a in range(6):
             g[a] = 0.0
@@ -302,7 +305,7 @@ def yield_gradient(sr, pp, beta, g):
     # dtheta = dIII/II^1.5 - 1.5 III/II^2.5 dII ; coefficient of theta term in dPhi
     cth = 0.0
     if ga != 0.0 and ii > 1e-300:
-        cth = ii * mm * lt ** (mm - 1.0) * ga
+        cth = ii * mm * (ltm / lt) * ga
     tr2 = d1 * d1 + d2 * d2 + d3 * d3 + 2.0 * s12 * s12  # tr(S^D S^D) of sym part
     di3_0 = d1 * d1 + s12 * s12 - tr2 / 3.0
     di3_1 = d2 * d2 + s12 * s12 - tr2 / 3.0
@@ -310,8 +313,8 @@ def yield_gradient(sr, pp, beta, g):
     di3_3 = -2.0 * d3 * s12
     a_ii = ltm
     if cth != 0.0:
-        a_ii -= cth * 1.5 * iii / ii**2.5
-        b3 = cth / ii**1.5
+        b3 = cth / (ii * sii)
+        a_ii -= 1.5 * b3 * iii / ii
     else:
         b3 = 0.0
     dfi = beta + 2.0 * pp[P_EPS] * i1 + dphi_di / (2.0 * sq)
@@ -334,9 +337,10 @@ def potential_gradient(sr, pp, beta, n, dn):
     _, ii, _ = invariants(sr, pp)
     al, de, ep = pp[P_ALPHA], pp[P_DELTA], pp[P_EPS]
     ps1, ps2 = pp[P_PSI1], pp[P_PSI2]
-    psi = ps1 * ii + 0.5 * al * i1 * i1 + de * de * i1**4
+    i2 = i1 * i1
+    psi = ps1 * ii + 0.5 * al * i2 + de * de * i2 * i2
     _dii(sr, pp, n)
-    dpsi_di = al * i1 + 4.0 * de * de * i1**3
+    dpsi_di = al * i1 + 4.0 * de * de * i2 * i1
     for a in range(6):
         n[a] *= ps1
     for a in range(3):
@@ -353,7 +357,7 @@ def potential_gradient(sr, pp, beta, n, dn):
         return psi
     sq = math.sqrt(psi)
     # d^2 Psi
-    d2i = al + 12.0 * de * de * i1 * i1
+    d2i = al + 12.0 * de * de * i2
     for a in range(3):
         for b in range(3):
             dn[a, b] = ps1 * ((1.0 if a == b else 0.0) - 1.0 / 3.0) + d2i

@@ -196,9 +196,10 @@ def _residual(x, sig_tr, xi_n, pp, D, n, dn, g, r):
     potential_gradient(sig, pp, beta, n, dn)
     f = yield_gradient(sig, pp, beta, g)
     for a in range(6):
-        acc = 0.0
-        for b in range(6):
-            acc += D[a, b] * n[b]
+        if a < 3:
+            acc = D[a, 0] * n[0] + D[a, 1] * n[1] + D[a, 2] * n[2]
+        else:
+            acc = D[a, a] * n[a]
         r[a] = sig[a] - sig_tr[a] + dl * acc
     r[6] = f
     return dbeta
@@ -208,20 +209,19 @@ def _residual(x, sig_tr, xi_n, pp, D, n, dn, g, r):
 def _jacobian(x, pp, D, n, dn, g, dbeta, J):
     dl = x[6]
     ps2 = pp[P_PSI2]
+    # D is block diagonal: a full 3x3 normal block, then diagonal (shear, couple) entries
     for a in range(6):
-        for b in range(6):
-            acc = 0.0
-            for c in range(6):
-                acc += D[a, c] * dn[c, b]
-            J[a, b] = dl * acc
+        if a < 3:
+            for b in range(6):
+                J[a, b] = dl * (D[a, 0] * dn[0, b] + D[a, 1] * dn[1, b] + D[a, 2] * dn[2, b])
+            c3 = dl * ps2 * dbeta  # dn/dxi: G contains psi2 beta(xi) I
+            J[a, 6] = (D[a, 0] * (n[0] + c3) + D[a, 1] * (n[1] + c3)
+                       + D[a, 2] * (n[2] + c3))
+        else:
+            for b in range(6):
+                J[a, b] = dl * D[a, a] * dn[a, b]
+            J[a, 6] = D[a, a] * n[a]
         J[a, a] += 1.0
-        acc = 0.0
-        for c in range(6):
-            nc = n[c]
-            if c < 3:
-                nc += dl * ps2 * dbeta  # dn/dxi: G contains psi2 beta(xi) I
-            acc += D[a, c] * nc
-        J[a, 6] = acc
     for b in range(6):
         J[6, b] = g[b]
     J[6, 6] = dbeta * (x[0] + x[1] + x[2])  # dF/dxi = beta'(xi) I
