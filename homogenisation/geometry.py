@@ -178,95 +178,140 @@ def laguerre_weights_2d(P, r, n, hull, m, weights, px, py, qx, qy):
 
 
 @njit(cache=True)
-def plane_facet_area(nk, ok, An, Ao, k, S):
-    """Area of the facet {n_k.y = o_k} of the convex polytope {A_l.y <= o_l for all l}
-    (unit normals). Exact duplicates of plane k with a lower index own the facet."""
+def plane_facet_area(nk, ok, An, Ao, k, S, use, px, py, qx, qy):
+    """Area of the facet {n_k.y = o_k} of the convex polytope {A_l.y <= o_l for the planes
+    l with use[l]} (unit normals), and the largest squared distance of its vertices from
+    the origin. Exact duplicates of plane k with a lower index own the facet.
+    px, py, qx, qy: work buffers of length >= number of planes + 8."""
     # orthonormal basis (t1, t2) of the plane
     if abs(nk[0]) < 0.9:
-        t1 = np.array([0.0, -nk[2], nk[1]])
+        t10, t11, t12 = 0.0, -nk[2], nk[1]
     else:
-        t1 = np.array([-nk[2], 0.0, nk[0]])
-    t1 /= np.sqrt(t1[0] ** 2 + t1[1] ** 2 + t1[2] ** 2)
-    t2 = np.array([nk[1] * t1[2] - nk[2] * t1[1], nk[2] * t1[0] - nk[0] * t1[2],
-                   nk[0] * t1[1] - nk[1] * t1[0]])
-    p0 = ok * nk
+        t10, t11, t12 = -nk[2], 0.0, nk[0]
+    tn = np.sqrt(t10 * t10 + t11 * t11 + t12 * t12)
+    t10 /= tn
+    t11 /= tn
+    t12 /= tn
+    t20 = nk[1] * t12 - nk[2] * t11
+    t21 = nk[2] * t10 - nk[0] * t12
+    t22 = nk[0] * t11 - nk[1] * t10
     L = An.shape[0]
-    cap = L + 8
-    px = np.empty(cap)
-    py = np.empty(cap)
-    qx = np.empty(cap)
-    qy = np.empty(cap)
     px[0], py[0] = -S, -S
     px[1], py[1] = S, -S
     px[2], py[2] = S, S
     px[3], py[3] = -S, S
     m = 4
     tol = 1e-12 * S
+    src = True
     for l in range(L):
-        if l == k:
+        if l == k or not use[l]:
             continue
         nl = An[l]
         dot = nl[0] * nk[0] + nl[1] * nk[1] + nl[2] * nk[2]
         if dot > 1.0 - 1e-12:  # parallel, same orientation
             if Ao[l] < ok - tol or (abs(Ao[l] - ok) <= tol and l < k):
-                return 0.0
+                return 0.0, 0.0
             continue
         if dot < -1.0 + 1e-12:  # antiparallel: a slab of thickness o_k + o_l
             if ok + Ao[l] <= tol:  # empty or flat: no facet (both sides agree)
-                return 0.0
+                return 0.0, 0.0
             continue
-        a1 = nl[0] * t1[0] + nl[1] * t1[1] + nl[2] * t1[2]
-        a2 = nl[0] * t2[0] + nl[1] * t2[1] + nl[2] * t2[2]
-        b = Ao[l] - (nl[0] * p0[0] + nl[1] * p0[1] + nl[2] * p0[2])
-        m = clip_halfplane(px, py, m, a1, a2, b, qx, qy)
-        px, qx = qx, px
-        py, qy = qy, py
+        a1 = nl[0] * t10 + nl[1] * t11 + nl[2] * t12
+        a2 = nl[0] * t20 + nl[1] * t21 + nl[2] * t22
+        b = Ao[l] - ok * dot   # n_l . p0 with p0 = o_k n_k
+        if src:
+            m = clip_halfplane(px, py, m, a1, a2, b, qx, qy)
+        else:
+            m = clip_halfplane(qx, qy, m, a1, a2, b, px, py)
+        src = not src
         if m == 0:
-            return 0.0
-    return _area(px, py, m) if m >= 3 else 0.0
+            return 0.0, 0.0
+    if m < 3:
+        return 0.0, 0.0
+    R2 = 0.0
+    if src:
+        for a in range(m):   # |p0 + s t1 + t t2|^2 = o_k^2 + s^2 + t^2
+            R2 = max(R2, ok * ok + px[a] ** 2 + py[a] ** 2)
+        return _area(px, py, m), R2
+    for a in range(m):
+        R2 = max(R2, ok * ok + qx[a] ** 2 + qy[a] ** 2)
+    return _area(qx, qy, m), R2
 
 
 @njit(cache=True)
-def polytope_volume(An, Ao, S):
-    """Volume of the bounded convex polytope {A_l.y <= o_l} (unit normals, S bounds it):
-    V = 1/3 sum_k o_k |F_k| (divergence theorem, valid for any origin)."""
+def polytope_volume(An, Ao, S, use):
+    """Volume of the bounded convex polytope {A_l.y <= o_l, use[l]} (unit normals, S
+    bounds it): V = 1/3 sum_k o_k |F_k| (divergence theorem, valid for any origin), and
+    the largest squared distance of a vertex from the origin."""
     V = 0.0
+    R2 = 0.0
+    cap = An.shape[0] + 8
+    px = np.empty(cap)
+    py = np.empty(cap)
+    qx = np.empty(cap)
+    qy = np.empty(cap)
     for k in range(An.shape[0]):
-        V += Ao[k] * plane_facet_area(An[k], Ao[k], An, Ao, k, S)
-    return V / 3.0
+        if use[k]:
+            a, r2 = plane_facet_area(An[k], Ao[k], An, Ao, k, S, use, px, py, qx, qy)
+            V += Ao[k] * a
+            R2 = max(R2, r2)
+    return V / 3.0, R2
 
 
 @njit(cache=True)
 def laguerre_weights_3d(P, r, Hn, Ho, weights):
     """Volumes of the Laguerre cells of the REV particles P (radii r) clipped to the convex
-    polytope {Hn.y <= Ho} (the hull's facet planes); they partition it."""
+    polytope {Hn.y <= Ho} (the hull's facet planes); they partition it.
+
+    Per cell, in coordinates centred on particle i: start from the planes nearer than
+    0.6 (r_i + r_max); a plane farther from x_i than every vertex of the current polytope
+    cannot cut it, so add the planes nearer than the farthest vertex and repeat until
+    none is missing (exact; usually one pass)."""
     n = P.shape[0]
     F = Hn.shape[0]
-    An = np.empty((F + n - 1, 3))
-    Ao = np.empty(F + n - 1)
-    An[:F] = Hn
-    Ao[:F] = Ho
+    L = F + n - 1
+    An = np.empty((L, 3))
+    Ao = np.empty(L)
+    use = np.empty(L, np.bool_)
     S = 0.0
+    rmax = 0.0
     for i in range(n):
+        rmax = max(rmax, r[i])
         for c in range(3):
             S = max(S, 2.0 * abs(P[i, c]) + 2.0 * r[i])
+    S *= 2.0
     for i in range(n):
+        for f in range(F):   # hull planes shifted to the origin x_i
+            An[f] = Hn[f]
+            Ao[f] = Ho[f] - (Hn[f, 0] * P[i, 0] + Hn[f, 1] * P[i, 1] + Hn[f, 2] * P[i, 2])
         q = F
         for j in range(n):
             if j == i:
                 continue
             w = 0.0
             for c in range(3):
-                An[q, c] = 2.0 * (P[j, c] - P[i, c])
+                An[q, c] = P[j, c] - P[i, c]
                 w += An[q, c] ** 2
             w = np.sqrt(w)
-            b = -r[j] ** 2 + r[i] ** 2
             for c in range(3):
-                b += P[j, c] ** 2 - P[i, c] ** 2
-            An[q] /= w
-            Ao[q] = b / w
+                An[q, c] /= w
+            # power bisector at distance (|y_j|^2 + r_i^2 - r_j^2) / (2 |y_j|) from x_i
+            Ao[q] = (w * w + r[i] ** 2 - r[j] ** 2) / (2.0 * w)
             q += 1
-        weights[i] = polytope_volume(An, Ao, S)
+        near = 0.6 * (r[i] + rmax)
+        for l in range(L):
+            use[l] = Ao[l] <= near
+        while True:
+            V, R2 = polytope_volume(An, Ao, S, use)
+            R = np.sqrt(R2) * (1.0 + 1e-9) + 1e-12 * S
+            added = False
+            for l in range(L):
+                if not use[l] and Ao[l] <= R:
+                    use[l] = True
+                    added = True
+            if not added:
+                break
+        weights[i] = V
 
 
 def hull_3d(P):

@@ -27,6 +27,14 @@ from .rev import neighbour_csr
 def _facet_volumes(x, radius, pair, kind, nb_ptr, nb_idx, S, h, out):
     C = pair.shape[0]
     D = x.shape[1]
+    mmax = 1
+    for a in range(nb_ptr.size - 1):
+        mmax = max(mmax, nb_ptr[a + 1] - nb_ptr[a] + 1)
+    use = np.ones(mmax, np.bool_)
+    px = np.empty(mmax + 8)
+    py = np.empty(mmax + 8)
+    qx = np.empty(mmax + 8)
+    qy = np.empty(mmax + 8)
     for k in range(C):
         out[k] = 0.0
         a = pair[k, 0]
@@ -76,7 +84,8 @@ def _facet_volumes(x, radius, pair, kind, nb_ptr, nb_idx, S, h, out):
                 An[q2] = yk / nk
                 Ao[q2] = (nk * nk - radius[j] ** 2 + radius[a] ** 2) / (2.0 * nk)
                 q2 += 1
-            out[k] = L * plane_facet_area(An[0], Ao[0], An[:q2], Ao[:q2], 0, S) / 3.0
+            out[k] = L * plane_facet_area(An[0], Ao[0], An[:q2], Ao[:q2], 0, S, use[:q2],
+                                          px, py, qx, qy)[0] / 3.0
 
 
 def contact_volumes(x, radius, pair, kind, thickness=1.0):
