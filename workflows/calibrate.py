@@ -61,6 +61,35 @@ def specimen_geometry(dem_h5) -> dict:
             "mean_diameter": float(2 * r.mean()), "pressure": p}
 
 
+def closed_form_fit(c: dict, R: np.ndarray, p: float, ell: float):
+    """Fallback: E, ν from the first 30 % of the deviator's rise (plane strain:
+    −dε_lat/dε_ax = ν/(1 − ν), dq/dε_ax = E/(1 − ν²)), β from the triaxial closed form of
+    the cone's friction angle, the rest the Ehlers defaults (no fit of ψ)."""
+    from micropolar_fem.calibration import dilatancy_angle, peak_friction_angle
+    from micropolar_fem.ehlers import EhlersParams, beta_for_friction_angle, default_sand
+
+    base = default_sand()
+    e1, q = c["axial_strain"], p * (R - 1.0)
+    ipk = int(np.argmax(q))
+    sel = np.flatnonzero(q[: ipk + 1] <= 0.3 * q[ipk])
+    sel = sel if sel.size >= 2 else np.arange(min(4, e1.size))
+    slope = float(np.polyfit(e1[sel], q[sel], 1)[0])
+    dnu = -float(np.polyfit(e1[sel], c["lateral_strain"][sel], 1)[0])
+    nu = min(max(dnu / (1.0 + dnu), 0.0), 0.49)
+    E = slope * (1.0 - nu**2)
+    phi, psi = peak_friction_angle(R), dilatancy_angle(e1, c["volumetric_strain"], "biaxial")
+    b = beta_for_friction_angle(phi, base.alpha, base.gamma, base.m)
+    kw = base.as_dict()
+    mu = E / (2 * (1 + nu))
+    kw.update(lam=E * nu / ((1 + nu) * (1 - 2 * nu)), mu=mu, mu_c=base.mu_c / base.mu * mu,
+              l=ell, p0=p, beta=b, beta0=base.beta0 / base.beta * b,
+              beta_res=base.beta_res / base.beta * b)
+    prm = EhlersParams(**kw)
+    prm.validate()
+    return prm, {"E": E, "nu": nu, "phi_target_deg": phi, "psi_target_deg": psi,
+                 "phi_fit_deg": None, "psi_fit_deg": None}
+
+
 def calibrate_fem(dem_h5, cfg: dict) -> tuple[dict, dict]:
     """(FEM config dict for `micropolar_fem run biaxial --config`, calibration report)."""
     from micropolar_fem.calibration import fit_ehlers_to_curves
@@ -71,9 +100,18 @@ def calibrate_fem(dem_h5, cfg: dict) -> tuple[dict, dict]:
     p = geo["pressure"]
     R = c["axial_stress"] / c["lateral_stress"]
     ell = cfg.get("internal_length_factor", 1.0) * geo["mean_diameter"]
-    prm, rep = fit_ehlers_to_curves(c["axial_strain"], R, c["volumetric_strain"], p,
-                                    kind="biaxial", lateral_strain=c["lateral_strain"],
-                                    internal_length=ell)
+    fit_error = None
+    try:
+        prm, rep = fit_ehlers_to_curves(c["axial_strain"], R, c["volumetric_strain"], p,
+                                        kind="biaxial", lateral_strain=c["lateral_strain"],
+                                        internal_length=ell)
+    except (RuntimeError, ValueError, FloatingPointError) as err:
+        # the fit integrates the model's own biaxial path; when that fails (e.g. a return
+        # mapping on a very short DEM curve), fall back to the closed forms: elasticity from
+        # the initial slope, beta from the triaxial cone angle, defaults otherwise
+        fit_error = f"{type(err).__name__}: {err}"
+        prm, rep = closed_form_fit(c, R, p, ell)
+    rep["fit_error"] = fit_error
     mat = {k: v for k, v in prm.as_dict().items() if k in material_names()}
     fem = {"geometry": {"width": round(geo["width"], 6), "height": round(geo["height"], 6)},
            "material": mat,
@@ -85,9 +123,11 @@ def calibrate_fem(dem_h5, cfg: dict) -> tuple[dict, dict]:
     if "h" in fem["geometry"]:
         fem["geometry"]["h"] = min(fem["geometry"]["h"],
                                    min(geo["width"], geo["height"]) / 4)
-    report = {"E": rep["E"], "nu": rep["nu"], "phi_peak_dem_deg": rep["phi_target_deg"],
+    report = {"method": "fit_ehlers_to_curves" if fit_error is None else
+              "closed-form fallback (" + fit_error + ")",
+              "E": rep["E"], "nu": rep["nu"], "phi_peak_dem_deg": rep["phi_target_deg"],
               "psi_dem_deg": rep["psi_target_deg"], "phi_peak_fit_deg": rep["phi_fit_deg"],
-              "psi_fit_deg": rep["psi_fit_deg"], "internal_length": ell,
+              "psi_fit_deg": rep["psi_fit_deg"], "fit_error": fit_error, "internal_length": ell,
               "pressure": p, **{f"specimen_{k}": v for k, v in geo.items()},
               "material": mat}
     if not all(math.isfinite(float(v)) for v in mat.values()):

@@ -128,10 +128,12 @@ def plot_band_angles(out, rows: list[dict], dpi=100) -> Path:
     """Measured band angles (with 2σ bars) per model against 60°/45° and the Mohr-Coulomb,
     Roscoe and Arthur predictions from that model's own φ and ψ."""
     fig, ax = plt.subplots(figsize=(6.5, 3.6))
+    labelled = False
     for k, r in enumerate(rows):
         if r.get("angle") is not None:
             ax.errorbar(k, r["angle"], yerr=2 * (r.get("sigma") or 0), fmt="ko", capsize=4,
-                        label="measured" if k == 0 else None)
+                        label=None if labelled else "measured (±2σ)")
+            labelled = True
         pred = r.get("pred") or {}
         for name, mk in (("mohr_coulomb", "v"), ("roscoe", "^"), ("arthur", "s")):
             if name in pred:

@@ -87,6 +87,8 @@ def write_fem_h5(path, W=40.0, H=80.0, spacing=0.5, strains=(0.01, 0.02, 0.03),
                         "internal_length": 1.0})
         f["points"] = pts
         f["points"].attrs["spacing"] = spacing
+        if shuffle_seed is None:   # an extra of micropolar_fem's writer that its plots use
+            f.attrs["grid_shape"] = np.array([round(H / spacing) + 1, round(W / spacing) + 1])
         lc = f.create_group("load_curve")
         n = len(strains)
         lc["step"] = np.arange(1, n + 1)
@@ -138,7 +140,8 @@ def write_homog_h5(path, centres=None, rev_size=1.0, strains=(0.01, 0.02, 0.03),
     with h5py.File(path, "w") as f:
         for k, v in standard_attrs("homog-1", {"synthetic": True}).items():
             f.attrs[k] = v
-        f.attrs.update({"dim": 2, "rev_size": rev_size, "source": "synthetic dem.h5"})
+        f.attrs.update({"dim": 2, "rev_size": rev_size, "rev_radius": rev_size,
+                        "source": "synthetic dem.h5"})
         for k, e in enumerate(strains, start=1):
             g = f.create_group(f"frames/{k:06d}")
             g.attrs.update({"t": float(k), "step": k, "axial_strain": e})

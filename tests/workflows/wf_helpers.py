@@ -1,0 +1,117 @@
+"""Stand-in stages for the paper workflow: small synthetic files written to the contracts
+(DESIGN.md §4, team/fem_h5_contract.md) in place of the DEM, homogenisation and FEM runs, so
+the runner, calibration, comparison and report run end to end in seconds."""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from common.h5meta import standard_attrs
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "comparison"))
+from cmp_helpers import write_fem_h5, write_homog_h5  # noqa: E402
+
+
+def dem_curves(n=60, e_max=0.08, p=20.0, phi_deg=30.0, psi_deg=8.0):
+    """Shearing-stage curves (compression positive) with a peak friction φ and a final
+    dilatancy ψ: R = σ1/σ3 rises to (1 + sin φ)/(1 − sin φ); ε_v contracts, then dilates at
+    dε_v/dε_1 = −2 sin ψ/(1 − sin ψ) (plane strain)."""
+    e = np.linspace(0.0, e_max, n)
+    Rp = (1 + math.sin(math.radians(phi_deg))) / (1 - math.sin(math.radians(phi_deg)))
+    R = 1 + (Rp - 1) * np.tanh(e / 0.01)
+    sp = math.sin(math.radians(psi_deg))
+    rate = -2 * sp / (1 - sp)
+    ev = 0.3 * e * np.exp(-e / 0.005) + rate * np.maximum(e - 0.01, 0.0)
+    return e, p * R, np.full(n, p), ev
+
+
+def write_dem_h5(path, dim=2, nx=12, ny=24, d=1.0, band_angle=60.0, seed=0):
+    rng = np.random.default_rng(seed)
+    i, j = np.meshgrid(np.arange(nx), np.arange(ny))
+    x = np.column_stack([((i + 0.5 * (j % 2)) * d).ravel() + 0.5,
+                         (j * d * math.sqrt(3) / 2).ravel() + 0.5])
+    if dim == 3:
+        x = np.column_stack([x, np.full(len(x), 0.5)])
+    N = len(x)
+    r = np.full(N, 0.5 * d) * (1 + 0.02 * rng.uniform(-1, 1, N))
+    th = math.radians(band_angle)
+    c = np.array([nx * d / 2, ny * d * 0.43])
+    dist = (x[:, :2] - c) @ np.array([math.sin(th), -math.cos(th)])
+    phi_band = 0.2 * np.exp(-0.5 * dist**2 / 1.5**2)
+    from scipy.spatial import cKDTree
+    pair = np.array(sorted(cKDTree(x).query_pairs(1.05 * d)), dtype=np.int64)
+    e, sa, sl, ev = dem_curves()
+    with h5py.File(path, "w") as f:
+        for k, v in standard_attrs("dem-1.0", {"loading": {"pressure": 20.0}}).items():
+            f.attrs[k] = v
+        f.attrs.update({"dim": dim, "thickness": d, "seed": seed, "status": "complete"})
+        P = f.create_group("particles")
+        P["radius"], P["mass"], P["inertia"] = r, r**2, 0.4 * r**4
+        P["group"] = np.zeros(N, np.uint8)
+        P["x0"] = x
+        R = 1 if dim == 2 else 3
+        for k, (strain, stage, amp) in enumerate(((0.0, "consolidation", 0.0),
+                                                  (0.0, "shearing", 0.0),
+                                                  (e[-1], "shearing", 1.0))):
+            g = f.create_group(f"frames/{k:06d}")
+            g.attrs.update({"t": float(k), "step": k, "axial_strain": strain, "stage": stage})
+            phi = np.zeros((N, R))
+            phi[:, -1] = amp * phi_band
+            g["x"], g["u"], g["phi"] = x, np.zeros_like(x), phi
+            g["v"], g["omega"] = np.zeros_like(x), np.zeros((N, R))
+            C = len(pair)
+            g["pair"] = pair
+            g["force"] = np.zeros((C, dim))
+            g["point"] = 0.5 * (x[pair[:, 0]] + x[pair[:, 1]])
+            g["state"] = np.ones(C, np.uint8)
+            g["dissipation"] = amp * 0.5 * (phi_band[pair[:, 0]] + phi_band[pair[:, 1]])
+            g["kind"] = np.zeros(C, np.uint8)
+        h = f.create_group("history")
+        h["t"] = np.arange(len(e), dtype=float)
+        h["axial_strain"], h["axial_stress"], h["lateral_stress"] = e, sa, sl
+        h["volumetric_strain"] = ev
+        h["stage"] = np.ones(len(e))
+        for key in ("kinetic_energy", "elastic_energy", "dissipated_friction",
+                    "dissipated_damping", "inertia_number", "n_contacts", "coordination"):
+            h[key] = np.zeros(len(e))
+        dd = 2 * r
+        h["packing_d_drawn"] = dd * (1 + 0.3 * rng.uniform(-1, 1, N))
+        h["packing_d_final"] = dd
+    return path
+
+
+def standin_dem(ctx):
+    from workflows.figures import dem_summary
+    dim = 3 if "3d" in ctx.name else 2
+    write_dem_h5(ctx.dir / "dem.h5", dim=dim, band_angle=60.0 if "mono" in ctx.name else 45.0)
+    return {"files": {"dem_h5": "dem.h5"}, **dem_summary(ctx.dir / "dem.h5")}
+
+
+def standin_homog(ctx):
+    centres = None
+    write_homog_h5(ctx.dir / "homog.h5", centres=centres, angle_deg=60.0,
+                   centre=(20.0, 40.0), width=4.0, strains=(0.08,))
+    return {"files": {"homog_h5": "homog.h5"}}
+
+
+def standin_fem(ctx):
+    cfg = (ctx.input_dir("calibrate") / "fem.toml").read_text()
+    (ctx.dir / "used_config.toml").write_text(cfg)
+    write_fem_h5(ctx.dir / "fem.h5", angle_deg=55.0, centre=(21.0, 40.0), width=5.0,
+                 spacing=1.0, strains=(0.04, 0.08))
+    return {"files": {"fem_h5": "fem.h5"}}
+
+
+STANDINS = {"dem_mono2d": {"fn": standin_dem}, "dem_poly2d": {"fn": standin_dem},
+            "dem_mono3d": {"fn": standin_dem}, "homog_mono2d": {"fn": standin_homog},
+            "homog_poly2d": {"fn": standin_homog}, "fem": {"fn": standin_fem}}
+
+
+def read_json(p):
+    return json.loads(Path(p).read_text())
