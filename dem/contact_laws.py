@@ -83,22 +83,50 @@ def hertz_energy(E_n, rstar, delta):
 
 
 @njit(cache=True, inline="always")
-def coulomb_return_map(ft_trial, f_n, mu0, mu, state):
-    """Eqs. (5)-(6) with mu0/mu hysteresis. Returns (scale of the trial force, new state)."""
+def coulomb_return_map(ft_trial2, f_n, mu0, mu, state):
+    """Eqs. (5)-(6) with mu0/mu hysteresis, on the squared trial force |f_t|^2. Returns
+    (scale of the trial force, new state, |f_t trial| when sliding)."""
     cap = mu * f_n if state == 2 else mu0 * f_n
-    if ft_trial > cap:
-        return mu * f_n / ft_trial, 2
-    return 1.0, 1
+    if ft_trial2 > cap * cap:
+        ftn = math.sqrt(ft_trial2)
+        return mu * f_n / ftn, 2, ftn
+    return 1.0, 1, 0.0
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True)
 def particle_contact_forces(x, v, om, radius, mass, gravity, has_gravity, prm, friction,
                             dt, update, nl, hist, walls, whist, force, torque, chunk_wf):
     """Sum contact forces and moments of every particle's own slots (pairs whose first
     particle it is) and its walls; store the second particle's share in the slots.
     update=False evaluates forces without advancing the contact history."""
+    if x.shape[1] == 3:
+        _contact_forces_3d(x, v, om, radius, mass, gravity, has_gravity, prm, friction, dt,
+                           update, nl, hist, walls, whist, force, torque, chunk_wf)
+    else:
+        _contact_forces_2d(x, v, om, radius, mass, gravity, has_gravity, prm, friction, dt,
+                           update, nl, hist, walls, whist, force, torque, chunk_wf)
+
+
+@njit(cache=True, parallel=True)
+def _contact_forces_3d(x, v, om, radius, mass, gravity, has_gravity, prm, friction, dt,
+                       update, nl, hist, walls, whist, force, torque, chunk_wf):
+    _contact_forces(3, x, v, om, radius, mass, gravity, has_gravity, prm, friction, dt,
+                    update, nl, hist, walls, whist, force, torque, chunk_wf)
+
+
+@njit(cache=True, parallel=True)
+def _contact_forces_2d(x, v, om, radius, mass, gravity, has_gravity, prm, friction, dt,
+                       update, nl, hist, walls, whist, force, torque, chunk_wf):
+    _contact_forces(2, x, v, om, radius, mass, gravity, has_gravity, prm, friction, dt,
+                    update, nl, hist, walls, whist, force, torque, chunk_wf)
+
+
+@njit(cache=True, inline="always")
+def _contact_forces(DIM, x, v, om, radius, mass, gravity, has_gravity, prm, friction, dt,
+                    update, nl, hist, walls, whist, force, torque, chunk_wf):
+    """The kernel body; DIM is a literal of the callers above, so each dimension is
+    compiled on its own and 2-d code carries no third component."""
     E_n, E_t, D_n, mu0, mu = prm
-    DIM = x.shape[1]
     row, nbr = nl[0], nl[1]
     state, xi, diss, fric, damp, fdp, fj, tqj = hist
     wp, wn, wv = walls
@@ -155,9 +183,10 @@ def particle_contact_forces(x, v, om, radius, mass, gravity, has_gravity, prm, f
                                 xi[s, k] = 0.0
                     continue
                 dist = math.sqrt(d2)
-                nx = dx / dist
-                ny = dy / dist
-                nz = dz / dist if DIM == 3 else 0.0
+                inv = 1.0 / dist
+                nx = dx * inv
+                ny = dy * inv
+                nz = dz * inv
                 delta = rsum - dist
                 ai = ri - 0.5 * delta  # branch lengths to the middle of the overlap
                 aj = rj - 0.5 * delta
@@ -311,8 +340,8 @@ def _spring_update(x0, x1, x2, nx, ny, nz, vt0, vt1, vt2, f_n, E_t, mu0, mu, dt,
     ft0 = -E_t * x0
     ft1 = -E_t * x1
     ft2 = -E_t * x2
-    ftn = math.sqrt(ft0 * ft0 + ft1 * ft1 + ft2 * ft2)
-    scale, st = coulomb_return_map(ftn, f_n, mu0, mu, state)
+    scale, st, ftn = coulomb_return_map(ft0 * ft0 + ft1 * ft1 + ft2 * ft2, f_n, mu0, mu,
+                                        state)
     work = 0.0
     if st == 2:
         ft0 *= scale

@@ -1,0 +1,41 @@
+"""Shared helpers of the dem_* benchmarks: timing statistics, JSON + markdown output."""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import statistics
+import time
+from pathlib import Path
+
+RESULTS = Path(__file__).resolve().parent / "results"
+
+
+def machine_note() -> str:
+    return (f"{platform.node()} {os.cpu_count()} cores, shared with five other engineers "
+            f"during the run (numbers are noisy: min and median of repeats reported)")
+
+
+def timed(fn, repeats: int):
+    """Run fn() `repeats` times; returns (min, median, all) wall times in s."""
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return min(times), statistics.median(times), times
+
+
+def write_results(name: str, payload: dict, table_header: list[str], rows: list[list]) -> Path:
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    payload = dict(payload, machine=machine_note(),
+                   created=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
+    (RESULTS / f"{name}.json").write_text(json.dumps(payload, indent=1, default=float))
+    lines = ["| " + " | ".join(table_header) + " |",
+             "|" + "---|" * len(table_header)]
+    lines += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
+    md = f"# {name}\n\n{machine_note()}\n\n" + "\n".join(lines) + "\n"
+    (RESULTS / f"{name}.md").write_text(md)
+    print(md)
+    return RESULTS / f"{name}.md"

@@ -1,0 +1,213 @@
+"""The standard peer scene (/work/shared/bench-peers/SCENE.md) run by this engine and, in
+the same benchmark run, by LIGGGHTS and LAMMPS through the harness run_peers.sh.
+
+The project reads the same scene_*.data files (LAMMPS data format, SI) and converts them to
+mm-N-s-t. It runs its OWN contact law at matched constants (SCENE.md's linear-spring
+variant; closest peer `lammps-linear`):
+  E_n = E* = 38461.5 N/mm^2 (same Hertz spring, pair and wall), E_t = k_t = 2.0e6 N/m =
+  2000 N/mm, mu0 = mu = 0.5, gravity 9810 mm/s^2, dt = 1e-7 s, skin 0.1 mm.
+What differs (stated in the output):
+  - damping: constant D_n = gamma_n of LIGGGHTS at the dense overlap delta0 = 2 um
+    (gamma_n = 2 sqrt(5/6)|beta| sqrt(2 E* sqrt(R* delta) m*)); the peers' gamma_n grows
+    with delta^(1/4);
+  - no tangential dashpot (the peers have gamma_t), normal force clamped >= 0 (peers not);
+  - xi projection: ours keeps |xi| (like LAMMPS), LIGGGHTS projects only.
+End states compared: Z_pp, Z_all (same definition as common/count_contacts.py) and the
+kinetic energy at the last step.
+
+usage: python benchmarks/dem_peers.py [--sizes 1000 8000 64000] [--repeats 3] [--no-peers]
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import os
+import re
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from benchmarks.dem_common import write_results  # noqa: E402
+from dem.contact_laws import ContactParams  # noqa: E402
+from dem.engine import Simulation  # noqa: E402
+from dem.particles import Particles  # noqa: E402
+from dem.walls import Walls  # noqa: E402
+
+PEERS = Path("/work/shared/bench-peers")
+STEPS = {"dense": 2000, "loose": 5000}
+E_STAR = 70e9 / (2 * (1 - 0.3**2)) * 1e-6  # N/mm^2
+E_T = 2.0e6 * 1e-3  # N/mm
+MU = 0.5
+DT = 1.0e-7
+
+
+def gamma_n_at(delta_mm, R=1.0, rho=2.65e-9, e=0.5):
+    """LIGGGHTS' normal damping coefficient (N s/mm) of a pair at overlap delta."""
+    m = rho * 4 / 3 * math.pi * R**3
+    beta = math.log(e) / math.sqrt(math.log(e) ** 2 + math.pi**2)
+    S_n = 2 * E_STAR * math.sqrt(0.5 * R * delta_mm)
+    return 2 * math.sqrt(5 / 6) * abs(beta) * math.sqrt(S_n * 0.5 * m)
+
+
+def read_scene(path: Path):
+    """LAMMPS data file (atom_style sphere: id type diameter density x y z; Velocities)
+    -> mm, t/mm^3, mm/s, rad/s."""
+    lines = path.read_text().splitlines()
+    n = int(next(l for l in lines if l.endswith("atoms")).split()[0])
+    a = lines.index("Atoms") + 2
+    atoms = np.array([l.split() for l in lines[a:a + n]], dtype=float)
+    b = lines.index("Velocities") + 2
+    vel = np.array([l.split() for l in lines[b:b + n]], dtype=float)
+    atoms = atoms[np.argsort(atoms[:, 0])]
+    vel = vel[np.argsort(vel[:, 0])]
+    x = atoms[:, 4:7] * 1e3
+    r = 0.5 * atoms[:, 2] * 1e3
+    rho = atoms[:, 3] * 1e-12
+    return x, r, rho, vel[:, 1:4] * 1e3, vel[:, 4:7]
+
+
+def make_sim(scene: str, N: int, data_dir: Path) -> Simulation:
+    base = data_dir / f"scene_{scene}_{N}"
+    x, r, rho, v, w = read_scene(base.with_suffix(".data"))
+    L = json.loads(base.with_suffix(".json").read_text())["L"] * 1e3
+    p = Particles.spheres(x, r, rho, v=v, omega=w)
+    pts, nrm = [], []
+    for d in range(3):
+        e = np.zeros(3)
+        e[d] = 1.0
+        pts += [np.zeros(3), np.full(3, L)]
+        nrm += [e, -e]
+    prm = ContactParams(E_n=E_STAR, E_t=E_T, D_n=gamma_n_at(2e-3), mu0=MU, mu=MU)
+    sim = Simulation(p, Walls.planes(pts, nrm), prm, dt=DT, gravity=[0.0, 0.0, -9810.0],
+                     skin=0.1)
+    sim.box_L = L
+    return sim
+
+
+def end_state(sim: Simulation):
+    """Z_pp, Z_all as common/count_contacts.py (centre distance < 2R, wall distance < R)
+    and the kinetic energy (J, for comparison with the peers' thermo 'ke')."""
+    from scipy.spatial import cKDTree
+
+    x, R, N = sim.particles.x, float(sim.particles.radius[0]), sim.particles.n
+    pairs = cKDTree(x).query_pairs(2 * R, output_type="ndarray")
+    n_pp = int(np.count_nonzero(np.linalg.norm(x[pairs[:, 0]] - x[pairs[:, 1]], axis=1) < 2 * R))
+    n_w = int(np.count_nonzero(x < R) + np.count_nonzero(sim.box_L - x < R))
+    ke = sim.energies()["kinetic"] * 1e-3  # N mm -> J
+    return 2 * n_pp / N, (2 * n_pp + n_w) / N, ke
+
+
+def run_project(scene, N, data_dir, repeats, threads):
+    import numba
+
+    numba.set_num_threads(threads)
+    import dem.engine
+
+    dem.engine.SERIAL_BELOW = 0 if threads > 1 else dem.engine.SERIAL_BELOW
+    warm = make_sim(scene, 1000, data_dir)
+    warm.step(10)  # compile outside the timing (the peers' start-up is excluded too)
+    times = []
+    for _ in range(repeats):
+        sim = make_sim(scene, N, data_dir)
+        sim.step(1)  # set-up evaluation and first list, like LAMMPS's setup
+        t0 = time.perf_counter()
+        sim.step(STEPS[scene] - 1)
+        times.append(time.perf_counter() - t0)
+    zpp, zall, ke = end_state(sim)
+    us = [t * 1e6 / (N * (STEPS[scene] - 1)) for t in times]
+    return {"us_min": min(us), "us_median": float(np.median(us)), "Z_pp": zpp, "Z_all": zall,
+            "ke_J": ke, "builds": sim.neighbour_builds, "coordination": sim.coordination()}
+
+
+def run_peers(sizes, repeats, data_dir, work):
+    csv_path = work / "raw.csv"
+    if csv_path.exists():
+        csv_path.unlink()
+    env = dict(os.environ, PY=sys.executable, PEERS_DATA=str(data_dir), PEERS_WORK=str(work),
+               PEERS_CSV=str(csv_path))
+    subprocess.run(["bash", str(PEERS / "run_peers.sh"), "-r", str(repeats), "-n",
+                    " ".join(map(str, sizes))], env=env, check=False)
+    out = {}
+    if not csv_path.exists():
+        return out
+    for row in csv.DictReader(csv_path.open()):
+        key = (row["peer"], row["scene"], int(row["N"]))
+        out.setdefault(key, []).append(row)
+    res = {}
+    for key, rows in out.items():
+        us = sorted(float(r["us_per_particle_step"]) for r in rows)
+        log = work / "logs" / f"{key[0]}_{key[1]}_{key[2]}_r{rows[-1]['rep']}.log"
+        res[key] = {"us_min": us[0], "us_median": float(np.median(us)),
+                    "Z_pp": float(rows[-1]["Z_pp"]), "Z_all": float(rows[-1]["Z_all"]),
+                    "ke_J": peer_ke(log, STEPS[key[1]])}
+    return res
+
+
+def peer_ke(log: Path, steps: int):
+    """Kinetic energy at the last timed step from the thermo table of a peer log."""
+    if not log.exists():
+        return math.nan
+    for line in log.read_text().splitlines():
+        w = line.split()
+        if len(w) >= 3 and w[0] == str(steps) and re.fullmatch(r"[-+.eE0-9]+", w[2]):
+            return float(w[2])
+    return math.nan
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sizes", type=int, nargs="+", default=[1000, 8000, 64000])
+    ap.add_argument("--scenes", nargs="+", default=["dense", "loose"])
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--threads", type=int, nargs="+", default=[1, 2])
+    ap.add_argument("--no-peers", action="store_true")
+    ap.add_argument("--data", default="/tmp/dem-peers-data")
+    args = ap.parse_args(argv)
+    data_dir = Path(args.data)
+    work = data_dir.parent / (data_dir.name + "-run")
+    data_dir.mkdir(parents=True, exist_ok=True)
+    n_for = {1000: 10, 8000: 20, 64000: 40}
+    for scene in args.scenes:
+        for N in set(args.sizes) | {1000}:
+            if not (data_dir / f"scene_{scene}_{N}.data").exists():
+                subprocess.run([sys.executable, str(PEERS / "common/gen_scene.py"), scene,
+                                str(n_for[N]), str(data_dir)], check=True,
+                               stdout=subprocess.DEVNULL)
+    peers = {} if args.no_peers else run_peers(args.sizes, args.repeats, data_dir, work)
+    results, rows = [], []
+    for scene in args.scenes:
+        for N in args.sizes:
+            for th in args.threads:
+                r = run_project(scene, N, data_dir, args.repeats, th)
+                r.update(code=f"project ({th} thr)", scene=scene, N=N, threads=th)
+                results.append(r)
+            for peer in ("liggghts", "lammps", "lammps-linear"):
+                if (peer, scene, N) in peers:
+                    results.append(dict(peers[(peer, scene, N)], code=peer, scene=scene, N=N,
+                                        threads=1))
+    lig = {(r["scene"], r["N"]): r["us_min"] for r in results if r["code"] == "liggghts"}
+    for r in results:
+        ref = lig.get((r["scene"], r["N"]))
+        speedup = f"{ref / r['us_min']:.2f}" if ref else "-"
+        rows.append([r["scene"], r["N"], r["code"], f"{r['us_min']:.4f}",
+                     f"{r['us_median']:.4f}", speedup, f"{r['Z_pp']:.3f}", f"{r['Z_all']:.3f}",
+                     f"{r['ke_J']:.4g}"])
+    write_results("dem_peers", {"results": results, "steps": STEPS, "dt": DT,
+                                "project_constants": {"E_n": E_STAR, "E_t": E_T,
+                                                      "D_n": gamma_n_at(2e-3), "mu": MU},
+                                "differences": __doc__.split("What differs")[1]
+                                .split("End states")[0].strip()},
+                  ["scene", "N", "code", "µs/particle-step min", "median",
+                   "LIGGGHTS/this (min)", "Z_pp", "Z_all", "KE end (J)"], rows)
+
+
+if __name__ == "__main__":
+    main()
