@@ -371,7 +371,7 @@ class BiaxialTest:
             ub = self.unbalanced()
             prog.update(sim.step_count, step=sim.step_count, axial=sa, lateral=sl, unbalanced=ub)
             # the lateral stress is NOT a criterion: that it equals p is the check (virial)
-            if abs(sa - spec.p) < tol * spec.p and ub < 0.02:
+            if abs(sa - spec.p) < tol * spec.p and ub < self.cfg["loading"]["balance_tol"]:
                 break
             self.maybe_checkpoint()
         else:

@@ -64,7 +64,8 @@ DEFAULTS: dict = {
         "mass_scaling": True,    # scale the density to reach inertia_number
         "max_inertia_number": 1.0e-3,  # a run whose I exceeds this is refused
         "consolidation_tol": 0.01,  # |sigma - p| / p at the end of consolidation
-        "consolidation_rate": 5.0e-4,  # 1/s, platen servo speed limit (strain rate)
+        "consolidation_rate": 2.5e-4,  # 1/s, platen servo speed limit (strain rate)
+        "balance_tol": 0.005,    # unbalanced-force ratio ending the consolidation
         "max_consolidation_strain": 0.2,  # give up consolidating beyond this platen travel
         "dt_safety": 0.2,        # fraction of the critical time step
         "max_steps": 20_000_000,  # a run needing more steps is refused before it starts
@@ -178,6 +179,7 @@ def validate(cfg: dict) -> dict:
     check_number(cfg, "loading.inertia_number", lo=0.0, lo_open=True, hi=imax)
     check_number(cfg, "loading.consolidation_tol", lo=1e-4, hi=0.2)
     check_number(cfg, "loading.consolidation_rate", lo=0.0, lo_open=True)
+    check_number(cfg, "loading.balance_tol", lo=0.0, lo_open=True, hi=0.5)
     check_number(cfg, "loading.max_consolidation_strain", lo=0.0, lo_open=True, hi=0.5)
     check_number(cfg, "loading.dt_safety", lo=0.0, lo_open=True, hi=1.0)
     check_number(cfg, "loading.max_steps", lo=1, integer=True)

@@ -204,6 +204,8 @@ def inflate(n: int, box: np.ndarray, d_min: float, d_max: float, target: float, 
         else:                  # eq.-type rule: poorly connected grains grow
             r_new = r_old * np.minimum(inflation_growth(r_old, c_i, target, rate) / r_old,
                                        1.0 + cap)
+            if sigma > pressure:   # ... while all shrink alike to hold the stress near p
+                r_new *= 1.0 - min(0.25 * ratio_p * (sigma / pressure - 1.0), 0.5 * ratio_p)
         set_radii(sim, r_new, density)
     final = sim.particles
     info = {"kind": "inflation", "d_drawn": d0, "d_placed": 2 * radius,
