@@ -23,7 +23,7 @@ from common.config import ConfigError
 
 from .geometry import hull_3d, laguerre_weights_3d
 from .rev import build_revs, rev_geometry_2d
-from .tessellation import contact_volumes
+from .tessellation import laguerre_pair_volumes
 
 VOLUMES = ("polygon", "tessellation")
 
@@ -148,8 +148,8 @@ def homogenise(x, radius, phi, pair, kind, force, point, *, u, phi_ref=None, d,
     point = np.ascontiguousarray(point, dtype=np.float64).reshape(-1, D)
     centres = np.arange(N) if centres is None else np.ascontiguousarray(centres, np.int64)
     h = float(thickness) if D == 2 else 1.0
-    cvol = contact_volumes(x, radius, pair, kind, h) if volume == "tessellation" else None
-    rev = build_revs(x, radius, pair, kind, force, point, centres, d, cvol)
+    lag = laguerre_pair_volumes(x, radius, h) if volume == "tessellation" else None
+    rev = build_revs(x, radius, pair, kind, force, point, centres, d, lag)
     R = centres.size
     tot = rev["idx"].size
     mn = np.zeros((tot, D))

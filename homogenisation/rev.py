@@ -130,8 +130,8 @@ def _cell_pass(x, queries, cell, ncell, cstart, order, d2, ptr_or_cnt, idx, fill
 
 @njit(cache=True)
 def rev_members(x, centres, nb_ptr, nb_idx, c_ptr, c_row, c_other, c_sign, kind,
-                force, point, contact_vol, mem_start, mem_idx, mem_count, mem_bnd,
-                mem_f, mem_m, tess_vol):
+                force, point, lag_ptr, lag_idx, lag_vol, mem_start, mem_idx, mem_count,
+                mem_bnd, mem_f, mem_m, tess_vol):
     """Members of every REV, their boundary flags and eq. (11) outer force and moment."""
     N, D = x.shape
     stamp = np.full(N, -1, np.int64)
@@ -166,8 +166,6 @@ def rev_members(x, centres, nb_ptr, nb_idx, c_ptr, c_row, c_other, c_sign, kind,
                 j = c_other[q]
                 k = c_row[q]
                 if j >= 0 and stamp[j] == r:
-                    if c_sign[q] > 0.0:
-                        tv += contact_vol[k]
                     continue
                 bnd = True
                 sg = c_sign[q]
@@ -193,6 +191,10 @@ def rev_members(x, centres, nb_ptr, nb_idx, c_ptr, c_row, c_other, c_sign, kind,
                     mem_m[s + a, 1] += l2 * f0 - l0 * f2
                     mem_m[s + a, 2] += l0 * f1 - l1 * f0
             mem_bnd[s + a] = bnd
+            if lag_ptr.size > i + 1:   # tessellation volume: Laguerre pairs inside the REV
+                for q in range(lag_ptr[i], lag_ptr[i + 1]):
+                    if stamp[lag_idx[q]] == r:
+                        tv += lag_vol[q]
         tess_vol[r] = tv
 
 
@@ -259,7 +261,7 @@ def rev_geometry_2d(x, radius, centres, mem_start, mem_count, mem_idx, mem_bnd,
             mem_v[s + a] = w[a]
 
 
-def build_revs(x, radius, pair, kind, force, point, centres, d, contact_vol=None):
+def build_revs(x, radius, pair, kind, force, point, centres, d, laguerre=None):
     """Stage A for all REVs: returns a dict of member arrays (CSR by REV)."""
     N, D = x.shape
     centres = np.ascontiguousarray(centres, dtype=np.int64)
@@ -277,9 +279,10 @@ def build_revs(x, radius, pair, kind, force, point, centres, d, contact_vol=None
     mem_f = np.zeros((tot, D))
     mem_m = np.zeros((tot, P))
     tess = np.zeros(centres.size)
-    cv = np.zeros(pair.shape[0]) if contact_vol is None else contact_vol
+    if laguerre is None:   # (ptr, idx, vol) of tessellation.laguerre_pair_volumes
+        laguerre = (np.zeros(1, np.int64), np.zeros(0, np.int64), np.zeros(0))
     rev_members(x, centres, nb_ptr, nb_idx, c_ptr, c_row, c_other, c_sign,
-                kind, force, point, cv, mem_start, mem_idx, mem_count, mem_bnd,
+                kind, force, point, *laguerre, mem_start, mem_idx, mem_count, mem_bnd,
                 mem_f, mem_m, tess)
     return dict(start=mem_start, count=mem_count, idx=mem_idx, bnd=mem_bnd, f=mem_f,
                 m=mem_m, tess_volume=tess)
