@@ -360,3 +360,15 @@ def test_point_loop_is_allocation_free():
         counts.append(rtsys.get_allocation_stats().alloc - before)
         assert set(np.unique(args[-1])) >= {1, 2}
     assert counts[0] == counts[1], counts
+
+
+@pytest.mark.parametrize("name", sorted(PARAMS))
+def test_local_newton_converges_in_few_iterations(name):
+    """A correct local Jacobian gives quadratic convergence: 1-5 % strain increments from the
+    initial state need at most 8 iterations at tol = 1e-10 (a wrong Jacobian term, masked by
+    the line search, shows up as slow linear convergence here)."""
+    p = PARAMS[name]
+    s, _, h, st = update(p, plastic_strains(14, 40))
+    its = h[st == 1, 17]
+    assert len(its) >= 15
+    assert its.max() <= 8 and its.mean() <= 6, (its.max(), its.mean())
