@@ -146,3 +146,24 @@ def test_fit_softening_shape_of_a_noisy_curve():
     assert rep["phi_end_fit_deg"] == pytest.approx(rep["phi_end_target_deg"], abs=0.2)
     assert rep["peak_strain_fit"] == pytest.approx(rep["peak_strain_target"], rel=0.05)
     assert prm.mu == pytest.approx(1000.0, rel=0.02)
+
+
+def test_point_driver_and_plane_strain_kernel_agree():
+    """The biaxial element test (reduced driver, e33 = 0) replayed through the FEM kernel
+    constitutive_update step by step gives the same stresses: calibration and FEM use one law."""
+    from micropolar_fem.return_map import HISTORY_SIZE, constitutive_update, initial_history
+
+    p = default_sand()
+    r = element_test(p, "biaxial", 0.08, 80)
+    hist = initial_history(1)
+    pp = p.pack()
+    for k in range(1, len(r["axial_strain"])):
+        e = np.array([[-r["lateral_strain"][k], -r["axial_strain"][k], 0, 0, 0, 0]])
+        s, C = np.zeros((1, 6)), np.zeros((1, 6, 6))
+        hn, st = np.zeros((1, HISTORY_SIZE)), np.zeros(1, np.int32)
+        constitutive_update(e, hist, pp, s, C, hn, st)
+        assert st[0] >= 0
+        hist = hn
+        assert -s[0, 1] == pytest.approx(r["axial_stress"][k], rel=1e-8)
+        assert -s[0, 0] == pytest.approx(p.p0, rel=1e-8)
+    assert r["status"].max() == 1 and hist[0, 10] > 0.01  # well into softening
