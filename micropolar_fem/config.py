@@ -15,24 +15,39 @@ from common.config import ConfigError, check_choice, check_number, deep_merge, l
 
 PROBLEMS = ("biaxial", "mesh")
 
-# Softening and a non-associated potential are what localises the biaxial test: the peak
-# friction parameter beta drops to beta_res over xi_s of accumulated plastic multiplier.
-BIAXIAL_MATERIAL = {
-    "lam": 800.0, "mu": 800.0, "mu_c": 200.0, "l": 1.0, "p0": 20.0,
-    "alpha": 0.0, "beta": 0.2154, "gamma": 1.5, "m": 0.55, "delta": 0.0, "epsilon": 0.0,
-    "kappa": 0.02, "psi1": 1.2, "psi2": 0.25, "c_m": 0.0,
-    "beta0": 0.16, "beta_res": 0.14, "xi_h": 0.002, "xi_s": 0.02,
-    "tol": 1e-10, "max_iter": 30, "max_substeps": 64,
-}
+# The material defaults are fem-material's documented set (ehlers.default_sand,
+# docs/ehlers_model.md §6) except the hardening/softening of the friction parameter: a band
+# under displacement control needs a post-peak branch without snap-back. Estimate: the
+# elastic unloading of the specimen after the peak (drop ~ 25 N/mm² over a modulus ~ 2100
+# N/mm², times H = 80 mm: ~ 1 mm) must be taken up by the band (width w ~ 5 mm) within the
+# softening scale, w xi_s >~ 1 mm, hence xi_s = 0.3; beta0 = 0.75 beta and beta_res = 0.65
+# beta give a marked peak. Steeper softening (xi_s = 0.02 - 0.1) stops Newton at the peak
+# on meshes we can afford here (README, limitations).
+BIAXIAL_OVERRIDES = {"beta0": 0.16, "beta_res": 0.14, "xi_h": 0.002, "xi_s": 0.3}
+
+
+def _material_defaults() -> dict:
+    try:
+        from dataclasses import asdict
+
+        from micropolar_fem.ehlers import default_sand
+
+        d = asdict(default_sand())
+    except ImportError:  # pragma: no cover - fem-material's module missing: elastic only
+        d = {"lam": 800.0, "mu": 800.0, "mu_c": 200.0, "l": 1.0, "p0": 20.0}
+    d.update({k: v for k, v in BIAXIAL_OVERRIDES.items() if k in d})
+    return d
+
 
 DEFAULTS: dict = {
     "problem": "biaxial",
     "seed": 0,  # no random choice in the FEM; kept for the workflow's config hash
-    "geometry": {"width": 40.0, "height": 80.0, "h": 2.0, "structured": False},
+    # the DEM's biaxial-2d-mono scene: 40 x 92 grains of d = 1 mm, hexagonal packing
+    "geometry": {"width": 40.5, "height": 79.7, "h": 1.0, "structured": False},
     "mesh": {"file": ""},
-    "material": {"model": "ehlers", **BIAXIAL_MATERIAL},
-    "trigger": {"size": 4.0, "factor": 0.9},
-    "loading": {"axial_strain": 0.04, "n_steps": 40, "max_step_factor": 4.0, "growth": 1.5,
+    "material": {"model": "ehlers", **_material_defaults()},
+    "trigger": {"size": 6.0, "factor": 0.75},
+    "loading": {"axial_strain": 0.08, "n_steps": 40, "max_step_factor": 1.0, "growth": 1.5,
                 "cutback": 0.5, "max_cutbacks": 10, "easy_iterations": 6},
     "bc": {"platen_phi": 0.0, "load_u": [0.0, -1.0], "traction": [0.0, 0.0], "pressure": 0.0,
            "couple_traction": 0.0, "fixed_phi": "free"},
@@ -41,8 +56,8 @@ DEFAULTS: dict = {
     "output": {"every": 1, "grid_spacing": 1.0, "fields": True},
 }
 
-QUICK = {"geometry": {"h": 2.0}, "loading": {"axial_strain": 0.03, "n_steps": 30},
-         "output": {"every": 5}}
+QUICK = {"geometry": {"h": 2.0}, "loading": {"axial_strain": 0.06, "n_steps": 20},
+         "output": {"every": 2}}
 
 
 def material_names() -> list[str]:

@@ -1,0 +1,109 @@
+"""Biaxial runs: the quick run's wall time (serial and 2 ranks), Newton iterations per step,
+and the shear-band width against mesh size and wall time for l > 0 and l -> 0.
+
+    .venv/bin/python benchmarks/fem_biaxial.py [--quick-only] [--sizes 2 1.333 1]
+Writes benchmarks/results/fem_biaxial.json and .md. Each run goes through the CLI
+(`python -m micropolar_fem run ...`) as a user would start it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+OUT = Path(__file__).resolve().parent / "results"
+MPIRUN = Path(sys.executable).parent / "mpirun"
+
+
+def cli_run(args: list[str], out: Path, ranks: int = 1) -> dict:
+    cmd = [sys.executable, "-m", "micropolar_fem", "run", *args, "--out", str(out), "--quiet"]
+    if ranks > 1:
+        cmd = [str(MPIRUN), "-n", str(ranks)] + cmd
+    t = time.perf_counter()
+    r = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True,
+                       env=dict(os.environ, NUMBA_NUM_THREADS="1"))
+    wall = time.perf_counter() - t
+    with h5py.File(out / "fem.h5") as f:
+        lc = {k: f["load_curve"][k][:] for k in f["load_curve"]}
+        dofs = int(f.attrs["n_dofs"])
+        complete = bool(f.attrs["complete"])
+    sig = lc["axial_stress"]
+    k = int(np.argmax(sig))
+    its = lc["newton_iterations"][1:]
+    return {"wall_s": wall, "rc": r.returncode, "complete": complete, "dofs": dofs,
+            "steps": len(sig) - 1, "peak_stress": float(sig[k]),
+            "peak_strain": float(lc["axial_strain"][k]), "end_stress": float(sig[-1]),
+            "end_strain": float(lc["axial_strain"][-1]),
+            "post_peak_drop": float(1 - sig[-1] / sig[k]),
+            "newton_its_mean": float(np.mean(its)), "newton_its_max": int(np.max(its)),
+            "newton_its_total": int(np.sum(its))}
+
+
+def band_row(h: float, l: float, tmp: Path) -> dict:
+    from micropolar_fem.band import band_from_h5
+
+    cfg = tmp / f"band_{h}_{l}.toml"
+    cfg.write_text(f"[geometry]\nh = {h}\n[material]\nl = {l}\n[output]\ngrid_spacing = 0.5\n"
+                   "every = 2\nfields = false\n[loading]\naxial_strain = 0.06\nn_steps = 20\n")
+    out = tmp / f"band_{h}_{l}"
+    row = cli_run([str(cfg)], out)
+    row.update(h=h, l=l, **{k: v for k, v in band_from_h5(out / "fem.h5").items()
+                            if k in ("width", "localisation", "rotation_localisation")})
+    return row
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick-only", action="store_true")
+    ap.add_argument("--sizes", type=float, nargs="+", default=[2.0, 1.333, 1.0])
+    ap.add_argument("--lengths", type=float, nargs="+", default=[1.0, 0.05])
+    args = ap.parse_args(argv)
+    res = {"meta": {"machine": platform.node(),
+                    "note": "2 shared cores (six engineers): noisy"}, "quick": [], "band": []}
+    with tempfile.TemporaryDirectory() as d:
+        tmp = Path(d)
+        for ranks in (1, 2):
+            row = cli_run(["biaxial", "--quick"], tmp / f"q{ranks}", ranks)
+            row["ranks"] = ranks
+            res["quick"].append(row)
+            print(row, flush=True)
+        if not args.quick_only:
+            for l in args.lengths:
+                for h in args.sizes:
+                    res["band"].append(band_row(h, l, tmp))
+                    print(res["band"][-1], flush=True)
+    OUT.mkdir(exist_ok=True)
+    (OUT / "fem_biaxial.json").write_text(json.dumps(res, indent=1))
+    L = ["# Biaxial runs", "", res["meta"]["note"] + ".", "",
+         "## Quick run (`python -m micropolar_fem run biaxial --quick`)", "",
+         "| ranks | dofs | steps | wall s | Newton its/step mean | max | peak N/mm² at strain "
+         "| end stress (drop) |", "|---|---|---|---|---|---|---|---|"]
+    for r in res["quick"]:
+        L.append(f"| {r['ranks']} | {r['dofs']} | {r['steps']} | {r['wall_s']:.1f} | "
+                 f"{r['newton_its_mean']:.1f} | {r['newton_its_max']} | {r['peak_stress']:.2f}"
+                 f" at {r['peak_strain']:.4f} | {r['end_stress']:.2f} "
+                 f"({100 * r['post_peak_drop']:.1f} %) |")
+    if res["band"]:
+        L += ["", "## Band width against mesh size", "",
+              "| l mm | h mm | dofs | wall s | complete | band width mm | localisation "
+              "(0.2 = uniform) | rotation localisation |", "|---|---|---|---|---|---|---|---|"]
+        for r in res["band"]:
+            L.append(f"| {r['l']:g} | {r['h']:g} | {r['dofs']} | {r['wall_s']:.0f} | "
+                     f"{r['complete']} | {r['width']:.2f} | {r['localisation']:.2f} | "
+                     f"{r['rotation_localisation']:.2f} |")
+    (OUT / "fem_biaxial.md").write_text("\n".join(L) + "\n")
+
+
+if __name__ == "__main__":
+    main()
