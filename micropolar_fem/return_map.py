@@ -502,15 +502,38 @@ def _return_step(sig_tr, xi_n, pp, D, sig, Ain, zin, Cr, zout, w):
         return 1, x[6], it
     dxi = _return_apex(sig_tr, xi_n, pp, sig, rt)
     if dxi >= 0.0:
-        for a in range(6):
-            for b in range(6):
-                Cr[a, b] = 0.0
-        if pp[P_CM] <= 0.0:  # couple stress stays elastic at the apex
-            for b in range(6):
+        # sig_a = I_a(beta)/3 (1,1,1): d sig_a = v d beta, v = dI_a/dbeta / 3 = -I_a/(3 f'(I_a));
+        # d beta = beta' (d xi_n + d dxi), d dxi = a.(d sig_tr - d sig_a), a = D^-1 (w de_p)/dxi
+        beta, dbeta = beta_of_xi(pp, xi_n + dxi)
+        ia = sig[0] + sig[1] + sig[2]
+        al, de, ep = pp[5], pp[9], pp[10]
+        q = 0.5 * al * ia * ia + de * de * ia**4
+        fp = beta + 2.0 * ep * ia
+        if q > 0.0:
+            fp += (al * ia + 4.0 * de * de * ia**3) / (2.0 * math.sqrt(q))
+        v = -ia / (3.0 * fp) if fp != 0.0 else 0.0
+        for k in range(6):
+            g[k] = rt[k] * (0.5 if k == 3 else (1.0 if k < 3 else 0.0))
+        _reduced_strain_from_stress(pp, g, n)
+        inv = 1.0 / dxi if dxi > 0.0 else 0.0
+        av = v * (n[0] + n[1] + n[2]) * inv
+        den = 1.0 + dbeta * av
+        for b in range(6):
+            ada = 0.0
+            for k in range(6):
+                ada += n[k] * Ain[k, b]
+            ada *= inv
+            db = dbeta * (zin[b] + ada) / den
+            for a in range(3):
+                Cr[a, b] = v * db
+            Cr[3, b] = 0.0
+            if pp[P_CM] <= 0.0:  # couple stress not in F: stays elastic at the apex
                 Cr[4, b] = Ain[4, b]
                 Cr[5, b] = Ain[5, b]
-        for a in range(6):  # d xi / d e at the apex neglected (documented)
-            zout[a] = zin[a]
+            else:
+                Cr[4, b] = 0.0
+                Cr[5, b] = 0.0
+            zout[b] = zin[b] + ada - av * db
         return 2, dxi, it
     return -1, 0.0, it
 

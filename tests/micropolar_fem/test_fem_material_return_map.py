@@ -372,3 +372,22 @@ def test_local_newton_converges_in_few_iterations(name):
     its = h[st == 1, 17]
     assert len(its) >= 15
     assert its.max() <= 8 and its.mean() <= 6, (its.max(), its.mean())
+
+
+@pytest.mark.parametrize("name", ["default", "couple_softening"])
+def test_apex_tangent_with_hardening_equals_finite_differences(name):
+    """At the apex sigma = I_a(beta(xi))/3 (1,1,1): the tangent carries d beta/d e through the
+    hardening increment; its (small) normal block must match finite differences."""
+    p = replace(PARAMS[name], kappa=0.5)
+    e = np.array([[0.05, 0.04, 0.002, -0.001, 0.001, 0.0],
+                  [0.03, 0.06, -0.004, 0.0, 0.001, 0.002]])
+    hist = initial_history(2)
+    hist[:, 10] = 0.003  # on the hardening branch: beta'(xi) != 0
+    s, C, h, st = update(p, e, hist)
+    assert np.all(st == 2)
+    Cfd = fd_tangent(p, e, hist)
+    for q in range(2):
+        blk = np.abs(Cfd[q, :2, :4]).max()
+        assert blk > 1e-3  # the apex moves with the strain through beta(xi)
+        assert np.abs(C[q, :2, :4] - Cfd[q, :2, :4]).max() < 1e-6 * blk
+        assert np.abs(C[q] - Cfd[q]).max() < 1e-8 * np.abs(Cfd[q]).max()
