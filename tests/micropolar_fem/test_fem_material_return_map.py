@@ -1,5 +1,6 @@
 """Return mapping of the micropolar Ehlers model: consistency, flow rule, tangent, apex."""
 
+import math
 from dataclasses import replace
 
 import numpy as np
@@ -7,6 +8,7 @@ import pytest
 
 from micropolar_fem.ehlers import (
     EhlersParams,
+    default_sand,
     plastic_potential_gradient,
     yield_function,
 )
@@ -391,3 +393,27 @@ def test_apex_tangent_with_hardening_equals_finite_differences(name):
         assert blk > 1e-3  # the apex moves with the strain through beta(xi)
         assert np.abs(C[q, :2, :4] - Cfd[q, :2, :4]).max() < 1e-6 * blk
         assert np.abs(C[q] - Cfd[q]).max() < 1e-8 * np.abs(Cfd[q]).max()
+
+
+def test_couple_stress_yield_limit_closed_form():
+    """Pure curvature with c_m > 0 and isochoric flow (psi2 = 0): the force stress stays
+    isotropic (-p0), theta = 0, and F = sqrt(c_m) |m| / l + beta I - kappa gives the limit
+    couple stress |m| = l (kappa + 3 beta p0) / sqrt(c_m); before it, m = B kappa."""
+    p = replace(default_sand(), c_m=0.5, l=0.8, psi2=0.0, beta0=0.2154, beta_res=0.2154,
+                xi_h=0.0, xi_s=0.0)
+    B = 4 * p.mu * p.l**2
+    m_lim = p.l * (p.kappa + 3 * p.beta * p.p0) / math.sqrt(p.c_m)
+    hist = initial_history(1)
+    for k in np.linspace(0.0, 3.0 * m_lim / B, 31)[1:]:
+        e = np.array([[0.0, 0.0, 0.0, 0.0, 0.6 * k, -0.8 * k]])
+        s, C, hist, st = update(p, e, hist)
+        mag = np.hypot(s[0, 4], s[0, 5])
+        if k * B <= m_lim * (1 + 1e-9):  # inside or on F = 0
+            assert st[0] == 0 and mag == pytest.approx(B * k, rel=1e-12)
+        else:
+            assert st[0] == 1 and mag == pytest.approx(m_lim, rel=1e-9)
+        np.testing.assert_allclose(s[0, :4], [-p.p0, -p.p0, 0, 0], atol=1e-9)
+        assert s[0, 4] / s[0, 5] == pytest.approx(-0.75, rel=1e-9)  # flow along m
+    # the tangent in the direction of m vanishes at the limit (perfect plasticity)
+    d = np.array([0.6, -0.8])
+    assert abs(d @ C[0, 4:, 4:] @ d) < 1e-8 * B
