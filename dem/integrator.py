@@ -54,12 +54,12 @@ def _rotate_quaternion(q, i, w0, w1, w2, dt):
 
 
 @njit(cache=True, inline="always")
-def _kick_drift_one(i, x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build,
+def _kick_drift_one(DIM, i, x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build,
                     r_build, radius):
     """Half kick + drift of particle i; returns its squared travel since the last build
-    (radius growth added)."""
-    dim = x.shape[1]
-    rdim = om.shape[1]
+    (radius growth added). DIM is a literal (2 or 3): the small loops unroll."""
+    dim = DIM
+    rdim = 1 if DIM == 2 else 3
     h = 0.5 * dt
     a = h / mass[i]
     d2 = 0.0
@@ -82,80 +82,175 @@ def _kick_drift_one(i, x, v, om, phi, quat, force, torque, mass, inertia, dt, x_
 
 
 @njit(cache=True, inline="always")
-def _kick_one(i, v, om, force, torque, mass, inertia, dt):
+def _kick_one(DIM, i, v, om, force, torque, mass, inertia, dt):
     h = 0.5 * dt
     a = h / mass[i]
-    for d in range(v.shape[1]):
+    for d in range(DIM):
         v[i, d] += a * force[i, d]
     b = h / inertia[i]
-    for d in range(om.shape[1]):
+    for d in range(1 if DIM == 2 else 3):
         om[i, d] += b * torque[i, d]
 
 
 @njit(cache=True, inline="always")
-def _gather_one(j, tr_row, tr_slot, state, fj, tqj, force, torque):
+def _gather_one(DIM, j, tr_row, tr_slot, state, fj, tqj, force, torque):
     for k in range(tr_row[j], tr_row[j + 1]):
         s = tr_slot[k]
         if state[s] != 0:
-            for d in range(force.shape[1]):
+            for d in range(DIM):
                 force[j, d] += fj[s, d]
-            for d in range(torque.shape[1]):
+            for d in range(1 if DIM == 2 else 3):
                 torque[j, d] += tqj[s, d]
 
 
-@njit(cache=True, parallel=True)
-def kick_drift(x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build, r_build,
-               radius, chunk_max):
-    """First half kick and drift; chunk_max[c] = largest squared travel in chunk c."""
+@njit(cache=True, inline="always")
+def _kick_drift_all(DIM, x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build,
+                    r_build, radius, chunk_max):
     n = x.shape[0]
     for c in prange(chunk_max.shape[0]):
         m = 0.0
         for i in range(c * CHUNK, min(n, (c + 1) * CHUNK)):
-            t2 = _kick_drift_one(i, x, v, om, phi, quat, force, torque, mass, inertia, dt,
+            t2 = _kick_drift_one(DIM, i, x, v, om, phi, quat, force, torque, mass, inertia, dt,
                                  x_build, r_build, radius)
             if t2 > m:
                 m = t2
         chunk_max[c] = m
 
 
-@njit(cache=True, parallel=True)
-def kick(v, om, force, torque, mass, inertia, dt):
-    """Second half kick with the new forces."""
-    for i in prange(v.shape[0]):
-        _kick_one(i, v, om, force, torque, mass, inertia, dt)
-
-
-@njit(cache=True, parallel=True)
-def gather_second_particle(tr_row, tr_slot, state, fj, tqj, force, torque):
-    """Add the slots' second-particle shares (fixed order: thread-count independent)."""
-    for j in prange(force.shape[0]):
-        _gather_one(j, tr_row, tr_slot, state, fj, tqj, force, torque)
-
-
-@njit(cache=True, parallel=True)
-def gather_kick(tr_row, tr_slot, state, fj, tqj, force, torque, v, om, mass, inertia, dt):
-    """Gather + second half kick in one pass (no hooks)."""
-    for j in prange(force.shape[0]):
-        _gather_one(j, tr_row, tr_slot, state, fj, tqj, force, torque)
-        _kick_one(j, v, om, force, torque, mass, inertia, dt)
-
-
-@njit(cache=True, parallel=True)
-def gather_kick_kick_drift(tr_row, tr_slot, state, fj, tqj, x, v, om, phi, quat, force,
-                           torque, mass, inertia, dt, x_build, r_build, radius, chunk_max):
-    """End of step n (gather, second half kick) and start of step n+1 (first half kick,
-    drift) in one pass: the same operations, in the same order, as the separate kernels."""
+@njit(cache=True, inline="always")
+def _gkkd_all(DIM, tr_row, tr_slot, state, fj, tqj, x, v, om, phi, quat, force, torque, mass,
+              inertia, dt, x_build, r_build, radius, chunk_max):
     n = x.shape[0]
     for c in prange(chunk_max.shape[0]):
         m = 0.0
         for j in range(c * CHUNK, min(n, (c + 1) * CHUNK)):
-            _gather_one(j, tr_row, tr_slot, state, fj, tqj, force, torque)
-            _kick_one(j, v, om, force, torque, mass, inertia, dt)
-            t2 = _kick_drift_one(j, x, v, om, phi, quat, force, torque, mass, inertia, dt,
+            _gather_one(DIM, j, tr_row, tr_slot, state, fj, tqj, force, torque)
+            _kick_one(DIM, j, v, om, force, torque, mass, inertia, dt)
+            t2 = _kick_drift_one(DIM, j, x, v, om, phi, quat, force, torque, mass, inertia, dt,
                                  x_build, r_build, radius)
             if t2 > m:
                 m = t2
         chunk_max[c] = m
+
+
+@njit(cache=True, parallel=True)
+def _kick_drift_2(x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build, r_build,
+                  radius, chunk_max):
+    _kick_drift_all(2, x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build,
+                    r_build, radius, chunk_max)
+
+
+@njit(cache=True, parallel=True)
+def _kick_drift_3(x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build, r_build,
+                  radius, chunk_max):
+    _kick_drift_all(3, x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build,
+                    r_build, radius, chunk_max)
+
+
+@njit(cache=True)
+def kick_drift(x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build, r_build,
+               radius, chunk_max):
+    """First half kick and drift; chunk_max[c] = largest squared travel in chunk c."""
+    if x.shape[1] == 3:
+        _kick_drift_3(x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build,
+                      r_build, radius, chunk_max)
+    else:
+        _kick_drift_2(x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build,
+                      r_build, radius, chunk_max)
+
+
+@njit(cache=True, parallel=True)
+def _kick_2(v, om, force, torque, mass, inertia, dt):
+    for i in prange(v.shape[0]):
+        _kick_one(2, i, v, om, force, torque, mass, inertia, dt)
+
+
+@njit(cache=True, parallel=True)
+def _kick_3(v, om, force, torque, mass, inertia, dt):
+    for i in prange(v.shape[0]):
+        _kick_one(3, i, v, om, force, torque, mass, inertia, dt)
+
+
+@njit(cache=True)
+def kick(v, om, force, torque, mass, inertia, dt):
+    """Second half kick with the new forces."""
+    if v.shape[1] == 3:
+        _kick_3(v, om, force, torque, mass, inertia, dt)
+    else:
+        _kick_2(v, om, force, torque, mass, inertia, dt)
+
+
+@njit(cache=True, parallel=True)
+def _gather_2(tr_row, tr_slot, state, fj, tqj, force, torque):
+    for j in prange(force.shape[0]):
+        _gather_one(2, j, tr_row, tr_slot, state, fj, tqj, force, torque)
+
+
+@njit(cache=True, parallel=True)
+def _gather_3(tr_row, tr_slot, state, fj, tqj, force, torque):
+    for j in prange(force.shape[0]):
+        _gather_one(3, j, tr_row, tr_slot, state, fj, tqj, force, torque)
+
+
+@njit(cache=True)
+def gather_second_particle(tr_row, tr_slot, state, fj, tqj, force, torque):
+    """Add the slots' second-particle shares (fixed order: thread-count independent)."""
+    if force.shape[1] == 3:
+        _gather_3(tr_row, tr_slot, state, fj, tqj, force, torque)
+    else:
+        _gather_2(tr_row, tr_slot, state, fj, tqj, force, torque)
+
+
+@njit(cache=True, parallel=True)
+def _gather_kick_2(tr_row, tr_slot, state, fj, tqj, force, torque, v, om, mass, inertia, dt):
+    for j in prange(force.shape[0]):
+        _gather_one(2, j, tr_row, tr_slot, state, fj, tqj, force, torque)
+        _kick_one(2, j, v, om, force, torque, mass, inertia, dt)
+
+
+@njit(cache=True, parallel=True)
+def _gather_kick_3(tr_row, tr_slot, state, fj, tqj, force, torque, v, om, mass, inertia, dt):
+    for j in prange(force.shape[0]):
+        _gather_one(3, j, tr_row, tr_slot, state, fj, tqj, force, torque)
+        _kick_one(3, j, v, om, force, torque, mass, inertia, dt)
+
+
+@njit(cache=True)
+def gather_kick(tr_row, tr_slot, state, fj, tqj, force, torque, v, om, mass, inertia, dt):
+    """Gather + second half kick in one pass (no hooks)."""
+    if force.shape[1] == 3:
+        _gather_kick_3(tr_row, tr_slot, state, fj, tqj, force, torque, v, om, mass, inertia,
+                       dt)
+    else:
+        _gather_kick_2(tr_row, tr_slot, state, fj, tqj, force, torque, v, om, mass, inertia,
+                       dt)
+
+
+@njit(cache=True, parallel=True)
+def _gkkd_2(tr_row, tr_slot, state, fj, tqj, x, v, om, phi, quat, force, torque, mass,
+            inertia, dt, x_build, r_build, radius, chunk_max):
+    _gkkd_all(2, tr_row, tr_slot, state, fj, tqj, x, v, om, phi, quat, force, torque, mass,
+              inertia, dt, x_build, r_build, radius, chunk_max)
+
+
+@njit(cache=True, parallel=True)
+def _gkkd_3(tr_row, tr_slot, state, fj, tqj, x, v, om, phi, quat, force, torque, mass,
+            inertia, dt, x_build, r_build, radius, chunk_max):
+    _gkkd_all(3, tr_row, tr_slot, state, fj, tqj, x, v, om, phi, quat, force, torque, mass,
+              inertia, dt, x_build, r_build, radius, chunk_max)
+
+
+@njit(cache=True)
+def gather_kick_kick_drift(tr_row, tr_slot, state, fj, tqj, x, v, om, phi, quat, force,
+                           torque, mass, inertia, dt, x_build, r_build, radius, chunk_max):
+    """End of step n (gather, second half kick) and start of step n+1 (first half kick,
+    drift) in one pass: the same operations, in the same order, as the separate kernels."""
+    if x.shape[1] == 3:
+        _gkkd_3(tr_row, tr_slot, state, fj, tqj, x, v, om, phi, quat, force, torque, mass,
+                inertia, dt, x_build, r_build, radius, chunk_max)
+    else:
+        _gkkd_2(tr_row, tr_slot, state, fj, tqj, x, v, om, phi, quat, force, torque, mass,
+                inertia, dt, x_build, r_build, radius, chunk_max)
 
 
 @njit(cache=True)

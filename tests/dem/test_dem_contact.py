@@ -5,6 +5,7 @@ E* = 38.4615 GPa; a head-on impact at 1 m/s.
 """
 
 import math
+import time
 
 import numpy as np
 import pytest
@@ -27,8 +28,9 @@ def hertz_closed_form(mstar, rstar, v=V, E_n=E_STAR):
     return dmax, 2.0 * I_HERTZ * dmax / v
 
 
-def impact(wall, dt=None, D_n=0.0, gap=1e-3, dim=3, v=V):
-    """Run a head-on impact to separation; return (t_c, delta_max, sim, overlap series)."""
+def impact(wall, dt=None, D_n=0.0, gap=1e-3, dim=3, v=V, record=True, nsteps=0):
+    """Run a head-on impact to separation; return (t_c, delta_max, sim, overlap series).
+    record=False: just run nsteps in one call and time it (sim.loop_s)."""
     prm = ContactParams(E_n=E_STAR, E_t=0.0, D_n=D_n, mu0=0.0, mu=0.0)
     z = [0.0] * (dim - 1)
     if wall:
@@ -39,6 +41,11 @@ def impact(wall, dt=None, D_n=0.0, gap=1e-3, dim=3, v=V):
                               v=[[0.5 * v, *z], [-0.5 * v, *z]])
         walls = None
     sim = Simulation(p, walls, prm, dt=dt, dt_check=dt is None)
+    if not record:
+        t0 = time.perf_counter()
+        sim.step(nsteps)
+        sim.loop_s = time.perf_counter() - t0
+        return None, None, sim, None
     ts, ov = [0.0], [-gap]
     while True:
         sim.step(1)
