@@ -1,4 +1,4 @@
-"""CLI: `python -m homogenisation run DEM_H5 ...` and `python -m homogenisation plot FILE ...`.
+"""CLI: `python -m homogenisation run DEM_H5 ...`, `plot FILE ...`, `study DEM_H5 --frame N`.
 
 Every input is validated before any work; a bad one gets `invalid config: FIELD = VALUE;
 allowed: ...` and exit status 2 (common.config.cli_main).
@@ -45,6 +45,14 @@ def _parser() -> argparse.ArgumentParser:
     q.add_argument("--frame", type=int, default=None, help="frame number (default: last)")
     q.add_argument("--grid", action="store_true", help="plot the stored grid fields")
     q.add_argument("--out", default=None, help="PNG (default: FILE_<frame>.png)")
+    q.add_argument("--dpi", type=int, default=110)
+    st = sub.add_parser("study", help="REV-size study of one frame (table + plot)")
+    st.add_argument("dem_h5")
+    st.add_argument("--frame", type=int, required=True)
+    st.add_argument("--sizes", default="1,1.5,2,3,4", help="REV sizes in mean diameters")
+    st.add_argument("--reference", default="first")
+    st.add_argument("--volume", default="polygon")
+    st.add_argument("--out", default=None, help="output prefix (default: beside the input)")
     return p
 
 
@@ -61,9 +69,21 @@ def main(argv: list[str] | None = None) -> int:
                    progress=not args.quiet)
         print(path)
         return 0
+    if args.cmd == "study":
+        from .study import rev_size_study, write_study
+        try:
+            sizes = [float(t) for t in args.sizes.split(",")]
+        except ValueError as err:
+            raise ConfigError("--sizes", args.sizes, "comma-separated numbers >= 0.5") from err
+        rows = rev_size_study(args.dem_h5, args.frame, sizes, args.reference, args.volume)
+        prefix = args.out or str(Path(args.dem_h5).with_name(f"rev_size_{args.frame:06d}"))
+        for path in write_study(rows, prefix, f"{Path(args.dem_h5).name}, frame {args.frame}"):
+            print(path)
+        return 0
     from .plot import plot_maps
     fields = [f for f in re.split(r",(?![^\[]*\])", args.field) if f]  # T[0,1] stays whole
     if not fields:
         raise ConfigError("--field", args.field, "one or more field names")
-    print(plot_maps(args.homog_h5, fields, frame=args.frame, out=args.out, grid=args.grid))
+    print(plot_maps(args.homog_h5, fields, frame=args.frame, out=args.out, grid=args.grid,
+                    dpi=args.dpi))
     return 0

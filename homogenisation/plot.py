@@ -20,7 +20,7 @@ LABELS = {"skew_stress": "skew stress (T21-T12)/2 [MPa]",
           "phi": "rotation φ [rad]"}
 
 
-def plot_maps(path, fields, frame=None, out=None, grid=False) -> Path:
+def plot_maps(path, fields, frame=None, out=None, grid=False, dpi=110) -> Path:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -77,6 +77,6 @@ def plot_maps(path, fields, frame=None, out=None, grid=False) -> Path:
     fig.tight_layout()
     out = Path(out) if out else Path(path).with_name(f"{Path(path).stem}_{h['frame']:06d}.png")
     out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
+    fig.savefig(out, dpi=dpi)
     plt.close(fig)
     return out
