@@ -14,7 +14,10 @@ import argparse
 import json
 import os
 import platform
+import sys
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a script
 
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 import dolfinx_solver  # noqa: E402,F401

@@ -20,6 +20,8 @@ import sys
 import time
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a script
+
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 OUT = Path(__file__).resolve().parent / "results"
 

@@ -58,7 +58,7 @@ def plot_run(source: str | Path, out_dir: str | Path | None = None,
         label = g.attrs.get("axial_strain", g.attrs.get("load_factor", 0.0))
     x = pts[:, 0].reshape(shape)
     y = pts[:, 1].reshape(shape)
-    fig, axes = plt.subplots(1, 4, figsize=(11, 11 * H / W / 4 + 0.9), constrained_layout=True)
+    fig, axes = plt.subplots(1, 4, figsize=(11, 2.2 * H / W + 0.8), constrained_layout=True)
     for ax, (title, v) in zip(axes, maps, strict=True):
         vmax = np.nanmax(np.abs(v)) if np.isfinite(v).any() else 1.0
         cmap, vmin = ("RdBu_r", -vmax) if title.startswith("micro") else ("viridis", 0.0)
