@@ -23,7 +23,9 @@ API (used by workflows to give the FEM the DEM's material, DESIGN.md §8):
         -> (EhlersParams, report dict)
         axial_strain, volumetric_strain: compression/contraction positive, from the DEM
         history (same convention as element_test's output); stress_ratio = axial/lateral
-        stress; p the confining pressure [N/mm^2]. Elastic constants from the initial slope
+        stress; p the confining pressure [N/mm^2]; lateral_strain compression positive too
+        (a lateral expansion is negative; DEM histories in the tension-positive convention
+        must be negated). Elastic constants from the initial slope
         (E_plane-strain or E) and, if given, the lateral strain (Poisson's ratio, else 0.25);
         beta from the peak friction angle (by integrating the model's own path of the same
         kind, as plane strain has no closed form; base's hardening law is kept in shape:
