@@ -7,7 +7,7 @@ Method (one primary, straight band):
    is transposed and the result rotated back).
 2. Per scan line: background b = 25th percentile, peak = arg max within ±10 % of the
    specimen width of the seed line, with a three-point parabola for the sub-grid position; lines whose peak rises less than `min_prominence` of the
-   global peak above b are skipped (no band there).
+   reference peak (90th percentile of the lines' peaks) above b are skipped (no band there).
 3. Centre line: least squares x_c = a + s (y − ȳ), refitted after dropping peaks further
    than 3 scaled MADs from the line, then a second pass searching each line only within
    ±2 widths of the fitted centre (so a secondary band elsewhere does not capture it).
@@ -285,7 +285,10 @@ def _detect_rows(xs, ys, ind, min_prominence, scan_range, n_boot, seed, seed_lin
     xc0 = a0 + s0 * (ys - y0)
     pos, peak, bg = _row_peaks(xs, ind, np.column_stack([xc0 - win, xc0 + win]))
     gb = float(np.percentile(ind, 25))
-    gamp = float(np.nanmax(peak[rows_all]) - gb) if np.isfinite(peak[rows_all]).any() else 0.0
+    # reference amplitude: the 90th percentile of the scan lines' peaks (a few outlying grains
+    # or REVs must not make every other line insignificant)
+    pk = peak[rows_all][np.isfinite(peak[rows_all])]
+    gamp = float(np.percentile(pk, 90) - gb) if pk.size else 0.0
     if not gamp > 0:
         raise NoBandError("indicator is flat: no band")
 

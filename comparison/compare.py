@@ -64,7 +64,10 @@ def _indicator_grid(state, name, spacing):
     h = spacing if spacing is not None else _detection_spacing(state)
     xs, ys = grid_over(state.points, h)
     pts = mesh_points(xs, ys)
-    return xs, ys, state.sampler(values, pts).reshape(ys.size, xs.size)
+    grid = state.sampler(values, pts).reshape(ys.size, xs.size)
+    # the linear MLS fit can overshoot near the hull of the REV centres: an indicator is kept
+    # within the range of the data it was sampled from
+    return xs, ys, np.clip(grid, np.nanmin(values), np.nanmax(values))
 
 
 def _detection_spacing(state: ModelState) -> float:

@@ -65,11 +65,14 @@ def dem_summary(dem_h5) -> dict:
             c["axial_strain"], c["axial_stress"], c["lateral_stress"], c["volumetric_strain"])
     except (ValueError, ImportError) as err:
         out["angles_error"] = str(err)
-    b = particle_band(dem_h5)
-    out["band"] = None if b is None else {
+    out["band"] = band_json(particle_band(dem_h5))
+    return out
+
+
+def band_json(b) -> dict | None:
+    return None if b is None else {
         "angle_deg": b.angle_deg, "sigma_deg": b.sigma_inclination_deg, "width": b.width,
         "sigma_width": b.sigma_width, "inclination_deg": b.inclination_deg}
-    return out
 
 
 def fem_curves(fem_h5) -> dict:

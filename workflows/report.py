@@ -133,11 +133,16 @@ def make_figures(out: Path, inputs: dict, figdir: Path) -> tuple[dict, list[dict
         figdir / "stress_strain.png",
         {k: v for k, v in (("2-d mono", mono), ("2-d poly", poly), ("3-d mono", m3d)) if v},
         fem))
+    from .figures import band_json, particle_band
     rows = []
-    for label, dep in (("DEM 2-d mono", "dem_mono2d"), ("DEM 2-d poly", "dem_poly2d"),
-                       ("DEM 3-d mono", "dem_mono3d")):
+    for label, dep, path in (("DEM 2-d mono", "dem_mono2d", mono),
+                             ("DEM 2-d poly", "dem_poly2d", poly),
+                             ("DEM 3-d mono", "dem_mono3d", m3d)):
         s = inputs.get(dep, {}).get("summary", {})
-        b = s.get("band") or {}
+        try:   # detected here (not cached with the DEM run) so detector changes apply
+            b = band_json(particle_band(path)) or {}
+        except Exception:  # noqa: BLE001
+            b = {}
         pred = (band_predictions(s["phi_peak_deg"], s["psi_deg"])
                 if "phi_peak_deg" in s and "psi_deg" in s else None)
         rows.append({"model": label, "angle": b.get("angle_deg"), "sigma": b.get("sigma_deg"),

@@ -115,7 +115,7 @@ def run_stages(stages: list[Stage], out: str | Path, force=(), jobs: int = 1,
 
     `jobs` > 1 runs stages whose inputs are ready concurrently (a thread per stage; the
     stages themselves are subprocesses), e.g. the three DEM runs of the paper workflow."""
-    out = Path(out)
+    out = Path(out).resolve()     # the stage tools run with the repository as cwd
     out.mkdir(parents=True, exist_ok=True)
     log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
     names = [s.name for s in stages]
