@@ -55,7 +55,10 @@ def plot_run(source: str | Path, out_dir: str | Path | None = None,
         W, H = float(f.attrs["width"]), float(f.attrs["height"])
         maps = [(t, fn(g).reshape(shape)) for t, fn in MAPS]
         curve = {k: f["load_curve"][k][:] for k in f["load_curve"]}
-        label = g.attrs.get("axial_strain", g.attrs.get("load_factor", 0.0))
+        if "axial_strain" in g.attrs:
+            label = f"axial strain {float(g.attrs['axial_strain']):.4g}"
+        else:
+            label = f"load factor {float(g.attrs.get('load_factor', 0.0)):.4g}"
     x = pts[:, 0].reshape(shape)
     y = pts[:, 1].reshape(shape)
     fig, axes = plt.subplots(1, 4, figsize=(11, 2.2 * H / W + 0.8), constrained_layout=True)
@@ -68,7 +71,7 @@ def plot_run(source: str | Path, out_dir: str | Path | None = None,
         ax.set_xticks([0, W])
         ax.set_yticks([0, H])
         fig.colorbar(im, ax=ax, shrink=0.8, format="%.2g")
-    fig.suptitle(f"micropolar FEM, step {int(key)} (axial strain {float(label):.4g})",
+    fig.suptitle(f"micropolar FEM, step {int(key)} ({label})",
                  fontsize=10)
     p_maps = out / "fem_maps.png"
     fig.savefig(p_maps, dpi=dpi)

@@ -171,8 +171,7 @@ def mesh_setup(cfg: dict, comm=MPI.COMM_WORLD) -> Setup:
 
     def measure():
         R = s.reaction(grp)
-        return {"load_factor": float(load.value), "reaction_x": R.get("u1", 0.0),
-                "reaction_y": R.get("u2", 0.0)}
+        return {"reaction_x": R.get("u1", 0.0), "reaction_y": R.get("u2", 0.0)}
 
     x = msh.geometry.x
     lo = comm.allreduce(x[:, :2].min(axis=0), op=MPI.MIN)
