@@ -94,3 +94,39 @@ def test_small_run_writes_contract_fem_h5_and_plots(tmp_path):
     assert r.returncode == 0, r.stderr
     for name in ("fem_maps.png", "fem_load_curve.png"):
         assert (out / name).stat().st_size > 10_000
+
+
+def test_run_user_mesh_through_cli(tmp_path):
+    """`run --mesh FILE --config CFG`: block with fixed bottom, loaded top, side pressure.
+    Elastic, so every load-curve row is the last one scaled by the load factor."""
+    import gmsh
+
+    path = tmp_path / "block.msh"
+    gmsh.initialize(["-noenv"])
+    gmsh.option.setNumber("General.Terminal", 0)
+    gmsh.model.add("b")
+    gmsh.model.occ.addRectangle(0, 0, 0, 10, 20)
+    gmsh.model.occ.synchronize()
+    groups = {}
+    for _, c in gmsh.model.getEntities(1):
+        y = gmsh.model.occ.getCenterOfMass(1, c)[1]
+        name = "fixed" if abs(y) < 1e-9 else "load" if abs(y - 20) < 1e-9 else "traction"
+        groups.setdefault(name, []).append(c)
+    for k, (name, ids) in enumerate(groups.items(), start=1):
+        gmsh.model.addPhysicalGroup(1, ids, k, name=name)
+    gmsh.model.addPhysicalGroup(2, [1], 9, name="domain")
+    gmsh.option.setNumber("Mesh.MeshSizeMax", 2.0)
+    gmsh.model.mesh.generate(2)
+    gmsh.write(str(path))
+    gmsh.finalize()
+    cfg = tmp_path / "c.toml"
+    cfg.write_text('[material]\nmodel = "elastic"\np0 = 0.0\n[bc]\nload_u = [0.0, -0.1]\n'
+                   'pressure = 1.0\n[loading]\nn_steps = 3\n[output]\nfields = false\n')
+    r = _cli("run", "--mesh", path, "--config", cfg, "--out", tmp_path / "o", "--quiet")
+    assert r.returncode == 0, r.stderr
+    with h5py.File(tmp_path / "o/fem.h5") as f:
+        t = f["load_curve/load_factor"][:]
+        ry = f["load_curve/reaction_y"][:]
+        assert f.attrs["problem"] == "mesh" and t[-1] == pytest.approx(1.0)
+    assert ry[-1] < 0  # compressing the block: internal force at the top dofs points down
+    assert np.allclose(ry, t * ry[-1], rtol=1e-9, atol=1e-12)
