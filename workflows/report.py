@@ -148,6 +148,15 @@ def make_figures(out: Path, inputs: dict, figdir: Path) -> tuple[dict, list[dict
         rows.append({"model": label, "angle": b.get("angle_deg"), "sigma": b.get("sigma_deg"),
                      "width": b.get("width"), "phi": s.get("phi_peak_deg"),
                      "psi": s.get("psi_deg"), "pred": pred})
+    try:   # the band of the homogenised fields (the comparison's DEM side)
+        mb = json.loads(Path(metrics).read_text())["dem"]["band"]
+        mono_row = next(r for r in rows if r["model"] == "DEM 2-d mono")
+        rows.insert(1, {"model": "DEM 2-d mono (homog.)", "angle": mb["angle_deg"],
+                        "sigma": mb["sigma_inclination_deg"], "width": mb["width"],
+                        "phi": mono_row["phi"], "psi": mono_row["psi"],
+                        "pred": mono_row["pred"]})
+    except Exception:  # noqa: BLE001 - no comparison or no band: the row is left out
+        pass
     try:
         fs = fem_summary(fem, metrics)
         b = fs.get("band") or {}
