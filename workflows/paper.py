@@ -116,10 +116,14 @@ def run_tool(ctx: StageContext, args: list[str], log_name: str = "log.txt",
 def stage_dem(ctx: StageContext) -> dict:
     """One DEM biaxial test; resumes from DIR/checkpoint.npz after an interruption."""
     d = ctx.dir
-    if (d / "checkpoint.npz").is_file() and not (d / "dem.h5").is_file():
+    scene = toml_dumps(ctx.config["scene"])
+    same = (d / "scene.toml").is_file() and (d / "scene.toml").read_text() == scene
+    if same and (d / "checkpoint.npz").is_file() and not (d / "dem.h5").is_file():
         run_tool(ctx, ["dem", "resume", str(d), "--no-progress"])
-    else:
-        (d / "scene.toml").write_text(toml_dumps(ctx.config["scene"]))
+    else:   # fresh (a checkpoint of another scene must not be resumed)
+        for old in ("checkpoint.npz", "dem.h5", "dem.h5.partial"):
+            (d / old).unlink(missing_ok=True)
+        (d / "scene.toml").write_text(scene)
         run_tool(ctx, ["dem", "run", str(d / "scene.toml"), "--out", str(d), "--no-progress"])
     from .figures import dem_summary
     return {"files": {"dem_h5": "dem.h5", "scene": "scene.toml"},

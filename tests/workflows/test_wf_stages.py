@@ -128,3 +128,36 @@ def test_parallel_failure_is_raised_after_running_stages_finish(tmp_path):
         run_stages(chain(fn_b=bad), tmp_path, jobs=2)
     assert (tmp_path / "d" / "stage.json").exists()   # d ran beside the failing b
     assert not (tmp_path / "c").exists()
+
+
+def test_dem_stage_resumes_its_checkpoint_only_for_the_same_scene(tmp_path, monkeypatch):
+    """An interrupted DEM stage continues from the DEM's checkpoint (`dem resume`); a stage
+    whose scene changed starts afresh and drops the old checkpoint."""
+    from wf_helpers import write_dem_h5
+
+    import workflows.paper as paper
+    from workflows.stages import StageContext
+    from workflows.tomlw import dumps
+
+    calls = []
+
+    def fake_tool(ctx, args, **kw):
+        calls.append(args[:2])
+        write_dem_h5(ctx.dir / "dem.h5")
+        return 0
+
+    monkeypatch.setattr(paper, "run_tool", fake_tool)
+    scene = paper.dem_scene("biaxial-2d-mono", "tiny")
+    d = tmp_path / "dem_mono2d"
+    d.mkdir()
+    (d / "scene.toml").write_text(dumps(scene))
+    (d / "checkpoint.npz").write_bytes(b"")
+    ctx = StageContext("dem_mono2d", d, {"scene": scene}, {}, tmp_path, log=lambda m: None)
+    paper.stage_dem(ctx)
+    assert calls[-1] == ["dem", "resume"]
+    (d / "dem.h5").unlink()
+    other = paper.dem_scene("biaxial-2d-mono", "tiny", {"loading": {"pressure": 10.0}})
+    paper.stage_dem(StageContext("dem_mono2d", d, {"scene": other}, {}, tmp_path,
+                                 log=lambda m: None))
+    assert calls[-1] == ["dem", "run"] and not (d / "checkpoint.npz").exists()
+    assert "pressure = 10.0" in (d / "scene.toml").read_text()
