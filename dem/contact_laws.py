@@ -127,7 +127,7 @@ def _contact_forces(DIM, x, v, om, radius, mass, gravity, has_gravity, prm, fric
     """The kernel body; DIM is a literal of the callers above, so each dimension is
     compiled on its own and 2-d code carries no third component."""
     E_n, E_t, D_n, mu0, mu = prm
-    row, nbr = nl[0], nl[1]
+    row, nbr, wrow, wnbr = nl[0], nl[1], nl[4], nl[5]
     state, xi, diss, fric, damp, fdp, fj, tqj = hist
     wp, wn, wv = walls
     wstate, wxi, wdiss, wfric, wdamp, wfdp, wf = whist
@@ -247,7 +247,8 @@ def _contact_forces(DIM, x, v, om, radius, mass, gravity, has_gravity, prm, fric
                     tx -= ai * c2
                     tqj[s, 0] = -aj * c2
             # --- walls: infinite radius, contact point at the foot of the centre
-            for w in range(nw):
+            for q in range(wrow[i], wrow[i + 1]):
+                w = wnbr[q]
                 h = (xi0 - wp[w, 0]) * wn[w, 0] + (xi1 - wp[w, 1]) * wn[w, 1]
                 if DIM == 3:
                     h += (xi2 - wp[w, 2]) * wn[w, 2]

@@ -41,7 +41,7 @@ from .integrator import (
     move_walls,
     n_chunks,
 )
-from .neighbours import NeighbourList, transfer_history, transpose
+from .neighbours import NeighbourList, transfer_history, transpose, wall_travel2
 from .particles import Particles
 from .walls import Walls
 
@@ -106,7 +106,7 @@ def compute_forces(x, v, om, radius, mass, gravity, has_gravity, prm, friction, 
 @njit(cache=True)
 def advance(nsteps, x, v, om, phi, quat, mass, inertia, radius, gravity, has_gravity, prm,
             friction, dt, nl, hist, walls, whist, force, torque, wall_force, acc, x_build,
-            r_build, half_skin, chunk_max, chunk_wf):
+            r_build, half_skin, chunk_max, chunk_wf, wp_build):
     """Up to nsteps full steps without hooks, two passes over memory per step. Stops
     after the drift of a step that needs a new neighbour list and returns the number of
     completed steps and True then. On entry the forces are complete (gathered)."""
@@ -117,7 +117,7 @@ def advance(nsteps, x, v, om, phi, quat, mass, inertia, radius, gravity, has_gra
                radius, chunk_max)
     for k in range(nsteps):
         move_walls(walls[0], walls[2], dt)
-        if chunk_max.max() > lim2:
+        if chunk_max.max() > lim2 or wall_travel2(walls[0], wp_build) > lim2:
             return k, True
         compute_forces(x, v, om, radius, mass, gravity, has_gravity, prm, friction, dt,
                        True, nl, hist, walls, whist, force, torque, wall_force, acc, chunk_wf)
@@ -172,7 +172,7 @@ class Simulation:
         self._acc = np.zeros(2)  # t, work done by moving walls on the particles
         self._retired = np.zeros(2)  # friction and dashpot work of dropped list slots
         self._nl = NeighbourList(self.skin)
-        self._nl.build(particles.x, particles.radius)
+        self._nl.build(particles.x, particles.radius, walls.point, walls.normal)
         self._hist = empty_history(self._nl.nbr.size, dim, params.friction)
         self._whist = empty_wall_history(n, walls.n, dim, params.friction)
         self._forces_valid = False
@@ -239,7 +239,7 @@ class Simulation:
     def _rebuild(self):
         p = self.particles
         old_row, old_nbr, old_hist = self._nl.row, self._nl.nbr, self._hist
-        self._nl.build(p.x, p.radius)
+        self._nl.build(p.x, p.radius, self.walls.point, self.walls.normal)
         new_hist = empty_history(self._nl.nbr.size, self.dim, self.params.friction)
         kf, kd = transfer_history(old_row, old_nbr, self._nl.row, self._nl.nbr, old_hist[:6],
                                   new_hist[:6], self.params.friction)
@@ -283,7 +283,9 @@ class Simulation:
                            p.inertia, self.dt, self._nl.x_build, self._nl.r_build, p.radius,
                            self._cmax)
                 move_walls(self.walls.point, self.walls.velocity, self.dt)
-                if self._cmax.max() > half_skin * half_skin:
+                if (self._cmax.max() > half_skin * half_skin
+                        or wall_travel2(self.walls.point, self._nl.wp_build)
+                        > half_skin * half_skin):
                     self._rebuild()
                 self._finish_step()
                 done += 1
@@ -294,7 +296,7 @@ class Simulation:
                              self._nl.kernel_view, self._hist, self._walls_view(),
                              self._whist, self.force, self.torque, self.walls.force,
                              self._acc, self._nl.x_build, self._nl.r_build, half_skin,
-                             self._cmax, cwf)
+                             self._cmax, cwf, self._nl.wp_build)
             self.step_count += k
             done += k
             if mid:
@@ -433,7 +435,9 @@ class Simulation:
                   "wall_kind": w.kind, "wall_force": w.force, "gravity": self.gravity,
                   "force": self.force, "torque": self.torque, "acc": self._acc,
                   "retired": self._retired, "nl_row": self._nl.row, "nl_nbr": self._nl.nbr,
-                  "nl_x_build": self._nl.x_build, "nl_r_build": self._nl.r_build}
+                  "nl_x_build": self._nl.x_build, "nl_r_build": self._nl.r_build,
+                  "nl_wrow": self._nl.wrow, "nl_wnbr": self._nl.wnbr,
+                  "nl_wp_build": self._nl.wp_build}
         if p.quat is not None:
             arrays["quat"] = p.quat
         for k, a in zip(("state", "xi", "diss", "fric", "damp", "fdp", "fj", "tqj"),
@@ -479,6 +483,7 @@ class Simulation:
         nl.first = np.repeat(np.arange(p.n, dtype=np.int64), np.diff(nl.row))
         nl.tr_row, nl.tr_slot = transpose(p.n, nl.row, nl.nbr)
         nl.x_build, nl.r_build = a["nl_x_build"], a["nl_r_build"]
+        nl.wrow, nl.wnbr, nl.wp_build = a["nl_wrow"], a["nl_wnbr"], a["nl_wp_build"]
         nl.n_builds = int(a["n_builds"])
         sim._nl = nl
         sim._hist = tuple(a["hist_" + k] for k in

@@ -4,6 +4,9 @@ A pair (i, j) enters the list when |x_i - x_j| < r_i + r_j + skin. The list is r
 when some particle has moved (plus grown) by more than skin/2 since the last build, which
 guarantees no contact is missed in between.
 
+Walls: each particle keeps the walls closer than r_i + skin; a wall that travels more than
+skin/2 (a platen) also triggers a rebuild.
+
 Polydispersity (size ratio 10 and more): the cell size comes from the mean diameter, and
 each pair is searched for by its LARGER particle only, over the cells within its own reach
 2 r_i + skin (ties broken by index). A small grain therefore scans only nearby cells while
@@ -218,6 +221,48 @@ def max_travel(x, x_build, radius, r_build):
     return m
 
 
+@njit(cache=True)
+def wall_candidates(x, radius, wp, wn, skin):
+    """For each particle the walls closer than its radius + skin (CSR), so the force
+    kernel skips the walls a particle cannot touch before the next build."""
+    n, dim = x.shape
+    nw = wp.shape[0]
+    wrow = np.zeros(n + 1, np.int64)
+    for i in range(n):
+        for w in range(nw):
+            h = 0.0
+            for d in range(dim):
+                h += (x[i, d] - wp[w, d]) * wn[w, d]
+            if h < radius[i] + skin:
+                wrow[i + 1] += 1
+    for i in range(n):
+        wrow[i + 1] += wrow[i]
+    wnbr = np.empty(wrow[n], np.int64)
+    for i in range(n):
+        k = wrow[i]
+        for w in range(nw):
+            h = 0.0
+            for d in range(dim):
+                h += (x[i, d] - wp[w, d]) * wn[w, d]
+            if h < radius[i] + skin:
+                wnbr[k] = w
+                k += 1
+    return wrow, wnbr
+
+
+@njit(cache=True)
+def wall_travel2(wp, wp_build):
+    """Largest squared displacement of a wall since the last build."""
+    m = 0.0
+    for w in range(wp.shape[0]):
+        d2 = 0.0
+        for d in range(wp.shape[1]):
+            d2 += (wp[w, d] - wp_build[w, d]) ** 2
+        if d2 > m:
+            m = d2
+    return m
+
+
 def brute_force_pairs(x, radius, skin):
     """Reference O(N^2) pair set (P, 2), i < j, sorted: for tests only."""
     x = np.asarray(x, dtype=np.float64)
@@ -247,9 +292,16 @@ class NeighbourList:
         self.tr_slot = np.zeros(0, np.int64)
         self.x_build = np.zeros((0, 0))
         self.r_build = np.zeros(0)
+        self.wrow = np.zeros(1, np.int64)
+        self.wnbr = np.zeros(0, np.int64)
+        self.wp_build = np.zeros((0, 0))
 
-    def build(self, x, radius):
-        n = x.shape[0]
+    def build(self, x, radius, wall_point=None, wall_normal=None):
+        n, dim = x.shape
+        if wall_point is None:
+            wall_point = wall_normal = np.zeros((0, dim))
+        self.wrow, self.wnbr = wall_candidates(x, radius, wall_point, wall_normal, self.skin)
+        self.wp_build = wall_point.copy()
         self.row, self.nbr = build_pairs(x, radius, self.skin)
         self.first = np.repeat(np.arange(n, dtype=np.int64), np.diff(self.row))
         self.tr_row, self.tr_slot = transpose(n, self.row, self.nbr)
@@ -257,7 +309,11 @@ class NeighbourList:
         self.r_build = radius.copy()
         self.n_builds += 1
 
-    def needs_rebuild(self, x, radius) -> bool:
+    def needs_rebuild(self, x, radius, wall_point=None) -> bool:
+        """Some particle or wall travelled more than skin/2 since the build."""
+        if wall_point is not None and wall_travel2(wall_point, self.wp_build) > (
+                0.5 * self.skin) ** 2:
+            return True
         return max_travel(x, self.x_build, radius, self.r_build) > 0.5 * self.skin
 
     def pairs(self) -> np.ndarray:
@@ -265,4 +321,4 @@ class NeighbourList:
 
     @property
     def kernel_view(self):
-        return (self.row, self.nbr, self.tr_row, self.tr_slot)
+        return (self.row, self.nbr, self.tr_row, self.tr_slot, self.wrow, self.wnbr)

@@ -70,11 +70,14 @@ def _gas(dim, n_side, seed, friction=True, speed=3000.0):
 
 @pytest.mark.parametrize("dim", [2, 3])
 def test_no_contact_missed_between_rebuilds(dim):
-    """At every check the engine's open contacts equal the brute-force overlapping pairs,
-    while the list is rebuilt far less often than every step."""
+    """At every check the engine's open contacts (pairs and walls, one wall a fast platen)
+    equal the brute-force overlaps, while the list is rebuilt far less often than every
+    step."""
     p, w, prm = _gas(dim, 10 if dim == 2 else 6, 3)
+    w.kind[-1] = 1
+    w.velocity[-1, -1] = -2000.0  # moves > skin/2 between particle-triggered rebuilds
     sim = Simulation(p, w, prm)
-    nsteps = n_open = 0
+    nsteps = n_open = n_wall = 0
     for _ in range(30):
         sim.step(40)
         nsteps += 40
@@ -83,7 +86,14 @@ def test_no_contact_missed_between_rebuilds(dim):
         pairs = c["pair"][c["kind"] == 0]
         ref = brute_force_pairs(sim.particles.x, sim.particles.radius, 0.0)
         np.testing.assert_array_equal(pairs[np.lexsort(pairs.T[::-1])], ref)
-    assert n_open > 10
+        h = np.einsum("iwd,wd->iw", sim.particles.x[:, None, :] - w.point[None], w.normal)
+        iw, ww = np.nonzero(h < sim.particles.radius[:, None])
+        got = c["pair"][c["kind"] == 1]
+        got = got[np.lexsort(got.T[::-1])]
+        np.testing.assert_array_equal(got, np.stack([iw, -(ww + 1)], 1)[np.lexsort(
+            np.stack([iw, -(ww + 1)], 1).T[::-1])])
+        n_wall += len(got)
+    assert n_open > 10 and n_wall > 10
     assert 1 < sim.neighbour_builds < nsteps / 5
 
 
