@@ -98,6 +98,12 @@ def cmd_info(a) -> int:
             print(f"  final axial strain {100 * e[-1]:.2f} %, peak deviator {sa[k] - sl[k]:.4g} "
                   f"N/mm² at {100 * e[k]:.2f} %, max inertia number "
                   f"{np.nanmax(h['inertia_number'][()]):.2g}")
+        if at.get("scene") == "biaxial" and len(names) > 2:
+            from dem.plot import band_inclination
+
+            b = band_inclination(path)
+            print(f"  shear band (rotations, last frame): {b['current']:.1f}° from e1 "
+                  f"(on the consolidated positions {b['reference']:.1f}°)")
         for key in ("consolidation", "membrane_events"):
             if key in at:
                 print(f"  {key}: {at[key]}")

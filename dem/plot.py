@@ -154,3 +154,21 @@ def shear_band_angle(x: np.ndarray, rotation: np.ndarray, d: float,
         if c > best[1]:
             best = (float(theta), float(c))
     return best
+
+
+def band_inclination(path, frame: int = -1) -> dict:
+    """Band inclination (degrees from e1, folded to [0, 90]) of the rotation field of
+    `frame`, located on the current positions and on those at the end of consolidation."""
+    with h5py.File(path, "r") as f:
+        names = _frames(f)
+        k = frame % len(names)
+        rot, _ = particle_field(f, k, "rotation")
+        ref = next((q for q, nm in enumerate(names)
+                    if f["frames"][nm].attrs.get("stage", "") == "shearing"), 0)
+        d = float(2 * f["particles/radius"][()].mean())
+        out = {}
+        for key, q in (("current", k), ("reference", ref)):
+            theta, conc = shear_band_angle(f["frames"][names[q]]["x"][()], rot, d)
+            out[key] = min(theta, 180.0 - theta)
+            out[key + "_concentration"] = conc
+    return out
