@@ -314,6 +314,41 @@ def laguerre_weights_3d(P, r, Hn, Ho, weights):
         weights[i] = V
 
 
+@njit(cache=True)
+def _hull_measures(P, tri, eq, normals):
+    """Vertex normals (a_f / 3 of each incident triangle, outward by the facet equation),
+    volume and centroid of the closed triangulated hull."""
+    V = 0.0
+    cx = np.zeros(3)
+    for f in range(tri.shape[0]):
+        a = P[tri[f, 0]]
+        b = P[tri[f, 1]]
+        c = P[tri[f, 2]]
+        u0, u1, u2 = b[0] - a[0], b[1] - a[1], b[2] - a[2]
+        v0, v1, v2 = c[0] - a[0], c[1] - a[1], c[2] - a[2]
+        av0 = 0.5 * (u1 * v2 - u2 * v1)
+        av1 = 0.5 * (u2 * v0 - u0 * v2)
+        av2 = 0.5 * (u0 * v1 - u1 * v0)
+        sg = 1.0 if av0 * eq[f, 0] + av1 * eq[f, 1] + av2 * eq[f, 2] >= 0.0 else -1.0
+        av0 *= sg
+        av1 *= sg
+        av2 *= sg
+        for k in range(3):
+            v = tri[f, k]
+            normals[v, 0] += av0 / 3.0
+            normals[v, 1] += av1 / 3.0
+            normals[v, 2] += av2 / 3.0
+        # tetrahedron (origin, a, b, c), oriented outward
+        vt = ((a[0] + b[0] + c[0]) * av0 + (a[1] + b[1] + c[1]) * av1
+              + (a[2] + b[2] + c[2]) * av2) / 9.0
+        V += vt
+        for k in range(3):
+            cx[k] += vt * (a[k] + b[k] + c[k]) / 4.0
+    if V > 0.0:
+        cx /= V
+    return V, cx
+
+
 def hull_3d(P):
     """Convex hull of the boundary centres P (B x 3): (vertex normals B x 3 carrying a_f/3
     of each incident triangle, volume, centroid, facet planes (normals, offsets)), or None
@@ -326,19 +361,7 @@ def hull_3d(P):
         hull = ConvexHull(P)
     except (QhullError, ValueError):
         return None
-    tri = hull.simplices
-    a, b, c = P[tri[:, 0]], P[tri[:, 1]], P[tri[:, 2]]
-    area_vec = 0.5 * np.cross(b - a, c - a)
-    flip = np.einsum("ij,ij->i", area_vec, hull.equations[:, :3]) < 0.0
-    area_vec[flip] *= -1.0
+    eq = hull.equations
     normals = np.zeros_like(P)
-    for col in range(3):
-        np.add.at(normals, tri[:, col], area_vec / 3.0)
-    V = np.einsum("ij,ij->", (a + b + c) / 3.0, area_vec) / 3.0
-    # centroid of the solid: sum over tetrahedra (0, a, b, c)
-    vol_t = np.einsum("ij,ij->i", a, np.cross(b, c)) / 6.0
-    vol_t[flip] *= -1.0
-    centroid = (vol_t[:, None] * (a + b + c) / 4.0).sum(0) / V if V > 0 else P.mean(0)
-    Hn = np.ascontiguousarray(hull.equations[:, :3])
-    Ho = np.ascontiguousarray(-hull.equations[:, 3])
-    return normals, V, centroid, Hn, Ho
+    V, centroid = _hull_measures(P, hull.simplices.astype(np.int64), eq, normals)
+    return normals, V, centroid, np.ascontiguousarray(eq[:, :3]), np.ascontiguousarray(-eq[:, 3])
