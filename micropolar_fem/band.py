@@ -1,11 +1,11 @@
 """Shear-band measures on the regular sampling grid of fem.h5 (no dolfinx needed).
 
 Band width along horizontal cuts (as the paper's Fig. 6 cut): on each cut y = const in the
-middle of the specimen, the participation width of the plastic-strain increment profile
-    w = (int d(x) dx)^2 / int d(x)^2 dx
-(a top-hat of width b gives b; a Gaussian of deviation s gives 2 sqrt(pi) s), with d the
+window, the full width at half maximum of the profile d(x) around its maximum, with d the
 accumulated plastic strain gained after a reference step (the peak), which removes the
-diffuse pre-peak plasticity. The band width is the median over the cuts.
+diffuse pre-peak plasticity. The band width is the median over the cuts. The default window
+(0.55 - 0.85 H) crosses the upper arms of the band pair of a rough-platen specimen where they
+are apart, so the width is that of the dominant arm (the one started by the trigger).
 """
 
 from __future__ import annotations
@@ -19,10 +19,29 @@ def participation_width(profile: np.ndarray, dx: float) -> float:
     return float(np.sum(d) ** 2 / s2 * dx) if s2 > 0 else float("nan")
 
 
+def half_max_width(profile: np.ndarray, dx: float) -> float:
+    """Width of the contiguous run of samples around the maximum with d >= max/2, with the
+    half-maximum crossings interpolated linearly between samples."""
+    d = np.nan_to_num(profile)
+    k = int(np.argmax(d))
+    half = 0.5 * d[k]
+    if half <= 0:
+        return float("nan")
+    lo = k
+    while lo > 0 and d[lo - 1] >= half:
+        lo -= 1
+    hi = k
+    while hi < len(d) - 1 and d[hi + 1] >= half:
+        hi += 1
+    left = lo - ((d[lo] - half) / (d[lo] - d[lo - 1]) if lo > 0 else 0.5)
+    right = hi + ((d[hi] - half) / (d[hi] - d[hi + 1]) if hi < len(d) - 1 else 0.5)
+    return float((right - left) * dx)
+
+
 def horizontal_band_width(field: np.ndarray, ys: np.ndarray, spacing: float, height: float,
-                          window: tuple[float, float] = (0.3, 0.7)) -> float:
-    """Median participation width of the rows of `field` (shape (ny, nx)) in the window."""
-    rows = [participation_width(field[i], spacing) for i, y in enumerate(ys)
+                          window: tuple[float, float] = (0.55, 0.85)) -> float:
+    """Median half-maximum width of the rows of `field` (shape (ny, nx)) in the window."""
+    rows = [half_max_width(field[i], spacing) for i, y in enumerate(ys)
             if window[0] * height <= y <= window[1] * height]
     rows = [w for w in rows if np.isfinite(w)]
     return float(np.median(rows)) if rows else float("nan")
@@ -58,6 +77,10 @@ def band_from_h5(path, ref_step: str | None = None, step: str | None = None) -> 
             strain = float(f["steps"][step].attrs["axial_strain"])
         else:
             strain = float("nan")
-    return {"width": horizontal_band_width(d, ys, sp, H), "localisation": localisation_index(d),
+    return {"width": horizontal_band_width(d, ys, sp, H),
+            "participation_width": float(np.nanmedian([
+                participation_width(d[i], sp) for i, y in enumerate(ys)
+                if 0.55 * H <= y <= 0.85 * H])),
+            "localisation": localisation_index(d),
             "rotation_localisation": localisation_index(phi), "ref_step": ref_step,
             "step": step, "axial_strain": strain}

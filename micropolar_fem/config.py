@@ -18,12 +18,12 @@ PROBLEMS = ("biaxial", "mesh")
 # The material defaults are fem-material's documented set (ehlers.default_sand,
 # docs/ehlers_model.md §6) except the hardening/softening of the friction parameter: a band
 # under displacement control needs a post-peak branch without snap-back. Estimate: the
-# elastic unloading of the specimen after the peak (drop ~ 25 N/mm² over a modulus ~ 2100
-# N/mm², times H = 80 mm: ~ 1 mm) must be taken up by the band (width w ~ 5 mm) within the
-# softening scale, w xi_s >~ 1 mm, hence xi_s = 0.3; beta0 = 0.75 beta and beta_res = 0.65
-# beta give a marked peak. Steeper softening (xi_s = 0.02 - 0.1) stops Newton at the peak
-# on meshes we can afford here (README, limitations).
-BIAXIAL_OVERRIDES = {"beta0": 0.16, "beta_res": 0.14, "xi_h": 0.002, "xi_s": 0.3}
+# elastic unloading of the specimen after the peak (drop ~ 20 N/mm² over a modulus ~ 2100
+# N/mm², times H = 80 mm: ~ 0.8 mm) must be taken up by the band (width w ~ 6 - 8 mm) within
+# the softening scale, w xi_s >~ 1 mm, hence xi_s = 0.15; beta0 = 0.75 beta and beta_res =
+# 0.65 beta give a marked peak. Steeper softening (xi_s = 0.02 - 0.1) stops Newton at the
+# peak on the meshes we can afford here (README, limitations).
+BIAXIAL_OVERRIDES = {"beta0": 0.16, "beta_res": 0.14, "xi_h": 0.002, "xi_s": 0.15}
 
 
 def _material_defaults() -> dict:
@@ -46,7 +46,7 @@ DEFAULTS: dict = {
     "geometry": {"width": 40.5, "height": 79.7, "h": 1.0, "structured": False},
     "mesh": {"file": ""},
     "material": {"model": "ehlers", **_material_defaults()},
-    "trigger": {"size": 6.0, "factor": 0.75},
+    "trigger": {"size": 8.0, "factor": 0.6},
     "loading": {"axial_strain": 0.08, "n_steps": 40, "max_step_factor": 1.0, "growth": 1.5,
                 "cutback": 0.5, "max_cutbacks": 10, "easy_iterations": 6},
     "bc": {"platen_phi": 0.0, "load_u": [0.0, -1.0], "traction": [0.0, 0.0], "pressure": 0.0,
