@@ -45,7 +45,9 @@ def validate_run(dem_h5, rev_size=1.0, frames="all", centres="all", grid=None,
     for name, val in (("--grid", grid), ("--grid-width", grid_width)):
         if val is not None and not (np.isfinite(val) and val > 0):
             raise ConfigError(name, val, "a spacing > 0 (mm)")
-    if not isinstance(centres, str) or not centres.startswith("grid:"):
+    if isinstance(centres, str) and centres.startswith("grid:"):
+        select_centres(dem, centres, dem.read_frame(nums[0]).x)
+    else:
         select_centres(dem, centres)
     return dem, nums, d
 

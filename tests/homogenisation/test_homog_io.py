@@ -145,3 +145,25 @@ def test_grid_kernel_reproduces_constant_fields_and_leaves_gaps_nan():
     g = interpolate_to_grid(out, 0.5)
     far = g["x"][:, 0] > 5 + 3.7 * 0.5
     assert np.all(np.isnan(g["pressure"][far]))
+
+
+def test_study_and_grid_centres(dem_file, tmp_path):
+    dim, path, N = dem_file
+    if dim == 3:
+        assert main(["run", str(path), "--centres", "grid:x", "--out",
+                     str(tmp_path / "n.h5")]) == 2
+        return
+    from homogenisation import open_dem, select_centres
+    dem = open_dem(path)
+    x = dem.read_frame(0).x
+    ids = select_centres(dem, "grid:2.0", x)
+    assert ids.size == np.unique(ids).size and 0 < ids.size < N
+    prefix = tmp_path / "study"
+    assert main(["study", str(path), "--frame", "1", "--sizes", "1,2,3", "--out",
+                 str(prefix)]) == 0
+    import json
+    rows = json.loads(prefix.with_suffix(".json").read_text())
+    assert [r["rev_size"] for r in rows] == [1.0, 2.0, 3.0]
+    # random admissible forces: the couple stress averages out as the REV grows
+    assert rows[2]["couple_stress"] < rows[0]["couple_stress"]
+    assert prefix.with_suffix(".png").stat().st_size > 5000
