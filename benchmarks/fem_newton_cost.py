@@ -52,7 +52,15 @@ def measure(h: float) -> dict:
 
     s.update_material = timed("material", orig_update)
     s._assemble_residual = timed("assembly", orig_res)
-    s.ksp.solve = timed("solve", s.ksp.solve)
+    class TimedKSP:  # petsc4py objects do not allow patching their methods
+        def __init__(self, ksp):
+            self._ksp = ksp
+            self.solve = timed("solve", ksp.solve)
+
+        def __getattr__(self, name):
+            return getattr(self._ksp, name)
+
+    s.ksp = TimedKSP(s.ksp)
     end = cfg["loading"]["axial_strain"]
     rows = {}
     st.set_load(0.0)

@@ -61,8 +61,9 @@ def hole_problem(a: float = 1.0, l: float = 1.0, N: float = 0.9, nu: float = 0.3
     """SCF = T11(0, a) / S of a quarter model (symmetry: u1 = phi = 0 on x = 0, u2 = phi = 0
     on y = 0) of the plate [0, R]^2 with a hole of radius a, traction S e1 on x = R.
 
-    R = 60 a keeps the finite-width effect on the SCF below 1e-4 (Howland's series for a
-    hole of diameter d in a strip of width W: Kt - 3 = O((d/W)^2)).
+    R = 60 a: the finite plate shifts the SCF by O((a/R)^2); measured, the error levels off
+    at +0.04 % (+0.036 to +0.048 % at h = 0.025 a, benchmarks/results/fem_hole_scf.md), far
+    below the 0.5 % target.
     """
     t0 = time.perf_counter()
     data = plate_with_hole_mesh(a, R, h_hole, h_far, grading, comm)
