@@ -1,11 +1,11 @@
 """Derived fields of the REV averages and their interpolation onto a regular grid.
 
 Invariants (tension positive, as T): pressure p = -tr sym<T> / D (2-d: the in-plane mean),
-q = sqrt(3/2 s:s) with s the D-dimensional deviator of sym<T>; skew stress = (T21 - T12)/2
+q = sqrt(3/2 s:s) with s the D-dimensional deviator of sym<T>; skew stress = (T12 - T21)/2
 in 2-d (signed, as the maps of the paper's Fig. 5), the magnitude of the axial vector of
 skw<T> in 3-d; couple stress = |<M̄>| (Euclidean norm of its components); volumetric strain
 tr<eps>, deviatoric strain sqrt(2/3 e:e) with e the deviator of sym<eps>; skew strain
-(eps21 - eps12)/2 (2-d, signed) or the axial-vector magnitude (3-d); curvature = |<kappa>|.
+(eps12 - eps21)/2 (2-d, signed, as comparison/) or the axial-vector magnitude (3-d); curvature = |<kappa>|.
 
 Grid kernel: a normalised (Shepard) Gaussian, w = exp(-|x - x_R|^2 / (2 s^2)) cut at
 3 s, s = `width` (default: the grid spacing), over the valid REVs at their centroids; a
@@ -26,7 +26,7 @@ SCALARS = ("pressure", "q", "skew_stress", "couple_stress", "eps_vol", "eps_dev"
 def _skew_scalar(A):
     D = A.shape[-1]
     if D == 2:
-        return 0.5 * (A[:, 1, 0] - A[:, 0, 1])
+        return 0.5 * (A[:, 0, 1] - A[:, 1, 0])
     w = 0.5 * np.stack([A[:, 2, 1] - A[:, 1, 2], A[:, 0, 2] - A[:, 2, 0],
                         A[:, 1, 0] - A[:, 0, 1]], 1)
     return np.linalg.norm(w, axis=1)

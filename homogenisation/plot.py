@@ -13,9 +13,9 @@ from common.config import ConfigError
 from .fields import scalar_field
 from .output import read_homog
 
-LABELS = {"skew_stress": "skew stress (T21-T12)/2 [MPa]",
+LABELS = {"skew_stress": "skew stress (T12-T21)/2 [MPa]",
           "couple_stress": "|couple stress M̄| [N/mm]", "eps_dev": "deviatoric strain",
-          "skew_strain": "skew strain (ε21-ε12)/2", "curvature": "|curvature κ| [1/mm]",
+          "skew_strain": "skew strain (ε12-ε21)/2", "curvature": "|curvature κ| [1/mm]",
           "pressure": "pressure [MPa]", "q": "q [MPa]", "eps_vol": "volumetric strain",
           "phi": "rotation φ [rad]"}
 

@@ -167,3 +167,18 @@ def test_study_and_grid_centres(dem_file, tmp_path):
     # random admissible forces: the couple stress averages out as the REV grows
     assert rows[2]["couple_stress"] < rows[0]["couple_stress"]
     assert prefix.with_suffix(".png").stat().st_size > 5000
+
+
+def test_derived_field_definitions():
+    from homogenisation import derived_fields
+    T = np.array([[[-3.0, 1.0], [0.4, -1.0]]])
+    eps = np.array([[[0.01, 0.005], [-0.001, -0.02]]])
+    out = {"T": T, "eps": eps, "Mbar": np.array([[3.0, 4.0]]), "kappa": np.array([[0.0, 2.0]])}
+    d = derived_fields(out)
+    assert np.isclose(d["pressure"][0], 2.0)                 # -(tr T)/2, tension positive
+    assert np.isclose(d["q"][0], np.sqrt(1.5 * (2 * 1.0 ** 2 + 2 * 0.7 ** 2)))
+    assert np.isclose(d["skew_stress"][0], 0.3)              # (T12 - T21)/2
+    assert np.isclose(d["skew_strain"][0], 0.003)
+    assert np.isclose(d["couple_stress"][0], 5.0) and np.isclose(d["curvature"][0], 2.0)
+    assert np.isclose(d["eps_vol"][0], -0.01)
+    assert np.allclose(d["T_sym"][0] + d["T_skew"][0], T[0])
