@@ -130,3 +130,27 @@ def test_run_user_mesh_through_cli(tmp_path):
         assert f.attrs["problem"] == "mesh" and t[-1] == pytest.approx(1.0)
     assert ry[-1] < 0  # compressing the block: internal force at the top dofs points down
     assert np.allclose(ry, t * ry[-1], rtol=1e-9, atol=1e-12)
+
+
+def test_newton_failure_stops_with_diagnosis_and_keeps_steps(tmp_path):
+    """Two Newton iterations allowed: the elastic steps pass, the first plastic one cannot;
+    the run stops (exit 3) with the diagnosis and a fem.h5 holding the converged steps."""
+    import json
+
+    cfg = tmp_path / "f.toml"
+    cfg.write_text("[geometry]\nh = 4.0\n[loading]\naxial_strain = 0.04\nn_steps = 8\n"
+                   "max_cutbacks = 2\n[newton]\nmax_iter = 2\n[output]\nfields = false\n")
+    out = tmp_path / "o"
+    r = _cli("run", cfg, "--out", out, "--quiet")
+    assert r.returncode == 3
+    assert "Newton failed" in r.stderr and "residuals" in r.stderr
+    d = json.loads((out / "diagnosis.json").read_text())
+    # cut back to the smallest step (1/8 * 0.5^2) before giving up
+    assert d["last_step_size"] * 0.5 < 0.125 * 0.5**2
+    assert d["attempts"] and all(len(a["residuals"]) == 3 for a in d["attempts"])
+    with h5py.File(out / "fem.h5") as f:
+        assert not f.attrs["complete"] and "diagnosis" in f.attrs
+        n = len(f["load_curve/step"])
+        assert n >= 2 and f["load_curve/axial_strain"][-1] == pytest.approx(
+            d["last_converged_load_factor"] * 0.04)
+        assert len(f["steps"]) >= 2
