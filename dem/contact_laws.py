@@ -66,7 +66,7 @@ class ContactParams:
                 float(self.mu))
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def hertz_normal_force(E_n, D_n, rstar, delta, delta_dot):
     """Eq. (4): returns (f_n clamped >= 0, elastic part f_s)."""
     f_s = (4.0 / 3.0) * E_n * math.sqrt(rstar * delta) * delta
@@ -76,13 +76,13 @@ def hertz_normal_force(E_n, D_n, rstar, delta, delta_dot):
     return f_n, f_s
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def hertz_energy(E_n, rstar, delta):
     """Elastic energy of the Hertz spring, integral of (4/3) E_n sqrt(r*) delta^{3/2}."""
     return (8.0 / 15.0) * E_n * math.sqrt(rstar * delta) * delta * delta
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def coulomb_return_map(ft_trial2, f_n, mu0, mu, state):
     """Eqs. (5)-(6) with mu0/mu hysteresis, on the squared trial force |f_t|^2. Returns
     (scale of the trial force, new state, |f_t trial| when sliding)."""
@@ -93,7 +93,7 @@ def coulomb_return_map(ft_trial2, f_n, mu0, mu, state):
     return 1.0, 1, 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def particle_contact_forces(x, v, om, radius, mass, gravity, has_gravity, prm, friction,
                             dt, update, nl, hist, walls, whist, force, torque, chunk_wf):
     """Sum contact forces and moments of every particle's own slots (pairs whose first
@@ -107,21 +107,21 @@ def particle_contact_forces(x, v, om, radius, mass, gravity, has_gravity, prm, f
                            update, nl, hist, walls, whist, force, torque, chunk_wf)
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, error_model="numpy", parallel=True)
 def _contact_forces_3d(x, v, om, radius, mass, gravity, has_gravity, prm, friction, dt,
                        update, nl, hist, walls, whist, force, torque, chunk_wf):
     _contact_forces(3, x, v, om, radius, mass, gravity, has_gravity, prm, friction, dt,
                     update, nl, hist, walls, whist, force, torque, chunk_wf)
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, error_model="numpy", parallel=True)
 def _contact_forces_2d(x, v, om, radius, mass, gravity, has_gravity, prm, friction, dt,
                        update, nl, hist, walls, whist, force, torque, chunk_wf):
     _contact_forces(2, x, v, om, radius, mass, gravity, has_gravity, prm, friction, dt,
                     update, nl, hist, walls, whist, force, torque, chunk_wf)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _contact_forces(DIM, x, v, om, radius, mass, gravity, has_gravity, prm, friction, dt,
                     update, nl, hist, walls, whist, force, torque, chunk_wf):
     """The kernel body; DIM is a literal of the callers above, so each dimension is
@@ -318,7 +318,7 @@ def _contact_forces(DIM, x, v, om, radius, mass, gravity, has_gravity, prm, fric
                 torque[i, 1] = ty
                 torque[i, 2] = tz
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _spring_update(x0, x1, x2, nx, ny, nz, vt0, vt1, vt2, f_n, E_t, mu0, mu, dt, update,
                    state):
     """Rotate xi into the current tangent plane (keeping its length), add the slip
@@ -355,7 +355,7 @@ def _spring_update(x0, x1, x2, nx, ny, nz, vt0, vt1, vt2, f_n, E_t, mu0, mu, dt,
         x2 = -ft2 / E_t
     return x0, x1, x2, ft0, ft1, ft2, st, work
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _tangential(DIM, xi, diss, fric, s, state, nx, ny, nz, vt0, vt1, vt2, f_n, E_t, mu0, mu,
                 dt, update):
     x2 = xi[s, 2] if DIM == 3 else 0.0
@@ -371,7 +371,7 @@ def _tangential(DIM, xi, diss, fric, s, state, nx, ny, nz, vt0, vt1, vt2, f_n, E
         fric[s] += work
     return ft0, ft1, ft2, st
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _tangential_wall(DIM, wxi, wdiss, wfric, i, w, state, nx, ny, nz, vt0, vt1, vt2, f_n, E_t,
                      mu0, mu, dt, update):
     x2 = wxi[i, w, 2] if DIM == 3 else 0.0
@@ -387,7 +387,7 @@ def _tangential_wall(DIM, wxi, wdiss, wfric, i, w, state, nx, ny, nz, vt0, vt1, 
         wfric[i, w] += work
     return ft0, ft1, ft2, st
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def wall_reactions(chunk_wf, wv, dt, wall_force):
     """Force BY the particles ON each wall from the per-chunk sums of the force kernel;
     returns the work the moving walls did on the particles this step."""
@@ -405,7 +405,7 @@ def wall_reactions(chunk_wf, wv, dt, wall_force):
     return work
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def contact_elastic_energy(x, radius, nbr_first, nbr, state, xi, wp, wn, wstate, wxi, E_n,
                            E_t, friction):
     """Hertz energy of every open contact plus 0.5 E_t |xi|^2 of its tangential spring."""

@@ -93,7 +93,7 @@ def stable_time_step(particles: Particles, params: ContactParams,
     return safety * min(time_step_limits(particles, params, max_overlap_ratio).values())
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def compute_forces(x, v, om, radius, mass, gravity, has_gravity, prm, friction, dt, update,
                    nl, hist, walls, whist, force, torque, wall_force, acc, chunk_wf):
     """Contact forces on the first particle of each slot and the walls' reactions; the
@@ -103,7 +103,7 @@ def compute_forces(x, v, om, radius, mass, gravity, has_gravity, prm, friction, 
     acc[1] += wall_reactions(chunk_wf, walls[2], dt, wall_force)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def advance(nsteps, x, v, om, phi, quat, mass, inertia, radius, gravity, has_gravity, prm,
             friction, dt, nl, hist, walls, whist, force, torque, wall_force, acc, x_build,
             r_build, half_skin, chunk_max, chunk_wf, wp_build):

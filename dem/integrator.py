@@ -26,7 +26,7 @@ def n_chunks(n: int) -> int:
     return max(1, (n + CHUNK - 1) // CHUNK)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _rotate_quaternion(q, i, w0, w1, w2, dt):
     """q <- dq q, dq = (cos(|w|dt/2), sin(|w|dt/2) w/|w|); series for the small angles of a
     DEM step (exact to round-off below 1e-3 rad), then a Newton renormalisation."""
@@ -53,7 +53,7 @@ def _rotate_quaternion(q, i, w0, w1, w2, dt):
     q[i, 3] = r3 * f
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _kick_drift_one(DIM, i, x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build,
                     r_build, radius):
     """Half kick + drift of particle i; returns its squared travel since the last build
@@ -81,7 +81,7 @@ def _kick_drift_one(DIM, i, x, v, om, phi, quat, force, torque, mass, inertia, d
     return d2
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _kick_one(DIM, i, v, om, force, torque, mass, inertia, dt):
     h = 0.5 * dt
     a = h / mass[i]
@@ -92,7 +92,7 @@ def _kick_one(DIM, i, v, om, force, torque, mass, inertia, dt):
         om[i, d] += b * torque[i, d]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _gather_one(DIM, j, tr_row, tr_slot, state, fj, tqj, force, torque):
     for k in range(tr_row[j], tr_row[j + 1]):
         s = tr_slot[k]
@@ -103,7 +103,7 @@ def _gather_one(DIM, j, tr_row, tr_slot, state, fj, tqj, force, torque):
                 torque[j, d] += tqj[s, d]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _kick_drift_all(DIM, x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build,
                     r_build, radius, chunk_max):
     n = x.shape[0]
@@ -117,7 +117,7 @@ def _kick_drift_all(DIM, x, v, om, phi, quat, force, torque, mass, inertia, dt, 
         chunk_max[c] = m
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _gkkd_all(DIM, tr_row, tr_slot, state, fj, tqj, x, v, om, phi, quat, force, torque, mass,
               inertia, dt, x_build, r_build, radius, chunk_max):
     n = x.shape[0]
@@ -133,21 +133,21 @@ def _gkkd_all(DIM, tr_row, tr_slot, state, fj, tqj, x, v, om, phi, quat, force, 
         chunk_max[c] = m
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, error_model="numpy", parallel=True)
 def _kick_drift_2(x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build, r_build,
                   radius, chunk_max):
     _kick_drift_all(2, x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build,
                     r_build, radius, chunk_max)
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, error_model="numpy", parallel=True)
 def _kick_drift_3(x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build, r_build,
                   radius, chunk_max):
     _kick_drift_all(3, x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build,
                     r_build, radius, chunk_max)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def kick_drift(x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build, r_build,
                radius, chunk_max):
     """First half kick and drift; chunk_max[c] = largest squared travel in chunk c."""
@@ -159,19 +159,19 @@ def kick_drift(x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build, r
                       r_build, radius, chunk_max)
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, error_model="numpy", parallel=True)
 def _kick_2(v, om, force, torque, mass, inertia, dt):
     for i in prange(v.shape[0]):
         _kick_one(2, i, v, om, force, torque, mass, inertia, dt)
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, error_model="numpy", parallel=True)
 def _kick_3(v, om, force, torque, mass, inertia, dt):
     for i in prange(v.shape[0]):
         _kick_one(3, i, v, om, force, torque, mass, inertia, dt)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def kick(v, om, force, torque, mass, inertia, dt):
     """Second half kick with the new forces."""
     if v.shape[1] == 3:
@@ -180,19 +180,19 @@ def kick(v, om, force, torque, mass, inertia, dt):
         _kick_2(v, om, force, torque, mass, inertia, dt)
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, error_model="numpy", parallel=True)
 def _gather_2(tr_row, tr_slot, state, fj, tqj, force, torque):
     for j in prange(force.shape[0]):
         _gather_one(2, j, tr_row, tr_slot, state, fj, tqj, force, torque)
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, error_model="numpy", parallel=True)
 def _gather_3(tr_row, tr_slot, state, fj, tqj, force, torque):
     for j in prange(force.shape[0]):
         _gather_one(3, j, tr_row, tr_slot, state, fj, tqj, force, torque)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def gather_second_particle(tr_row, tr_slot, state, fj, tqj, force, torque):
     """Add the slots' second-particle shares (fixed order: thread-count independent)."""
     if force.shape[1] == 3:
@@ -201,21 +201,21 @@ def gather_second_particle(tr_row, tr_slot, state, fj, tqj, force, torque):
         _gather_2(tr_row, tr_slot, state, fj, tqj, force, torque)
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, error_model="numpy", parallel=True)
 def _gather_kick_2(tr_row, tr_slot, state, fj, tqj, force, torque, v, om, mass, inertia, dt):
     for j in prange(force.shape[0]):
         _gather_one(2, j, tr_row, tr_slot, state, fj, tqj, force, torque)
         _kick_one(2, j, v, om, force, torque, mass, inertia, dt)
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, error_model="numpy", parallel=True)
 def _gather_kick_3(tr_row, tr_slot, state, fj, tqj, force, torque, v, om, mass, inertia, dt):
     for j in prange(force.shape[0]):
         _gather_one(3, j, tr_row, tr_slot, state, fj, tqj, force, torque)
         _kick_one(3, j, v, om, force, torque, mass, inertia, dt)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def gather_kick(tr_row, tr_slot, state, fj, tqj, force, torque, v, om, mass, inertia, dt):
     """Gather + second half kick in one pass (no hooks)."""
     if force.shape[1] == 3:
@@ -226,21 +226,21 @@ def gather_kick(tr_row, tr_slot, state, fj, tqj, force, torque, v, om, mass, ine
                        dt)
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, error_model="numpy", parallel=True)
 def _gkkd_2(tr_row, tr_slot, state, fj, tqj, x, v, om, phi, quat, force, torque, mass,
             inertia, dt, x_build, r_build, radius, chunk_max):
     _gkkd_all(2, tr_row, tr_slot, state, fj, tqj, x, v, om, phi, quat, force, torque, mass,
               inertia, dt, x_build, r_build, radius, chunk_max)
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, error_model="numpy", parallel=True)
 def _gkkd_3(tr_row, tr_slot, state, fj, tqj, x, v, om, phi, quat, force, torque, mass,
             inertia, dt, x_build, r_build, radius, chunk_max):
     _gkkd_all(3, tr_row, tr_slot, state, fj, tqj, x, v, om, phi, quat, force, torque, mass,
               inertia, dt, x_build, r_build, radius, chunk_max)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def gather_kick_kick_drift(tr_row, tr_slot, state, fj, tqj, x, v, om, phi, quat, force,
                            torque, mass, inertia, dt, x_build, r_build, radius, chunk_max):
     """End of step n (gather, second half kick) and start of step n+1 (first half kick,
@@ -253,7 +253,7 @@ def gather_kick_kick_drift(tr_row, tr_slot, state, fj, tqj, x, v, om, phi, quat,
                 inertia, dt, x_build, r_build, radius, chunk_max)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def move_walls(point, velocity, dt):
     for w in range(point.shape[0]):
         for d in range(point.shape[1]):

@@ -27,7 +27,7 @@ import numpy as np
 from numba import njit, prange
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _cell_grid(x, h, n_max_cells):
     n, dim = x.shape
     lo = np.empty(dim)
@@ -45,7 +45,7 @@ def _cell_grid(x, h, n_max_cells):
     return lo, nc, h
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _bin_particles(x, lo, nc, h):
     """Counting sort of particles into cells (particles in index order within a cell)."""
     n, dim = x.shape
@@ -72,7 +72,7 @@ def _bin_particles(x, lo, nc, h):
     return start, order
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, error_model="numpy", parallel=True)
 def _search(x, radius, skin, lo, nc, h, start, order, count, out_first, out_j, fill):
     """For every particle i, the partners j it owns (r_j < r_i, or equal radii and j > i)
     within r_i + r_j + skin. Pass 1 (fill=False) counts, pass 2 writes at out_first[i]."""
@@ -109,7 +109,7 @@ def _search(x, radius, skin, lo, nc, h, start, order, count, out_first, out_j, f
         count[i] = cnt
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _canonical_rows(n, own_first, own_j):
     """Owner rows -> rows by the smaller index (i < j), deterministic order."""
     row = np.zeros(n + 1, np.int64)
@@ -133,7 +133,7 @@ def _canonical_rows(n, own_first, own_j):
     return row, nbr
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def transpose(n, row, nbr):
     """For each particle j, the slots (i, j) in which it is the second particle."""
     tr_row = np.zeros(n + 1, np.int64)
@@ -169,7 +169,7 @@ def build_pairs(x, radius, skin):
     return _canonical_rows(n, own_first, own_j)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def transfer_history(old_row, old_nbr, new_row, new_nbr, old, new, friction):
     """Copy each pair's history (state, xi, diss, fric, damp, fdp) to its slot in the new list,
     matched by pair id (rows are sorted by j). Returns the friction and dashpot work of
@@ -206,7 +206,7 @@ def transfer_history(old_row, old_nbr, new_row, new_nbr, old, new, friction):
     return kept_fric, kept_damp
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def max_travel(x, x_build, radius, r_build):
     """Largest displacement plus radius growth since the last build."""
     n, dim = x.shape
@@ -221,7 +221,7 @@ def max_travel(x, x_build, radius, r_build):
     return m
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def wall_candidates(x, radius, wp, wn, skin):
     """For each particle the walls closer than its radius + skin (CSR), so the force
     kernel skips the walls a particle cannot touch before the next build."""
@@ -250,7 +250,7 @@ def wall_candidates(x, radius, wp, wn, skin):
     return wrow, wnbr
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def wall_travel2(wp, wp_build):
     """Largest squared displacement of a wall since the last build."""
     m = 0.0
