@@ -148,17 +148,37 @@ def _area(px, py, n):
 def laguerre_weights_2d(P, r, n, hull, m, weights, px, py, qx, qy):
     """Areas of the Laguerre (power) cells of the REV particles P[:n] (radii r) clipped to
     the convex polygon P[hull[:m]]; they partition it, so sum(weights) = polygon area.
-    px, py, qx, qy: work buffers of length >= m + n + 4."""
+    px, py, qx, qy: work buffers of length >= m + n + 4.
+
+    The bisectors of cell i are applied nearest first; once one lies farther from x_i than
+    every vertex of the clipped polygon, no later one can cut it (exact early exit)."""
+    dist = np.empty(n)
     for i in range(n):
         k = 0
         for a in range(m):
             px[k] = P[hull[a], 0]
             py[k] = P[hull[a], 1]
             k += 1
-        src = True  # the current polygon lives in (px, py)
         for j in range(n):
-            if j == i or k == 0:
+            if j == i:
+                dist[j] = np.inf
                 continue
+            w = np.sqrt((P[j, 0] - P[i, 0]) ** 2 + (P[j, 1] - P[i, 1]) ** 2)
+            dist[j] = (w * w + r[i] ** 2 - r[j] ** 2) / (2.0 * w) if w > 0.0 else -np.inf
+        order = np.argsort(dist)
+        src = True  # the current polygon lives in (px, py)
+        for jj in range(n - 1):
+            j = order[jj]
+            if k == 0:
+                break
+            R2 = 0.0
+            for a in range(k):
+                if src:
+                    R2 = max(R2, (px[a] - P[i, 0]) ** 2 + (py[a] - P[i, 1]) ** 2)
+                else:
+                    R2 = max(R2, (qx[a] - P[i, 0]) ** 2 + (qy[a] - P[i, 1]) ** 2)
+            if dist[j] > 0.0 and dist[j] * dist[j] > R2:
+                break
             # power(x, i) <= power(x, j): 2 (x_j - x_i).x <= |x_j|^2 - |x_i|^2 - r_j^2 + r_i^2
             ax = 2.0 * (P[j, 0] - P[i, 0])
             ay = 2.0 * (P[j, 1] - P[i, 1])
