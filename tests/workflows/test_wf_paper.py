@@ -1,6 +1,7 @@
-"""The paper workflow end to end on its `tiny` size with the real stages: every stage runs,
-the outputs obey the file contracts, the report lists every figure, a rerun hits the cache,
-and an interrupted run resumes where it stopped."""
+"""The paper workflow end to end on its `tiny` size with the real stages (real DEM x 3,
+homogenisation x 2, calibration, FEM, comparison, report; ~1.5-3 min on 2 cores, the stages
+two at a time): every stage runs, the outputs obey the file contracts, the report lists
+every figure, a rerun hits the cache, and an interrupted run resumes where it stopped."""
 
 import json
 import re
@@ -11,8 +12,6 @@ import pytest
 from workflows.paper import paper_stages
 from workflows.report import FIGURES
 from workflows.stages import run_stages, status
-
-pytestmark = pytest.mark.slow   # DEM x3 + FEM: minutes on 2 shared cores
 
 DEM_FRAME = ("x", "u", "phi", "v", "omega", "pair", "force", "point", "state", "dissipation",
              "kind")
@@ -26,7 +25,7 @@ ROOT_ATTRS = ("format_version", "units", "created", "code_version", "config")
 def run(tmp_path_factory):
     out = tmp_path_factory.mktemp("paper_tiny")
     logs = []
-    recs = run_stages(paper_stages("tiny"), out, log=logs.append)
+    recs = run_stages(paper_stages("tiny"), out, log=logs.append, jobs=2)
     return out, recs, logs
 
 

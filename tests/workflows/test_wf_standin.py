@@ -23,7 +23,9 @@ def stages(extra=None):
 def run(tmp_path_factory):
     out = tmp_path_factory.mktemp("paper_standin")
     logs = []
-    recs = run_stages(stages(), out, log=logs.append, jobs=2)
+    # jobs=1: these stand-ins run in-process and HDF5 refuses concurrent file access from two
+    # threads of one process (file locking); the real stages are subprocesses and run -j 2
+    recs = run_stages(stages(), out, log=logs.append)
     return out, recs, logs
 
 
