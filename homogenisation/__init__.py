@@ -29,7 +29,11 @@ Public API (numpy arrays; R = number of REVs, D = 2 or 3, P = 1 in 2-d, 3 in 3-d
     interpolate_to_grid(out, spacing, width=None, names=None) -> dict (x, shape, fields)
     derived_fields(out) -> dict;  scalar_field(out, name) -> (R,) array
     run(dem_h5, out, rev_size=1.0, frames="all", centres="all", grid=None,
-        reference="first", volume="polygon") -> Path  (what the CLI `run` does)
+        reference="first", volume="polygon", grid_width=None) -> Path  (the CLI `run`)
+    rev_size_study(dem_h5, frame, sizes=(1, 1.5, 2, 3, 4), reference="first",
+                   volume="polygon") -> list[dict]  (the CLI `study`; write_study writes it)
+
+homog.h5 root attributes: `rev_size` is d in mean diameters, `rev_radius` the same in mm.
 """
 
 from .api import homogenise_frame, select_centres
@@ -37,7 +41,8 @@ from .averaging import homogenise
 from .demfile import DemFile, open_dem
 from .fields import derived_fields, interpolate_to_grid, scalar_field
 from .output import read_homog, run
+from .study import rev_size_study, write_study
 
 __all__ = ["DemFile", "derived_fields", "homogenise", "homogenise_frame",
-           "interpolate_to_grid", "open_dem", "read_homog", "run", "scalar_field",
-           "select_centres"]
+           "interpolate_to_grid", "open_dem", "read_homog", "rev_size_study", "run",
+           "scalar_field", "select_centres", "write_study"]
