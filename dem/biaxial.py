@@ -445,11 +445,13 @@ class BiaxialTest:
             if self.stage == "consolidation":
                 self.consolidate()
             self.shear()
-        except Exception as err:
+        except BaseException as err:
             from dem.engine import DivergenceError
 
             if isinstance(err, DivergenceError | mb.MembraneError):
                 self.finish(status=f"diverged: {err}")
+            else:   # interrupted (Ctrl-C, kill): keep dem.h5.partial for `dem resume`
+                self.writer.abandon()
             raise
         return self.finish()
 

@@ -137,8 +137,12 @@ def cmd_resume(a) -> int:
     if not (d / "checkpoint.npz").is_file():
         raise ConfigError("dir", str(d), "a run directory holding checkpoint.npz")
     if (d / "dem.h5").is_file() and not (d / "dem.h5.partial").is_file():
-        print(f"dem: {d} is complete", file=sys.stderr)
-        return 0
+        import h5py
+
+        with h5py.File(d / "dem.h5", "r") as f:
+            status = str(f.attrs.get("status", "complete"))
+        print(f"dem: {d} is finished ({status}); nothing to resume", file=sys.stderr)
+        return 0 if status == "complete" else EXIT_DIVERGED
     test = resume_test(d, False if a.no_progress else None)
     return _guard(test.run)
 

@@ -93,3 +93,30 @@ def test_3d_plane_strain_consolidation_lateral_stress_equals_p(tmp_path):
     assert abs(test.history["axial_stress"][-1] - 20.0) / 20.0 < 0.005
     # plane strain: the e3 walls carry the out-of-plane stress
     assert abs(sim.walls.force[2, 2]) > 0 and abs(sim.walls.force[3, 2]) > 0
+
+
+def test_divergence_keeps_last_good_frames_and_gives_a_diagnosis(tmp_path):
+    import h5py
+
+    from dem.engine import DivergenceError
+
+    test = BiaxialTest(small_biaxial_cfg(), tmp_path, progress=False)
+    test.setup()
+
+    def poison(sim):             # a NaN appears in grain 7 at step 450
+        if sim.step_count == 450:
+            sim.particles.v[7, 0] = np.nan
+
+    test.sim.hooks.append(poison)
+    test.open_writer()
+    test.record()
+    test.frame()
+    with pytest.raises(DivergenceError) as err:
+        test.run()
+    # stopped at the first check after the NaN (history_every = 100 steps), naming a grain
+    assert err.value.step == 500 and err.value.particle >= 0 and "non-finite" in str(err.value)
+    with h5py.File(tmp_path / "dem.h5") as f:
+        assert f.attrs["status"].startswith("diverged") and "particle" in f.attrs["status"]
+        assert len(f["frames"]) >= 1
+        assert np.all(np.isfinite(f["frames/000000/x"][()]))
+        assert np.all(np.isfinite(f["history/axial_stress"][()]))

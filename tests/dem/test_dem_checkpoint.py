@@ -54,8 +54,7 @@ def test_resume_after_kill_is_bitwise_identical(tmp_path, kill_stage):
     test.record()
     test.frame()
     with pytest.raises(Kill):
-        test.run()
-    test.writer.abandon()            # the process dies: dem.h5.partial + checkpoint remain
+        test.run()                   # interrupted: dem.h5.partial + checkpoint remain
     assert not (tmp_path / "cut" / "dem.h5").exists()
     if kill_stage == "consolidation":   # the Python API
         resumed = resume_test(tmp_path / "cut", progress=False)
