@@ -30,7 +30,7 @@ import sys
 import tomllib
 from pathlib import Path
 
-from .stages import Stage, StageContext
+from .stages import IN_PROCESS, Stage, StageContext
 from .tomlw import dumps as toml_dumps
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -126,8 +126,9 @@ def stage_dem(ctx: StageContext) -> dict:
         (d / "scene.toml").write_text(scene)
         run_tool(ctx, ["dem", "run", str(d / "scene.toml"), "--out", str(d), "--no-progress"])
     from .figures import dem_summary
-    return {"files": {"dem_h5": "dem.h5", "scene": "scene.toml"},
-            **dem_summary(d / "dem.h5")}
+    with IN_PROCESS:
+        summary = dem_summary(d / "dem.h5")
+    return {"files": {"dem_h5": "dem.h5", "scene": "scene.toml"}, **summary}
 
 
 def stage_homog(ctx: StageContext) -> dict:
@@ -142,7 +143,8 @@ def stage_homog(ctx: StageContext) -> dict:
 def stage_calibrate(ctx: StageContext) -> dict:
     from .calibrate import calibrate_fem
     dem_h5 = ctx.input_file("dem_mono2d", "dem_h5")
-    fem_cfg, report = calibrate_fem(dem_h5, ctx.config)
+    with IN_PROCESS:
+        fem_cfg, report = calibrate_fem(dem_h5, ctx.config)
     (ctx.dir / "fem.toml").write_text(toml_dumps(fem_cfg))
     (ctx.dir / "calibration.json").write_text(json.dumps(report, indent=1, default=float))
     return {"files": {"fem_toml": "fem.toml", "calibration": "calibration.json"},
@@ -166,7 +168,8 @@ def stage_compare(ctx: StageContext) -> dict:
     from comparison import compare
     homog = ctx.input_file("homog_mono2d", "homog_h5")
     fem = ctx.input_file("fem", "fem_h5")
-    res = compare(homog, fem, out=ctx.dir, **ctx.config)
+    with IN_PROCESS:
+        res = compare(homog, fem, out=ctx.dir, **ctx.config)
     return {"files": {"metrics": "metrics.json", "figure": "cmp_fig6.png",
                       "profiles": "profiles.h5"},
             "band_agreement": res["band_agreement"]}
@@ -174,7 +177,8 @@ def stage_compare(ctx: StageContext) -> dict:
 
 def stage_report(ctx: StageContext) -> dict:
     from .report import write_report
-    path = write_report(ctx.workflow_out, ctx.inputs, ctx.dir, ctx.config)
+    with IN_PROCESS:
+        path = write_report(ctx.workflow_out, ctx.inputs, ctx.dir, ctx.config)
     return {"files": {"report": os.path.relpath(path, ctx.dir)}}
 
 

@@ -19,6 +19,7 @@ from __future__ import annotations
 import json
 import shutil
 import sys
+import threading
 import time
 import traceback
 from collections.abc import Callable
@@ -29,6 +30,11 @@ from common.config import config_hash
 from common.h5meta import atomic_write_text, code_version
 
 RECORD = "stage.json"
+
+# In-process work of stages (reading/writing HDF5 through h5py) is serialised: HDF5 refused
+# concurrent opens from two threads of one process (file locking), measured here. Only the
+# subprocess parts of stages (the DEM, homogenisation and FEM runs) overlap.
+IN_PROCESS = threading.Lock()
 
 
 @dataclass
