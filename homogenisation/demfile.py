@@ -70,6 +70,10 @@ class DemFile:
             ax = float(g.attrs.get("axial_strain", np.nan))
         if x.shape[0] != self.radius.size:
             raise ConfigError(f"frames/{number}/x", x.shape, f"{self.radius.size} rows")
+        for key, arr in (("x", x), ("phi", phi), ("force", force), ("point", point)):
+            if not np.all(np.isfinite(arr)):
+                raise ConfigError(f"{self.path}:/frames/{self._names[number]}/{key}",
+                                  "non-finite values", "finite numbers (a diverged frame?)")
         return Frame(number, t, ax, x, phi, pair, force, point, kind)
 
 

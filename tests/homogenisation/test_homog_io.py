@@ -182,3 +182,13 @@ def test_derived_field_definitions():
     assert np.isclose(d["couple_stress"][0], 5.0) and np.isclose(d["curvature"][0], 2.0)
     assert np.isclose(d["eps_vol"][0], -0.01)
     assert np.allclose(d["T_sym"][0] + d["T_skew"][0], T[0])
+
+
+def test_non_finite_frame_is_refused(tmp_path, capsys):
+    x, r, pair, point, kind, f = equilibrated_frame(60, 2, seed=1)
+    x = x.copy()
+    x[3, 0] = np.nan
+    p = write_dem_h5(tmp_path / "nan.h5", r, [frame_dict(x, np.zeros(len(x)), pair, f, point,
+                                                           kind)], 2)
+    assert main(["run", str(p), "--out", str(tmp_path / "h.h5")]) == 2
+    assert "non-finite" in capsys.readouterr().err
