@@ -92,3 +92,18 @@ def test_shear_band_concentrates_micropolar_fields(mono):
     # measured on this scene: 1.9, 1.4, 4.6, 9.6 (README); the thresholds are well below
     assert ratio["couple_stress"] > 1.3 and ratio["skew_stress"] > 1.15, ratio
     assert ratio["curvature"] > 2.0 and ratio["skew_strain"] > 3.0, ratio
+
+
+def test_3d_dem_frame_homogenises_in_equilibrium(tmp_path_factory):
+    """3-d quick scene (a plane-strain slab 2-3 layers thick: nearly every REV touches the
+    e3 walls): every REV builds, the consolidated frame is in equilibrium to the DEM's
+    unbalanced-force level, and the tessellation stress is compressive and symmetric."""
+    path = _dem_run("biaxial-3d-mono", tmp_path_factory.mktemp("mono3d"))
+    dem, num, p = _consolidated(path)
+    o = homogenise_frame(dem, num, rev_size=1.0, volume="tessellation")
+    v = o["valid"]
+    assert v.mean() > 0.95
+    assert np.median(o["residual_force"][v]) < 0.01
+    assert np.median(o["residual_moment"][v]) < 0.01
+    T = o["T"][v].mean(0)
+    assert np.all(np.diag(T) < 0) and np.abs(T - T.T).max() < 0.05 * np.abs(T).max()

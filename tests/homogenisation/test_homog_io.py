@@ -192,3 +192,13 @@ def test_non_finite_frame_is_refused(tmp_path, capsys):
                                                            kind)], 2)
     assert main(["run", str(p), "--out", str(tmp_path / "h.h5")]) == 2
     assert "non-finite" in capsys.readouterr().err
+
+
+def test_reference_modes_agree(dem_file):
+    """x0 equals frame 0 in these files and frame 0 has phi = 0: `x0`, `first` and `0` give
+    the same kinematics; `previous` of frame 1 is the same increment."""
+    dim, path, N = dem_file
+    outs = [homogenise_frame(path, 1, reference=ref)["eps"] for ref in ("x0", "first", 0,
+                                                                         "previous")]
+    for o in outs[1:]:
+        assert np.allclose(o, outs[0], equal_nan=True, atol=1e-15)
