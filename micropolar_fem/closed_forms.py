@@ -43,9 +43,15 @@ def shear_layer(y, H: float, U: float, mu: float, mu_c: float, l: float):
     z = w * H / 2
     G_app = mu / (1.0 - N2 * np.tanh(z) / z)
     tau = G_app * U / H
-    c = np.cosh(z)
-    phi = -tau / (2 * mu) * (1.0 - np.cosh(w * (y - H / 2)) / c)
-    # u1' = (tau - 2 mu_c phi) / (mu + mu_c), integrated from 0
-    int_phi = -tau / (2 * mu) * (y - (np.sinh(w * (y - H / 2)) + np.sinh(z)) / (w * c))
+    # cosh(w (y - H/2)) / cosh(z) etc. in overflow-free form (w H large for l -> 0)
+    ratio_c = np.exp(w * np.abs(y - H / 2) - z) * (1 + np.exp(-2 * w * np.abs(y - H / 2))) / (
+        1 + np.exp(-2 * z))
+    phi = -tau / (2 * mu) * (1.0 - ratio_c)
+    # u1' = (tau - 2 mu_c phi) / (mu + mu_c), integrated from 0:
+    # int_0^y cosh(w (s - H/2)) ds / cosh(z) = (sinh(w (y - H/2)) + sinh(z)) / (w cosh(z))
+    sh = (np.sign(y - H / 2) * np.exp(w * np.abs(y - H / 2) - z)
+          * (1 - np.exp(-2 * w * np.abs(y - H / 2))) + (1 - np.exp(-2 * z))) / (
+        1 + np.exp(-2 * z))
+    int_phi = -tau / (2 * mu) * (y - sh / w)
     u1 = (tau * y - 2 * mu_c * int_phi) / (mu + mu_c)
     return u1, phi, tau, G_app
