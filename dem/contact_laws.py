@@ -95,16 +95,23 @@ def coulomb_return_map(ft_trial2, f_n, mu0, mu, state):
 
 @njit(cache=True, error_model="numpy")
 def particle_contact_forces(x, v, om, radius, mass, gravity, has_gravity, prm, friction,
-                            dt, update, nl, hist, walls, whist, force, torque, chunk_wf):
+                            dt, update, nl, hist, walls, whist, force, torque, chunk_wf,
+                            par=True):
     """Sum contact forces and moments of every particle's own slots (pairs whose first
     particle it is) and its walls; store the second particle's share in the slots.
-    update=False evaluates forces without advancing the contact history."""
+    update=False evaluates forces without advancing the contact history. par=False runs
+    the serial build of the same kernel (no thread-pool start-up for small scenes)."""
+    a = (x, v, om, radius, mass, gravity, has_gravity, prm, friction, dt, update, nl, hist,
+         walls, whist, force, torque, chunk_wf)
     if x.shape[1] == 3:
-        _contact_forces_3d(x, v, om, radius, mass, gravity, has_gravity, prm, friction, dt,
-                           update, nl, hist, walls, whist, force, torque, chunk_wf)
+        if par:
+            _contact_forces_3d(*a)
+        else:
+            _contact_forces_3ds(*a)
+    elif par:
+        _contact_forces_2d(*a)
     else:
-        _contact_forces_2d(x, v, om, radius, mass, gravity, has_gravity, prm, friction, dt,
-                           update, nl, hist, walls, whist, force, torque, chunk_wf)
+        _contact_forces_2ds(*a)
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
@@ -114,8 +121,22 @@ def _contact_forces_3d(x, v, om, radius, mass, gravity, has_gravity, prm, fricti
                     update, nl, hist, walls, whist, force, torque, chunk_wf)
 
 
+@njit(cache=True, error_model="numpy")
+def _contact_forces_3ds(x, v, om, radius, mass, gravity, has_gravity, prm, friction, dt,
+                       update, nl, hist, walls, whist, force, torque, chunk_wf):
+    _contact_forces(3, x, v, om, radius, mass, gravity, has_gravity, prm, friction, dt,
+                    update, nl, hist, walls, whist, force, torque, chunk_wf)
+
+
 @njit(cache=True, error_model="numpy", parallel=True)
 def _contact_forces_2d(x, v, om, radius, mass, gravity, has_gravity, prm, friction, dt,
+                       update, nl, hist, walls, whist, force, torque, chunk_wf):
+    _contact_forces(2, x, v, om, radius, mass, gravity, has_gravity, prm, friction, dt,
+                    update, nl, hist, walls, whist, force, torque, chunk_wf)
+
+
+@njit(cache=True, error_model="numpy")
+def _contact_forces_2ds(x, v, om, radius, mass, gravity, has_gravity, prm, friction, dt,
                        update, nl, hist, walls, whist, force, torque, chunk_wf):
     _contact_forces(2, x, v, om, radius, mass, gravity, has_gravity, prm, friction, dt,
                     update, nl, hist, walls, whist, force, torque, chunk_wf)

@@ -52,7 +52,7 @@ NU_RAYLEIGH = 0.3
 # analysis). The explicit dashpot is stable for dt < 2 m / (lambda D_n): the "2 m/D_n" of a
 # single contact is NOT sufficient in a dense packing.
 DASHPOT_LAMBDA = {2: 6.0, 3: 8.0}
-# Below this many particles a step runs on one thread (parallel start-up costs dominate).
+# Below this many particles a step uses the serial kernels (parallel start-up dominates).
 SERIAL_BELOW = 4000
 
 
@@ -95,18 +95,19 @@ def stable_time_step(particles: Particles, params: ContactParams,
 
 @njit(cache=True, error_model="numpy")
 def compute_forces(x, v, om, radius, mass, gravity, has_gravity, prm, friction, dt, update,
-                   nl, hist, walls, whist, force, torque, wall_force, acc, chunk_wf):
+                   nl, hist, walls, whist, force, torque, wall_force, acc, chunk_wf, par):
     """Contact forces on the first particle of each slot and the walls' reactions; the
     second-particle shares wait in the slots for the gather."""
     particle_contact_forces(x, v, om, radius, mass, gravity, has_gravity, prm, friction,
-                            dt, update, nl, hist, walls, whist, force, torque, chunk_wf)
+                            dt, update, nl, hist, walls, whist, force, torque, chunk_wf,
+                            par)
     acc[1] += wall_reactions(chunk_wf, walls[2], dt, wall_force)
 
 
 @njit(cache=True, error_model="numpy")
 def advance(nsteps, x, v, om, phi, quat, mass, inertia, radius, gravity, has_gravity, prm,
             friction, dt, nl, hist, walls, whist, force, torque, wall_force, acc, x_build,
-            r_build, half_skin, chunk_max, chunk_wf, wp_build):
+            r_build, half_skin, chunk_max, chunk_wf, wp_build, par):
     """Up to nsteps full steps without hooks, two passes over memory per step. Stops
     after the drift of a step that needs a new neighbour list and returns the number of
     completed steps and True then. On entry the forces are complete (gathered)."""
@@ -114,21 +115,22 @@ def advance(nsteps, x, v, om, phi, quat, mass, inertia, radius, gravity, has_gra
     state, fj, tqj = hist[0], hist[6], hist[7]
     lim2 = half_skin * half_skin
     kick_drift(x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build, r_build,
-               radius, chunk_max)
+               radius, chunk_max, par)
     for k in range(nsteps):
         move_walls(walls[0], walls[2], dt)
         if chunk_max.max() > lim2 or wall_travel2(walls[0], wp_build) > lim2:
             return k, True
         compute_forces(x, v, om, radius, mass, gravity, has_gravity, prm, friction, dt,
-                       True, nl, hist, walls, whist, force, torque, wall_force, acc, chunk_wf)
+                       True, nl, hist, walls, whist, force, torque, wall_force, acc, chunk_wf,
+                       par)
         acc[0] += dt
         if k == nsteps - 1:
             gather_kick(tr_row, tr_slot, state, fj, tqj, force, torque, v, om, mass, inertia,
-                        dt)
+                        dt, par)
         else:
             gather_kick_kick_drift(tr_row, tr_slot, state, fj, tqj, x, v, om, phi, quat,
                                    force, torque, mass, inertia, dt, x_build, r_build, radius,
-                                   chunk_max)
+                                   chunk_max, par)
     return nsteps, False
 
 
@@ -216,10 +218,14 @@ class Simulation:
                        bool(np.any(self.gravity != 0)), self.params.as_tuple(),
                        self.params.friction, self.dt, update, self._nl.kernel_view,
                        self._hist, self._walls_view(), self._whist, self.force, self.torque,
-                       self.walls.force, self._acc, self._chunk_wf())
+                       self.walls.force, self._acc, self._chunk_wf(), self._parallel())
         nl = self._nl
         gather_second_particle(nl.tr_row, nl.tr_slot, self._hist[0], self._hist[6],
-                               self._hist[7], self.force, self.torque)
+                               self._hist[7], self.force, self.torque, self._parallel())
+
+    def _parallel(self) -> bool:
+        """Threaded kernels only where they pay: several threads and a large scene."""
+        return numba.get_num_threads() > 1 and self.particles.n >= SERIAL_BELOW
 
     def _chunk_wf(self):
         shape = (n_chunks(self.particles.n), self.walls.n, self.dim)
@@ -253,24 +259,15 @@ class Simulation:
         self._compute_forces(update=True)
         for hook in self.hooks:
             hook(self)
-        kick(p.v, p.omega, self.force, self.torque, p.mass, p.inertia, self.dt)
+        kick(p.v, p.omega, self.force, self.torque, p.mass, p.inertia, self.dt,
+             self._parallel())
         self._acc[0] += self.dt
         self.step_count += 1
 
     def step(self, n: int = 1) -> None:
-        """Advance n steps. Small scenes run on one thread: a parallel region costs more
-        than it saves below a few thousand particles (the results are the same bits)."""
-        threads = numba.get_num_threads()
-        if threads > 1 and self.particles.n < SERIAL_BELOW:
-            numba.set_num_threads(1)
-            try:
-                self._step(n)
-            finally:
-                numba.set_num_threads(threads)
-        else:
-            self._step(n)
-
-    def _step(self, n: int) -> None:
+        """Advance n steps. Small scenes (or one thread) use the serial builds of the
+        kernels: a parallel region costs more than it saves below a few thousand particles
+        and on a loaded machine (the results are the same bits either way)."""
         if not self._forces_valid:
             self._initial_forces()
         p, quat = self._kernel_args()
@@ -281,7 +278,7 @@ class Simulation:
             if self.hooks:
                 kick_drift(p.x, p.v, p.omega, p.phi, quat, self.force, self.torque, p.mass,
                            p.inertia, self.dt, self._nl.x_build, self._nl.r_build, p.radius,
-                           self._cmax)
+                           self._cmax, self._parallel())
                 move_walls(self.walls.point, self.walls.velocity, self.dt)
                 if (self._cmax.max() > half_skin * half_skin
                         or wall_travel2(self.walls.point, self._nl.wp_build)
@@ -296,7 +293,7 @@ class Simulation:
                              self._nl.kernel_view, self._hist, self._walls_view(),
                              self._whist, self.force, self.torque, self.walls.force,
                              self._acc, self._nl.x_build, self._nl.r_build, half_skin,
-                             self._cmax, cwf, self._nl.wp_build)
+                             self._cmax, cwf, self._nl.wp_build, self._parallel())
             self.step_count += k
             done += k
             if mid:

@@ -140,6 +140,13 @@ def _kick_drift_2(x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build
                     r_build, radius, chunk_max)
 
 
+@njit(cache=True, error_model="numpy")
+def _kick_drift_2s(x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build, r_build,
+                  radius, chunk_max):
+    _kick_drift_all(2, x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build,
+                    r_build, radius, chunk_max)
+
+
 @njit(cache=True, error_model="numpy", parallel=True)
 def _kick_drift_3(x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build, r_build,
                   radius, chunk_max):
@@ -148,19 +155,36 @@ def _kick_drift_3(x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build
 
 
 @njit(cache=True, error_model="numpy")
+def _kick_drift_3s(x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build, r_build,
+                  radius, chunk_max):
+    _kick_drift_all(3, x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build,
+                    r_build, radius, chunk_max)
+
+
+@njit(cache=True, error_model="numpy")
 def kick_drift(x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build, r_build,
-               radius, chunk_max):
+               radius, chunk_max, par=True):
     """First half kick and drift; chunk_max[c] = largest squared travel in chunk c."""
+    a = (x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build, r_build, radius, chunk_max)
     if x.shape[1] == 3:
-        _kick_drift_3(x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build,
-                      r_build, radius, chunk_max)
+        if par:
+            _kick_drift_3(*a)
+        else:
+            _kick_drift_3s(*a)
+    elif par:
+        _kick_drift_2(*a)
     else:
-        _kick_drift_2(x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build,
-                      r_build, radius, chunk_max)
+        _kick_drift_2s(*a)
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
 def _kick_2(v, om, force, torque, mass, inertia, dt):
+    for i in prange(v.shape[0]):
+        _kick_one(2, i, v, om, force, torque, mass, inertia, dt)
+
+
+@njit(cache=True, error_model="numpy")
+def _kick_2s(v, om, force, torque, mass, inertia, dt):
     for i in prange(v.shape[0]):
         _kick_one(2, i, v, om, force, torque, mass, inertia, dt)
 
@@ -172,16 +196,34 @@ def _kick_3(v, om, force, torque, mass, inertia, dt):
 
 
 @njit(cache=True, error_model="numpy")
-def kick(v, om, force, torque, mass, inertia, dt):
+def _kick_3s(v, om, force, torque, mass, inertia, dt):
+    for i in prange(v.shape[0]):
+        _kick_one(3, i, v, om, force, torque, mass, inertia, dt)
+
+
+@njit(cache=True, error_model="numpy")
+def kick(v, om, force, torque, mass, inertia, dt, par=True):
     """Second half kick with the new forces."""
+    a = (v, om, force, torque, mass, inertia, dt)
     if v.shape[1] == 3:
-        _kick_3(v, om, force, torque, mass, inertia, dt)
+        if par:
+            _kick_3(*a)
+        else:
+            _kick_3s(*a)
+    elif par:
+        _kick_2(*a)
     else:
-        _kick_2(v, om, force, torque, mass, inertia, dt)
+        _kick_2s(*a)
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
 def _gather_2(tr_row, tr_slot, state, fj, tqj, force, torque):
+    for j in prange(force.shape[0]):
+        _gather_one(2, j, tr_row, tr_slot, state, fj, tqj, force, torque)
+
+
+@njit(cache=True, error_model="numpy")
+def _gather_2s(tr_row, tr_slot, state, fj, tqj, force, torque):
     for j in prange(force.shape[0]):
         _gather_one(2, j, tr_row, tr_slot, state, fj, tqj, force, torque)
 
@@ -193,16 +235,35 @@ def _gather_3(tr_row, tr_slot, state, fj, tqj, force, torque):
 
 
 @njit(cache=True, error_model="numpy")
-def gather_second_particle(tr_row, tr_slot, state, fj, tqj, force, torque):
+def _gather_3s(tr_row, tr_slot, state, fj, tqj, force, torque):
+    for j in prange(force.shape[0]):
+        _gather_one(3, j, tr_row, tr_slot, state, fj, tqj, force, torque)
+
+
+@njit(cache=True, error_model="numpy")
+def gather_second_particle(tr_row, tr_slot, state, fj, tqj, force, torque, par=True):
     """Add the slots' second-particle shares (fixed order: thread-count independent)."""
+    a = (tr_row, tr_slot, state, fj, tqj, force, torque)
     if force.shape[1] == 3:
-        _gather_3(tr_row, tr_slot, state, fj, tqj, force, torque)
+        if par:
+            _gather_3(*a)
+        else:
+            _gather_3s(*a)
+    elif par:
+        _gather_2(*a)
     else:
-        _gather_2(tr_row, tr_slot, state, fj, tqj, force, torque)
+        _gather_2s(*a)
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
 def _gather_kick_2(tr_row, tr_slot, state, fj, tqj, force, torque, v, om, mass, inertia, dt):
+    for j in prange(force.shape[0]):
+        _gather_one(2, j, tr_row, tr_slot, state, fj, tqj, force, torque)
+        _kick_one(2, j, v, om, force, torque, mass, inertia, dt)
+
+
+@njit(cache=True, error_model="numpy")
+def _gather_kick_2s(tr_row, tr_slot, state, fj, tqj, force, torque, v, om, mass, inertia, dt):
     for j in prange(force.shape[0]):
         _gather_one(2, j, tr_row, tr_slot, state, fj, tqj, force, torque)
         _kick_one(2, j, v, om, force, torque, mass, inertia, dt)
@@ -216,18 +277,36 @@ def _gather_kick_3(tr_row, tr_slot, state, fj, tqj, force, torque, v, om, mass, 
 
 
 @njit(cache=True, error_model="numpy")
-def gather_kick(tr_row, tr_slot, state, fj, tqj, force, torque, v, om, mass, inertia, dt):
+def _gather_kick_3s(tr_row, tr_slot, state, fj, tqj, force, torque, v, om, mass, inertia, dt):
+    for j in prange(force.shape[0]):
+        _gather_one(3, j, tr_row, tr_slot, state, fj, tqj, force, torque)
+        _kick_one(3, j, v, om, force, torque, mass, inertia, dt)
+
+
+@njit(cache=True, error_model="numpy")
+def gather_kick(tr_row, tr_slot, state, fj, tqj, force, torque, v, om, mass, inertia, dt, par=True):
     """Gather + second half kick in one pass (no hooks)."""
+    a = (tr_row, tr_slot, state, fj, tqj, force, torque, v, om, mass, inertia, dt)
     if force.shape[1] == 3:
-        _gather_kick_3(tr_row, tr_slot, state, fj, tqj, force, torque, v, om, mass, inertia,
-                       dt)
+        if par:
+            _gather_kick_3(*a)
+        else:
+            _gather_kick_3s(*a)
+    elif par:
+        _gather_kick_2(*a)
     else:
-        _gather_kick_2(tr_row, tr_slot, state, fj, tqj, force, torque, v, om, mass, inertia,
-                       dt)
+        _gather_kick_2s(*a)
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
 def _gkkd_2(tr_row, tr_slot, state, fj, tqj, x, v, om, phi, quat, force, torque, mass,
+            inertia, dt, x_build, r_build, radius, chunk_max):
+    _gkkd_all(2, tr_row, tr_slot, state, fj, tqj, x, v, om, phi, quat, force, torque, mass,
+              inertia, dt, x_build, r_build, radius, chunk_max)
+
+
+@njit(cache=True, error_model="numpy")
+def _gkkd_2s(tr_row, tr_slot, state, fj, tqj, x, v, om, phi, quat, force, torque, mass,
             inertia, dt, x_build, r_build, radius, chunk_max):
     _gkkd_all(2, tr_row, tr_slot, state, fj, tqj, x, v, om, phi, quat, force, torque, mass,
               inertia, dt, x_build, r_build, radius, chunk_max)
@@ -241,16 +320,27 @@ def _gkkd_3(tr_row, tr_slot, state, fj, tqj, x, v, om, phi, quat, force, torque,
 
 
 @njit(cache=True, error_model="numpy")
+def _gkkd_3s(tr_row, tr_slot, state, fj, tqj, x, v, om, phi, quat, force, torque, mass,
+            inertia, dt, x_build, r_build, radius, chunk_max):
+    _gkkd_all(3, tr_row, tr_slot, state, fj, tqj, x, v, om, phi, quat, force, torque, mass,
+              inertia, dt, x_build, r_build, radius, chunk_max)
+
+
+@njit(cache=True, error_model="numpy")
 def gather_kick_kick_drift(tr_row, tr_slot, state, fj, tqj, x, v, om, phi, quat, force,
-                           torque, mass, inertia, dt, x_build, r_build, radius, chunk_max):
+                           torque, mass, inertia, dt, x_build, r_build, radius, chunk_max, par=True):
     """End of step n (gather, second half kick) and start of step n+1 (first half kick,
     drift) in one pass: the same operations, in the same order, as the separate kernels."""
+    a = (tr_row, tr_slot, state, fj, tqj, x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build, r_build, radius, chunk_max)
     if x.shape[1] == 3:
-        _gkkd_3(tr_row, tr_slot, state, fj, tqj, x, v, om, phi, quat, force, torque, mass,
-                inertia, dt, x_build, r_build, radius, chunk_max)
+        if par:
+            _gkkd_3(*a)
+        else:
+            _gkkd_3s(*a)
+    elif par:
+        _gkkd_2(*a)
     else:
-        _gkkd_2(tr_row, tr_slot, state, fj, tqj, x, v, om, phi, quat, force, torque, mass,
-                inertia, dt, x_build, r_build, radius, chunk_max)
+        _gkkd_2s(*a)
 
 
 @njit(cache=True, error_model="numpy")
