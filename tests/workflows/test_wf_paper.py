@@ -20,6 +20,11 @@ HOMOG_FRAME = ("centre", "x", "volume", "n_particles", "n_boundary", "T", "M", "
 FEM_STEP = ("u", "phi", "T", "M", "eps", "kappa", "eps_p_eq", "yield_state")
 ROOT_ATTRS = ("format_version", "units", "created", "code_version", "config")
 
+# Real DEM x 3 + FEM: ~100 s of CPU, measured 200-470 s wall on the shared machine at load
+# 7-10, over the 3-minute budget of the default suite; test_wf_standin.py is its default-suite
+# twin (stand-in DEM/homogenisation/FEM, everything else real).
+pytestmark = pytest.mark.slow
+
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
