@@ -1,9 +1,5 @@
 """Checkpoint + resume continues to the bitwise-same final state as an uninterrupted run."""
 
-import subprocess
-import sys
-from pathlib import Path
-
 import h5py
 import numpy as np
 import pytest
@@ -11,8 +7,7 @@ from dem_helpers import small_biaxial_cfg
 
 from dem.biaxial import run_biaxial
 from dem.checkpoint import resume_test
-
-ROOT = Path(__file__).resolve().parents[2]
+from dem.cli import main
 
 
 class Kill(Exception):
@@ -61,10 +56,7 @@ def test_resume_after_kill_is_bitwise_identical(tmp_path, kill_stage):
         assert resumed.sim.step_count < kill_at
         path = resumed.run()
     else:                               # the command line
-        res = subprocess.run([sys.executable, "-m", "dem", "resume", str(tmp_path / "cut"),
-                              "--no-progress"], cwd=ROOT, capture_output=True, text=True,
-                             timeout=300)
-        assert res.returncode == 0, res.stderr
+        assert main(["resume", str(tmp_path / "cut"), "--no-progress"]) == 0
         path = tmp_path / "cut" / "dem.h5"
     got = _final(path)
     assert got["n_frames"] == ref["n_frames"] and got["t"] == ref["t"]

@@ -8,6 +8,7 @@ import h5py
 import numpy as np
 import pytest
 
+from dem.cli import main
 from dem.config import load_config
 from dem.scene_file import read_particles, run_scene
 
@@ -61,10 +62,9 @@ def test_two_particle_collision_conserves_momentum(tmp_path):
 def test_head_on_elastic_collision_swaps_velocities_via_cli(tmp_path):
     csv_text = "x,y,radius,vx\n0.0,0.0,0.5,500.0\n1.5,0.0,0.5,-500.0\n"
     toml = _write_scene(tmp_path, csv_text, duration=1.2e-3)
-    res = subprocess.run([sys.executable, "-m", "dem", "run", str(toml), "--out",
-                          str(tmp_path / "o")], cwd=ROOT, capture_output=True, text=True,
-                         timeout=300)
-    assert res.returncode == 0, res.stderr
+    # the CLI entry point in-process (a subprocess would recompile Numba kernels whenever
+    # the engine's sources changed, minutes on a loaded machine)
+    assert main(["run", str(toml), "--out", str(tmp_path / "o"), "--no-progress"]) == 0
     with h5py.File(tmp_path / "o" / "dem.h5") as f:
         v = f["frames"][sorted(f["frames"], key=int)[-1]]["v"][()]
         dt = f.attrs["dt"]
@@ -100,15 +100,13 @@ def test_bad_particle_file_is_a_config_error(tmp_path):
     assert not (tmp_path / "o").exists()
 
 
-def test_divergence_stops_with_diagnosis_and_keeps_frames(tmp_path):
+def test_divergence_stops_with_diagnosis_and_keeps_frames(tmp_path, capsys):
     # a grain fired at 1e8 mm/s travels many radii per step: the engine's blow-up check
     csv_text = "x,y,radius,vx\n0.0,0.0,0.5,1.0e8\n1.5,0.0,0.5,0.0\n"
     toml = _write_scene(tmp_path, csv_text, duration=1e-3)
-    res = subprocess.run([sys.executable, "-m", "dem", "run", str(toml), "--out",
-                          str(tmp_path / "o")], cwd=ROOT, capture_output=True, text=True,
-                         timeout=300)
-    assert res.returncode == 3, res.stderr
-    assert "diverged" in res.stderr and "particle" in res.stderr
+    assert main(["run", str(toml), "--out", str(tmp_path / "o"), "--no-progress"]) == 3
+    err = capsys.readouterr().err
+    assert "diverged" in err and "particle" in err
     with h5py.File(tmp_path / "o" / "dem.h5") as f:
         assert f.attrs["status"].startswith("diverged")
         assert len(f["frames"]) >= 1
