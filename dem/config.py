@@ -140,7 +140,7 @@ def validate(cfg: dict) -> dict:
     check_number(cfg, "membrane.gap_factor", lo=0.0, lo_open=True)
     kinds = ["hexagonal", "inflation"] if dim == 2 else ["fcc", "hcp", "inflation"]
     kind = check_choice(cfg, "packing.kind", kinds)
-    d = check_number(cfg, "packing.diameter", lo=0.0, lo_open=True)
+    check_number(cfg, "packing.diameter", lo=0.0, lo_open=True)
     if kind == "inflation":
         check_number(cfg, "packing.n_particles", lo=1, integer=True)
         if get(cfg, "packing.n_particles") < 8:
@@ -170,7 +170,6 @@ def validate(cfg: dict) -> dict:
                 raise ConfigError(f"specimen.{ax}", cfg["specimen"][ax],
                                   "0 (lattice specimens take their size from nx, ny, nz)")
     check_number(cfg, "specimen.thickness", lo=0.0)
-    del d
     check_number(cfg, "loading.pressure", lo=0.0, lo_open=True)
     check_number(cfg, "loading.strain_rate", lo=0.0, lo_open=True)
     check_number(cfg, "loading.final_strain", lo=0.0, lo_open=True, hi=0.5)
