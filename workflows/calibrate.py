@@ -11,8 +11,10 @@ same material).
   until it reproduces φ_p and ψ; the other Ehlers parameters keep their defaults.
 - internal length l = `internal_length_factor` × the mean grain diameter (factor 1 by
   default: the Cosserat length of a granular medium is of the order of the grain size).
-- specimen W × H from the consolidated DEM specimen (particle extent, in mm), p from the
-  DEM config; the FEM axial strain range is the DEM's (at most 10 %).
+- specimen W × H from the consolidated DEM specimen (particle extent, in mm) = the first
+  frame whose `stage` attribute is "shearing" (`consolidated_frame`; frame 0 is the
+  as-packed state before consolidation), p from the DEM config; the FEM axial strain range
+  is the DEM's (at most 10 %).
 """
 
 from __future__ import annotations
@@ -24,15 +26,35 @@ import h5py
 import numpy as np
 
 
+def consolidated_frame(dem_h5) -> int:
+    """Number of the consolidated frame: the first whose `stage` attribute is "shearing"
+    (frame 0 is written before consolidation). The homogenisation reference and the FEM
+    specimen are taken there."""
+    with h5py.File(dem_h5, "r") as f:
+        for name in sorted(f["frames"], key=int):
+            if f["frames"][name].attrs.get("stage", "") == "shearing":
+                return int(name)
+    raise ValueError(f"{dem_h5}: no frame with stage 'shearing' (consolidation unfinished?)")
+
+
+def _frame(f, number: int):
+    return f["frames"][next(k for k in f["frames"] if int(k) == number)]
+
+
 def dem_curves(dem_h5) -> dict:
-    """Shearing-stage curves of a dem.h5 (compression positive, re-zeroed)."""
+    """Shearing-stage curves of a dem.h5 (compression positive, re-zeroed at the
+    consolidated frame)."""
+    n0 = consolidated_frame(dem_h5)
     with h5py.File(dem_h5, "r") as f:
         h = f["history"]
         e1 = h["axial_strain"][()]
         sa, sl = h["axial_stress"][()], h["lateral_stress"][()]
         ev = h["volumetric_strain"][()]
         st = h["stage"][()] if "stage" in h else np.ones_like(e1)
-    sel = st >= 1
+        t0 = float(_frame(f, n0).attrs.get("t", -np.inf)) if "t" in h else -np.inf
+        t = h["t"][()] if "t" in h else np.zeros_like(e1)
+    # the shearing stage, from the consolidated frame on (history rows at its time or later)
+    sel = (st >= 1) & (t >= t0 - 1e-9 * max(abs(t0), 1.0))
     if sel.sum() < 5:
         sel = np.ones_like(e1, bool)
     e1, sa, sl, ev = e1[sel], sa[sel], sl[sel], ev[sel]
@@ -50,15 +72,16 @@ def friction_dilatancy(e1, sa, sl, ev) -> tuple[float, float]:
 
 
 def specimen_geometry(dem_h5) -> dict:
+    """W × H (particle extent) of the consolidated frame, mean diameter, pressure."""
+    n0 = consolidated_frame(dem_h5)
     with h5py.File(dem_h5, "r") as f:
         r = f["particles/radius"][()]
-        names = sorted(f["frames"], key=int)
-        x = f["frames"][names[0]]["x"][()]
+        x = _frame(f, n0)["x"][()]
         cfg = json.loads(f.attrs.get("config", "{}"))
     lo, hi = (x[:, :2] - r[:, None]).min(0), (x[:, :2] + r[:, None]).max(0)
     p = float(cfg.get("loading", {}).get("pressure", 20.0))
     return {"width": float(hi[0] - lo[0]), "height": float(hi[1] - lo[1]),
-            "mean_diameter": float(2 * r.mean()), "pressure": p}
+            "mean_diameter": float(2 * r.mean()), "pressure": p, "frame": n0}
 
 
 def closed_form_fit(c: dict, R: np.ndarray, p: float, ell: float):

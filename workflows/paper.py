@@ -57,9 +57,8 @@ FEM_SIZE = {
     "full": {"geometry": {"h": 1.0}, "loading": {"n_steps": 80},
              "output": {"every": 4, "grid_spacing": 0.5}},
 }
-HOMOG = {"tiny": {"rev_size": 1.0, "frames": "last"},
-         "quick": {"rev_size": 1.0, "frames": "last"},
-         "full": {"rev_size": 1.0, "frames": "last"}}
+HOMOG = {size: {"rev_size": 1.0, "frames": "last", "reference": "consolidated"}
+         for size in SIZES}
 
 
 def deep_update(base: dict, over: dict) -> dict:
@@ -132,12 +131,19 @@ def stage_dem(ctx: StageContext) -> dict:
 
 
 def stage_homog(ctx: StageContext) -> dict:
+    """u, φ (hence ε, κ) measured from the consolidated frame (reference "consolidated": the
+    first frame whose stage is "shearing"; frame 0 is the as-packed state)."""
     c = ctx.config
     src = ctx.input_file(c["dem"], "dem_h5")
+    ref = str(c.get("reference", "consolidated"))
+    if ref == "consolidated":
+        from .calibrate import consolidated_frame
+        with IN_PROCESS:
+            ref = str(consolidated_frame(src))
     run_tool(ctx, ["homogenisation", "run", str(src), "--rev-size", str(c["rev_size"]),
-                   "--frames", str(c["frames"]), "--out", str(ctx.dir / "homog.h5"),
-                   "--quiet"])
-    return {"files": {"homog_h5": "homog.h5"}}
+                   "--frames", str(c["frames"]), "--reference", ref,
+                   "--out", str(ctx.dir / "homog.h5"), "--quiet"])
+    return {"files": {"homog_h5": "homog.h5"}, "reference": ref}
 
 
 def stage_calibrate(ctx: StageContext) -> dict:

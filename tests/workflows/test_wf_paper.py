@@ -7,6 +7,7 @@ import json
 import re
 
 import h5py
+import numpy as np
 import pytest
 
 from workflows.paper import paper_stages
@@ -64,10 +65,23 @@ def test_every_stage_ran_and_outputs_obey_the_contracts(run):
             assert a in f.attrs
         step = f["steps"][sorted(f["steps"], key=int)[-1]]
         assert all(k in step for k in FEM_STEP)
-        # the FEM got the DEM's specimen, pressure and calibrated material
+        # the FEM got the DEM's consolidated specimen (the first "shearing" frame, not the
+        # as-packed frame 0), pressure and calibrated material
         cal = json.loads((out / "calibrate" / "calibration.json").read_text())
-        assert f.attrs["width"] == pytest.approx(cal["specimen_width"], rel=1e-5)
+        with h5py.File(out / "dem_mono2d" / "dem.h5") as d:
+            names = sorted(d["frames"], key=int)
+            n1 = next(n for n in names if d["frames"][n].attrs["stage"] == "shearing")
+            r = d["particles/radius"][()]
+            x = d["frames"][n1]["x"][()]
+            x_packed = d["frames"][names[0]]["x"][()]
+        ext = lambda x: ((x[:, :2] + r[:, None]).max(0) - (x[:, :2] - r[:, None]).min(0))  # noqa: E731
+        assert int(n1) > 0 and not np.allclose(ext(x), ext(x_packed), rtol=1e-4)
+        assert f.attrs["width"] == pytest.approx(ext(x)[0], rel=1e-5)
+        assert f.attrs["height"] == pytest.approx(ext(x)[1], rel=1e-5)
         assert f.attrs["pressure"] == pytest.approx(cal["pressure"])
+    with h5py.File(out / "homog_mono2d" / "homog.h5") as f:
+        assert f.attrs["reference"] == str(int(n1))
+        assert all(g.attrs["reference_frame"] == int(n1) for g in f["frames"].values())
     if cal["fit_error"] is None:
         assert abs(cal["phi_peak_fit_deg"] - cal["phi_peak_dem_deg"]) < 0.5
     m = json.loads((out / "compare" / "metrics.json").read_text())

@@ -63,7 +63,9 @@ def write_dem_h5(path, dim=2, nx=12, ny=24, d=1.0, band_angle=60.0, seed=0):
             g.attrs.update({"t": float(k), "step": k, "axial_strain": strain, "stage": stage})
             phi = np.zeros((N, R))
             phi[:, -1] = amp * phi_band
-            g["x"], g["u"], g["phi"] = x, np.zeros_like(x), phi
+            # frame 0 is the as-packed state: 2 % looser than the consolidated frames
+            xk = x * 1.02 if stage == "consolidation" else x
+            g["x"], g["u"], g["phi"] = xk, xk - x, phi
             g["v"], g["omega"] = np.zeros_like(x), np.zeros((N, R))
             C = len(pair)
             g["pair"] = pair

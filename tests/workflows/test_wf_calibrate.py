@@ -1,0 +1,58 @@
+"""workflows.calibrate and the homogenisation stage on a synthetic dem.h5 whose frame 0 (the
+as-packed state) is 2 % looser than the consolidated frames (wf_helpers.write_dem_h5)."""
+
+import h5py
+import numpy as np
+import pytest
+from wf_helpers import write_dem_h5
+
+import workflows.paper as paper
+from workflows.calibrate import consolidated_frame, dem_curves, specimen_geometry
+from workflows.stages import StageContext
+
+
+def test_specimen_is_the_consolidated_frame_not_the_as_packed_one(tmp_path):
+    src = write_dem_h5(tmp_path / "dem.h5")
+    assert consolidated_frame(src) == 1
+    geo = specimen_geometry(src)
+    with h5py.File(src) as f:
+        r = f["particles/radius"][()]
+        x0, x1 = f["frames/000000/x"][()], f["frames/000001/x"][()]
+    width = lambda x: float((x[:, 0] + r).max() - (x[:, 0] - r).min())  # noqa: E731
+    assert geo["frame"] == 1
+    assert geo["width"] == pytest.approx(width(x1), rel=1e-12)
+    assert abs(geo["width"] - width(x0)) > 0.01 * width(x1)   # 2 % apart: must not match
+
+
+def test_no_shearing_frame_is_an_error(tmp_path):
+    src = write_dem_h5(tmp_path / "dem.h5")
+    with h5py.File(src, "r+") as f:
+        for g in f["frames"].values():
+            g.attrs["stage"] = "consolidation"
+    with pytest.raises(ValueError, match="shearing"):
+        consolidated_frame(src)
+
+
+def test_curves_start_at_the_consolidated_frame(tmp_path):
+    """History rows before the consolidated frame's time are not part of the fitted curve."""
+    src = write_dem_h5(tmp_path / "dem.h5")
+    with h5py.File(src, "r+") as f:
+        f["frames/000001"].attrs["t"] = 10.0     # history t = 0, 1, 2, ...
+    c = dem_curves(src)
+    with h5py.File(src) as f:
+        e = f["history/axial_strain"][()]
+    assert len(c["axial_strain"]) == len(e) - 10
+    np.testing.assert_allclose(c["axial_strain"], e[10:] - e[10], atol=1e-15)
+
+
+def test_homog_stage_passes_the_consolidated_frame_as_reference(tmp_path, monkeypatch):
+    write_dem_h5(tmp_path / "dem.h5")
+    seen = []
+    monkeypatch.setattr(paper, "run_tool", lambda ctx, args, **kw: seen.append(args))
+    d = tmp_path / "homog"
+    d.mkdir()
+    inputs = {"dem_mono2d": {"dir": str(tmp_path), "summary": {"files": {"dem_h5": "dem.h5"}}}}
+    cfg = dict(paper.HOMOG["tiny"], dem="dem_mono2d")
+    paper.stage_homog(StageContext("homog_mono2d", d, cfg, inputs, tmp_path, log=lambda m: 0))
+    args = seen[-1]
+    assert args[args.index("--reference") + 1] == "1"
