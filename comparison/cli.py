@@ -32,7 +32,7 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--quantities", default=",".join(DEFAULT_QUANTITIES))
     r.add_argument("--n-points", type=int, default=201)
     r.add_argument("--kernel-length", type=float, default=None,
-                   help="MLS kernel width over REV centres, mm (default rev_size/2)")
+                   help="MLS kernel width over REV centres, mm (default rev_radius/2, the REV radius in mm)")
     r.add_argument("--couple-stress", default="Mbar", help="Mbar (default) or M")
     r.add_argument("--seed", type=int, default=0, help="bootstrap seed")
     return p

@@ -190,7 +190,7 @@ def read_fem(path: str | Path, step=None, order: int = 1) -> ModelState:
 def read_homog(path: str | Path, frame=None, kernel_length: float | None = None,
                couple_source: str = "Mbar", use_grid: bool = False, order: int = 1) -> ModelState:
     """One frame of homog.h5: by default the valid REVs sampled by the MLS kernel (length
-    `kernel_length`, default rev_size/2; exact for linear fields); with `use_grid` the file's
+    `kernel_length`, default rev_radius/2 in mm; exact for linear fields); with `use_grid` the file's
     own regular grid (homogenisation's Shepard-Gaussian grid, bilinear between its nodes)."""
     path = Path(path)
     if couple_source not in ("Mbar", "M"):
@@ -202,8 +202,10 @@ def read_homog(path: str | Path, frame=None, kernel_length: float | None = None,
         name = _pick(names, f["frames"], frame)
         g = f["frames"][name]
         strain = float(g.attrs.get("axial_strain", np.nan))
-        rev_size = float(f.attrs.get("rev_size", np.nan))
-        meta = {"file": str(path), "rev_size": rev_size, "frame": int(name),
+        rev_size = float(f.attrs.get("rev_size", np.nan))      # in mean diameters
+        rev_radius = float(f.attrs.get("rev_radius", np.nan))  # the same in mm
+        meta = {"file": str(path), "rev_size": rev_size, "rev_radius": rev_radius,
+                "frame": int(name),
                 "source": str(f.attrs.get("source", ""))}
         if use_grid and "grid" in g:
             pts, fields = _read_homog_grid(g["grid"], couple_source)
@@ -219,9 +221,10 @@ def read_homog(path: str | Path, frame=None, kernel_length: float | None = None,
         spacing = sampler.spacing
     else:
         grid = None
-        if kernel_length is None:
-            kernel_length = 0.5 * rev_size if np.isfinite(rev_size) and rev_size > 0 else None
-        if kernel_length is None:  # no rev_size attribute: two REV spacings
+        if kernel_length is None:   # half the REV radius in mm (rev_size is in diameters)
+            kernel_length = (0.5 * rev_radius if np.isfinite(rev_radius) and rev_radius > 0
+                             else None)
+        if kernel_length is None:  # no rev_radius attribute: two REV spacings
             kernel_length = 2.0 * KernelSampler(pts, 1.0).spacing
         sampler = KernelSampler(pts, kernel_length)
         spacing = sampler.spacing

@@ -126,9 +126,11 @@ def rev_centres(W=40.0, H=80.0, d=1.0, jitter=0.1, seed=0):
 
 
 def write_homog_h5(path, centres=None, rev_size=1.0, strains=(0.01, 0.02, 0.03),
-                   field_fn=None, invalid_every=0, with_grid_spacing=None, **band):
+                   field_fn=None, invalid_every=0, with_grid_spacing=None, mean_diameter=1.0,
+                   **band):
     """homog.h5 per DESIGN.md §4: one row per REV at `centres`; `Mbar` holds the couple
-    stress (B κ), `M` a deliberately different stress moment; phi stored (R, 1)."""
+    stress (B κ), `M` a deliberately different stress moment; phi stored (R, 1);
+    `rev_size` in mean diameters, attribute `rev_radius` = rev_size × mean_diameter (mm)."""
     c = rev_centres() if centres is None else np.asarray(centres, float)
     if field_fn is None:
         def field_fn(p, e):
@@ -140,7 +142,7 @@ def write_homog_h5(path, centres=None, rev_size=1.0, strains=(0.01, 0.02, 0.03),
     with h5py.File(path, "w") as f:
         for k, v in standard_attrs("homog-1", {"synthetic": True}).items():
             f.attrs[k] = v
-        f.attrs.update({"dim": 2, "rev_size": rev_size, "rev_radius": rev_size,
+        f.attrs.update({"dim": 2, "rev_size": rev_size, "rev_radius": rev_size * mean_diameter,
                         "source": "synthetic dem.h5"})
         for k, e in enumerate(strains, start=1):
             g = f.create_group(f"frames/{k:06d}")
@@ -152,7 +154,7 @@ def write_homog_h5(path, centres=None, rev_size=1.0, strains=(0.01, 0.02, 0.03),
                 valid[::invalid_every] = False
             g["centre"] = np.arange(R)
             g["x"] = c
-            g["volume"] = np.full(R, rev_size**2)
+            g["volume"] = np.full(R, (rev_size * mean_diameter)**2)
             g["n_particles"] = np.full(R, 7)
             g["n_boundary"] = np.full(R, 6)
             g["T"] = fl["T"]

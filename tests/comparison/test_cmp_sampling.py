@@ -119,3 +119,19 @@ def test_homog_grid_sampling_with_empty_nodes(tmp_path):
     assert np.allclose(st.sample("phi", tgt), exact["phi"], atol=0.5**2 / 8 * 0.02 / sig**2 * 2)
     near_nan = st.sample("phi", np.array([[0.6, 0.6], [1.2, 1.2]]))
     assert np.isnan(near_nan[0]) and np.isfinite(near_nan[1])
+
+
+def test_default_kernel_is_half_the_rev_radius_in_mm_not_in_diameters(tmp_path):
+    """rev_size is in mean diameters, rev_radius in mm: with d̄ = 2 mm and rev_size = 1 the
+    REV radius is 2 mm and the default MLS width 1 mm (not 0.5, the rev_size read as mm)."""
+    c = rev_centres(40.0, 80.0, d=2.0)
+    homog = read_homog(write_homog_h5(tmp_path / "homog.h5", centres=c, rev_size=1.0,
+                                      mean_diameter=2.0, angle_deg=60.0, centre=(20.0, 40.0),
+                                      width=12.0))
+    assert homog.meta["rev_radius"] == pytest.approx(2.0)
+    assert homog.meta["kernel_length"] == pytest.approx(1.0)
+    # the smoothing error of a band of σ = 12/2.355 mm stays O(ℓ² Φ/σ²) with that ℓ
+    tgt = np.column_stack([np.linspace(8, 32, 25), np.full(25, 40.0)])
+    exact = band_fields(tgt, angle_deg=60.0, centre=(20.0, 40.0), width=12.0)
+    sig = 12.0 / 2.3548
+    assert np.allclose(homog.sample("phi", tgt), exact["phi"], atol=1.0**2 / sig**2 * 0.02)
