@@ -34,8 +34,8 @@ def test_biaxial_softens_and_localises(tmp_path):
 @pytest.mark.slow
 def test_band_width_mesh_objective_with_l_and_no_post_peak_without(tmp_path):
     """l = 1 mm: the half-maximum band width agrees within 10 % on h = 2, 1.5, 1 mm
-    (measured 21.3, 22.1, 21.7 mm). l = 0.05 mm (Cauchy limit): the softening problem loses
-    ellipticity at the peak and Newton stops there with a diagnosis on the same meshes, so
+    (measured 21.3, 22.1, 21.7 mm). l = 0.05 mm (Cauchy limit): Newton stops at the peak with
+    a diagnosis on the same meshes (consistent with the loss of ellipticity), so
     the mesh-dependent band of the l -> 0 limit cannot be followed (README, limitations)."""
     w_l = []
     for h in (2.0, 1.5, 1.0):
