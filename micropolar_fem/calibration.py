@@ -130,6 +130,36 @@ def dilatancy_angle(axial_strain, volumetric_strain, kind: str = "biaxial",
     return math.degrees(math.asin(s))
 
 
+# fit levels, tried in this order until one converges (each matches φ_peak and ψ):
+#   softening          beta, psi2 and, from the curve's shape, beta_res (end friction) and
+#                      xi_h (strain at the peak)
+#   peak_dilatancy     beta, psi2; base's hardening/softening shape kept
+#   perfectly_plastic  beta, psi2; beta0 = beta_res = beta, xi_h = xi_s = 0 (no softening)
+FIT_LEVELS = ("softening", "peak_dilatancy", "perfectly_plastic")
+FIT_BOUNDS = {"phi_deg": (5.0, 60.0), "psi2": (0.0, 0.9), "beta_res/beta": (0.5, 1.0),
+              "xi_h": (1e-4, 0.1)}
+
+
+def curve_targets(axial_strain, stress_ratio, volumetric_strain, kind="biaxial",
+                  lateral_strain=None, smooth: int = 5) -> dict:
+    """φ_peak, ψ, friction at the end and strain at the peak of a lab-like curve; the peak
+    and end values from the running median of `smooth` samples of R (noise on a DEM curve
+    would bias max R upwards)."""
+    e1 = np.asarray(axial_strain, float)
+    R = np.asarray(stress_ratio, float)
+    Rs = _running_median(R, smooth) if smooth > 1 and len(R) > 2 * smooth else R
+    mob = np.degrees(np.arcsin(np.clip((Rs - 1.0) / (Rs + 1.0), -1.0, 1.0)))
+    ipk = int(np.argmax(Rs))
+    return {"phi": peak_friction_angle(Rs), "psi": dilatancy_angle(e1, volumetric_strain, kind,
+                                                                  lateral_strain),
+            "phi_end": float(mob[-1]), "peak_strain": float(e1[ipk]), "i_peak": ipk}
+
+
+def _running_median(x, k):
+    h = k // 2
+    return np.array([np.median(x[max(0, i - h): i + h + 1]) for i in range(len(x))])
+
+
 def fit_ehlers_to_curves(axial_strain, stress_ratio, volumetric_strain, p: float, *,
                          kind: str = "biaxial", lateral_strain=None,
                          base: EhlersParams | None = None, internal_length: float | None = None,
@@ -138,11 +168,14 @@ def fit_ehlers_to_curves(axial_strain, stress_ratio, volumetric_strain, p: float
     """Ehlers parameters reproducing the DEM's stiffness, peak friction and dilatancy angles.
 
     See the module docstring. The friction and dilatancy parameters are solved so that the
-    model's own element test (same kind, same p) gives the DEM's phi_peak and psi: a
+    model's own element test (same kind, same p) gives the DEM's phi_peak and psi: a damped
     fixed-point iteration on beta (tan phi ratio, started at the triaxial closed form) and on
-    psi2 (sin psi ratio). With fit_softening (and base.xi_h, base.xi_s > 0), also beta_res
-    (to the curve's friction angle at its last point, if it softens by > 0.5 deg) and xi_h
-    (to its strain at the peak); xi_s and beta0/beta stay base's."""
+    psi2 (sin psi ratio), every parameter kept inside FIT_BOUNDS. A parameter set whose
+    element test fails (return mapping) is backtracked halfway towards the last one that
+    worked. Levels FIT_LEVELS are tried in order (with fit_softening False the first is
+    skipped); the first that converges is returned, else the best one with
+    report["converged"] False; RuntimeError only if every level failed. Report: level,
+    fitted (names of the fitted parameters), attempts (level, outcome), targets, fits."""
     base = base or default_sand()
     e1 = np.asarray(axial_strain, float)
     R = np.asarray(stress_ratio, float)
@@ -151,14 +184,17 @@ def fit_ehlers_to_curves(axial_strain, stress_ratio, volumetric_strain, p: float
         raise ValueError("axial_strain, stress_ratio, volumetric_strain: equal lengths >= 5")
     if not p > 0:
         raise ValueError(f"p must be > 0, got {p}")
-    phi_target = peak_friction_angle(R)
-    psi_target = dilatancy_angle(e1, ev, kind, lateral_strain)
-    # elastic: first 10 % of the way to the peak of the deviatoric stress q = p (R - 1)
+    if not (np.all(np.isfinite(e1)) and np.all(np.isfinite(R)) and np.all(np.isfinite(ev))):
+        raise ValueError("the curves contain non-finite values")
+    tg = curve_targets(e1, R, ev, kind, lateral_strain)
+    # elastic: the first 30 % of the rise of the deviatoric stress q = p (R - 1)
     q = p * (R - 1.0)
-    ipk = int(np.argmax(q))
+    ipk = tg["i_peak"]
     sel = np.flatnonzero(q[: ipk + 1] <= 0.3 * q[ipk])
     sel = sel[sel > 0] if len(sel) > 1 else np.arange(1, min(4, len(e1)))
     slope = float(np.polyfit(e1[np.r_[0, sel]], q[np.r_[0, sel]], 1)[0])
+    if not slope > 0:
+        raise ValueError(f"the curve's initial slope dq/de1 = {slope:.4g} is not positive")
     nu = 0.25
     if lateral_strain is not None:
         el = np.asarray(lateral_strain, float)
@@ -169,63 +205,116 @@ def fit_ehlers_to_curves(axial_strain, stress_ratio, volumetric_strain, p: float
     E = slope * (1.0 - nu * nu) if kind == "biaxial" else slope  # plane-strain modulus
     mu = E / (2.0 * (1.0 + nu))
     lam = E * nu / ((1.0 + nu) * (1.0 - 2.0 * nu))
-    ratio_muc = base.mu_c / base.mu
     kw = base.as_dict()
-    kw.update(lam=lam, mu=mu, mu_c=ratio_muc * mu, p0=p)
-    r0, rr = base.beta0 / base.beta, base.beta_res / base.beta  # hardening law kept in shape
+    kw.update(lam=lam, mu=mu, mu_c=base.mu_c / base.mu * mu, p0=p)
     if internal_length is not None:
         kw["l"] = internal_length
-    b = beta_for_friction_angle(phi_target, base.alpha, base.gamma, base.m)
-    psi2 = base.psi2
-    xi_h = base.xi_h
-    # the shape of the curve: strain at the peak (-> xi_h) and friction at the end (-> beta_res)
-    mob = np.degrees(np.arcsin(np.clip((R - 1.0) / (R + 1.0), -1.0, 1.0)))
-    end_target = float(mob[-1])
-    peak_strain = float(e1[ipk])
-    fit_res = fit_softening and base.xi_s > 0 and end_target < phi_target - 0.5
-    fit_peak = fit_softening and base.xi_h > 0
-    e_el = q[ipk] / slope  # elastic part of the strain at the peak
-    tol_phi, tol_psi, tol_end, tol_pk = 0.05, 0.1, 0.1, 0.03
-    hist = []
-    for _ in range(30):
-        kw.update(beta=b, beta0=r0 * b, beta_res=rr * b, psi2=psi2, xi_h=xi_h)
-        prm = EhlersParams(**kw)
-        res = element_test(prm, kind, axial_strain_max=max(float(e1.max()), 0.02),
-                           n_steps=n_steps)
-        m_pk = float(res["axial_strain"][int(np.argmax(res["stress_ratio"]))])
-        m_end = float(np.interp(e1[-1], res["axial_strain"], res["mobilised_friction_deg"]))
-        hist.append(dict(beta=b, psi2=psi2, beta_res=rr * b, xi_h=xi_h,
-                         phi_peak=res["phi_peak_deg"], psi=res["psi_deg"], phi_end=m_end,
-                         peak_strain=m_pk))
-        dphi = phi_target - res["phi_peak_deg"]
-        dpsi = psi_target - res["psi_deg"]
-        dend = end_target - m_end if fit_res else 0.0
-        dpk = (peak_strain - m_pk) / max(peak_strain, 1e-12) if fit_peak else 0.0
-        if (abs(dphi) < tol_phi and abs(dpsi) < tol_psi and abs(dend) < tol_end
-                and abs(dpk) < tol_pk):
+    ctx = dict(kw=kw, base=base, kind=kind, tg=tg, e_el=q[ipk] / slope,
+               e_max=max(float(e1.max()), 0.02), e_end=float(e1[-1]), n_steps=n_steps)
+    attempts, best = [], None
+    for level in FIT_LEVELS[0 if fit_softening else 1:]:
+        try:
+            prm, hist, conv = _fit_level(level, ctx)
+        except RuntimeError as err:
+            attempts.append({"level": level, "outcome": f"failed: {err}"})
+            continue
+        last = hist[-1]
+        miss = abs(last["phi_peak"] - tg["phi"]) + abs(last["psi"] - tg["psi"])
+        attempts.append({"level": level, "outcome": "converged" if conv else
+                         f"not converged in {len(hist)} iterations (|dphi| + |dpsi| = "
+                         f"{miss:.3g} deg)"})
+        if best is None or conv or miss < best[3]:
+            best = (level, prm, hist, miss, conv)
+        if conv:
             break
-        # fixed-point updates with the leading-order sensitivities
-        b *= _tan_ratio(phi_target, res["phi_peak_deg"])
-        sp = math.sin(math.radians(res["psi_deg"]))
-        if sp > 1e-6:
-            psi2 = min(max(psi2 * math.sin(math.radians(max(psi_target, 0.0))) / sp, 0.0), 1.0)
-        else:
-            psi2 = min(max(psi2 + 0.1 * math.copysign(1.0, dpsi), 0.0), 1.0)
-        if fit_res:
-            rr = min(max(rr * _tan_ratio(end_target, m_end),
-                         1.01 * math.sqrt(base.alpha / 2.0) / b), 1.0)
-        if fit_peak and m_pk > e_el:
-            f = (max(peak_strain - e_el, 1e-6)) / (m_pk - e_el)
-            xi_h = float(xi_h * min(max(f, 0.2), 5.0))
-    prm = EhlersParams(**kw)
+    if best is None:
+        raise RuntimeError("Ehlers fit failed at every level: "
+                           + "; ".join(f"{a['level']}: {a['outcome']}" for a in attempts))
+    level, prm, hist, _, conv = best
     prm.validate()
     last = hist[-1]
-    report = dict(phi_target_deg=phi_target, psi_target_deg=psi_target, E=E, nu=nu,
-                  phi_end_target_deg=end_target, peak_strain_target=peak_strain,
+    fitted = ["lam", "mu", "mu_c", "beta", "beta0", "beta_res", "psi2"]
+    if level == "softening":
+        fitted += [n for n, on in (("xi_h", last["fit_peak"]),) if on]
+    fit_res = level == "softening" and last["fit_res"]
+    report = dict(phi_target_deg=tg["phi"], psi_target_deg=tg["psi"], E=E, nu=nu,
+                  phi_end_target_deg=tg["phi_end"], peak_strain_target=tg["peak_strain"],
                   iterations=hist, phi_fit_deg=last["phi_peak"], psi_fit_deg=last["psi"],
                   phi_end_fit_deg=last["phi_end"], peak_strain_fit=last["peak_strain"],
-                  fitted_softening=fit_res, fitted_peak_strain=fit_peak)
+                  fitted_softening=fit_res,
+                  fitted_peak_strain=level == "softening" and last["fit_peak"],
+                  level=level, converged=conv, fitted=fitted, attempts=attempts)
     return prm, report
+
+
+def _fit_level(level: str, ctx: dict):
+    """One level of the fit: (params, iteration history, converged)."""
+    base, tg, kw = ctx["base"], ctx["tg"], dict(ctx["kw"])
+    plastic = level == "perfectly_plastic"
+    r0 = 1.0 if plastic else base.beta0 / base.beta      # hardening law kept in shape
+    rr = 1.0 if plastic else base.beta_res / base.beta
+    xi_h = 0.0 if plastic else base.xi_h
+    xi_s = 0.0 if plastic else base.xi_s
+    fit_res = level == "softening" and xi_s > 0 and tg["phi_end"] < tg["phi"] - 0.5
+    fit_peak = level == "softening" and xi_h > 0
+    ab = (base.alpha, base.gamma, base.m)
+    lo_phi, hi_phi = FIT_BOUNDS["phi_deg"]
+    b_lo, b_hi = (beta_for_friction_angle(a, *ab) for a in (lo_phi, hi_phi))
+    rr_lo = max(FIT_BOUNDS["beta_res/beta"][0], 1.01 * math.sqrt(base.alpha / 2.0) / b_hi)
+    p2_lo, p2_hi = FIT_BOUNDS["psi2"]
+    xh_lo, xh_hi = FIT_BOUNDS["xi_h"]
+    clip = lambda v, a, b: float(min(max(v, a), b))  # noqa: E731
+    b = clip(beta_for_friction_angle(min(max(tg["phi"], lo_phi), hi_phi), *ab), b_lo, b_hi)
+    psi2 = clip(base.psi2, p2_lo, p2_hi)
+    if fit_peak:
+        xi_h = clip(xi_h, xh_lo, xh_hi)
+    tol_phi, tol_psi, tol_end, tol_pk = 0.05, 0.1, 0.1, 0.03
+    hist, good, backtracks = [], None, 0
+    for _ in range(40):
+        trial = (b, psi2, rr, xi_h)
+        kw.update(beta=b, beta0=r0 * b, beta_res=rr * b, psi2=psi2, xi_h=xi_h, xi_s=xi_s)
+        prm = EhlersParams(**kw)
+        try:
+            prm.validate()
+            res = element_test(prm, ctx["kind"], axial_strain_max=ctx["e_max"],
+                               n_steps=ctx["n_steps"])
+        except (RuntimeError, ValueError, np.linalg.LinAlgError) as err:
+            backtracks += 1
+            if good is None or backtracks > 8:
+                raise RuntimeError(f"element test failed ({err}) at beta={b:.4g}, "
+                                   f"psi2={psi2:.3g}, beta_res/beta={rr:.3g}, xi_h={xi_h:.3g}"
+                                   ) from err
+            b, psi2, rr, xi_h = (0.5 * (g + t) for g, t in zip(good, trial, strict=True))
+            continue
+        good, good_prm = trial, prm
+        m_pk = float(res["axial_strain"][int(np.argmax(res["stress_ratio"]))])
+        m_end = float(np.interp(ctx["e_end"], res["axial_strain"],
+                                res["mobilised_friction_deg"]))
+        hist.append(dict(beta=b, psi2=psi2, beta_res=rr * b, xi_h=xi_h,
+                         phi_peak=res["phi_peak_deg"], psi=res["psi_deg"], phi_end=m_end,
+                         peak_strain=m_pk, fit_res=fit_res, fit_peak=fit_peak))
+        dphi = tg["phi"] - res["phi_peak_deg"]
+        dpsi = tg["psi"] - res["psi_deg"]
+        dend = tg["phi_end"] - m_end if fit_res else 0.0
+        dpk = ((tg["peak_strain"] - m_pk) / max(tg["peak_strain"], 1e-12) if fit_peak
+               else 0.0)
+        if (abs(dphi) < tol_phi and abs(dpsi) < tol_psi and abs(dend) < tol_end
+                and abs(dpk) < tol_pk):
+            return prm, hist, True
+        # damped fixed-point updates with the leading-order sensitivities, inside the bounds
+        b = clip(b * clip(_tan_ratio(tg["phi"], res["phi_peak_deg"]), 0.8, 1.25), b_lo, b_hi)
+        sp = math.sin(math.radians(res["psi_deg"]))
+        if sp > 1e-3:
+            f = math.sin(math.radians(max(tg["psi"], 0.0))) / sp
+            psi2 = clip(psi2 * clip(f, 0.5, 2.0), p2_lo, p2_hi)
+        else:
+            psi2 = clip(psi2 + 0.1 * math.copysign(1.0, dpsi), p2_lo, p2_hi)
+        if fit_res:
+            rr = clip(rr * clip(_tan_ratio(tg["phi_end"], m_end), 0.8, 1.25), rr_lo, 1.0)
+        if fit_peak and m_pk > ctx["e_el"]:
+            f = max(tg["peak_strain"] - ctx["e_el"], 1e-6) / (m_pk - ctx["e_el"])
+            xi_h = clip(xi_h * clip(f, 0.2, 5.0), xh_lo, xh_hi)
+    return good_prm, hist, False
 
 
 def _tan_ratio(target_deg, model_deg):

@@ -3,7 +3,8 @@ same material).
 
 - DEM curves: /history of dem.h5 (compression positive), shearing stage only (history
   `stage` = 1), strains re-zeroed at the start of shearing; the lateral strain of the 2-d
-  plane-strain specimen is ε_lat = ε_v − ε_ax.
+  plane-strain specimen is ε_lat = ε_v − ε_ax. A collapse (the deviator losing > 30 % of
+  its maximum between two history rows, `truncate_at_collapse`) ends the fitted curve.
 - Elastic constants, peak friction angle φ_p (sin φ = (R − 1)/(R + 1), R = σ_ax/σ_lat at
   the peak) and dilatancy angle ψ (sin ψ = −dε_v/(2 dε_ax − dε_v) at the end of the test):
   `micropolar_fem.calibration.fit_ehlers_to_curves` (fem-material) fits λ, μ from the initial
@@ -63,6 +64,21 @@ def dem_curves(dem_h5) -> dict:
             "volumetric_strain": ev, "lateral_strain": ev - e1}
 
 
+def truncate_at_collapse(c: dict, drop: float = 0.3) -> tuple[dict, float | None]:
+    """The curves up to a collapse: the first sample where the deviator σ_ax − σ_lat falls
+    by more than `drop` × its running maximum in one history row (a quasi-static specimen
+    cannot lose a third of its strength between two rows: the quick mono DEM run drops from
+    R = 3.40 to 1.16 at ε_ax = 9.0 %, a DEM event, not material softening). Returns the
+    curves and the strain of the first dropped row (None if none)."""
+    q = c["axial_stress"] - c["lateral_stress"]
+    qmax = np.maximum.accumulate(np.maximum(q, 0.0))
+    jump = np.flatnonzero(q[1:] - q[:-1] < -drop * qmax[:-1]) + 1
+    if jump.size == 0 or jump[0] < 5:
+        return c, None
+    k = int(jump[0])
+    return {key: v[:k] for key, v in c.items()}, float(c["axial_strain"][k])
+
+
 def friction_dilatancy(e1, sa, sl, ev) -> tuple[float, float]:
     """(φ_peak, ψ) in degrees from compression-positive curves."""
     from micropolar_fem.calibration import dilatancy_angle, peak_friction_angle
@@ -118,7 +134,7 @@ def calibrate_fem(dem_h5, cfg: dict) -> tuple[dict, dict]:
     from micropolar_fem.calibration import fit_ehlers_to_curves
     from micropolar_fem.config import material_names
 
-    c = dem_curves(dem_h5)
+    c, collapse = truncate_at_collapse(dem_curves(dem_h5))
     geo = specimen_geometry(dem_h5)
     p = geo["pressure"]
     R = c["axial_stress"] / c["lateral_stress"]
@@ -128,12 +144,14 @@ def calibrate_fem(dem_h5, cfg: dict) -> tuple[dict, dict]:
         prm, rep = fit_ehlers_to_curves(c["axial_strain"], R, c["volumetric_strain"], p,
                                         kind="biaxial", lateral_strain=c["lateral_strain"],
                                         internal_length=ell)
-    except (RuntimeError, ValueError, FloatingPointError) as err:
-        # the fit integrates the model's own biaxial path; when that fails (e.g. a return
-        # mapping on a very short DEM curve), fall back to the closed forms: elasticity from
-        # the initial slope, beta from the triaxial cone angle, defaults otherwise
+    except (RuntimeError, ValueError, FloatingPointError, np.linalg.LinAlgError) as err:
+        # the fit integrates the model's own biaxial path and falls back within itself (to
+        # the base hardening shape, then to no softening); only if every level failed, the
+        # closed forms: elasticity from the initial slope, beta from the triaxial cone angle
         fit_error = f"{type(err).__name__}: {err}"
         prm, rep = closed_form_fit(c, R, p, ell)
+        rep.update(level="closed form", fitted=["lam", "mu", "mu_c", "beta", "beta0",
+                                                "beta_res"], attempts=[], converged=False)
     rep["fit_error"] = fit_error
     mat = {k: v for k, v in prm.as_dict().items() if k in material_names()}
     fem = {"geometry": {"width": round(geo["width"], 6), "height": round(geo["height"], 6)},
@@ -146,8 +164,10 @@ def calibrate_fem(dem_h5, cfg: dict) -> tuple[dict, dict]:
     if "h" in fem["geometry"]:
         fem["geometry"]["h"] = min(fem["geometry"]["h"],
                                    min(geo["width"], geo["height"]) / 4)
-    report = {"method": "fit_ehlers_to_curves" if fit_error is None else
-              "closed-form fallback (" + fit_error + ")",
+    report = {"method": f"fit_ehlers_to_curves, level {rep['level']}" if fit_error is None
+              else "closed-form fallback (" + fit_error + ")",
+              "level": rep["level"], "fitted": rep["fitted"], "converged": rep["converged"],
+              "attempts": rep["attempts"], "collapse_strain": collapse,
               "E": rep["E"], "nu": rep["nu"], "phi_peak_dem_deg": rep["phi_target_deg"],
               "psi_dem_deg": rep["psi_target_deg"], "phi_peak_fit_deg": rep["phi_fit_deg"],
               "psi_fit_deg": rep["psi_fit_deg"], "fit_error": fit_error, "internal_length": ell,

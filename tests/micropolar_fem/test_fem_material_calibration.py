@@ -167,3 +167,64 @@ def test_point_driver_and_plane_strain_kernel_agree():
         assert -s[0, 1] == pytest.approx(r["axial_stress"][k], rel=1e-8)
         assert -s[0, 0] == pytest.approx(p.p0, rel=1e-8)
     assert r["status"].max() == 1 and hist[0, 10] > 0.01  # well into softening
+
+
+def dem_like_curve(n=140, e_max=0.1, phi_peak=34.0, phi_res=30.0, e_peak=0.03, psi=12.0,
+                   noise=0.01, seed=3):
+    """Not model-generated: the shape of the quick DEM curves (results/paper-quick): a fast
+    rise, an early peak of friction phi_peak at e_peak, softening towards phi_res, 1 % noise
+    on R; contraction, then dilatancy at sin psi = -dev/(2 de1 - dev)."""
+    rng = np.random.default_rng(seed)
+    e = np.linspace(0.0, e_max, n)
+    Rf = lambda a: (1 + math.sin(math.radians(a))) / (1 - math.sin(math.radians(a)))  # noqa: E731
+    Rp, Rr = Rf(phi_peak), Rf(phi_res)
+    rise = np.tanh(e / (0.3 * e_peak)) / math.tanh(1 / 0.3)
+    soft = 1 - np.exp(-np.maximum(e - e_peak, 0) / (e_max - e_peak))
+    R = 1 + (Rp - 1) * np.minimum(rise, 1.0) - (Rp - Rr) * soft / (1 - math.exp(-1))
+    s = math.sin(math.radians(psi))
+    ev = np.where(e < 0.6 * e_peak, 0.4 * e, 0.4 * 0.6 * e_peak - 2 * s / (1 - s) * (e - 0.6 * e_peak))
+    R = R * (1 + noise * rng.normal(size=n))
+    ev = ev + 2e-4 * rng.normal(size=n)
+    return e, R, ev, ev - e   # plane strain: lateral strain = ev - e1
+
+
+def test_fit_of_a_noisy_dem_like_curve_with_early_peak_and_softening():
+    """The fit converges on a curve the model did not generate, stays in its bounds and the
+    fitted set, integrated again independently, has the curve's peak friction and dilatancy
+    angles (tolerances: the fit's own 0.05/0.1 deg plus the path discretisation)."""
+    from micropolar_fem.calibration import FIT_BOUNDS, curve_targets
+
+    e, R, ev, el = dem_like_curve()
+    prm, rep = fit_ehlers_to_curves(e, R, ev, 20.0, lateral_strain=el, internal_length=1.0)
+    assert rep["converged"], rep["attempts"]
+    assert rep["level"] in ("softening", "peak_dilatancy", "perfectly_plastic")
+    assert {"beta", "psi2", "lam", "mu"} <= set(rep["fitted"])
+    # the targets of the noisy curve: the running median keeps phi_peak within ~2 sigma of
+    # the noise-free 34 deg (1 % on R is 0.24 deg of friction at R = 3.5)
+    tg = curve_targets(e, R, ev, "biaxial", el)
+    assert tg["phi"] == pytest.approx(34.0, abs=0.5)
+    assert tg["peak_strain"] == pytest.approx(0.03, abs=0.01)
+    check = element_test(prm, "biaxial", 0.1, 150)
+    assert check["phi_peak_deg"] == pytest.approx(rep["phi_target_deg"], abs=0.1)
+    assert check["psi_deg"] == pytest.approx(rep["psi_target_deg"], abs=0.15)
+    lo, hi = FIT_BOUNDS["psi2"]
+    assert lo <= prm.psi2 <= hi and prm.beta_res <= prm.beta and prm.beta0 <= prm.beta
+
+
+def test_fit_falls_back_within_itself_on_a_collapsed_curve():
+    """A curve whose last samples collapse (R < 1, as the quick mono DEM run at 9 % strain):
+    the end-friction target is unreachable (beta_res would go to 0 and the return mapping
+    fail, the old 'return mapping failed at axial strain -0.048'); the fit reports that level
+    and still returns a set matching phi_peak and psi, within FIT_BOUNDS."""
+    from micropolar_fem.calibration import FIT_BOUNDS
+
+    e, R, ev, _ = dem_like_curve(noise=0.0, phi_res=33.0)
+    R = R.copy()
+    R[-15:] = 0.7   # collapse
+    prm, rep = fit_ehlers_to_curves(e, R, ev, 20.0, lateral_strain=ev - e)
+    assert rep["phi_end_target_deg"] < 0
+    assert rep["converged"] and rep["attempts"][-1]["outcome"] == "converged"
+    check = element_test(prm, "biaxial", 0.1, 150)
+    assert check["phi_peak_deg"] == pytest.approx(rep["phi_target_deg"], abs=0.1)
+    assert check["psi_deg"] == pytest.approx(rep["psi_target_deg"], abs=0.15)
+    assert prm.beta_res / prm.beta >= FIT_BOUNDS["beta_res/beta"][0] - 1e-12

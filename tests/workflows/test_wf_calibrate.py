@@ -56,3 +56,26 @@ def test_homog_stage_passes_the_consolidated_frame_as_reference(tmp_path, monkey
     paper.stage_homog(StageContext("homog_mono2d", d, cfg, inputs, tmp_path, log=lambda m: 0))
     args = seen[-1]
     assert args[args.index("--reference") + 1] == "1"
+
+
+def test_collapse_ends_the_fitted_curve_and_the_report_names_the_fitted_parameters(tmp_path):
+    """A one-row loss of most of the deviator (the quick mono DEM run at 9 %) is cut off;
+    the calibration then fits (no closed-form fallback) and reports level and parameters."""
+    from workflows.calibrate import calibrate_fem, truncate_at_collapse
+
+    src = write_dem_h5(tmp_path / "dem.h5")
+    with h5py.File(src, "r+") as f:
+        sa = f["history/axial_stress"][()]
+        sa[-8:] = 0.6 * f["history/lateral_stress"][-8:]
+        f["history/axial_stress"][...] = sa
+    c, at = truncate_at_collapse(dem_curves(src))
+    e = dem_curves(src)["axial_strain"]
+    assert at == pytest.approx(e[-8]) and len(c["axial_strain"]) == len(e) - 8
+    smooth, none = truncate_at_collapse(dem_curves(write_dem_h5(tmp_path / "ok.h5")))
+    assert none is None and len(smooth["axial_strain"]) == len(e)
+    _, rep = calibrate_fem(src, {})
+    assert rep["fit_error"] is None and rep["converged"]
+    assert rep["collapse_strain"] == pytest.approx(e[-8])
+    assert {"beta", "psi2"} <= set(rep["fitted"]) and rep["level"] in rep["method"]
+    assert rep["phi_peak_fit_deg"] == pytest.approx(rep["phi_peak_dem_deg"], abs=0.1)
+    assert rep["psi_fit_deg"] == pytest.approx(rep["psi_dem_deg"], abs=0.15)
