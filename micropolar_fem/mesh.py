@@ -52,8 +52,8 @@ def rectangle_mesh(width: float, height: float, h: float, comm=MPI.COMM_WORLD,
                    structured: bool = False):
     """Biaxial specimen [0, W] x [0, H], triangles of size h; facet groups of BIAXIAL_GROUPS.
 
-    `structured` gives a crossed-free regular mesh (alternating diagonals avoid a preferred
-    band direction less than unstructured Delaunay, so unstructured is the default).
+    `structured` gives a regular mesh with alternating diagonals; its element edges are a
+    preferred band direction, so the unstructured (Frontal-Delaunay) mesh is the default.
     """
     gmsh = _gmsh()
     if comm.rank == 0:
@@ -74,8 +74,8 @@ def rectangle_mesh(width: float, height: float, h: float, comm=MPI.COMM_WORLD,
         gmsh.model.addPhysicalGroup(2, [1], 10, name="domain")
         if structured:
             for _, c in curves:
-                lo, hi = gmsh.model.getBoundingBox(1, c)[0::3], gmsh.model.getBoundingBox(1, c)[3:]
-                length = max(abs(hi[0] - lo[0]), abs(hi[1] - lo[1]))
+                bb = gmsh.model.getBoundingBox(1, c)  # xmin, ymin, zmin, xmax, ymax, zmax
+                length = max(bb[3] - bb[0], bb[4] - bb[1])
                 gmsh.model.mesh.setTransfiniteCurve(c, max(2, round(length / h) + 1))
             gmsh.model.mesh.setTransfiniteSurface(1, arrangement="Alternate")
         gmsh.option.setNumber("Mesh.MeshSizeMin", h)
