@@ -105,47 +105,48 @@ def end_state(sim: Simulation):
     return 2 * n_pp / N, (2 * n_pp + n_w) / N, ke
 
 
-def run_project(scene, N, data_dir, repeats, threads):
+def run_project_once(scene, N, data_dir, threads):
+    """One timed run of the stepping loop (compiled beforehand); returns µs per
+    particle-step and the end state."""
     import numba
 
-    numba.set_num_threads(threads)
     import dem.engine
 
-    dem.engine.SERIAL_BELOW = 0 if threads > 1 else dem.engine.SERIAL_BELOW
-    warm = make_sim(scene, 1000, data_dir)
-    warm.step(10)  # compile outside the timing (the peers' start-up is excluded too)
-    times = []
-    for _ in range(repeats):
-        sim = make_sim(scene, N, data_dir)
-        sim.step(1)  # set-up evaluation and first list, like LAMMPS's setup
-        t0 = time.perf_counter()
-        sim.step(STEPS[scene] - 1)
-        times.append(time.perf_counter() - t0)
+    numba.set_num_threads(threads)
+    dem.engine.SERIAL_BELOW = 0  # use exactly the threads asked for
+    sim = make_sim(scene, N, data_dir)
+    sim.step(1)  # set-up evaluation and first list, like LAMMPS's setup
+    t0 = time.perf_counter()
+    sim.step(STEPS[scene] - 1)
+    loop_s = time.perf_counter() - t0
     zpp, zall, ke = end_state(sim)
-    us = [t * 1e6 / (N * (STEPS[scene] - 1)) for t in times]
-    return {"us_min": min(us), "us_median": float(np.median(us)), "Z_pp": zpp, "Z_all": zall,
-            "ke_J": ke, "builds": sim.neighbour_builds, "coordination": sim.coordination()}
+    return {"us": loop_s * 1e6 / (N * (STEPS[scene] - 1)), "Z_pp": zpp, "Z_all": zall,
+            "ke_J": ke, "builds": sim.neighbour_builds}
 
 
-def run_peers(sizes, repeats, data_dir, work):
+def run_peers_once(scene, N, rep, data_dir, work):
+    """The harness for one scene, size and repetition (interleaved with the project runs
+    so that both see the same load on the shared machine)."""
     csv_path = work / "raw.csv"
-    if csv_path.exists():
-        csv_path.unlink()
     env = dict(os.environ, PY=sys.executable, PEERS_DATA=str(data_dir), PEERS_WORK=str(work),
                PEERS_CSV=str(csv_path))
-    subprocess.run(["bash", str(PEERS / "run_peers.sh"), "-r", str(repeats), "-n",
-                    " ".join(map(str, sizes))], env=env, check=False)
+    subprocess.run(["bash", str(PEERS / "run_peers.sh"), "-r", "1", "-f", str(rep), "-n",
+                    str(N), "-s", scene], env=env, check=False)
+
+
+def collect_peers(work):
+    csv_path = work / "raw.csv"
     out = {}
     if not csv_path.exists():
-        return out
+        return {}
     for row in csv.DictReader(csv_path.open()):
         key = (row["peer"], row["scene"], int(row["N"]))
         out.setdefault(key, []).append(row)
     res = {}
     for key, rows in out.items():
-        us = sorted(float(r["us_per_particle_step"]) for r in rows)
+        us = [float(r["us_per_particle_step"]) for r in rows]
         log = work / "logs" / f"{key[0]}_{key[1]}_{key[2]}_r{rows[-1]['rep']}.log"
-        res[key] = {"us_min": us[0], "us_median": float(np.median(us)),
+        res[key] = {"us_all": us, "us_min": min(us), "us_median": float(np.median(us)),
                     "Z_pp": float(rows[-1]["Z_pp"]), "Z_all": float(rows[-1]["Z_all"]),
                     "ke_J": peer_ke(log, STEPS[key[1]])}
     return res
@@ -181,14 +182,32 @@ def main(argv=None):
                 subprocess.run([sys.executable, str(PEERS / "common/gen_scene.py"), scene,
                                 str(n_for[N]), str(data_dir)], check=True,
                                stdout=subprocess.DEVNULL)
-    peers = {} if args.no_peers else run_peers(args.sizes, args.repeats, data_dir, work)
+    csv_path = work / "raw.csv"
+    if csv_path.exists():
+        csv_path.unlink()
+    warm = make_sim("dense", 1000, data_dir)
+    warm.step(10)  # compile outside the timing (the peers' start-up is excluded too)
+    proj = {}
+    for rep in range(1, args.repeats + 1):
+        for scene in args.scenes:
+            for N in args.sizes:
+                if not args.no_peers:
+                    run_peers_once(scene, N, rep, data_dir, work)
+                for th in args.threads:
+                    r = run_project_once(scene, N, data_dir, th)
+                    proj.setdefault((scene, N, th), []).append(r)
+                    print(f"project({th} thr) {scene} {N} rep {rep}: {r['us']:.4f} µs/p-step",
+                          flush=True)
+    peers = {} if args.no_peers else collect_peers(work)
     results, rows = [], []
     for scene in args.scenes:
         for N in args.sizes:
             for th in args.threads:
-                r = run_project(scene, N, data_dir, args.repeats, th)
-                r.update(code=f"project ({th} thr)", scene=scene, N=N, threads=th)
-                results.append(r)
+                runs = proj[(scene, N, th)]
+                us = [r["us"] for r in runs]
+                results.append(dict(runs[-1], code=f"project ({th} thr)", scene=scene, N=N,
+                                    threads=th, us_all=us, us_min=min(us),
+                                    us_median=float(np.median(us))))
             for peer in ("liggghts", "lammps", "lammps-linear"):
                 if (peer, scene, N) in peers:
                     results.append(dict(peers[(peer, scene, N)], code=peer, scene=scene, N=N,

@@ -1,7 +1,7 @@
 """µs per particle-step of the DEM engine against N (1e3, 1e4, 1e5) in 2-d and 3-d,
 single-threaded and with Numba's parallel threads, plus contacts per particle.
 
-Scene: a dense random polydisperse packing (radii uniform in [0.4, 0.6] mm) compressed in
+Scene: a dense jittered lattice of grains (radii uniform in [0.4995, 0.5005] mm) in
 a box of fixed walls, frictional Table-1 law with a resolvable dashpot, no gravity,
 Verlet skin 0.05 mm: the regime of the biaxial runs. Each configuration is timed after a
 compile/warm-up run; repeats give min and median.
@@ -31,14 +31,15 @@ from dem.walls import Walls  # noqa: E402
 
 
 def dense_box(dim: int, n: int, seed: int = 0) -> Simulation:
-    """A jittered lattice of polydisperse grains at about 0.5 % overlap, in a box."""
+    """A lattice of grains with 0.2 % size spread, just touching (no explosive start), in a
+    box: the timed steps measure contact work, not a transient of list rebuilds."""
     rng = np.random.default_rng(seed)
     side = int(round(n ** (1.0 / dim)))
-    a = 0.995  # lattice spacing (mm) for mean diameter 1.0: pre-compressed
+    a = 1.0  # lattice spacing (mm) = mean diameter
     g = np.arange(side) * a
     x = np.stack(np.meshgrid(*[g] * dim, indexing="ij"), -1).reshape(-1, dim)
-    x += rng.uniform(-0.002, 0.002, x.shape)
-    r = rng.uniform(0.49, 0.51, len(x))
+    x += rng.uniform(-0.0002, 0.0002, x.shape)
+    r = rng.uniform(0.4995, 0.5005, len(x))
     L = g[-1] + 0.5 * a
     pts, nrm = [], []
     for d in range(dim):
@@ -46,7 +47,7 @@ def dense_box(dim: int, n: int, seed: int = 0) -> Simulation:
         e[d] = 1.0
         pts += [np.full(dim, -0.5 * a), np.full(dim, L)]
         nrm += [e, -e]
-    p = Particles.spheres(x, r, 2.65e-9, v=rng.uniform(-10.0, 10.0, x.shape))
+    p = Particles.spheres(x, r, 2.65e-9, v=rng.uniform(-1.0, 1.0, x.shape))
     prm = ContactParams(E_n=1e4, E_t=1e2, D_n=1e-5, mu0=0.8, mu=0.6)
     return Simulation(p, Walls.planes(pts, nrm), prm, skin=0.05)
 
