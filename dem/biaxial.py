@@ -341,13 +341,17 @@ class BiaxialTest:
     # ---- checks
     def check(self) -> None:
         self.sim.check_state()
+        x = self.sim.particles.x
+        margin = float(2 * self.sim.particles.radius.max())
         if self.cfg["dim"] == 2:
-            x = self.sim.particles.x
-            margin = float(2 * self.sim.particles.radius.max())
             out = mb.points_outside_polygon(x, self.spec.polygon(self.sim), margin)
-            if len(out):
-                raise mb.MembraneError(self.sim.step_count, int(out[0]),
-                                       "grain left the specimen through the membrane")
+        else:   # 3-d: beyond the outer layers' extreme x by more than a diameter
+            left, right = self.spec.membrane.sides
+            out = np.flatnonzero((x[:, 0] < x[left, 0].min() - margin)
+                                 | (x[:, 0] > x[right, 0].max() + margin))
+        if len(out):
+            raise mb.MembraneError(self.sim.step_count, int(out[0]),
+                                   "grain left the specimen through the membrane")
 
     def unbalanced(self) -> float:
         from dem.packing import unbalanced_force_ratio

@@ -120,3 +120,30 @@ def test_divergence_keeps_last_good_frames_and_gives_a_diagnosis(tmp_path):
         assert len(f["frames"]) >= 1
         assert np.all(np.isfinite(f["frames/000000/x"][()]))
         assert np.all(np.isfinite(f["history/axial_stress"][()]))
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_grain_escaping_through_the_membrane_stops_the_run(tmp_path, dim):
+    import h5py
+
+    from dem.membrane import MembraneError
+
+    over = {} if dim == 2 else {"dim": 3, "packing": {"kind": "fcc", "nx": 6, "ny": 10,
+                                                       "nz": 3}}
+    test = BiaxialTest(small_biaxial_cfg(**over), tmp_path, progress=False)
+    test.setup()
+    inner = int(np.flatnonzero(test.sim.particles.group == 0)[5])
+
+    def leak(sim):               # grain `inner` appears 6 mm outside the left membrane
+        if sim.step_count == 250:
+            sim.particles.x[inner, 0] = sim.particles.x[:, 0].min() - 6.0
+
+    test.sim.hooks.append(leak)
+    test.open_writer()
+    test.record()
+    test.frame()
+    with pytest.raises(MembraneError) as err:
+        test.run()
+    assert err.value.particle == inner and err.value.step == 300
+    with h5py.File(tmp_path / "dem.h5") as f:
+        assert "left the specimen" in f.attrs["status"]
