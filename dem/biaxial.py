@@ -419,11 +419,16 @@ class BiaxialTest:
     def maybe_checkpoint(self, force: bool = False) -> None:
         from dem.checkpoint import save_checkpoint
 
-        every = self.cfg["output"]["checkpoint_every"]
-        if not every:
-            return
-        if force or self.sim.step_count % every == 0:
+        out = self.cfg["output"]
+        every, every_s = out["checkpoint_every"], out["checkpoint_every_s"]
+        now = time.perf_counter()
+        last = getattr(self, "_last_checkpoint", self.t_start if hasattr(self, "t_start")
+                       else now)
+        due = (every and self.sim.step_count % every == 0) or (every_s and now - last >= every_s)
+        if (force and (every or every_s)) or due:
+            # at a history chunk boundary: where and when it is taken cannot change the run
             save_checkpoint(self.out / "checkpoint.npz", self)
+            self._last_checkpoint = now
 
     def finish(self, status="complete") -> Path:
         mem = self.spec.membrane

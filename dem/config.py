@@ -74,6 +74,7 @@ DEFAULTS: dict = {
         "n_frames": 40,          # frames written during shearing (+ the consolidated state)
         "history_every": 200,    # steps between history samples
         "checkpoint_every": 20000,  # steps between checkpoints (0 = none)
+        "checkpoint_every_s": 300.0,  # and at least every this many wall seconds (0 = none)
         "progress": True,
     },
     "file": {                    # scene = "file"
@@ -190,6 +191,7 @@ def _validate_output(cfg: dict) -> None:
     check_number(cfg, "output.n_frames", lo=1, hi=100000, integer=True)
     check_number(cfg, "output.history_every", lo=1, integer=True)
     check_number(cfg, "output.checkpoint_every", lo=0, integer=True)
+    check_number(cfg, "output.checkpoint_every_s", lo=0.0)
     check_choice(cfg, "output.progress", [True, False])
 
 

@@ -10,6 +10,7 @@ def small_biaxial_cfg(**over) -> dict:
         "packing": {"kind": "hexagonal", "nx": 10, "ny": 16, "diameter": 1.0},
         "loading": {"pressure": 20.0, "final_strain": 0.004, "consolidation_tol": 0.005},
         "output": {"n_frames": 4, "history_every": 100, "checkpoint_every": 0,
+                   "checkpoint_every_s": 0.0,
                    "progress": False},
     }
     for key, val in over.items():

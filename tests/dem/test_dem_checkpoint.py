@@ -34,7 +34,11 @@ def _final(path):
 
 @pytest.mark.parametrize("kill_stage", ["consolidation", "shearing"])
 def test_resume_after_kill_is_bitwise_identical(tmp_path, kill_stage):
-    cfg = small_biaxial_cfg(output={"checkpoint_every": 400, "history_every": 100},
+    # consolidation case: checkpoints every 400 steps; shearing case: by wall time (here
+    # at every history chunk), which must not change the trajectory either
+    ck = ({"checkpoint_every": 400} if kill_stage == "consolidation"
+          else {"checkpoint_every": 0, "checkpoint_every_s": 1e-9})
+    cfg = small_biaxial_cfg(output={"history_every": 100, **ck},
                             loading={"final_strain": 0.01})
     ref = _final(run_biaxial(cfg, tmp_path / "ref", progress=False))
     cons_steps = (int(ref["history"]["stage"].tolist().index(1)) - 1) * 100
