@@ -1,13 +1,17 @@
 """The DEM engine: Simulation = particles + walls + contact law + neighbour list + integrator.
 
-API contract: /work/team/dem_engine_api.md (dem-core implements, dem-biaxial uses). Additions
-beyond the contract: `Simulation.invalidate()`, `Simulation.neighbour_builds`,
-`Simulation.max_overlap_ratio()`, `time_step_limits()`, energies()["potential_gravity"].
+API contract: /work/team/dem_engine_api.md (dem-core implements, dem-biaxial uses). No
+renames. Additions beyond the contract: `Simulation.invalidate()` (after changing positions
+or radii by hand), `Simulation.neighbour_builds`, `Simulation.dim`,
+`Simulation.max_overlap_ratio()`, `time_step_limits()` (the three limits before safety),
+energies()["potential_gravity"] (with gravity), `SERIAL_BELOW`. Documentation of the law,
+the time-step rule (the explicit dashpot limit is 2 m/(lambda D_n), lambda = 6 / 8 for
+dense 2-d / 3-d packings) and the measured numbers: docs/dem_engine.md.
 
 A step (velocity Verlet, integrator.py): half kick + drift, walls move by velocity*dt, the
 neighbour list is rebuilt if some particle travelled more than skin/2, contact forces (plus
 gravity) are summed, hooks add their forces, second half kick. Without hooks the whole loop
-runs inside one compiled function (`_advance`), leaving it only to rebuild the list. Both
+runs inside one compiled function (`advance`), leaving it only to rebuild the list. Both
 paths execute the same floating-point operations, so results are bitwise identical whether
 or not hooks are set (and for any number of Numba threads: every sum has a fixed order).
 
