@@ -11,6 +11,7 @@ from common.config import ConfigError
 
 from .averaging import VOLUMES, homogenise
 from .demfile import DemFile, open_dem
+from .dissipation import contact_work_increment
 from .fields import derived_fields
 
 REFERENCES = ("first", "previous", "x0")
@@ -87,22 +88,43 @@ def homogenise_frame(dem: DemFile | str | Path, frame: int, *, rev_size: float =
     fr = dem.read_frame(frame)
     ids = select_centres(dem, centres, fr.x)
     x_ref, phi_ref = reference_state(dem, frame, reference)
+    ref = None if reference == "x0" else reference_frame(dem, frame, reference)
     out = homogenise(fr.x, dem.radius, fr.phi, fr.pair, fr.kind, fr.force, fr.point,
                      u=fr.x - x_ref, phi_ref=phi_ref, d=d, centres=ids,
-                     thickness=dem.thickness, volume=volume)
+                     thickness=dem.thickness, volume=volume,
+                     dissipation=work_since(fr, ref))
     out.pop("_members")
     if derived:
         out.update(derived_fields(out))
     return out
 
 
+def work_since(fr, ref):
+    """Frictional work per contact row of `fr` since the reference Frame `ref` (None: all
+    of it); None if the file stores no `dissipation`."""
+    if fr.dissipation is None:
+        return None
+    if ref is None or ref.number == fr.number:
+        return fr.dissipation if ref is None else np.zeros_like(fr.dissipation)
+    if ref.dissipation is None:
+        return None
+    return contact_work_increment(fr.pair, fr.kind, fr.dissipation, ref.pair, ref.kind,
+                                  ref.dissipation)
+
+
 def reference_state(dem: DemFile, frame: int, reference):
-    nums = dem.frame_numbers
     if reference == "x0":
         if not np.all(np.isfinite(dem.x0)):
             raise ConfigError("reference", "x0", "first, previous or a frame number "
                               "(this file has no /particles/x0)")
         return dem.x0, None
+    fr = reference_frame(dem, frame, reference)
+    return fr.x, fr.phi
+
+
+def reference_frame(dem: DemFile, frame: int, reference):
+    """The stored Frame that u and φ are measured from (reference first/previous/number)."""
+    nums = dem.frame_numbers
     if reference == "first":
         ref = nums[0]
     elif reference == "previous":
@@ -117,8 +139,4 @@ def reference_state(dem: DemFile, frame: int, reference):
         if ref not in nums:
             raise ConfigError("reference", reference, f"a stored frame number "
                               f"({nums[0]}..{nums[-1]})")
-    if ref == frame:
-        fr = dem.read_frame(frame)
-        return fr.x, fr.phi
-    fr = dem.read_frame(ref)
-    return fr.x, fr.phi
+    return dem.read_frame(ref)

@@ -21,6 +21,7 @@ from numba import njit
 
 from common.config import ConfigError
 
+from .dissipation import particle_dissipation, rev_dissipation
 from .geometry import hull_3d, laguerre_weights_3d
 from .rev import build_revs, rev_geometry_2d
 from .tessellation import laguerre_pair_volumes
@@ -131,8 +132,10 @@ def rev_averages(x, u, phi, centres, start, count, idx, bnd, mf, mm, mn, mv, Vk,
 
 
 def homogenise(x, radius, phi, pair, kind, force, point, *, u, phi_ref=None, d,
-               centres=None, thickness=1.0, volume="polygon"):
-    """Homogenise one frame given as arrays (the core of the API, see __init__)."""
+               centres=None, thickness=1.0, volume="polygon", dissipation=None):
+    """Homogenise one frame given as arrays (the core of the API, see __init__).
+    `dissipation` (C,): frictional work per contact row (since the reference state); if
+    given, out["dissipation"] is the REV's density (dissipation.py)."""
     x = np.ascontiguousarray(x, dtype=np.float64)
     N, D = x.shape
     if volume not in VOLUMES:
@@ -188,6 +191,9 @@ def homogenise(x, radius, phi, pair, kind, force, point, *, u, phi_ref=None, d,
                kappa=kap, phi=phib, residual_force=resf, residual_moment=resm, valid=ok)
     if volume == "tessellation":
         out["volume_tessellation"] = rev["tess_volume"]
+    if dissipation is not None:
+        d_p = particle_dissipation(N, pair, kind, np.asarray(dissipation, float).reshape(-1))
+        out["dissipation"] = rev_dissipation(d_p, rev, out["volume"])
     # per-member arrays for diagnostics and tests (not written to homog.h5)
     out["_members"] = dict(rev, normal=mn, weight=mv)
     return out

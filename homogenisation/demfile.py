@@ -34,6 +34,7 @@ class Frame:
     force: np.ndarray   # C x D on pair[:, 0]
     point: np.ndarray   # C x D contact point
     kind: np.ndarray    # C uint8
+    dissipation: np.ndarray | None = None   # C accumulated frictional work (if stored)
 
 
 @dataclass
@@ -66,6 +67,8 @@ class DemFile:
             force = np.ascontiguousarray(g["force"][...], dtype=np.float64).reshape(C, D)
             point = np.ascontiguousarray(g["point"][...], dtype=np.float64).reshape(C, D)
             kind = np.ascontiguousarray(g["kind"][...], dtype=np.uint8).reshape(C)
+            work = (np.ascontiguousarray(g["dissipation"][...], dtype=np.float64).reshape(C)
+                    if "dissipation" in g else None)
             t = float(g.attrs.get("t", np.nan))
             ax = float(g.attrs.get("axial_strain", np.nan))
         if x.shape[0] != self.radius.size:
@@ -74,7 +77,10 @@ class DemFile:
             if not np.all(np.isfinite(arr)):
                 raise ConfigError(f"{self.path}:/frames/{self._names[number]}/{key}",
                                   "non-finite values", "finite numbers (a diverged frame?)")
-        return Frame(number, t, ax, x, phi, pair, force, point, kind)
+        if work is not None and not np.all(np.isfinite(work)):
+            raise ConfigError(f"{self.path}:/frames/{self._names[number]}/dissipation",
+                              "non-finite values", "finite numbers (a diverged frame?)")
+        return Frame(number, t, ax, x, phi, pair, force, point, kind, work)
 
 
 def _ranges(nums: list[int]) -> str:

@@ -11,7 +11,7 @@ from common.config import ConfigError
 from common.h5meta import atomic_h5, atomic_write_text
 from common.progress import Progress
 
-from .api import REFERENCES, rev_radius, select_centres
+from .api import REFERENCES, rev_radius, select_centres, work_since
 from .averaging import VOLUMES, homogenise
 from .demfile import open_dem, select_frames
 from .fields import derived_fields, interpolate_to_grid
@@ -21,7 +21,7 @@ CONTRACT = ("centre", "x", "volume", "n_particles", "n_boundary", "T", "M", "Mba
             "kappa", "phi", "residual_force", "residual_moment", "valid")
 EXTRA = ("x_centre", "volume_polygon", "volume_tessellation", "T_sym", "T_skew", "pressure",
          "q", "skew_stress", "couple_stress", "eps_vol", "eps_dev", "skew_strain",
-         "curvature")
+         "curvature", "dissipation")
 
 
 def validate_run(dem_h5, rev_size=1.0, frames="all", centres="all", grid=None,
@@ -42,6 +42,9 @@ def validate_run(dem_h5, rev_size=1.0, frames="all", centres="all", grid=None,
             raise ConfigError("--reference", reference, "a stored frame number")
     if reference == "x0" and not np.all(np.isfinite(dem.x0)):
         raise ConfigError("--reference", "x0", "first or previous (no /particles/x0)")
+    if grid_width is not None and grid is None:
+        raise ConfigError("--grid-width", grid_width, "only together with --grid (the width "
+                          "of the grid's Gaussian kernel)")
     for name, val in (("--grid", grid), ("--grid-width", grid_width)):
         if val is not None and not (np.isfinite(val) and val > 0):
             raise ConfigError(name, val, "a spacing > 0 (mm)")
@@ -82,7 +85,8 @@ def run(dem_h5, out, rev_size=1.0, frames="all", centres="all", grid=None,
             ids = select_centres(dem, centres, fr.x)
             res = homogenise(fr.x, dem.radius, fr.phi, fr.pair, fr.kind, fr.force, fr.point,
                              u=fr.x - x_ref, phi_ref=phi_ref, d=d, centres=ids,
-                             thickness=dem.thickness, volume=volume)
+                             thickness=dem.thickness, volume=volume,
+                             dissipation=work_since(fr, ref))
             res.pop("_members")
             res.update(derived_fields(res))
             g = f.create_group(f"frames/{num:06d}")

@@ -127,7 +127,7 @@ def rev_centres(W=40.0, H=80.0, d=1.0, jitter=0.1, seed=0):
 
 def write_homog_h5(path, centres=None, rev_size=1.0, strains=(0.01, 0.02, 0.03),
                    field_fn=None, invalid_every=0, with_grid_spacing=None, mean_diameter=1.0,
-                   **band):
+                   with_dissipation=False, **band):
     """homog.h5 per DESIGN.md §4: one row per REV at `centres`; `Mbar` holds the couple
     stress (B κ), `M` a deliberately different stress moment; phi stored (R, 1);
     `rev_size` in mean diameters, attribute `rev_radius` = rev_size × mean_diameter (mm)."""
@@ -169,6 +169,11 @@ def write_homog_h5(path, centres=None, rev_size=1.0, strains=(0.01, 0.02, 0.03),
             g["residual_force"] = np.zeros(R)
             g["residual_moment"] = np.zeros(R)
             g["valid"] = valid
+            if with_dissipation:   # homogenisation's per-REV density: the band's profile
+                diss = 10.0 * fl["eps_p_eq"]
+                if invalid_every:
+                    diss[~valid] = 1e3
+                g["dissipation"] = diss
             if with_grid_spacing:  # homogenisation's layout: nodes (G, 2), fields (G, ...)
                 xs = np.arange(0.5, 40.0 - 0.5 + 1e-9, with_grid_spacing)
                 ys = np.arange(0.5, 80.0 - 0.5 + 1e-9, with_grid_spacing)

@@ -175,10 +175,11 @@ def uniform_stress_forces(x, pair, sigma, cell_volume):
 
 
 # ---------------------------------------------------------------- dem.h5 writer
-def frame_dict(x, phi, pair, force, point, kind, t=0.0, axial_strain=0.0):
+def frame_dict(x, phi, pair, force, point, kind, t=0.0, axial_strain=0.0, dissipation=None):
     return dict(x=np.asarray(x, float), phi=np.asarray(phi, float), pair=np.asarray(pair),
                 force=np.asarray(force, float), point=np.asarray(point, float),
-                kind=np.asarray(kind, np.uint8), t=t, axial_strain=axial_strain)
+                kind=np.asarray(kind, np.uint8), t=t, axial_strain=axial_strain,
+                dissipation=None if dissipation is None else np.asarray(dissipation, float))
 
 
 def write_dem_h5(path, radius, frames, dim, thickness=None, group=None, x0=None,
@@ -212,7 +213,8 @@ def write_dem_h5(path, radius, frames, dim, thickness=None, group=None, x0=None,
             g["force"] = fr["force"].reshape(C, dim)
             g["point"] = fr["point"].reshape(C, dim)
             g["state"] = np.ones(C, np.uint8)
-            g["dissipation"] = np.zeros(C)
+            g["dissipation"] = (np.zeros(C) if fr.get("dissipation") is None
+                                else fr["dissipation"])
             g["kind"] = fr["kind"]
         w = f.create_group("walls")
         w["id"] = -1 - np.arange(2 * dim)

@@ -95,6 +95,7 @@ def test_cli_subprocess_and_plot(dem_file, tmp_path):
     (["--reference", "later"], "--reference"),
     (["--grid", "-1"], "--grid"),
     (["--centres", "every:0"], "--centres"),
+    (["--grid-width", "2"], "--grid-width"),     # without --grid it would be ignored
 ])
 def test_bad_arguments_exit_2_naming_the_field(dem_file, tmp_path, capsys, args, field):
     _, path, _ = dem_file
