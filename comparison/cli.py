@@ -61,7 +61,29 @@ def _validate(a) -> dict:
         raise ConfigError("kernel_length", a.kernel_length, "a number in (0, inf)")
     if a.couple_stress not in ("Mbar", "M"):
         raise ConfigError("couple_stress", a.couple_stress, "'Mbar', 'M'")
+    fem_h5 = fem / "fem.h5" if fem.is_dir() else fem
+    for field, path, group, value in (("dem_frame", a.homog_h5, "frames", a.dem_frame),
+                                      ("fem_step", fem_h5, "steps", a.fem_step)):
+        _check_stored(field, path, group, value)
     return {"cut": spec, "quantities": qs}
+
+
+def _check_stored(field: str, path, group: str, value) -> None:
+    """`value` (None: default) must be a number stored under /`group` of `path`."""
+    import h5py
+
+    try:
+        with h5py.File(path, "r") as f:
+            nums = sorted(int(k) for k in f[group]) if group in f else []
+    except (OSError, ValueError) as err:
+        raise ConfigError(field.split("_")[0] + "_file", str(path),
+                          f"a readable HDF5 file with /{group} ({err})") from err
+    if not nums:
+        raise ConfigError(field, value, f"a file with stored /{group} ({path} has none)")
+    if value is not None and value not in nums:
+        shown = ", ".join(map(str, nums)) if len(nums) <= 8 else \
+            f"{nums[0]}, {nums[1]}, ..., {nums[-1]}"
+        raise ConfigError(field, value, f"one of the numbers stored in {path}:/{group}: {shown}")
 
 
 @cli_main

@@ -148,8 +148,10 @@ def _pick(names: list[str], group: h5py.Group, which, strain_attr="axial_strain"
         return names[-1]
     if isinstance(which, tuple):
         target = float(which[1])
-        strains = [float(group[n].attrs.get(strain_attr, np.nan)) for n in names]
-        return names[int(np.nanargmin(np.abs(np.asarray(strains) - target)))]
+        strains = np.asarray([float(group[n].attrs.get(strain_attr, np.nan)) for n in names])
+        if not np.any(np.isfinite(strains)):   # e.g. mesh runs store no axial strain
+            return names[-1]
+        return names[int(np.nanargmin(np.abs(strains - target)))]
     for n in names:
         if int(n) == int(which):
             return n

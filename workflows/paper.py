@@ -22,13 +22,14 @@ Sizes: `quick` (the scenes' [quick] tables, minutes on 2 cores), `full` (the pap
 
 from __future__ import annotations
 
-import copy
 import json
 import os
 import subprocess
 import sys
 import tomllib
 from pathlib import Path
+
+from common.config import deep_merge
 
 from .stages import IN_PROCESS, Stage, StageContext
 from .tomlw import dumps as toml_dumps
@@ -61,28 +62,23 @@ HOMOG = {size: {"rev_size": 1.0, "frames": "last", "reference": "consolidated"}
          for size in SIZES}
 
 
-def deep_update(base: dict, over: dict) -> dict:
-    out = copy.deepcopy(base)
-    for k, v in over.items():
-        if isinstance(v, dict) and isinstance(out.get(k), dict):
-            out[k] = deep_update(out[k], v)
-        else:
-            out[k] = copy.deepcopy(v)
-    return out
-
-
 def dem_scene(name: str, size: str, overrides: dict | None = None) -> dict:
-    """The resolved scene dict: built-in TOML (+ its [quick] table for quick/tiny) + size
-    overrides + user overrides; written as the stage's scene.toml."""
+    """The fully resolved scene dict: DEM defaults + built-in TOML (+ its [quick] table for
+    quick/tiny) + size overrides + user overrides, each merged by common.config.deep_merge
+    (an unknown key, e.g. a typo in a sweep override, is a ConfigError before any run);
+    written as the stage's scene.toml."""
+    from dem.config import DEFAULTS
+
     with (DEM_SCENES / f"{name}.toml").open("rb") as f:
         scene = tomllib.load(f)
     quick = scene.pop("quick", {})
+    scene = deep_merge(DEFAULTS, scene)
     if size in ("quick", "tiny"):
-        scene = deep_update(scene, quick)
+        scene = deep_merge(scene, quick, "quick.")
     if size == "tiny":
-        scene = deep_update(scene, DEM_TINY[name])
+        scene = deep_merge(scene, DEM_TINY[name])
     if overrides:
-        scene = deep_update(scene, overrides)
+        scene = deep_merge(scene, overrides)
     return scene
 
 
@@ -95,6 +91,8 @@ def run_tool(ctx: StageContext, args: list[str], log_name: str = "log.txt",
     env = dict(os.environ)
     env.setdefault("NUMBA_CACHE_DIR", str(ROOT / ".cache" / "numba"))
     env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
+    if ctx.jobs > 1:   # concurrent stages: one Numba thread each, not a pool per stage
+        env["NUMBA_NUM_THREADS"] = "1"
     log = ctx.dir / log_name
     cmd = [sys.executable, "-m", *args]
     ctx.log(f"[workflow] {ctx.name}: {' '.join(cmd[2:])}")
@@ -229,7 +227,7 @@ def paper_stages(size: str = "quick", overrides: dict | None = None) -> list[Sta
         o = dict(o)
         if "fn" in o:
             st.fn = o.pop("fn")
-        st.config = deep_update(st.config, o)
+        st.config = deep_merge(st.config, o, st.name + ".")
     return stages
 
 

@@ -54,6 +54,7 @@ class StageContext:
     inputs: dict[str, dict]          # dep name -> its stage record (dir, summary, ...)
     workflow_out: Path
     log: Callable[[str], None] = print
+    jobs: int = 1                    # stages run concurrently (run_stages' `jobs`)
 
     def input_dir(self, dep: str) -> Path:
         return Path(self.inputs[dep]["dir"])
@@ -150,7 +151,8 @@ def run_stages(stages: list[Stage], out: str | Path, force=(), jobs: int = 1,
         state = "resuming" if sdir.exists() and rec is None else "running"
         sdir.mkdir(parents=True, exist_ok=True)
         log(f"[workflow] {st.name}: {state} ({key})")
-        ctx = StageContext(st.name, sdir, st.config, {d: records[d] for d in st.deps}, out, log)
+        ctx = StageContext(st.name, sdir, st.config, {d: records[d] for d in st.deps}, out, log,
+                           jobs)
         t0 = time.perf_counter()
         try:
             summary = st.fn(ctx) or {}

@@ -77,3 +77,37 @@ def test_cli_run_and_bad_input(files, tmp_path):
     missing = subprocess.run([env_py, "-m", "comparison", "run", str(tmp_path / "nope.h5"),
                               str(files)], cwd=ROOT, capture_output=True, text=True)
     assert missing.returncode == 2 and "homog_h5" in missing.stderr
+
+
+def test_dissipation_indicator_finds_the_dem_band(tmp_path):
+    """homog.h5 with a per-REV `dissipation` (homogenisation writes it): the DEM band found
+    from it is the file's 60° band (same detector tolerances as the rotation indicator);
+    without the field the indicator says what is missing."""
+    from comparison.compare import find_band
+    from comparison.fields import read_homog
+
+    write_homog_h5(tmp_path / "homog.h5", angle_deg=60.0, centre=(20.0, 40.0), width=4.0,
+                   invalid_every=17, with_dissipation=True)
+    write_fem_h5(tmp_path / "fem.h5", angle_deg=55.0, centre=(21.0, 40.0), width=5.0)
+    band, err = find_band(read_homog(tmp_path / "homog.h5"), "dissipation", n_boot=50)
+    assert err is None and band.angle_deg == pytest.approx(60.0, abs=0.5)
+    res = compare(tmp_path / "homog.h5", tmp_path / "fem.h5", dem_indicator="dissipation",
+                  plot=False)
+    assert res["band_agreement"]["angle_difference_deg"] == pytest.approx(5.0, abs=0.5)
+    write_homog_h5(tmp_path / "plain.h5", angle_deg=60.0, centre=(20.0, 40.0), width=4.0)
+    band, err = find_band(read_homog(tmp_path / "plain.h5"), "dissipation")
+    assert band is None and "dissipation" in err and "homog.h5" in err
+
+
+@pytest.mark.parametrize("opt,value,field", [("--dem-frame", "7", "dem_frame"),
+                                             ("--fem-step", "99", "fem_step")])
+def test_frame_and_step_not_stored_exit_2_before_any_work(files, tmp_path, capsys, opt, value,
+                                                          field):
+    from comparison.cli import main
+
+    out = tmp_path / "o"
+    assert main(["run", str(files / "homog.h5"), str(files), opt, value,
+                 "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert field in err and value in err and "stored" in err
+    assert not out.exists()
