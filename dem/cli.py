@@ -119,6 +119,12 @@ def cmd_plot(a) -> int:
     if a.field not in plot.FIELDS + ("curves", "sizes"):
         raise ConfigError("--field", a.field, "one of " + ", ".join(plot.FIELDS + ("curves",
                                                                                    "sizes")))
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        n = len(f["frames"]) if "frames" in f else 0
+    if not -n <= a.frame < n:
+        raise ConfigError("--frame", a.frame, f"an integer in [{-n}, {n - 1}] ({n} frames)")
     out = Path(a.out) if a.out else path.with_name(f"{path.stem}_{a.field}.png")
     if a.field == "curves":
         plot.plot_curves(path, out)

@@ -101,3 +101,18 @@ def test_xdmf_sidecar_points_at_existing_datasets(run):
             assert f[dset].shape == dims
         names = {a.attrib["Name"] for a in grids[0].findall("Attribute")}
         assert {"radius", "rotation", "velocity"} <= names
+
+
+def test_info_and_plot_commands(run, tmp_path, capsys):
+    from dem.cli import main
+
+    path, _, _ = run
+    assert main(["info", str(path)]) == 0
+    assert "status complete" in capsys.readouterr().out
+    for field in ("rotation", "dissipation", "curves"):
+        png = tmp_path / f"{field}.png"
+        assert main(["plot", str(path), "--field", field, "--out", str(png)]) == 0
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size < 300_000
+    assert main(["plot", str(path), "--frame", "99", "--out", str(tmp_path / "x.png")]) == 2
+    assert main(["plot", str(path), "--field", "colour"]) == 2
+    assert not (tmp_path / "x.png").exists()
