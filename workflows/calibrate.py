@@ -10,6 +10,9 @@ same material).
   `micropolar_fem.calibration.fit_ehlers_to_curves` (fem-material) fits λ, μ from the initial
   slope and lateral strain, β and ψ2 by integrating the Ehlers model's own plane-strain path
   until it reproduces φ_p and ψ; the other Ehlers parameters keep their defaults.
+- the hardening/softening law (β0/β, β_res/β, ξ_h, ξ_s) is the FEM biaxial default's
+  (fem-solver's, tuned to localise) unless `fit_softening`; the element size and the trigger
+  square follow the specimen's width (`localisation_scaled`).
 - internal length l = `internal_length_factor` × the mean grain diameter (factor 1 by
   default: the Cosserat length of a granular medium is of the order of the grain size).
 - specimen W × H from the consolidated DEM specimen (particle extent, in mm) = the first
@@ -100,14 +103,14 @@ def specimen_geometry(dem_h5) -> dict:
             "mean_diameter": float(2 * r.mean()), "pressure": p, "frame": n0}
 
 
-def closed_form_fit(c: dict, R: np.ndarray, p: float, ell: float):
+def closed_form_fit(c: dict, R: np.ndarray, p: float, ell: float, base=None):
     """Fallback: E, ν from the first 30 % of the deviator's rise (plane strain:
     −dε_lat/dε_ax = ν/(1 − ν), dq/dε_ax = E/(1 − ν²)), β from the triaxial closed form of
     the cone's friction angle, the rest the Ehlers defaults (no fit of ψ)."""
     from micropolar_fem.calibration import dilatancy_angle, peak_friction_angle
     from micropolar_fem.ehlers import EhlersParams, beta_for_friction_angle, default_sand
 
-    base = default_sand()
+    base = base or default_sand()
     e1, q = c["axial_strain"], p * (R - 1.0)
     ipk = int(np.argmax(q))
     sel = np.flatnonzero(q[: ipk + 1] <= 0.3 * q[ipk])
@@ -129,6 +132,33 @@ def closed_form_fit(c: dict, R: np.ndarray, p: float, ell: float):
                  "phi_fit_deg": None, "psi_fit_deg": None}
 
 
+def fem_biaxial_base():
+    """The FEM biaxial test's own default material (micropolar_fem.config.DEFAULTS: fem-
+    material's default_sand with fem-solver's softening law, tuned so that the FEM localises
+    under displacement control). The fit starts from it and, unless `fit_softening`, keeps
+    its hardening/softening shape (β0/β, β_res/β, ξ_h, ξ_s): the quick DEM curves harden up
+    to their end (peak at 8.9 %), and fitting ξ_h to that puts the FEM's peak at the end of
+    the test, where no band can form."""
+    from micropolar_fem.config import DEFAULTS
+    from micropolar_fem.ehlers import EhlersParams
+
+    return EhlersParams(**{k: v for k, v in DEFAULTS["material"].items() if k != "model"})
+
+
+def localisation_scaled(width: float, quick: bool) -> dict:
+    """Element size and trigger zone of the FEM biaxial defaults (fem-solver's, tuned on its
+    40.5 mm wide specimen: quick h = 2 mm, trigger square 8 mm) scaled to the DEM specimen's
+    width, so the FEM sees the same number of elements across and the same relative weak
+    zone. Unscaled, the quick DEM specimen (20.2 mm) had 10 elements across and a trigger
+    40 % of its width: no inclined band (87°, a broad vertical plastic zone); scaled, 55°."""
+    from micropolar_fem.config import DEFAULTS, QUICK
+
+    s = width / DEFAULTS["geometry"]["width"]
+    h = (QUICK if quick else DEFAULTS)["geometry"]["h"]
+    return {"geometry": {"h": round(h * s, 6)},
+            "trigger": {"size": round(DEFAULTS["trigger"]["size"] * s, 6)}}
+
+
 def calibrate_fem(dem_h5, cfg: dict) -> tuple[dict, dict]:
     """(FEM config dict for `micropolar_fem run biaxial --config`, calibration report)."""
     from micropolar_fem.calibration import fit_ehlers_to_curves
@@ -140,16 +170,18 @@ def calibrate_fem(dem_h5, cfg: dict) -> tuple[dict, dict]:
     R = c["axial_stress"] / c["lateral_stress"]
     ell = cfg.get("internal_length_factor", 1.0) * geo["mean_diameter"]
     fit_error = None
+    base = fem_biaxial_base()
     try:
         prm, rep = fit_ehlers_to_curves(c["axial_strain"], R, c["volumetric_strain"], p,
                                         kind="biaxial", lateral_strain=c["lateral_strain"],
-                                        internal_length=ell)
+                                        internal_length=ell, base=base,
+                                        fit_softening=bool(cfg.get("fit_softening", False)))
     except (RuntimeError, ValueError, FloatingPointError, np.linalg.LinAlgError) as err:
         # the fit integrates the model's own biaxial path and falls back within itself (to
         # the base hardening shape, then to no softening); only if every level failed, the
         # closed forms: elasticity from the initial slope, beta from the triaxial cone angle
         fit_error = f"{type(err).__name__}: {err}"
-        prm, rep = closed_form_fit(c, R, p, ell)
+        prm, rep = closed_form_fit(c, R, p, ell, base)
         rep.update(level="closed form", fitted=["lam", "mu", "mu_c", "beta", "beta0",
                                                 "beta_res"], attempts=[], converged=False)
     rep["fit_error"] = fit_error
@@ -157,6 +189,9 @@ def calibrate_fem(dem_h5, cfg: dict) -> tuple[dict, dict]:
     fem = {"geometry": {"width": round(geo["width"], 6), "height": round(geo["height"], 6)},
            "material": mat,
            "loading": {"axial_strain": float(min(max(c["axial_strain"][-1], 0.005), 0.10))}}
+    scaled = localisation_scaled(geo["width"], bool(cfg.get("quick", True)))
+    fem["geometry"].update(scaled["geometry"])
+    fem["trigger"] = scaled["trigger"]
     over = cfg.get("fem", {})
     for sec, vals in over.items():
         fem.setdefault(sec, {}).update(vals)
@@ -168,6 +203,11 @@ def calibrate_fem(dem_h5, cfg: dict) -> tuple[dict, dict]:
               else "closed-form fallback (" + fit_error + ")",
               "level": rep["level"], "fitted": rep["fitted"], "converged": rep["converged"],
               "attempts": rep["attempts"], "collapse_strain": collapse,
+              "softening_law": ("fitted (beta_res, xi_h)" if rep.get("fitted_softening")
+                                or rep.get("fitted_peak_strain") else
+                                "micropolar_fem biaxial defaults (beta0/beta, beta_res/beta, "
+                                "xi_h, xi_s)"),
+              "fem_h": fem["geometry"].get("h"), "trigger_size": fem["trigger"]["size"],
               "E": rep["E"], "nu": rep["nu"], "phi_peak_dem_deg": rep["phi_target_deg"],
               "psi_dem_deg": rep["psi_target_deg"], "phi_peak_fit_deg": rep["phi_fit_deg"],
               "psi_fit_deg": rep["psi_fit_deg"], "fit_error": fit_error, "internal_length": ell,

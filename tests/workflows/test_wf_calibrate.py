@@ -79,3 +79,22 @@ def test_collapse_ends_the_fitted_curve_and_the_report_names_the_fitted_paramete
     assert {"beta", "psi2"} <= set(rep["fitted"]) and rep["level"] in rep["method"]
     assert rep["phi_peak_fit_deg"] == pytest.approx(rep["phi_peak_dem_deg"], abs=0.1)
     assert rep["psi_fit_deg"] == pytest.approx(rep["psi_dem_deg"], abs=0.15)
+
+
+def test_fem_config_keeps_the_fem_localisation_parameters(tmp_path):
+    """The workflow fits elasticity, peak friction and dilatancy, but keeps the FEM
+    biaxial default's softening law and scales its element size and trigger zone to the
+    specimen (same elements across, same relative weak zone as fem-solver's tuned run)."""
+    from micropolar_fem.config import DEFAULTS, QUICK
+    from workflows.calibrate import calibrate_fem
+
+    src = write_dem_h5(tmp_path / "dem.h5")
+    fem, rep = calibrate_fem(src, {"quick": True})
+    m, d = fem["material"], DEFAULTS["material"]
+    assert m["xi_h"] == d["xi_h"] and m["xi_s"] == d["xi_s"]
+    assert m["beta0"] / m["beta"] == pytest.approx(d["beta0"] / d["beta"], rel=1e-12)
+    assert m["beta_res"] / m["beta"] == pytest.approx(d["beta_res"] / d["beta"], rel=1e-12)
+    s = fem["geometry"]["width"] / DEFAULTS["geometry"]["width"]
+    assert fem["geometry"]["h"] == pytest.approx(QUICK["geometry"]["h"] * s, rel=1e-5)
+    assert fem["trigger"]["size"] == pytest.approx(DEFAULTS["trigger"]["size"] * s, rel=1e-5)
+    assert "defaults" in rep["softening_law"]
