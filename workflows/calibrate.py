@@ -149,8 +149,8 @@ def localisation_scaled(width: float, quick: bool) -> dict:
     """Element size and trigger zone of the FEM biaxial defaults (fem-solver's, tuned on its
     40.5 mm wide specimen: quick h = 2 mm, trigger square 8 mm) scaled to the DEM specimen's
     width, so the FEM sees the same number of elements across and the same relative weak
-    zone. Unscaled, the quick DEM specimen (20.2 mm) had 10 elements across and a trigger
-    40 % of its width: no inclined band (87°, a broad vertical plastic zone); scaled, 55°."""
+    zone (unscaled, the quick DEM specimen, 20.2 mm, had 10 elements across and a trigger
+    40 % of its width)."""
     from micropolar_fem.config import DEFAULTS, QUICK
 
     s = width / DEFAULTS["geometry"]["width"]
