@@ -164,7 +164,8 @@ def calibrate_fem(dem_h5, cfg: dict) -> tuple[dict, dict]:
     from micropolar_fem.calibration import fit_ehlers_to_curves
     from micropolar_fem.config import material_names
 
-    c, collapse = truncate_at_collapse(dem_curves(dem_h5))
+    full = dem_curves(dem_h5)
+    c, collapse = truncate_at_collapse(full)
     geo = specimen_geometry(dem_h5)
     p = geo["pressure"]
     R = c["axial_stress"] / c["lateral_stress"]
@@ -188,7 +189,9 @@ def calibrate_fem(dem_h5, cfg: dict) -> tuple[dict, dict]:
     mat = {k: v for k, v in prm.as_dict().items() if k in material_names()}
     fem = {"geometry": {"width": round(geo["width"], 6), "height": round(geo["height"], 6)},
            "material": mat,
-           "loading": {"axial_strain": float(min(max(c["axial_strain"][-1], 0.005), 0.10))}}
+           # the DEM test's whole strain range (also past a collapse: the DEM frames that
+           # comparison reads are there)
+           "loading": {"axial_strain": float(min(max(full["axial_strain"][-1], 0.005), 0.10))}}
     scaled = localisation_scaled(geo["width"], bool(cfg.get("quick", True)))
     fem["geometry"].update(scaled["geometry"])
     fem["trigger"] = scaled["trigger"]

@@ -73,8 +73,10 @@ def test_collapse_ends_the_fitted_curve_and_the_report_names_the_fitted_paramete
     assert at == pytest.approx(e[-8]) and len(c["axial_strain"]) == len(e) - 8
     smooth, none = truncate_at_collapse(dem_curves(write_dem_h5(tmp_path / "ok.h5")))
     assert none is None and len(smooth["axial_strain"]) == len(e)
-    _, rep = calibrate_fem(src, {})
+    fem, rep = calibrate_fem(src, {})
     assert rep["fit_error"] is None and rep["converged"]
+    # the FEM still runs over the DEM test's whole range (the compared frames lie there)
+    assert fem["loading"]["axial_strain"] == pytest.approx(min(e[-1], 0.10))
     assert rep["collapse_strain"] == pytest.approx(e[-8])
     assert {"beta", "psi2"} <= set(rep["fitted"]) and rep["level"] in rep["method"]
     assert rep["phi_peak_fit_deg"] == pytest.approx(rep["phi_peak_dem_deg"], abs=0.1)
