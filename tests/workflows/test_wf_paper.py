@@ -82,8 +82,11 @@ def test_every_stage_ran_and_outputs_obey_the_contracts(run):
     with h5py.File(out / "homog_mono2d" / "homog.h5") as f:
         assert f.attrs["reference"] == str(int(n1))
         assert all(g.attrs["reference_frame"] == int(n1) for g in f["frames"].values())
-    if cal["fit_error"] is None:
-        assert abs(cal["phi_peak_fit_deg"] - cal["phi_peak_dem_deg"]) < 0.5
+    # the fit (with its in-fit fallbacks) must succeed on the real DEM curve and reproduce
+    # its peak friction and dilatancy angles to the fit's tolerances (0.05°, 0.1°)
+    assert cal["fit_error"] is None and cal["converged"], cal["attempts"]
+    assert abs(cal["phi_peak_fit_deg"] - cal["phi_peak_dem_deg"]) < 0.06
+    assert abs(cal["psi_fit_deg"] - cal["psi_dem_deg"]) < 0.11
     m = json.loads((out / "compare" / "metrics.json").read_text())
     assert {"dem", "fem", "cut", "quantities"} <= set(m)
 
