@@ -122,14 +122,16 @@ def reference_state(dem: DemFile, frame: int, reference):
     return fr.x, fr.phi
 
 
-def reference_frame(dem: DemFile, frame: int, reference):
-    """The stored Frame that u and φ are measured from (reference first/previous/number)."""
+def reference_frame(dem: DemFile, frame: int, reference, previous: int | None = None):
+    """The stored Frame that u and φ are measured from (reference first/previous/number).
+
+    `previous` is the previously homogenised frame of a run over several frames (so that
+    increments chain); without it, `previous` means the stored frame before `frame`."""
     nums = dem.frame_numbers
     if reference == "first":
         ref = nums[0]
     elif reference == "previous":
-        k = nums.index(frame)
-        ref = nums[max(k - 1, 0)]
+        ref = previous if previous is not None else nums[max(nums.index(frame) - 1, 0)]
     else:
         try:
             ref = int(reference)

@@ -11,7 +11,7 @@ from common.config import ConfigError
 from common.h5meta import atomic_h5, atomic_write_text
 from common.progress import Progress
 
-from .api import REFERENCES, rev_radius, select_centres, work_since
+from .api import REFERENCES, reference_frame, rev_radius, select_centres, work_since
 from .averaging import VOLUMES, homogenise
 from .demfile import open_dem, select_frames
 from .fields import derived_fields, interpolate_to_grid
@@ -72,14 +72,7 @@ def run(dem_h5, out, rev_size=1.0, frames="all", centres="all", grid=None,
         prev = None
         for k, num in enumerate(nums):
             fr = dem.read_frame(num)
-            if reference == "previous":
-                ref = dem.read_frame(prev) if prev is not None else _stored_before(dem, num)
-            elif reference == "first":
-                ref = dem.read_frame(dem.frame_numbers[0])
-            elif reference == "x0":
-                ref = None
-            else:
-                ref = dem.read_frame(int(reference))
+            ref = None if reference == "x0" else reference_frame(dem, num, reference, prev)
             x_ref = dem.x0 if ref is None else ref.x
             phi_ref = None if ref is None else ref.phi
             ids = select_centres(dem, centres, fr.x)
@@ -103,17 +96,12 @@ def run(dem_h5, out, rev_size=1.0, frames="all", centres="all", grid=None,
                 gg.attrs["width"] = float(grid_width or grid)
                 for key, val in gr.items():
                     gg.create_dataset(key, data=val)
-            xdmf_frames.append((num, fr.t, res["x"].shape[0]))
+            xdmf_frames.append((num, fr.t, res["x"].shape[0], set(g)))
             prev = num
             bar.update(k + 1, frame=num, valid=f"{res['valid'].mean():.2f}")
     write_xdmf(out, dem.dim, xdmf_frames)
     bar.done()
     return out
-
-
-def _stored_before(dem, num):
-    k = dem.frame_numbers.index(num)
-    return dem.read_frame(dem.frame_numbers[max(k - 1, 0)])
 
 
 def write_xdmf(path: Path, dim: int, frames) -> None:
@@ -125,10 +113,10 @@ def write_xdmf(path: Path, dim: int, frames) -> None:
               "eps_vol": (), "eps_dev": (), "skew_strain": (), "curvature": (),
               "residual_force": (), "residual_moment": (), "T": (dim, dim),
               "eps": (dim, dim), "Mbar": (dim,) if dim == 2 else (3, 3),
-              "kappa": (dim,) if dim == 2 else (3, 3), "phi": (P,)}
+              "kappa": (dim,) if dim == 2 else (3, 3), "phi": (P,), "dissipation": ()}
     parts = ['<?xml version="1.0" ?>', '<Xdmf Version="3.0"><Domain>',
              '<Grid Name="revs" GridType="Collection" CollectionType="Temporal">']
-    for num, t, R in frames:
+    for num, t, R, stored in frames:
         grp = f"frames/{num:06d}"
         parts.append(f'<Grid Name="frame{num:06d}" GridType="Uniform">')
         parts.append(f'<Time Value="{t if np.isfinite(t) else num}"/>')
@@ -137,8 +125,12 @@ def write_xdmf(path: Path, dim: int, frames) -> None:
                      f'Format="HDF" NumberType="Float" Precision="8">{name}:/{grp}/x'
                      '</DataItem></Geometry>')
         for key, shp in shapes.items():
-            if not shp or shp == (1,):
+            if key not in stored:
+                continue
+            if not shp:
                 atype, dims = "Scalar", f"{R}"
+            elif shp == (1,):  # stored as (R, 1), e.g. the 2-d rotation
+                atype, dims = "Scalar", f"{R} 1"
             elif len(shp) == 1:
                 atype, dims = "Vector", f"{R} {shp[0]}"
             else:

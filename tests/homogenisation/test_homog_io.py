@@ -53,13 +53,15 @@ def test_run_writes_the_contract(dem_file, tmp_path):
         assert g["valid"][...].dtype == bool and g["valid"][...].sum() > 0.8 * N
         assert "grid" in g and g["grid/x"].shape[1] == dim
     assert not list(tmp_path.glob("*.partial*"))
-    # every HDF path named in the XDMF exists
+    # every HDF path named in the XDMF exists with the declared dimensions (ParaView
+    # refuses a DataItem whose Dimensions differ from the dataset's shape)
     xdmf = out.with_suffix(".xdmf").read_text()
-    refs = re.findall(r"homog\.h5:(/[\w/]+)", xdmf)
+    refs = re.findall(r'Dimensions="([\d ]+)"[^>]*>homog\.h5:(/[\w/]+)<', xdmf)
     assert refs
     with h5py.File(out, "r") as f:
-        for ref in refs:
+        for dims, ref in refs:
             assert ref in f, ref
+            assert tuple(int(n) for n in dims.split()) == f[ref].shape, ref
     h = read_homog(out, 1)
     p = 1e-3   # eps = H (I + H)^-1 + E.phi, phi = 1e-3 about every axis
     E = np.array([[0, p], [-p, 0]]) if dim == 2 else np.array([[0, p, -p], [-p, 0, p],
