@@ -19,6 +19,8 @@ from pathlib import Path
 import h5py
 import numpy as np
 
+from common.config import ConfigError
+
 from .sampling import GridSampler, KernelSampler, ScatteredLinearSampler, regular_grid_axes
 
 # scalar quantity name -> (description, unit) ; values from `scalar_quantity`
@@ -158,12 +160,28 @@ def _pick(names: list[str], group: h5py.Group, which, strain_attr="axial_strain"
     raise KeyError(f"frame/step {which!r}; available: {', '.join(names[:3])} ... {names[-1]}")
 
 
+# The file formats this reader understands (major versions) and the dimension it compares.
+KNOWN_FORMATS = {"homog": ("homog-1",), "fem": ("1", "fem-1")}
+
+
+def check_format(f: h5py.File, path, kind: str) -> None:
+    """Refuse a file that is not a 2-d homog.h5 / fem.h5 of a known format_version."""
+    fv = str(f.attrs.get("format_version", ""))
+    if fv.split(".")[0] not in KNOWN_FORMATS[kind]:
+        raise ConfigError(f"{path}:format_version", fv,
+                          f"a {kind} file of format " + " or ".join(KNOWN_FORMATS[kind]))
+    dim = int(f.attrs.get("dim", 2))
+    if dim != 2:
+        raise ConfigError(f"{path}:dim", dim, "2 (the comparison is plane strain)")
+
+
 def read_fem(path: str | Path, step=None, order: int = 1) -> ModelState:
     """One step of fem.h5 (`path` is the file or the directory holding fem.h5)."""
     path = Path(path)
     if path.is_dir():
         path = path / "fem.h5"
     with h5py.File(path, "r") as f:
+        check_format(f, path, "fem")
         pts = f["points"][()][:, :2].astype(float)
         names = _frame_names(f["steps"])
         if not names:
@@ -198,6 +216,7 @@ def read_homog(path: str | Path, frame=None, kernel_length: float | None = None,
     if couple_source not in ("Mbar", "M"):
         raise ValueError(f"couple_source {couple_source!r}; allowed: 'Mbar', 'M'")
     with h5py.File(path, "r") as f:
+        check_format(f, path, "homog")
         names = _frame_names(f["frames"])
         if not names:
             raise ValueError(f"{path}: /frames is empty")

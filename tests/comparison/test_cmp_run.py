@@ -111,3 +111,24 @@ def test_frame_and_step_not_stored_exit_2_before_any_work(files, tmp_path, capsy
     err = capsys.readouterr().err
     assert field in err and value in err and "stored" in err
     assert not out.exists()
+
+
+@pytest.mark.parametrize("which,attr,value", [("homog.h5", "format_version", "dem-1.0"),
+                                              ("fem.h5", "format_version", "2"),
+                                              ("fem.h5", "dim", 3)])
+def test_unknown_format_or_3d_file_exit_2(files, tmp_path, capsys, which, attr, value):
+    import shutil
+
+    import h5py
+
+    from comparison.cli import main
+
+    d = tmp_path / "in"
+    shutil.copytree(files, d)
+    with h5py.File(d / which, "r+") as f:
+        f.attrs[attr] = value
+    out = tmp_path / "o"
+    assert main(["run", str(d / "homog.h5"), str(d), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert f"{which}:{attr}" in err and str(value) in err
+    assert not out.exists()
