@@ -175,9 +175,12 @@ class CosseratSolver:
         self.w_old.x.array[:] = self.w.x.array
 
     def restore(self):
-        """Reject the step: back to the last converged state."""
+        """Reject the step: back to the last converged state, stress and tangent included
+        (a snapshot after a failure must not mix the rejected iterate's stress with the
+        converged displacement)."""
         self.w.x.array[:] = self.w_old.x.array
         self.hist_new[:] = self.hist_old
+        self.update_material()
 
     # ---------------------------------------------------------------- assembly
     def _assemble_residual(self) -> tuple[float, float]:

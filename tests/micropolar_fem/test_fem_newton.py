@@ -35,3 +35,25 @@ def test_newton_quadratic_in_plastic_step():
     assert np.all(rho[k + 1] <= 1.0 * rho[k] ** 2), rho
     order = np.log(rho[2] / rho[1]) / np.log(rho[1] / rho[0])
     assert order > 1.7, (rho, order)
+
+
+def test_restore_after_a_rejected_step_restores_the_stress():
+    """A rejected Newton attempt leaves no trace: after `restore` the stress, tangent and
+    yield status are those of the last converged state (what a failure snapshot writes)."""
+    cfg = build_config({"geometry": {"h": 4.0}, "trigger": {"size": 0.0}})
+    st = biaxial_setup(cfg)
+    s = st.solver
+    end = cfg["loading"]["axial_strain"]
+    st.set_load(0.0)
+    s.newton()
+    s.commit()
+    st.set_load(0.012 / end)
+    s.newton()
+    s.commit()
+    stress, status = s.q_s.x.array.copy(), s.status.copy()
+    st.set_load(0.05 / end)  # far into the plastic range: one iteration cannot converge
+    assert not s.newton(max_it=1).converged
+    assert not np.allclose(s.q_s.x.array, stress)
+    s.restore()
+    assert np.allclose(s.q_s.x.array, stress, rtol=1e-12, atol=1e-12 * np.abs(stress).max())
+    assert np.array_equal(s.status, status)
