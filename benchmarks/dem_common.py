@@ -13,8 +13,10 @@ RESULTS = Path(__file__).resolve().parent / "results"
 
 
 def machine_note() -> str:
-    return (f"{platform.node()} {os.cpu_count()} cores, shared with five other engineers "
-            f"during the run (numbers are noisy: min and median of repeats reported)")
+    """The machine and how busy it was when the benchmark started (the VMs are noisy)."""
+    load = os.getloadavg()[0]
+    return (f"{platform.node()} {os.cpu_count()} cores, load average {load:.1f} at the start "
+            f"(min and median of repeats reported)")
 
 
 def timed(fn, repeats: int):
