@@ -15,32 +15,16 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+# the layout [lam, mu, mu_c, l, p0] is the head of the Ehlers pack, so the plastic law's
+# elastic tangent serves both
+from .return_map import _fill_elastic_tangent
+
 HISTORY_SIZE = 10  # same fixed slots as the plastic law: [9] = sigma33
 N_PARAMS = 5
 
 
 def pack_params(lam: float, mu: float, mu_c: float, l: float, p0: float = 0.0) -> np.ndarray:
     return np.array([lam, mu, mu_c, l, p0], dtype=np.float64)
-
-
-@njit(cache=True)
-def _fill_elastic_tangent(params, C):
-    lam, mu, mu_c, l = params[0], params[1], params[2], params[3]
-    for i in range(6):
-        for j in range(6):
-            C[i, j] = 0.0
-    C[0, 0] = lam + 2.0 * mu
-    C[1, 1] = lam + 2.0 * mu
-    C[0, 1] = lam
-    C[1, 0] = lam
-    # T12 = (mu + mu_c) eps12 + (mu - mu_c) eps21 (sym + skw parts)
-    C[2, 2] = mu + mu_c
-    C[3, 3] = mu + mu_c
-    C[2, 3] = mu - mu_c
-    C[3, 2] = mu - mu_c
-    B = 4.0 * mu * l * l
-    C[4, 4] = B
-    C[5, 5] = B
 
 
 def elastic_tangent(params: np.ndarray) -> np.ndarray:
