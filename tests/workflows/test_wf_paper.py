@@ -21,10 +21,9 @@ HOMOG_FRAME = ("centre", "x", "volume", "n_particles", "n_boundary", "T", "M", "
 FEM_STEP = ("u", "phi", "T", "M", "eps", "kappa", "eps_p_eq", "yield_state")
 ROOT_ATTRS = ("format_version", "units", "created", "code_version", "config")
 
-# Real DEM x 3 + FEM: ~100 s of CPU, measured 200-470 s wall on the shared machine at load
-# 7-10, over the 3-minute budget of the default suite; test_wf_standin.py is its default-suite
-# twin (stand-in DEM/homogenisation/FEM, everything else real).
-pytestmark = pytest.mark.slow
+# Real DEM x 3 + FEM: ~30 s of CPU; 19 s wall on the quiet 2-core machine with a warm Numba
+# cache (the dem tests, which run first, fill it), 200-470 s at load 7-10. In the default
+# suite, as issue 5 asks; test_wf_standin.py is its twin with stand-in DEM/homog/FEM stages.
 
 
 @pytest.fixture(scope="module")
