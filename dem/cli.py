@@ -43,12 +43,11 @@ def cmd_run(a) -> int:
                                                            + ("-quick" if a.quick else ""))
     show = False if a.no_progress else None
     if cfg["scene"] == "file":
-        from dem.scene_file import load_scene, read_particles, read_walls
+        from dem.scene_file import read_particles, read_walls, run_scene
 
+        # read the files once up front so a bad file exits 2 before any output exists
         read_particles(cfg["file"]["particles"], cfg["dim"], cfg["material"]["density"])
         read_walls(cfg["file"]["walls"], cfg["dim"], cfg["file"]["particles"])
-        del load_scene
-        from dem.scene_file import run_scene
         return _guard(lambda: run_scene(cfg, out, show))
     from dem.biaxial import estimate_steps, run_biaxial
 

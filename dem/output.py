@@ -189,11 +189,3 @@ def write_xdmf(h5path: str | Path) -> Path:
     tmp.write_text(text)
     os.replace(tmp, out)
     return out
-
-
-def read_frame(path, k: int) -> dict:
-    with h5py.File(path, "r") as f:
-        g = f["frames"][frame_name(k)]
-        d = {key: g[key][()] for key in g}
-        d.update({key: g.attrs[key] for key in g.attrs})
-    return d

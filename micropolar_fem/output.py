@@ -11,7 +11,6 @@ from pathlib import Path
 
 import numpy as np
 from dolfinx import fem, geometry, io
-from mpi4py import MPI
 
 from common.h5meta import atomic_h5
 
@@ -148,7 +147,3 @@ def write_fem_h5(path: Path, cfg: dict, attrs: dict, points: np.ndarray, spacing
                 sg.attrs[k] = v
             for k, v in fields.items():
                 sg.create_dataset(k, data=v, compression="gzip", compression_opts=4)
-
-
-def is_root(comm=MPI.COMM_WORLD) -> bool:
-    return comm.rank == 0
