@@ -23,22 +23,19 @@ def _scalar(v):
 def save_checkpoint(path: str | Path, test) -> Path:
     sim, spec = test.sim, test.spec
     arrays = {f"sim/{k}": np.asarray(v) for k, v in sim.state_dict().items()}
-    arrays.update({f"mem/{k}": np.asarray(v) for k, v in spec.membrane.state().items()})
+    mem_meta, mem_arrays = spec.membrane.checkpoint()
+    arrays.update({f"mem/{k}": np.asarray(v) for k, v in mem_arrays.items()})
     arrays.update({f"hist/{k}": np.asarray(v) for k, v in test.history.items()})
     for key in ("d_drawn", "d_placed", "d_final"):
         if key in test.pack_info:
             arrays[f"pack/{key}"] = np.asarray(test.pack_info[key])
-    mem = spec.membrane
     meta = {
         "config": test.cfg, "stage": test.stage, "ref": spec.ref, "frame_steps": test.frame_steps,
         "n_frames": test.writer.n_frames, "density": test.density, "est": test.est,
         "walls_meta": test.walls_meta, "servo_active": test.servo.active,
         "servo": [test.servo.v_max, test.servo.gain], "timings": test.timings,
         "consolidation": getattr(test, "consolidation", None),
-        "membrane": {"p": mem.p, "E_m": mem.E_m, "h": mem.h, "platens": mem.platens,
-                     "pressure_ids": mem.pressure_ids, "gap": mem.gap,
-                     "check_every": mem.check_every,
-                     "events": mem.events, "dim": mem.dim},
+        "membrane": mem_meta,
         "pack_info": {k: v for k, v in test.pack_info.items() if not isinstance(v, np.ndarray)},
         "spec": {"dim": spec.dim, "p": spec.p, "h": spec.h},
     }
@@ -72,16 +69,7 @@ def resume_test(out_dir: str | Path, progress: bool | None = None):
     meta, g = load_checkpoint(out_dir / "checkpoint.npz")
     cfg = meta["config"]
     test = BiaxialTest(cfg, out_dir, progress)
-    m = meta["membrane"]
-    memb = mb.Membrane.__new__(mb.Membrane)
-    memb.dim, memb.p, memb.E_m, memb.h = m["dim"], m["p"], m["E_m"], m["h"]
-    memb.platens, memb.pressure_ids = tuple(m["platens"]), tuple(m["pressure_ids"])
-    memb.gap, memb.check_every = m["gap"], m["check_every"]
-    memb.events = [tuple(e) for e in m["events"]]
-    memb.energy = 0.0
-    memb.enabled_pressure = True
-    memb.bounds = None
-    memb.load_state(g["mem"])
+    memb = mb.Membrane.restore(meta["membrane"], g["mem"])
     s = meta["spec"]
     test.spec = Specimen(s["dim"], s["p"], s["h"], memb, ref=meta["ref"])
     test.servo = PlatenServo(test.spec, *meta["servo"])

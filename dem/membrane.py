@@ -467,6 +467,32 @@ class Membrane:
                 d[f"corners{k}"] = self.corners[k]
         return d
 
+    def checkpoint(self) -> tuple[dict, dict]:
+        """(JSON-able settings, arrays) from which `restore` rebuilds this membrane."""
+        meta = {"dim": self.dim, "p": self.p, "E_m": self.E_m, "h": self.h,
+                "platens": self.platens, "pressure_ids": self.pressure_ids, "gap": self.gap,
+                "check_every": self.check_every, "events": self.events,
+                "enabled_pressure": self.enabled_pressure}
+        arrays = self.state()
+        if self.bounds is not None:  # the walls a 3-d re-identification clips the net to
+            arrays["bounds_point"], arrays["bounds_normal"] = self.bounds
+        return meta, arrays
+
+    @classmethod
+    def restore(cls, meta: dict, arrays: dict) -> Membrane:
+        """The membrane of a checkpoint, in the state it was saved (no re-identification)."""
+        m = cls.__new__(cls)
+        m.dim, m.p, m.E_m, m.h = int(meta["dim"]), meta["p"], meta["E_m"], meta["h"]
+        m.platens, m.pressure_ids = tuple(meta["platens"]), tuple(meta["pressure_ids"])
+        m.gap, m.check_every = meta["gap"], meta["check_every"]
+        m.events = [tuple(e) for e in meta["events"]]
+        m.enabled_pressure = meta.get("enabled_pressure", True)
+        m.energy = 0.0
+        m.bounds = ((np.asarray(arrays["bounds_point"]), np.asarray(arrays["bounds_normal"]))
+                    if "bounds_point" in arrays else None)
+        m.load_state(arrays)
+        return m
+
     def load_state(self, d: dict) -> None:
         self.links = np.ascontiguousarray(d["links"], dtype=np.int64)
         self.rest = np.asarray(d["rest"], dtype=float).copy()

@@ -68,3 +68,36 @@ def test_resume_after_kill_is_bitwise_identical(tmp_path, kill_stage):
         assert np.array_equal(got[key], ref[key]), key
     for key, val in ref["history"].items():
         assert np.array_equal(got["history"][key], val), key
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_membrane_checkpoint_round_trip_keeps_every_attribute(tmp_path, dim):
+    """A restored membrane equals the saved one attribute by attribute (incl. the 3-d wall
+    bounds a later re-identification needs), through the JSON + npz of a real checkpoint."""
+    from dem.biaxial import BiaxialTest
+    from dem.checkpoint import load_checkpoint, save_checkpoint
+    from dem.membrane import Membrane
+
+    over = {} if dim == 2 else {"dim": 3, "packing": {"kind": "fcc", "nx": 6, "ny": 10,
+                                                        "nz": 3}}
+    test = BiaxialTest(small_biaxial_cfg(**over), tmp_path, progress=False)
+    test.setup()
+    test.open_writer()
+    mem = test.spec.membrane
+    meta, groups = load_checkpoint(save_checkpoint(tmp_path / "ck.npz", test))
+    back = Membrane.restore(meta["membrane"], groups["mem"])
+    assert sorted(vars(back)) == sorted(vars(mem))
+    for key, val in vars(mem).items():
+        got = getattr(back, key)
+        if key == "energy":
+            continue   # recomputed by the next force evaluation
+        if isinstance(val, list | tuple) and val and isinstance(val[0], np.ndarray):
+            assert all(np.array_equal(a, b) for a, b in zip(got, val, strict=True))
+        elif isinstance(val, np.ndarray):
+            assert np.array_equal(got, val), key
+        elif key == "bounds" and val is not None:
+            assert all(np.array_equal(a, b) for a, b in zip(got, val, strict=True))
+        else:
+            assert got == val, key
+    if dim == 3:
+        assert back.bounds is not None   # the old hand-kept restore dropped them
