@@ -26,6 +26,7 @@ import h5py
 import numpy as np
 
 from common.h5meta import standard_attrs, write_attrs
+from common.xdmf import Field, Frame, write_point_cloud_xdmf
 
 FORMAT_VERSION = "dem-1.0"
 HISTORY_FIELDS = ("t", "axial_strain", "axial_stress", "lateral_stress", "volumetric_strain",
@@ -142,9 +143,9 @@ class DemWriter:
 
 def write_xdmf(h5path: str | Path) -> Path:
     """A temporal collection of polyvertex grids, one per frame: points with radius,
-    rotation, velocity, displacement attributes (ParaView: open the .xdmf, Glyph by radius)."""
+    rotation, velocity attributes (ParaView: open the .xdmf, Glyph by radius). 2-d frames
+    point at the zero-padded x3/v3 copies, since ParaView draws points in 3-d."""
     h5path = Path(h5path)
-    name = h5path.name
     with h5py.File(h5path, "r") as f:
         dim = int(f.attrs["dim"])
         n = f["particles/radius"].shape[0]
@@ -152,40 +153,10 @@ def write_xdmf(h5path: str | Path) -> Path:
         times = [float(f["frames"][k].attrs["t"]) for k in frames]
         rdim = f[f"frames/{frames[0]}/phi"].shape[1] if frames else 1
     xkey, vkey = ("x3", "v3") if dim == 2 else ("x", "v")
-    grids = []
-    for k, t in zip(frames, times, strict=True):
-        base = f"{name}:/frames/{k}"
-        rot_type = "Scalar" if rdim == 1 else "Vector"
-        grids.append(f"""      <Grid Name="frame{k}" GridType="Uniform">
-        <Time Value="{t:.10g}"/>
-        <Topology TopologyType="Polyvertex" NumberOfElements="{n}" NodesPerElement="1"/>
-        <Geometry GeometryType="XYZ">
-          <DataItem Dimensions="{n} 3" NumberType="Float" Precision="8" Format="HDF">{base}/{xkey}</DataItem>
-        </Geometry>
-        <Attribute Name="radius" AttributeType="Scalar" Center="Node">
-          <DataItem Dimensions="{n}" NumberType="Float" Precision="8" Format="HDF">{name}:/particles/radius</DataItem>
-        </Attribute>
-        <Attribute Name="group" AttributeType="Scalar" Center="Node">
-          <DataItem Dimensions="{n}" NumberType="UInt" Precision="1" Format="HDF">{name}:/particles/group</DataItem>
-        </Attribute>
-        <Attribute Name="rotation" AttributeType="{rot_type}" Center="Node">
-          <DataItem Dimensions="{n} {rdim}" NumberType="Float" Precision="8" Format="HDF">{base}/phi</DataItem>
-        </Attribute>
-        <Attribute Name="velocity" AttributeType="Vector" Center="Node">
-          <DataItem Dimensions="{n} 3" NumberType="Float" Precision="8" Format="HDF">{base}/{vkey}</DataItem>
-        </Attribute>
-      </Grid>""")
-    text = f"""<?xml version="1.0" ?>
-<Xdmf Version="3.0">
-  <Domain>
-    <Grid Name="dem" GridType="Collection" CollectionType="Temporal">
-{chr(10).join(grids)}
-    </Grid>
-  </Domain>
-</Xdmf>
-"""
-    out = h5path.with_suffix(".xdmf")
-    tmp = out.with_name(out.name + ".partial")
-    tmp.write_text(text)
-    os.replace(tmp, out)
-    return out
+    grids = [Frame(f"frame{k}", t, n, f"/frames/{k}/{xkey}", 3, (
+        Field("radius", "/particles/radius"),
+        Field("group", "/particles/group", number_type="UInt", precision=1),
+        Field("rotation", f"/frames/{k}/phi", (rdim,)),
+        Field("velocity", f"/frames/{k}/{vkey}", (3,)),
+    )) for k, t in zip(frames, times, strict=True)]
+    return write_point_cloud_xdmf(h5path.with_suffix(".xdmf"), h5path.name, grids, "dem")

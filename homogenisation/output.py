@@ -8,8 +8,9 @@ import h5py
 import numpy as np
 
 from common.config import ConfigError
-from common.h5meta import atomic_h5, atomic_write_text
+from common.h5meta import atomic_h5
 from common.progress import Progress
+from common.xdmf import Field, Frame, write_point_cloud_xdmf
 
 from .api import REFERENCES, reference_frame, rev_radius, select_centres, work_since
 from .averaging import VOLUMES, homogenise
@@ -105,43 +106,22 @@ def run(dem_h5, out, rev_size=1.0, frames="all", centres="all", grid=None,
 
 
 def write_xdmf(path: Path, dim: int, frames) -> None:
-    """Point clouds of REV centroids with their fields, one temporal grid entry per frame."""
-    name = Path(path).name
-    geo = "XY" if dim == 2 else "XYZ"
-    P = 1 if dim == 2 else 3
+    """Point clouds of REV centroids with their fields, one temporal grid entry per frame;
+    `frames` holds (number, t, n_revs, names of the stored datasets)."""
+    R = 1 if dim == 2 else 3
     shapes = {"volume": (), "pressure": (), "q": (), "skew_stress": (), "couple_stress": (),
               "eps_vol": (), "eps_dev": (), "skew_strain": (), "curvature": (),
-              "residual_force": (), "residual_moment": (), "T": (dim, dim),
-              "eps": (dim, dim), "Mbar": (dim,) if dim == 2 else (3, 3),
-              "kappa": (dim,) if dim == 2 else (3, 3), "phi": (P,), "dissipation": ()}
-    parts = ['<?xml version="1.0" ?>', '<Xdmf Version="3.0"><Domain>',
-             '<Grid Name="revs" GridType="Collection" CollectionType="Temporal">']
-    for num, t, R, stored in frames:
-        grp = f"frames/{num:06d}"
-        parts.append(f'<Grid Name="frame{num:06d}" GridType="Uniform">')
-        parts.append(f'<Time Value="{t if np.isfinite(t) else num}"/>')
-        parts.append(f'<Topology TopologyType="Polyvertex" NumberOfElements="{R}"/>')
-        parts.append(f'<Geometry GeometryType="{geo}"><DataItem Dimensions="{R} {dim}" '
-                     f'Format="HDF" NumberType="Float" Precision="8">{name}:/{grp}/x'
-                     '</DataItem></Geometry>')
-        for key, shp in shapes.items():
-            if key not in stored:
-                continue
-            if not shp:
-                atype, dims = "Scalar", f"{R}"
-            elif shp == (1,):  # stored as (R, 1), e.g. the 2-d rotation
-                atype, dims = "Scalar", f"{R} 1"
-            elif len(shp) == 1:
-                atype, dims = "Vector", f"{R} {shp[0]}"
-            else:
-                atype = "Tensor" if shp == (3, 3) else "Matrix"
-                dims = f"{R} {shp[0]} {shp[1]}"
-            parts.append(f'<Attribute Name="{key}" AttributeType="{atype}" Center="Node">'
-                         f'<DataItem Dimensions="{dims}" Format="HDF" NumberType="Float" '
-                         f'Precision="8">{name}:/{grp}/{key}</DataItem></Attribute>')
-        parts.append("</Grid>")
-    parts.append("</Grid></Domain></Xdmf>")
-    atomic_write_text(Path(path).with_suffix(".xdmf"), "\n".join(parts) + "\n")
+              "residual_force": (), "residual_moment": (), "dissipation": (),
+              "T": (dim, dim), "eps": (dim, dim), "Mbar": (dim,) if dim == 2 else (3, 3),
+              "kappa": (dim,) if dim == 2 else (3, 3), "phi": (R,)}
+    grids = []
+    for num, t, n, stored in frames:
+        grp = f"/frames/{num:06d}"
+        fields = tuple(Field(key, f"{grp}/{key}", shp) for key, shp in shapes.items()
+                       if key in stored)
+        grids.append(Frame(f"frame{num:06d}", t if np.isfinite(t) else num, n, f"{grp}/x",
+                           dim, fields))
+    write_point_cloud_xdmf(Path(path).with_suffix(".xdmf"), Path(path).name, grids, "revs")
 
 
 def read_homog(path, frame=None) -> dict:

@@ -67,3 +67,32 @@ def test_atomic_h5_commits_on_success_and_keeps_old_file_on_error(tmp_path):
     with h5py.File(path) as f:
         assert "data2" not in f
     assert [p.name for p in tmp_path.iterdir()] == ["out.h5"]
+
+
+def test_point_cloud_xdmf_declares_the_dataset_shapes(tmp_path):
+    import re
+    import xml.etree.ElementTree as ET
+
+    import numpy as np
+
+    from common.xdmf import Field, Frame, write_point_cloud_xdmf
+
+    n = 5
+    with h5py.File(tmp_path / "d.h5", "w") as f:
+        f["f0/x"] = np.zeros((n, 2))
+        f["f0/s"] = np.zeros(n)
+        f["f0/phi"] = np.zeros((n, 1))
+        f["f0/T"] = np.zeros((n, 2, 2))
+        f["f0/v"] = np.zeros((n, 3))
+    fields = (Field("s", "/f0/s"), Field("phi", "/f0/phi", (1,)), Field("T", "/f0/T", (2, 2)),
+              Field("v", "/f0/v", (3,)))
+    out = write_point_cloud_xdmf(tmp_path / "d.xdmf", "d.h5",
+                                 [Frame("f0", 0.5, n, "/f0/x", 2, fields)])
+    root = ET.parse(out).getroot()      # well-formed XML
+    types = {a.get("Name"): a.get("AttributeType") for a in root.iter("Attribute")}
+    assert types == {"s": "Scalar", "phi": "Scalar", "T": "Matrix", "v": "Vector"}
+    assert root.find(".//Geometry").get("GeometryType") == "XY"
+    with h5py.File(tmp_path / "d.h5") as f:
+        for item in root.iter("DataItem"):
+            path = re.sub(r"^d\.h5:", "", item.text)
+            assert tuple(int(k) for k in item.get("Dimensions").split()) == f[path].shape
