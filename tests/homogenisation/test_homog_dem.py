@@ -27,9 +27,9 @@ def _dem_run(scene, out):
                           str(out), "--no-progress"], capture_output=True, text=True,
                          env=env, cwd=ROOT, timeout=1800)
     path = out / "dem.h5"
-    if res.returncode != 0 or not path.is_file():
-        pytest.skip(f"python -m dem run {scene} --quick failed (rc {res.returncode}): "
-                    f"{res.stderr.strip()[-300:]}")
+    assert res.returncode == 0 and path.is_file(), (
+        f"python -m dem run {scene} --quick failed (rc {res.returncode}): "
+        f"{res.stderr.strip()[-300:]}")
     return path
 
 
