@@ -58,6 +58,18 @@ def micropolar_stress(eps):
     return lam * tr[:, None, None] * np.eye(2)[None] + 2 * mu * sym + 2 * mu_c * skw
 
 
+def growing_band(strains, band):
+    """The default field of the writers: `band_fields(**band)` with amplitudes growing in
+    proportion to the strain (full amplitude at the last strain)."""
+    def field_fn(p, e):
+        s = e / strains[-1]
+        kw = dict(band)
+        for k, v in (("Gamma", 0.05), ("Phi", 0.02), ("P", 0.1)):
+            kw[k] = kw.get(k, v) * s
+        return band_fields(p, **kw)
+    return field_fn
+
+
 def fem_points(W=40.0, H=80.0, spacing=0.5, shuffle_seed=None):
     xs = np.arange(0.0, W + 1e-9, spacing)
     ys = np.arange(0.0, H + 1e-9, spacing)
@@ -74,12 +86,7 @@ def write_fem_h5(path, W=40.0, H=80.0, spacing=0.5, strains=(0.01, 0.02, 0.03),
     of `band_fields(**band)` with amplitudes growing in proportion to the strain)."""
     pts = fem_points(W, H, spacing, shuffle_seed)
     if field_fn is None:
-        def field_fn(p, e):
-            s = e / strains[-1]
-            kw = dict(band)
-            for k, v in (("Gamma", 0.05), ("Phi", 0.02), ("P", 0.1)):
-                kw[k] = kw.get(k, v) * s
-            return band_fields(p, **kw)
+        field_fn = growing_band(strains, band)
     with h5py.File(path, "w") as f:
         for k, v in standard_attrs("fem-1", {"synthetic": True}).items():
             f.attrs[k] = v
@@ -133,12 +140,7 @@ def write_homog_h5(path, centres=None, rev_size=1.0, strains=(0.01, 0.02, 0.03),
     `rev_size` in mean diameters, attribute `rev_radius` = rev_size × mean_diameter (mm)."""
     c = rev_centres() if centres is None else np.asarray(centres, float)
     if field_fn is None:
-        def field_fn(p, e):
-            s = e / strains[-1]
-            kw = dict(band)
-            for k, v in (("Gamma", 0.05), ("Phi", 0.02), ("P", 0.1)):
-                kw[k] = kw.get(k, v) * s
-            return band_fields(p, **kw)
+        field_fn = growing_band(strains, band)
     with h5py.File(path, "w") as f:
         for k, v in standard_attrs("homog-1", {"synthetic": True}).items():
             f.attrs[k] = v
