@@ -28,6 +28,19 @@ from .geometry import plane_facet_area
 from .rev import neighbour_csr
 
 
+@njit(cache=True, inline="always")
+def _clip(al, be, tlo, thi):
+    """Clip the segment parameter range [tlo, thi] by the half-line al * t <= be."""
+    if abs(al) < 1e-300:
+        if be < 0.0:
+            thi = tlo
+    elif al > 0.0:
+        thi = min(thi, be / al)
+    else:
+        tlo = max(tlo, be / al)
+    return tlo, thi
+
+
 @njit(cache=True)
 def _pair_volumes(x, radius, nb_ptr, nb_idx, rc_pair, lo, hi, S, lag_cnt, lag_idx, lag_vol,
                   fill):
@@ -72,28 +85,13 @@ def _pair_volumes(x, radius, nb_ptr, nb_idx, rc_pair, lo, hi, S, lag_cnt, lag_id
                     ykx = x[j, 0] - x[a, 0]
                     yky = x[j, 1] - x[a, 1]
                     rhs = ykx * ykx + yky * yky - radius[j] ** 2 + radius[a] ** 2
-                    al = 2.0 * (ykx * tx + yky * ty)
-                    be = rhs - 2.0 * (ykx * y0x + yky * y0y)
-                    if abs(al) < 1e-300:
-                        if be < 0.0:
-                            thi = tlo
-                    elif al > 0.0:
-                        thi = min(thi, be / al)
-                    else:
-                        tlo = max(tlo, be / al)
+                    tlo, thi = _clip(2.0 * (ykx * tx + yky * ty),
+                                     rhs - 2.0 * (ykx * y0x + yky * y0y), tlo, thi)
                 for k in range(2):  # bounding box: lo_k <= x_k <= hi_k
                     tk = tx if k == 0 else ty
                     yk = y0x if k == 0 else y0y
                     for bound, sgn in ((hi[k] - x[a, k], 1.0), (lo[k] - x[a, k], -1.0)):
-                        al = sgn * tk
-                        be = sgn * (bound - yk)
-                        if abs(al) < 1e-300:
-                            if be < 0.0:
-                                thi = tlo
-                        elif al > 0.0:
-                            thi = min(thi, be / al)
-                        else:
-                            tlo = max(tlo, be / al)
+                        tlo, thi = _clip(sgn * tk, sgn * (bound - yk), tlo, thi)
                 vol = 0.5 * L * max(thi - tlo, 0.0)
             else:
                 An[0] = e
