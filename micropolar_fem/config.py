@@ -53,7 +53,8 @@ DEFAULTS: dict = {
            "couple_traction": 0.0, "fixed_phi": "free"},
     "newton": {"max_iter": 20, "rtol": 1e-9, "atol": 1e-10},
     "solver": {"quadrature_degree": 2, "linear_solver": "mumps"},
-    "output": {"every": 1, "grid_spacing": 1.0, "fields": True},
+    "output": {"every": 1, "grid_spacing": 1.0, "fields": True, "format": "xdmf",
+               "checkpoint_every": 5},
 }
 
 QUICK = {"geometry": {"h": 2.0}, "loading": {"axial_strain": 0.06, "n_steps": 20},
@@ -158,6 +159,8 @@ def validate(cfg: dict) -> None:
     check_number(cfg, "output.grid_spacing", lo=0, lo_open=True)
     if not isinstance(cfg["output"]["fields"], bool):
         raise ConfigError("output.fields", cfg["output"]["fields"], "true or false")
+    check_choice(cfg, "output.format", ("xdmf", "vtx", "both"))
+    check_number(cfg, "output.checkpoint_every", lo=0, integer=True)  # 0: none
 
 
 def ehlers_params(cfg: dict, weak: bool = False):
