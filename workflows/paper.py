@@ -58,6 +58,19 @@ FEM_SIZE = {
     "full": {"geometry": {"h": 1.0}, "loading": {"n_steps": 80},
              "output": {"every": 4, "grid_spacing": 0.5}},
 }
+# The sources whose code computes each stage's files (cache key, stages.source_hash); the
+# workflow's own glue (this module) is not part of them, so editing a report caption does
+# not rerun an hour of DEM.
+CODE = {
+    "dem": ("dem", "common"),
+    "homog": ("homogenisation", "workflows/calibrate.py", "common"),  # + reference frame rule
+    "calibrate": ("workflows/calibrate.py", "micropolar_fem", "common"),
+    "fem": ("micropolar_fem", "common"),
+    "compare": ("comparison", "common"),
+    "report": ("workflows/report.py", "workflows/figures.py", "workflows/calibrate.py",
+               "comparison", "dem/plot.py", "homogenisation/plot.py", "micropolar_fem/plot.py",
+               "common"),
+}
 HOMOG = {size: {"rev_size": 1.0, "frames": "last", "reference": "consolidated"}
          for size in SIZES}
 
@@ -199,27 +212,30 @@ def paper_stages(size: str = "quick", overrides: dict | None = None) -> list[Sta
     fem_over = FEM_SIZE[size]
     stages = [
         Stage("dem_mono2d", stage_dem, {"scene": dem_scene("biaxial-2d-mono", size)},
-              doc="2-d monodisperse biaxial test (Fig. 1)"),
+              doc="2-d monodisperse biaxial test (Fig. 1)", code=CODE["dem"]),
         Stage("dem_poly2d", stage_dem, {"scene": dem_scene("biaxial-2d-poly", size)},
-              doc="2-d polydisperse biaxial test (Figs. 2, 3)"),
+              doc="2-d polydisperse biaxial test (Figs. 2, 3)", code=CODE["dem"]),
         Stage("dem_mono3d", stage_dem, {"scene": dem_scene("biaxial-3d-mono", size)},
-              doc="3-d monodisperse plane-strain check"),
+              doc="3-d monodisperse plane-strain check", code=CODE["dem"]),
         Stage("homog_mono2d", stage_homog, {"dem": "dem_mono2d", **HOMOG[size]},
-              deps=("dem_mono2d",), doc="homogenised 2-d mono fields (Fig. 5)"),
+              deps=("dem_mono2d",), doc="homogenised 2-d mono fields (Fig. 5)",
+              code=CODE["homog"]),
         Stage("homog_poly2d", stage_homog, {"dem": "dem_poly2d", **HOMOG[size]},
-              deps=("dem_poly2d",), doc="homogenised 2-d poly fields"),
+              deps=("dem_poly2d",), doc="homogenised 2-d poly fields", code=CODE["homog"]),
         Stage("calibrate", stage_calibrate,
               {"fem": fem_over, "quick": size != "full", "internal_length_factor": 1.0,
                "fit_softening": False},
-              deps=("dem_mono2d",), doc="Ehlers parameters from the DEM curves"),
+              deps=("dem_mono2d",), doc="Ehlers parameters from the DEM curves",
+              code=CODE["calibrate"]),
         Stage("fem", stage_fem, {"quick": size != "full"}, deps=("calibrate",),
-              doc="micropolar FEM biaxial test"),
+              doc="micropolar FEM biaxial test", code=CODE["fem"]),
         Stage("compare", stage_compare, {"cut": "horizontal", "seed": 0},
-              deps=("homog_mono2d", "fem"), doc="bands, cut, metrics (Fig. 6)"),
+              deps=("homog_mono2d", "fem"), doc="bands, cut, metrics (Fig. 6)",
+              code=CODE["compare"]),
         Stage("report", stage_report, {"size": size},
               deps=("dem_mono2d", "dem_poly2d", "dem_mono3d", "homog_mono2d",
                     "homog_poly2d", "calibrate", "fem", "compare"),
-              doc="report.html"),
+              doc="report.html", code=CODE["report"]),
     ]
     for st in stages:
         o = ov.get(st.name)

@@ -3,8 +3,11 @@
 A workflow is an ordered list of `Stage`s. Each stage runs in its own directory OUT/<name>/
 and, when it succeeds, writes OUT/<name>/stage.json (atomically) with its key, config, input
 keys, wall time and a JSON summary (including the output files it promises). The key is
-`config_hash(name, config, {dep: key of dep})`, so a changed config or a changed upstream
-stage invalidates everything downstream and nothing else.
+`config_hash(name, config, {dep: key of dep}, source_hash(code))`, `code` being the source
+paths whose modules compute the stage's files (e.g. `dem/` and `common/` for a DEM run): a
+changed config, a changed source file of the stage's tool (committed or not: the files on
+disk are hashed, not `git describe`) or a changed upstream stage invalidates everything
+downstream and nothing else.
 
 - cached: stage.json exists, its key equals the current key and its files exist -> skipped;
 - interrupted: the directory exists without stage.json -> the stage runs again (stage
@@ -16,6 +19,7 @@ stage invalidates everything downstream and nothing else.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import shutil
 import sys
@@ -30,6 +34,7 @@ from common.config import config_hash
 from common.h5meta import atomic_write_text, code_version
 
 RECORD = "stage.json"
+ROOT = Path(__file__).resolve().parent.parent
 
 # In-process work of stages (reading/writing HDF5 through h5py) is serialised: HDF5 refused
 # concurrent opens from two threads of one process (file locking), measured here. Only the
@@ -44,6 +49,7 @@ class Stage:
     config: dict
     deps: tuple[str, ...] = ()
     doc: str = ""
+    code: tuple[str, ...] = ()       # source files/packages (relative to the repo root)
 
 
 @dataclass
@@ -73,8 +79,31 @@ class StageFailed(RuntimeError):
         return f"stage {self.stage!r} failed: {self.message}"
 
 
-def stage_key(stage: Stage, dep_keys: dict[str, str]) -> str:
-    return config_hash(stage.name, stage.config, dep_keys)
+def source_hash(paths, root: Path = ROOT) -> str:
+    """Hash of the contents of every `*.py` file under `paths` (files or directories,
+    relative to `root`), in sorted path order: the code version of a stage. Editing a
+    comment counts too (conservative: a rerun too many, never a stale result)."""
+    h = hashlib.sha256()
+    for p in sorted(paths):
+        base = Path(root) / p
+        files = [base] if base.is_file() else sorted(base.rglob("*.py"))
+        if not files or not base.exists():
+            raise FileNotFoundError(f"stage source {p!r} not found under {root}")
+        for f in files:
+            h.update(str(f.relative_to(root) if f.is_relative_to(root) else f).encode())
+            h.update(b"\0" + f.read_bytes() + b"\0")
+    return h.hexdigest()[:16]
+
+
+def stage_key(stage: Stage, dep_keys: dict[str, str], code: dict | None = None) -> str:
+    """`code`: path tuple -> source_hash memo of one runner call (hashing once per call)."""
+    parts = [stage.name, stage.config, dep_keys]
+    if stage.code:
+        memo = {} if code is None else code
+        if stage.code not in memo:
+            memo[stage.code] = source_hash(stage.code)
+        parts.append(memo[stage.code])
+    return config_hash(*parts)
 
 
 def read_record(out: Path, name: str) -> dict | None:
@@ -95,17 +124,21 @@ def record_valid(rec: dict | None, key: str) -> bool:
 
 
 def status(stages: list[Stage], out: Path) -> list[dict]:
-    """Per stage: cached | stale (config or inputs changed) | interrupted | missing."""
+    """Per stage: cached | stale (config or inputs changed) | stale-code (its own sources
+    changed) | interrupted | missing."""
     keys: dict[str, str] = {}
     rows = []
+    memo: dict = {}
     for st in stages:
-        key = stage_key(st, {d: keys[d] for d in st.deps})
+        key = stage_key(st, {d: keys[d] for d in st.deps}, memo)
         keys[st.name] = key
         rec = read_record(out, st.name)
         if record_valid(rec, key):
             state = "cached"
         elif rec is not None:
             state = "stale"
+            if st.code and rec.get("source_hash") not in (None, memo[st.code]):
+                state = "stale-code"
         elif (Path(out) / st.name).exists():
             state = "interrupted"
         else:
@@ -133,8 +166,9 @@ def run_stages(stages: list[Stage], out: str | Path, force=(), jobs: int = 1,
     keys: dict[str, str] = {}
     todo: set[str] = set()
     records: dict[str, dict] = {}
+    memo: dict = {}     # the sources are hashed once, before any stage runs
     for st in stages:
-        keys[st.name] = key = stage_key(st, {d: keys[d] for d in st.deps})
+        keys[st.name] = key = stage_key(st, {d: keys[d] for d in st.deps}, memo)
         rec = read_record(out, st.name)
         if st.name in force or any(d in todo for d in st.deps) or not record_valid(rec, key):
             todo.add(st.name)
@@ -144,7 +178,13 @@ def run_stages(stages: list[Stage], out: str | Path, force=(), jobs: int = 1,
     by_name = {s.name: s for s in stages}
 
     def execute(st: Stage) -> dict:
-        key, sdir = keys[st.name], out / st.name
+        # the key is taken again when the stage starts: a source edited while earlier stages
+        # ran is the code this stage runs with (downstream keys follow through `records`)
+        fresh = {st.code: source_hash(st.code)} if st.code else {}
+        memo.update(fresh)
+        key = stage_key(st, {d: records[d]["key"] for d in st.deps}, fresh)
+        keys[st.name] = key
+        sdir = out / st.name
         rec = read_record(out, st.name)
         if rec is not None:           # stale or forced: drop the old record, keep the dir
             (sdir / RECORD).unlink()
@@ -165,9 +205,10 @@ def run_stages(stages: list[Stage], out: str | Path, force=(), jobs: int = 1,
         wall = time.perf_counter() - t0
         summary.setdefault("files", {})
         rec = {"name": st.name, "key": key, "dir": str(sdir.resolve()), "config": st.config,
-               "inputs": {d: keys[d] for d in st.deps}, "wall_s": wall,
+               "inputs": {d: records[d]["key"] for d in st.deps}, "wall_s": wall,
                "finished": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-               "code_version": code_version(), "summary": summary}
+               "code_version": code_version(), "code": list(st.code),
+               "source_hash": fresh.get(st.code), "summary": summary}
         atomic_write_text(sdir / RECORD, json.dumps(rec, indent=1, default=str))
         (sdir / "error.txt").unlink(missing_ok=True)
         log(f"[workflow] {st.name}: done in {wall:.1f} s")

@@ -27,7 +27,7 @@ import numpy as np
 from common.config import ConfigError
 from common.h5meta import atomic_write_text
 
-from .paper import HOMOG, ROOT, dem_scene, stage_dem, stage_homog
+from .paper import CODE, HOMOG, ROOT, dem_scene, stage_dem, stage_homog
 from .stages import Stage, run_stages
 
 PARAMS = ("pressure", "polydispersity", "rev_size")
@@ -36,23 +36,24 @@ PARAMS = ("pressure", "polydispersity", "rev_size")
 def case_stages(param: str, value: float, size: str) -> list[Stage]:
     if param == "pressure":
         scene = dem_scene("biaxial-2d-mono", size, {"loading": {"pressure": float(value)}})
-        return [Stage("dem", stage_dem, {"scene": scene})]
+        return [Stage("dem", stage_dem, {"scene": scene}, code=CODE["dem"])]
     if param == "polydispersity":
         r = float(value)
         d_min = 2.0 / (1.0 + r)            # mean of the uniform draw stays 1 mm
         scene = dem_scene("biaxial-2d-poly", size,
                           {"packing": {"d_min": d_min, "d_max": r * d_min}})
-        return [Stage("dem", stage_dem, {"scene": scene})]
+        return [Stage("dem", stage_dem, {"scene": scene}, code=CODE["dem"])]
     if param == "rev_size":
         return [Stage("homog_mono2d", stage_homog,
                       {"dem": "dem_mono2d", **HOMOG[size], "rev_size": float(value)},
-                      deps=("dem_mono2d",))]
+                      deps=("dem_mono2d",), code=CODE["homog"])]
     raise ConfigError("param", param, ", ".join(PARAMS))
 
 
 def shared_stages(param: str, size: str) -> list[Stage]:
     if param == "rev_size":
-        return [Stage("dem_mono2d", stage_dem, {"scene": dem_scene("biaxial-2d-mono", size)})]
+        return [Stage("dem_mono2d", stage_dem, {"scene": dem_scene("biaxial-2d-mono", size)},
+                      code=CODE["dem"])]
     return []
 
 

@@ -161,3 +161,68 @@ def test_dem_stage_resumes_its_checkpoint_only_for_the_same_scene(tmp_path, monk
                                  log=lambda m: None))
     assert calls[-1] == ["dem", "run"] and not (d / "checkpoint.npz").exists()
     assert "pressure = 10.0" in (d / "scene.toml").read_text()
+
+
+def test_code_change_invalidates_the_stage_and_its_downstream_only(tmp_path):
+    """The key holds a hash of the stage's sources (issue 5): editing a source file of
+    stage b reruns b and c (which reads b), not a or d; a non-Python file or a compiled
+    cache beside the sources does not count."""
+    src = tmp_path / "src" / "tool_b"
+    src.mkdir(parents=True)
+    (src / "kernel.py").write_text("K = 1\n")
+
+    def stages():
+        st = chain()
+        st[1].code = (str(src),)
+        return st
+
+    out = tmp_path / "out"
+    run_stages(stages(), out)
+    rec = json.loads((out / "b" / "stage.json").read_text())
+    assert rec["code"] == [str(src)] and rec["source_hash"]
+    CALLS.clear()
+    (src / "notes.txt").write_text("not code")
+    (src / "__pycache__").mkdir()
+    run_stages(stages(), out)
+    assert CALLS == []
+    (src / "kernel.py").write_text("K = 2\n")
+    assert [s["state"] for s in status(stages(), out)] == ["cached", "stale-code", "stale",
+                                                           "cached"]
+    run_stages(stages(), out)
+    assert CALLS == ["b", "c"]
+    CALLS.clear()
+    (src / "sub").mkdir()
+    (src / "sub" / "extra.py").write_text("")      # a new module in the package counts
+    run_stages(stages(), out)
+    assert CALLS == ["b", "c"]
+
+
+def test_source_edited_while_upstream_runs_is_the_one_recorded(tmp_path):
+    """The key of a stage is taken when it starts, so a source edited while an upstream
+    stage ran does not leave a record claiming the old code."""
+    src = tmp_path / "b_src.py"
+    src.write_text("v = 1\n")
+
+    def a_edits_b(ctx):
+        src.write_text("v = 2\n")       # e.g. a colleague's commit during a long DEM run
+        return make("a")(ctx)
+
+    st = chain()
+    st[0].fn = a_edits_b
+    st[1].code = (str(src),)
+    run_stages(st, tmp_path)
+    CALLS.clear()
+    st[0].fn = make("a")
+    run_stages(st, tmp_path)
+    assert CALLS == []
+
+
+def test_every_paper_stage_hashes_existing_sources():
+    from workflows.paper import paper_stages
+    from workflows.stages import source_hash
+
+    for st in paper_stages("tiny"):
+        assert st.code, st.name
+        assert len(source_hash(st.code)) == 16
+    with pytest.raises(FileNotFoundError, match="no_such_pkg"):
+        source_hash(("no_such_pkg",))
