@@ -49,8 +49,9 @@ DEFAULTS: dict = {
     "trigger": {"size": 8.0, "factor": 0.6},
     "loading": {"axial_strain": 0.08, "n_steps": 40, "max_step_factor": 1.0, "growth": 1.5,
                 "cutback": 0.5, "max_cutbacks": 10, "easy_iterations": 6},
-    "bc": {"platen_phi": 0.0, "load_u": [0.0, -1.0], "traction": [0.0, 0.0], "pressure": 0.0,
-           "couple_traction": 0.0, "fixed_phi": "free"},
+    "bc": {"platen_phi": 0.0, "top_platen": "smooth", "load_u": [0.0, -1.0],
+           "traction": [0.0, 0.0], "pressure": 0.0, "couple_traction": 0.0,
+           "fixed_phi": "free"},
     "newton": {"max_iter": 20, "rtol": 1e-9, "atol": 1e-10},
     "solver": {"quadrature_degree": 2, "linear_solver": "mumps"},
     "output": {"every": 1, "grid_spacing": 1.0, "fields": True, "format": "xdmf",
@@ -136,6 +137,7 @@ def validate(cfg: dict) -> None:
     check_number(cfg, ld + "cutback", lo=0, hi=1, lo_open=True, hi_open=True)
     check_number(cfg, ld + "max_cutbacks", lo=0, hi=40, integer=True)
     check_number(cfg, ld + "easy_iterations", lo=1, integer=True)
+    check_choice(cfg, "bc.top_platen", ("rough", "smooth"))
     _free_or_number(cfg, "bc.platen_phi")
     _free_or_number(cfg, "bc.fixed_phi")
     for vec in ("load_u", "traction"):

@@ -58,7 +58,8 @@ P_ALPHA, P_BETA, P_GAMMA, P_M, P_DELTA, P_EPS, P_KAPPA = 5, 6, 7, 8, 9, 10, 11
 P_PSI1, P_PSI2, P_CM = 12, 13, 14
 P_BETA0, P_BETARES, P_XIH, P_XIS = 15, 16, 17, 18
 P_TOL, P_MAXIT, P_MAXSUB = 19, 20, 21
-N_PARAMS = 22
+P_ETA, P_DTAU = 22, 23  # Perzyna viscosity; the step's pseudo-time increment (solver sets it)
+N_PARAMS = 24
 
 
 @dataclass(frozen=True)
@@ -91,6 +92,7 @@ class EhlersParams:
     tol: float = 1e-10  # relative tolerance of the local Newton
     max_iter: int = 30  # local Newton iterations per (sub)step
     max_substeps: int = 64  # increment subdivisions before giving up (status -1)
+    eta: float = 0.0  # [N/mm^2] Perzyna viscosity per unit pseudo-time (0: rate-independent)
 
     def validate(self) -> None:
         """Raise ConfigError(name, value, allowed range) on the first invalid parameter."""
@@ -121,6 +123,7 @@ class EhlersParams:
         _check("psi2", self.psi2, "0 <= psi2 <= 1 (no more dilatancy than associated flow)",
                0 <= self.psi2 <= 1)
         _check("c_m", self.c_m, ">= 0", self.c_m >= 0)
+        _check("eta", self.eta, ">= 0", self.eta >= 0)
         if self.c_m > 0:
             _check("l", self.l, "> 0 when c_m > 0 (II^D contains m.m/l^2)", self.l > 0)
         _check("tol", self.tol, "1e-15 < tol < 1e-3", 1e-15 < self.tol < 1e-3)
@@ -146,6 +149,7 @@ class EhlersParams:
         p[P_BETA0], p[P_BETARES], p[P_XIH], p[P_XIS] = (
             self.beta0, self.beta_res, self.xi_h, self.xi_s)
         p[P_TOL], p[P_MAXIT], p[P_MAXSUB] = self.tol, self.max_iter, self.max_substeps
+        p[P_ETA] = self.eta  # p[P_DTAU] = 0 until the solver sets a step: rate-independent
         return p
 
     def as_dict(self) -> dict:

@@ -22,6 +22,14 @@ class Material:
     zones: list[tuple[Callable[[np.ndarray], np.ndarray], np.ndarray]] = field(
         default_factory=list)  # (inside(x) -> bool mask, packed params)
     name: str = "material"
+    time_slot: int | None = None  # index of the step's pseudo-time increment in params
+
+    def set_time_increment(self, dtau: float) -> None:
+        """Pseudo-time increment of the coming step, for a rate-dependent (viscous) kernel."""
+        if self.time_slot is None:
+            return
+        for p in [self.params] + [p for _, p in self.zones]:
+            p[self.time_slot] = dtau
 
     def bind(self, qpoints: np.ndarray) -> None:
         """Assign each quadrature point to a zone (later zones win)."""

@@ -31,6 +31,7 @@ class Setup:
     points: np.ndarray
     spacing: float
     attrs: dict = field(default_factory=dict)
+    time_scale: float = 1.0  # pseudo-time per unit load factor (biaxial: the axial strain)
 
 
 def make_material(cfg: dict) -> Material:
@@ -41,9 +42,10 @@ def make_material(cfg: dict) -> Material:
         return Material(elastic.constitutive_update, params, elastic.HISTORY_SIZE, name="elastic")
     from micropolar_fem import return_map
     from micropolar_fem.config import ehlers_params
+    from micropolar_fem.ehlers import P_DTAU
 
     mat = Material(return_map.constitutive_update, ehlers_params(cfg).pack(),
-                   return_map.HISTORY_SIZE, name="ehlers")
+                   return_map.HISTORY_SIZE, name="ehlers", time_slot=P_DTAU)
     return mat
 
 
@@ -83,7 +85,8 @@ def biaxial_setup(cfg: dict, comm=MPI.COMM_WORLD) -> Setup:
     bottom, top = ft.find(tag["bottom"]), ft.find(tag["top"])
     u_top = fem.Constant(msh, PETSc.ScalarType(0.0))
     for facets, grp in ((bottom, "bottom"), (top, "top")):
-        s.add_dirichlet(facets, "u1", 0.0, grp)
+        if grp == "bottom" or cfg["bc"]["top_platen"] == "rough":
+            s.add_dirichlet(facets, "u1", 0.0, grp)
         s.add_dirichlet(facets, "u2", u_top if grp == "top" else 0.0, grp)
         phi = _phi_value(cfg["bc"]["platen_phi"])
         if phi is not None:
@@ -116,7 +119,7 @@ def biaxial_setup(cfg: dict, comm=MPI.COMM_WORLD) -> Setup:
     attrs = {"dim": 2, "width": W, "height": H, "pressure": p,
              "internal_length": cfg["material"]["l"], "problem": "biaxial",
              "grid_shape": (len(ys), len(xs))}
-    return Setup(s, set_load, measure, pts, sp, attrs)
+    return Setup(s, set_load, measure, pts, sp, attrs, time_scale=cfg["loading"]["axial_strain"])
 
 
 def mesh_setup(cfg: dict, comm=MPI.COMM_WORLD) -> Setup:

@@ -41,6 +41,8 @@ from numba import njit
 
 from .ehlers import (
     P_CM,
+    P_DTAU,
+    P_ETA,
     P_L,
     P_LAM,
     P_MAXIT,
@@ -186,8 +188,10 @@ def _lu_solve(A, piv, b, n):
 
 # -- the local problem ------------------------------------------------------------------------------
 @njit(cache=True)
-def _residual(x, sig_tr, xi_n, pp, D, n, dn, g, r):
-    """r = [sig - sig_tr + dlam D n ; F]; leaves n, dn = dG, d2G and g = dF at x.
+def _residual(x, sig_tr, xi_n, pp, D, n, dn, g, r, visc):
+    """r = [sig - sig_tr + dlam D n ; F - visc dlam]; leaves n, dn = dG, d2G and g = dF at x.
+
+    visc = eta / dtau (Perzyna overstress F = eta dlam/dtau; 0: rate-independent).
 
     Returns d beta / d xi at xi_n + dlam."""
     dl = x[6]
@@ -201,12 +205,12 @@ def _residual(x, sig_tr, xi_n, pp, D, n, dn, g, r):
         else:
             acc = D[a, a] * n[a]
         r[a] = sig[a] - sig_tr[a] + dl * acc
-    r[6] = f
+    r[6] = f - visc * dl
     return dbeta
 
 
 @njit(cache=True)
-def _jacobian(x, pp, D, n, dn, g, dbeta, J):
+def _jacobian(x, pp, D, n, dn, g, dbeta, J, visc):
     dl = x[6]
     ps2 = pp[P_PSI2]
     # D is block diagonal: a full 3x3 normal block, then diagonal (shear, couple) entries
@@ -224,7 +228,7 @@ def _jacobian(x, pp, D, n, dn, g, dbeta, J):
         J[a, a] += 1.0
     for b in range(6):
         J[6, b] = g[b]
-    J[6, 6] = dbeta * (x[0] + x[1] + x[2])  # dF/dxi = beta'(xi) I
+    J[6, 6] = dbeta * (x[0] + x[1] + x[2]) - visc  # dF/dxi = beta'(xi) I
 
 
 @njit(cache=True)
@@ -355,17 +359,17 @@ def _cone_apex_predicted(sig_tr, xi_n, pp):
 
 
 @njit(cache=True)
-def _newton(x, sig_tr, xi_n, pp, D, scale, maxit, w):
+def _newton(x, sig_tr, xi_n, pp, D, scale, maxit, w, visc):
     """Local Newton on (sig, dlam) from the start x, backtracking on |r|^2 (Armijo).
     Returns (converged, iterations, beta'(xi) at x); leaves n, dn, g at x."""
     _, xt, r, rt, n, dn, g, J, piv, rhs = w
     tol = pp[P_TOL]
-    dbeta = _residual(x, sig_tr, xi_n, pp, D, n, dn, g, r)
+    dbeta = _residual(x, sig_tr, xi_n, pp, D, n, dn, g, r, visc)
     merit = _merit(r, scale)
     it = 0
     while it < maxit:
         it += 1
-        _jacobian(x, pp, D, n, dn, g, dbeta, J)
+        _jacobian(x, pp, D, n, dn, g, dbeta, J, visc)
         if not _lu_factor(J, piv, 7):
             return False, it, dbeta
         for a in range(7):
@@ -378,7 +382,7 @@ def _newton(x, sig_tr, xi_n, pp, D, scale, maxit, w):
                 xt[a] = x[a] + t * rhs[a]
             if xt[6] < 0.0:
                 xt[6] = 0.0
-            dbeta = _residual(xt, sig_tr, xi_n, pp, D, n, dn, g, rt)
+            dbeta = _residual(xt, sig_tr, xi_n, pp, D, n, dn, g, rt, visc)
             mt = _merit(rt, scale)
             if mt <= (1.0 - 2e-4 * t) * merit:
                 break
@@ -445,7 +449,7 @@ def _tip_start(sig_tr, xi_n, pp, x, work):
 
 
 @njit(cache=True)
-def _return_step(sig_tr, xi_n, pp, D, sig, Ain, zin, Cr, zout, w):
+def _return_step(sig_tr, xi_n, pp, D, sig, Ain, zin, Cr, zout, w, visc):
     """One backward-Euler step from the trial state. Writes sig and the tangent Cr.
 
     Ain = d sig_trial / d e and zin = d xi_n / d e (e: the reduced strain the caller
@@ -473,15 +477,15 @@ def _return_step(sig_tr, xi_n, pp, D, sig, Ain, zin, Cr, zout, w):
         # exact without hardening; with beta(xi) varying a smooth return may still exist
         maxit = 0 if (pp[P_XIH] <= 0.0 and pp[P_XIS] <= 0.0) else min(maxit, 8)
     if maxit > 0:
-        ok, it, dbeta = _newton(x, sig_tr, xi_n, pp, D, scale, maxit, w)
+        ok, it, dbeta = _newton(x, sig_tr, xi_n, pp, D, scale, maxit, w, visc)
         ok = ok and _valid_return(x, sig_tr, pp, scale)
         if not ok and _tip_start(sig_tr, xi_n, pp, x, rt):
             # second start near the rounded tip (alpha, delta > 0): the far-tension returns
-            ok, it2, dbeta = _newton(x, sig_tr, xi_n, pp, D, scale, maxit, w)
+            ok, it2, dbeta = _newton(x, sig_tr, xi_n, pp, D, scale, maxit, w, visc)
             it += it2
             ok = ok and _valid_return(x, sig_tr, pp, scale)
     if ok:
-        _jacobian(x, pp, D, n, dn, g, dbeta, J)
+        _jacobian(x, pp, D, n, dn, g, dbeta, J, visc)
         if not _lu_factor(J, piv, 7):
             return -1, 0.0, it
         # J d(sig, dlam) = (d sig_tr, 0) - (dr/dxi_n) d xi_n, with
@@ -567,6 +571,8 @@ def _update_point(e, ho, pp, D, s, C, hn, w, v):
     eq = ho[H_EQ]
     wp = ho[H_WP]
     maxsub = int(pp[P_MAXSUB])
+    # Perzyna: dlam = dtau <F>/eta over the step dtau (a substep takes dtau/nsub)
+    visc = pp[P_ETA] / pp[P_DTAU] if pp[P_DTAU] > 0.0 else 0.0
     status = -1
     iters = 0
     nsub = 1
@@ -595,7 +601,7 @@ def _update_point(e, ho, pp, D, s, C, hn, w, v):
             for a in range(6):
                 for b in range(6):
                     Ain[a, b] = Cr[a, b] + D[a, b] / nsub
-            st, dl, itk = _return_step(sig_tr, xi, pp, D, sig, Ain, z, Cr, zt, w)
+            st, dl, itk = _return_step(sig_tr, xi, pp, D, sig, Ain, z, Cr, zt, w, visc * nsub)
             for a in range(6):
                 z[a] = zt[a]
             iters += itk
@@ -732,7 +738,8 @@ def reduced_update(er, ep_old, xi_old, params):
     for a in range(3):
         sig_tr[a] -= params[P_P0]
     z = np.zeros(6)
-    st, dl, it = _return_step(sig_tr, xi_old, params, D, sig, D.copy(), z, Cr, np.zeros(6), w)
+    st, dl, it = _return_step(sig_tr, xi_old, params, D, sig, D.copy(), z, Cr, np.zeros(6), w,
+                              0.0)
     ep = ep_old.copy()
     if st > 0:
         dep = np.empty(6)

@@ -170,17 +170,24 @@ class CosseratSolver:
         return int(self.comm.allreduce(np.count_nonzero(self.status < 0)))
 
     def commit(self):
-        """Accept the converged step: history and displacement become the new reference."""
+        """Accept the converged step: history, displacement, stress, tangent and yield status
+        become the new reference."""
         self.hist_old[:] = self.hist_new
         self.w_old.x.array[:] = self.w.x.array
+        self._converged = (self.q_s.x.array.copy(), self.q_C.x.array.copy(), self.status.copy())
 
     def restore(self):
         """Reject the step: back to the last converged state, stress and tangent included
         (a snapshot after a failure must not mix the rejected iterate's stress with the
-        converged displacement)."""
+        converged displacement). The stored copies, not a new material call: with viscosity
+        a call at the converged strain would relax the overstress further."""
         self.w.x.array[:] = self.w_old.x.array
         self.hist_new[:] = self.hist_old
-        self.update_material()
+        if getattr(self, "_converged", None) is None:
+            self.update_material()
+            return
+        s, C, status = self._converged
+        self.q_s.x.array[:], self.q_C.x.array[:], self.status[:] = s, C, status
 
     # ---------------------------------------------------------------- assembly
     def _assemble_residual(self) -> tuple[float, float]:
