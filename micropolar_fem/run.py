@@ -3,10 +3,16 @@
     result = run(cfg, out_dir)      # cfg from micropolar_fem.config (validated)
 
 Each accepted step appends a load-curve row; every `output.every` steps (and the last one)
-the fields are written to fields.xdmf and sampled for fem.h5. If Newton fails after all
-cutbacks, the run stops with a `diagnosis` (step, load factor, residual histories, where the
-return mapping failed) that is printed, written to diagnosis.json and into fem.h5, which
-still holds every step computed so far.
+the fields are written to fields.xdmf / fields.bp (`output.format`) and sampled for fem.h5. If
+Newton fails after all cutbacks, the run stops with a `diagnosis` (step, load factor, residual
+histories, where the return mapping failed) that is printed, written to diagnosis.json and
+into fem.h5, which still holds every step computed so far.
+
+Every `output.checkpoint_every` accepted steps a checkpoint is written (micropolar_fem.checkpoint)
+together with fem.h5 and load_curve.csv of the steps so far (attribute complete = false);
+`run(..., resume=True)` continues from the newest one to the same final state, writing the
+fields of the continued steps to fields-from-NNNNNN.*; `max_steps` stops after that many
+accepted steps with a checkpoint (a job that must end before its time limit).
 """
 
 from __future__ import annotations
@@ -22,7 +28,7 @@ from mpi4py import MPI
 
 from common.h5meta import atomic_write_text
 from common.progress import Progress
-from micropolar_fem import problems
+from micropolar_fem import checkpoint, problems
 from micropolar_fem.output import FieldOutput, PointSampler, write_fem_h5
 
 
@@ -35,10 +41,11 @@ class RunResult:
     newton_time_s: float = 0.0
     newton_total_iterations: int = 0
     setup: object = None
+    stopped: bool = False  # by max_steps, with a checkpoint to resume from
 
     @property
     def completed(self) -> bool:
-        return self.diagnosis is None
+        return self.diagnosis is None and not self.stopped
 
 
 def build_setup(cfg: dict, comm=MPI.COMM_WORLD) -> problems.Setup:
@@ -48,16 +55,24 @@ def build_setup(cfg: dict, comm=MPI.COMM_WORLD) -> problems.Setup:
 
 
 def run(cfg: dict, out_dir: str | Path | None, comm=MPI.COMM_WORLD, verbose: bool = True,
-        setup: problems.Setup | None = None) -> RunResult:
+        setup: problems.Setup | None = None, resume: bool = False,
+        max_steps: int | None = None) -> RunResult:
     t_start = time.perf_counter()
     out = Path(out_dir) if out_dir is not None else None
+    ckpt = checkpoint.latest(out, comm) if resume and out is not None else None
+    if ckpt is not None:
+        checkpoint.check(ckpt, cfg, comm)  # another config or rank count: refused before work
+    elif out is not None:
+        checkpoint.remove(out, comm)  # a fresh run: nothing stale to resume from later
     if out is not None and comm.rank == 0:
         out.mkdir(parents=True, exist_ok=True)
     setup = setup or build_setup(cfg, comm)
     s = setup.solver
     res = RunResult(setup=setup, n_dofs=s.W.dofmap.index_map.size_global)
     write_fields = out is not None and cfg["output"]["fields"]
-    fo = FieldOutput(s, out / "fields.xdmf" if write_fields else None)
+    resumed = checkpoint.restore(ckpt, comm, s) if ckpt is not None else None
+    stem = "fields" if resumed is None else f"fields-from-{resumed.step:06d}"
+    fo = FieldOutput(s, out / stem if write_fields else None, cfg["output"]["format"])
     sampler = PointSampler(fo, setup.points) if out is not None else None
     snapshots = []
     ld, nw = cfg["loading"], cfg["newton"]
@@ -88,17 +103,36 @@ def run(cfg: dict, out_dir: str | Path | None, comm=MPI.COMM_WORLD, verbose: boo
                 meta.update({k: v for k, v in row.items() if k == "axial_strain"})
                 snapshots.append((meta, fields))
 
-    # step 0: the initial (isotropic) state
-    setup.set_load(0.0)
-    r0 = s.newton(nw["max_iter"], nw["rtol"], nw["atol"])
-    if r0.converged:
-        s.commit()
-        snapshot(record(r0.iterations))
-    else:
-        res.diagnosis = _diagnosis(0, 0.0, 0.0, [_attempt(0.0, r0)], "initial state")
+    ck_every, steps_here = cfg["output"]["checkpoint_every"], 0
+
+    def write_results(complete: bool):
+        if comm.rank == 0:
+            attrs = dict(setup.attrs)
+            attrs.update(n_dofs=res.n_dofs, mpi_ranks=comm.size)
+            write_fem_h5(out / "fem.h5", cfg, attrs, setup.points, setup.spacing, curve,
+                         snapshots, res.diagnosis, complete=complete)
+            write_load_curve_csv(out / "load_curve.csv", curve)
+
+    if resumed is not None:  # the converged state of the checkpoint's step
+        t, step, dt = resumed.t, resumed.step, resumed.dt
+        curve, snapshots = resumed.curve, resumed.snapshots
+        res.newton_time_s = resumed.newton_time_s
+        res.newton_total_iterations = resumed.newton_total_iterations
+        setup.set_load(t)
+        if verbose and comm.rank == 0:
+            print(f"micropolar_fem: resuming {ckpt} (load factor {t:.6g})", file=sys.stderr)
+    else:  # step 0: the initial (isotropic) state
+        setup.set_load(0.0)
+        r0 = s.newton(nw["max_iter"], nw["rtol"], nw["atol"])
+        if r0.converged:
+            s.commit()
+            snapshot(record(r0.iterations))
+        else:
+            res.diagnosis = _diagnosis(0, 0.0, 0.0, [_attempt(0.0, r0)], "initial state")
     while res.diagnosis is None and t < 1.0 - 1e-12:
         dt = min(dt, 1.0 - t)
         setup.set_load(t + dt)
+        s.material.set_time_increment(dt * setup.time_scale)  # viscous kernels: the step's dtau
         tn = time.perf_counter()
         r = s.newton(nw["max_iter"], nw["rtol"], nw["atol"])
         res.newton_time_s += time.perf_counter() - tn
@@ -116,6 +150,17 @@ def run(cfg: dict, out_dir: str | Path | None, comm=MPI.COMM_WORLD, verbose: boo
                                                                     "axial_stress")})
             if r.iterations <= ld["easy_iterations"]:
                 dt = min(dt * ld["growth"], dt_max)
+            steps_here += 1
+            done = t >= 1.0 - 1e-12
+            res.stopped = max_steps is not None and steps_here >= max_steps and not done
+            if out is not None and not done and (res.stopped or (ck_every and
+                                                                 step % ck_every == 0)):
+                checkpoint.write(out, comm, cfg, s, checkpoint.LoadState(
+                    t, step, dt, curve, snapshots, res.newton_time_s,
+                    res.newton_total_iterations))  # dt after its update: the same next step
+                write_results(complete=False)
+            if res.stopped:
+                break
             continue
         failed_attempts.append(_attempt(t + dt, r))
         s.restore()
@@ -135,12 +180,10 @@ def run(cfg: dict, out_dir: str | Path | None, comm=MPI.COMM_WORLD, verbose: boo
                                   json.dumps(res.diagnosis, indent=1, default=str))
     fo.close()
     res.curve = curve
-    if out is not None and comm.rank == 0:
-        attrs = dict(setup.attrs)
-        attrs.update(n_dofs=res.n_dofs, mpi_ranks=comm.size)
-        write_fem_h5(out / "fem.h5", cfg, attrs, setup.points, setup.spacing, curve,
-                     snapshots, res.diagnosis)
-        write_load_curve_csv(out / "load_curve.csv", curve)
+    if out is not None:
+        write_results(complete=res.completed)
+        if res.completed:
+            checkpoint.remove(out, comm)
     res.wall_s = time.perf_counter() - t_start
     prog.done(step=step)
     return res
