@@ -1,7 +1,14 @@
 """CLI:  python -m micropolar_fem run biaxial [--quick] [--out DIR]
            python -m micropolar_fem run CONFIG.toml [--out DIR]
            python -m micropolar_fem run --mesh FILE.msh --config CONFIG.toml [--out DIR]
+           python -m micropolar_fem resume RUN_DIR [--max-steps N]
            python -m micropolar_fem plot RUN_DIR_OR_FEM_H5 [--step N] [--out DIR]
+
+Checkpoints every output.checkpoint_every steps (RUN_DIR/checkpoint/); `resume RUN_DIR` (the
+config stored in the checkpoint) or `run ... --resume` (the same config, refused if it
+differs) continues a killed or stopped run. --max-steps N stops after N accepted steps with a
+checkpoint. Exit status: 0 done, 2 invalid input, 3 stopped with a diagnosis, 4 stopped by
+--max-steps (resumable).
 
 Parallel: .venv/bin/mpirun -n 2 .venv/bin/python -m micropolar_fem run ... (NUMBA_NUM_THREADS=1).
 """
@@ -10,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 import dolfinx_solver  # noqa: F401  (loads the MPI library before petsc4py/dolfinx)
 
@@ -26,7 +34,14 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--mesh", default=None, help="gmsh .msh with named physical groups")
     r.add_argument("--config", default=None, help="TOML config (with --mesh)")
     r.add_argument("--out", default=None, help="output directory (default results/fem-...)")
-    r.add_argument("--quiet", action="store_true")
+    r.add_argument("--resume", action="store_true",
+                   help="continue from the checkpoint in --out if there is one")
+    rs = sub.add_parser("resume", help="continue a run from its checkpoint")
+    rs.add_argument("run_dir", help="run directory holding checkpoint/")
+    for c in (r, rs):
+        c.add_argument("--max-steps", type=int, default=None,
+                       help="stop after this many accepted steps (checkpoint written)")
+        c.add_argument("--quiet", action="store_true")
     q = sub.add_parser("plot", help="PNG maps (paper Fig. 6 top row) and the load curve")
     q.add_argument("source", help="run directory or fem.h5")
     q.add_argument("--step", type=int, default=None, help="step number (default: last)")
@@ -43,8 +58,21 @@ def main(argv: list[str] | None = None) -> int:
         for path in plot_run(args.source, args.out, args.step):
             print(path)
         return 0
-    from micropolar_fem.config import load_config
+    from mpi4py import MPI
 
+    from micropolar_fem.config import build_config, load_config
+
+    if args.max_steps is not None and args.max_steps < 1:
+        raise ConfigError("--max-steps", args.max_steps, "an integer >= 1")
+    if args.cmd == "resume":
+        from micropolar_fem import checkpoint
+
+        folder = checkpoint.latest(Path(args.run_dir), MPI.COMM_WORLD)
+        if folder is None:
+            raise ConfigError("run_dir", args.run_dir, "a run directory with a checkpoint "
+                              "(a completed run removes its checkpoint)")
+        cfg = build_config(checkpoint.stored_config(folder))
+        return _solve(cfg, args.run_dir, args, resume=True)
     if args.mesh is not None:
         if args.what is not None:
             raise ConfigError("what", args.what, "nothing when --mesh is given")
@@ -60,15 +88,23 @@ def main(argv: list[str] | None = None) -> int:
         from micropolar_fem.mesh import check_user_groups, msh_physical_names
 
         check_user_groups(msh_physical_names(cfg["mesh"]["file"]), cfg["mesh"]["file"])
+    return _solve(cfg, args.out or default_out, args, resume=args.resume)
+
+
+def _solve(cfg: dict, out: str, args, resume: bool) -> int:
     from mpi4py import MPI
 
     from micropolar_fem.run import run
 
-    res = run(cfg, args.out or default_out, MPI.COMM_WORLD, verbose=not args.quiet)
+    res = run(cfg, out, MPI.COMM_WORLD, verbose=not args.quiet, resume=resume,
+              max_steps=args.max_steps)
+    state = "completed" if res.completed else "paused" if res.stopped else "STOPPED"
     if MPI.COMM_WORLD.rank == 0:
-        print(f"{'completed' if res.completed else 'STOPPED'}: {len(res.curve['step']) - 1} "
-              f"steps, {res.n_dofs} dofs, {res.wall_s:.1f} s -> {args.out or default_out}")
-    return 0 if res.completed else 3
+        print(f"{state}: {len(res.curve['step']) - 1} steps, {res.n_dofs} dofs, "
+              f"{res.wall_s:.1f} s -> {out}")
+        if res.stopped:
+            print(f"resume with: python -m micropolar_fem resume {out}")
+    return 0 if res.completed else 4 if res.stopped else 3
 
 
 if __name__ == "__main__":

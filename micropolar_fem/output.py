@@ -1,7 +1,13 @@
-"""Fields for ParaView (XDMF) and the fem.h5 samples read by `comparison` (fem_h5_contract.md).
+"""Fields for ParaView (XDMF and/or VTX) and the fem.h5 samples read by `comparison`
+(fem_h5_contract.md).
 
 Quadrature-point quantities (T, M, eps, kappa, accumulated plastic strain, yield state) are
-written as cell averages (DG0); u and phi are sampled from the FE functions themselves.
+written as cell averages (DG0); u and phi are written as P1 (the vertex values of the P2 / P1
+solution). `output.format = "vtx"` or `"both"` adds ADIOS2 (BP4) folders ParaView opens with
+its ADIOS2VTXReader: `STEM.bp` holds the same fields as the XDMF file (a VTX writer takes
+functions of one element family and degree only; P1 point data and DG0 cell data mix), and
+`STEM_p2.bp` the displacement at its full degree (P2 geometry and field, exact). The samples
+for fem.h5 take u from the P2 function itself.
 """
 
 from __future__ import annotations
@@ -15,36 +21,52 @@ from dolfinx import fem, geometry, io
 from common.h5meta import atomic_h5
 
 FORMAT_VERSION = "1"
+FORMATS = {"xdmf": ("xdmf",), "vtx": ("vtx",), "both": ("xdmf", "vtx")}
 
 
 class FieldOutput:
-    """DG0/P1 output functions of a solver and their XDMF file."""
+    """DG0/P1 output functions of a solver (plus u in P2) and their field files.
 
-    def __init__(self, solver, path: Path | None):
+    `stem` is the path without suffix (None: no files, the functions are still updated for
+    the samples); `fmt` one of FORMATS.
+    """
+
+    def __init__(self, solver, stem: Path | None, fmt: str = "xdmf"):
         self.s = solver
         msh = solver.msh
+        (V2, u_map), (S1, phi_map) = solver.W.sub(0).collapse(), solver.W.sub(1).collapse()
+        self._maps = [np.asarray(m, dtype=np.int64).reshape(-1) for m in (u_map, phi_map)]
+        self.u_p2 = fem.Function(V2, name="u")
+        self.phi = fem.Function(S1, name="phi")  # the P1 rotation itself
         self.V1 = fem.functionspace(msh, ("Lagrange", 1, (2,)))
-        self.S1 = fem.functionspace(msh, ("Lagrange", 1))
         self.u = fem.Function(self.V1, name="u")
-        self.phi = fem.Function(self.S1, name="phi")
         self.dg = {}
-        for name, shape in (("T", (2, 2)), ("M", (2,)), ("eps", (2, 2)), ("kappa", (2,)),
+        # 3 x 3 tensors: ParaView reads a 2 x 2 one as the first four of nine components
+        # (T22 shown as "YX"); the zz entry is 0, the plane-strain sigma33 is not written
+        for name, shape in (("T", (3, 3)), ("M", (2,)), ("eps", (3, 3)), ("kappa", (2,)),
                             ("eps_p_eq", ()), ("yield_state", ())):
             V = fem.functionspace(msh, ("DG", 0, shape))
             self.dg[name] = fem.Function(V, name=name)
-        self.xdmf = None
-        if path is not None:
-            self.xdmf = io.XDMFFile(msh.comm, str(path), "w")
-            self.xdmf.write_mesh(msh)
+        self.writers = []  # objects with write(t) and close()
+        if stem is None:
+            return
+        stem = Path(stem)
+        fields = [self.u, self.phi, *self.dg.values()]
+        if "xdmf" in FORMATS[fmt]:
+            self.writers.append(_XDMFSeries(msh, stem.with_name(stem.name + ".xdmf"), fields))
+        if "vtx" in FORMATS[fmt]:
+            policy = io.VTXMeshPolicy.reuse  # the mesh does not move: written once
+            for name, fs in ((".bp", fields), ("_p2.bp", [self.u_p2])):
+                self.writers.append(io.VTXWriter(msh.comm, stem.with_name(stem.name + name),
+                                                 fs, engine="BP4", mesh_policy=policy))
 
     def update(self) -> None:
         s = self.s
-        u, phi = s.split()
-        self.u.interpolate(u)
-        self.phi.interpolate(phi)
+        for f, dofs in zip((self.u_p2, self.phi), self._maps, strict=True):
+            f.x.array[:] = s.w.x.array[dofs]  # local dofs, ghosts included: no scatter
+        self.u.interpolate(self.u_p2)
         sig, eps = s.cell_average(s.stress()), s.cell_average(s.strain())
-        rowmajor = [0, 2, 3, 1]  # contract order (11, 22, 12, 21) -> (11, 12, 21, 22)
-        vals = {"T": sig[:, rowmajor], "M": sig[:, 4:], "eps": eps[:, rowmajor],
+        vals = {"T": _tensor3(sig), "M": sig[:, 4:], "eps": _tensor3(eps),
                 "kappa": eps[:, 4:],
                 "eps_p_eq": s.cell_average(s.hist_new[:, 7]),
                 "yield_state": s.cell_average((s.status > 0).astype(float))}
@@ -55,14 +77,36 @@ class FieldOutput:
             arr[dofs] = vals[name].reshape(len(dofs), bs)
 
     def write(self, t: float) -> None:
-        if self.xdmf is None:
-            return
-        for f in (self.u, self.phi, *self.dg.values()):
+        for w in self.writers:
+            w.write(t)
+
+    def close(self) -> None:
+        for w in self.writers:
+            w.close()
+        self.writers = []
+
+
+def _tensor3(v: np.ndarray) -> np.ndarray:
+    """Contract order (11, 22, 12, 21) -> row-major 3 x 3 with a zero third row and column."""
+    t = np.zeros((len(v), 3, 3))
+    t[:, 0, 0], t[:, 1, 1], t[:, 0, 1], t[:, 1, 0] = v[:, 0], v[:, 1], v[:, 2], v[:, 3]
+    return t
+
+
+class _XDMFSeries:
+    """An XDMF file with the mesh and a time series of functions (the VTXWriter interface)."""
+
+    def __init__(self, msh, path: Path, functions: list):
+        self.functions = functions
+        self.xdmf = io.XDMFFile(msh.comm, str(path), "w")
+        self.xdmf.write_mesh(msh)
+
+    def write(self, t: float) -> None:
+        for f in self.functions:
             self.xdmf.write_function(f, t)
 
     def close(self) -> None:
-        if self.xdmf is not None:
-            self.xdmf.close()
+        self.xdmf.close()
 
 
 class PointSampler:
@@ -101,13 +145,16 @@ class PointSampler:
 
     def sample(self) -> dict[str, np.ndarray] | None:
         o = self.out
-        local = {"u": o.u.eval(self.pts3, self.cells) if len(self.cells) else np.zeros((0, 2)),
+        local = {"u": (o.u_p2.eval(self.pts3, self.cells) if len(self.cells)
+                       else np.zeros((0, 2))),
                  "phi": (o.phi.eval(self.pts3, self.cells)[:, 0] if len(self.cells)
                          else np.zeros(0))}
         for name, f in o.dg.items():
             bs = f.function_space.dofmap.bs
             dofs = f.function_space.dofmap.list[self.cells, 0]
             local[name] = f.x.array.reshape(-1, bs)[dofs]
+            if bs == 9:  # the in-plane block of a 3 x 3 output tensor
+                local[name] = local[name].reshape(-1, 3, 3)[:, :2, :2]
         gathered = {k: self.comm.gather(v, root=0) for k, v in local.items()}
         if self.comm.rank != 0:
             return None
@@ -127,11 +174,12 @@ class PointSampler:
 
 def write_fem_h5(path: Path, cfg: dict, attrs: dict, points: np.ndarray, spacing: float,
                  curve: dict[str, list], snapshots: list[tuple[dict, dict]],
-                 diagnosis: dict | None = None) -> None:
-    """fem.h5 per fem_h5_contract.md (rank 0 only; atomic)."""
+                 diagnosis: dict | None = None, complete: bool | None = None) -> None:
+    """fem.h5 per fem_h5_contract.md (rank 0 only; atomic). `complete` defaults to "no
+    diagnosis"; a checkpoint or a stopped run writes False."""
     extra = dict(attrs)
     extra["grid_shape"] = np.asarray(extra.get("grid_shape", (0, 0)), dtype=np.int64)
-    extra["complete"] = diagnosis is None
+    extra["complete"] = diagnosis is None if complete is None else complete
     if diagnosis is not None:
         extra["diagnosis"] = json.dumps(diagnosis, default=str)
     with atomic_h5(path, FORMAT_VERSION, config=cfg, **extra) as f:
