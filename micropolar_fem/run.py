@@ -132,6 +132,7 @@ def run(cfg: dict, out_dir: str | Path | None, comm=MPI.COMM_WORLD, verbose: boo
     while res.diagnosis is None and t < 1.0 - 1e-12:
         dt = min(dt, 1.0 - t)
         setup.set_load(t + dt)
+        s.material.set_time_increment(dt * setup.time_scale)  # viscous kernels: the step's dtau
         tn = time.perf_counter()
         r = s.newton(nw["max_iter"], nw["rtol"], nw["atol"])
         res.newton_time_s += time.perf_counter() - tn
