@@ -19,6 +19,19 @@ Method (one primary, straight band):
 5. Uncertainty: bootstrap over scan lines (`n_boot` resamples with the given seed): the
    standard deviations of the inclination, the centre position and the width.
 
+Conjugate pairs (`detect_bands`, the X of a biaxial specimen): after the first band A, its
+strip |d_A| <= FWHM_A is removed from the indicator and the Hough search is repeated over the
+conjugate directions only (the other side of the vertical, at least 20° away from A) with the
+residual's own half level; the line found seeds band B. Each band is then re-fitted with the
+grid points where the other band dominates (the larger of the two Gaussian models A exp(−4 ln2
+(d/w)²) of amplitude A, FWHM w, distance d) masked out, and the
+scan lines whose band core (±1 horizontal FWHM) touches the mask (the crossing) skipped, so
+neither band pulls the other's centre or width. B counts only if its scan-line peaks rise
+`min_prominence` of A's amplitude above the background on at least `min_lines_second` of the
+scan lines and its amplitude is >= `min_second` of A's; else the pattern is "single". The
+dominant band is the one with the larger amplitude x FWHM (the indicator integrated across
+the band: e.g. the plastic slip it carries).
+
 Angles: `inclination_deg` is the band direction measured counter-clockwise from +x in
 [0, 180); `angle_deg` the acute angle to the horizontal (σ3 direction of the biaxial test),
 the quantity that the paper gives as 60° (mono) and 45° (poly).
@@ -66,14 +79,53 @@ class Band:
         return out
 
 
+
+
+
+
+
+
+EDGE = 0.5
+
+
 class NoBandError(RuntimeError):
     pass
 
 
+@dataclass
+class BandPattern:
+    """One band ("single") or a conjugate pair ("pair"), the dominant band first."""
+
+    kind: str                               # "single" | "pair"
+    bands: list[Band]
+    crossing: tuple[float, float] | None    # intersection of the two centre lines (pair)
+    strength: list[float]                   # amplitude x FWHM per band
+    note: str = ""                          # why a second band was not accepted
+
+    @property
+    def dominant(self) -> Band:
+        return self.bands[0]
+
+    def to_json(self) -> dict:
+        return {"kind": self.kind, "bands": [b.to_json() for b in self.bands],
+                "crossing": list(self.crossing) if self.crossing is not None else None,
+                "strength": self.strength, "note": self.note}
+
+
 def detect_band(xs: np.ndarray, ys: np.ndarray, ind: np.ndarray, *, min_prominence=0.3,
                 scan_range: tuple[float, float] | None = None, n_boot: int = 200,
-                seed: int = 0) -> Band:
-    """Detect the primary band in `ind` (ny, nx) on the grid axes xs (nx), ys (ny)."""
+                seed: int = 0, pairs: bool = True) -> Band:
+    """The dominant band in `ind` (ny, nx) on the grid axes xs (nx), ys (ny); with `pairs`,
+    fitted with the conjugate band of an X masked out (see `detect_bands`)."""
+    return detect_bands(xs, ys, ind, min_prominence=min_prominence, scan_range=scan_range,
+                        n_boot=n_boot, seed=seed, max_bands=2 if pairs else 1).dominant
+
+
+def detect_bands(xs: np.ndarray, ys: np.ndarray, ind: np.ndarray, *, max_bands: int = 2,
+                 min_prominence=0.3, min_second=0.3, min_lines_second=0.15,
+                 scan_range: tuple[float, float] | None = None, n_boot: int = 200,
+                 seed: int = 0) -> BandPattern:
+    """A single band or a conjugate pair in `ind` (module docstring)."""
     xs, ys = np.asarray(xs, float), np.asarray(ys, float)
     ind = np.asarray(ind, float)
     if ind.shape != (ys.size, xs.size):
@@ -82,14 +134,113 @@ def detect_band(xs: np.ndarray, ys: np.ndarray, ind: np.ndarray, *, min_prominen
     if finite.sum() < 9:
         raise NoBandError("indicator has fewer than 9 finite values")
     ind = np.where(finite, ind, np.nanmin(ind))
-    inc0, p0 = _hough_line(xs, ys, ind)
+    X, Y = np.meshgrid(xs, ys)
+    kw = dict(min_prominence=min_prominence, scan_range=scan_range, seed=seed)
+    inc_a, p_a, _ = _hough_line(xs, ys, _hough_weights(ind))
+    if max_bands < 2:
+        a = _detect_one(xs, ys, ind, inc_a, p_a, n_boot=n_boot, **kw)
+        return BandPattern("single", [a], None, [_strength(a)])
+    a = _detect_one(xs, ys, ind, inc_a, p_a, n_boot=0, **kw)
+    # the conjugate search: A's strip removed, directions beyond the vertical from A
+    resid = np.where(np.abs(_distance(a, X, Y)) <= max(a.width, 2 * _spacing(xs, ys)),
+                     np.nan, ind)
+    th = np.arange(0.0, 180.0, 0.5)
+    dth = ((th - a.inclination_deg + 90.0) % 180.0) - 90.0
+    conj = th[((th - 90.0) * (a.inclination_deg - 90.0) <= 0) & (np.abs(dth) >= 20.0)]
+    try:
+        inc_b, p_b, _ = _hough_line(xs, ys, _hough_weights(resid), conj)
+        probe = _line_band(inc_b, p_b, a.width, a.amplitude)
+        ref = a.amplitude
+        b = _detect_one(xs, ys, ind, inc_b, p_b, n_boot=0, mask=_nearer(a, probe, X, Y),
+                        ref_amp=ref, **kw)
+        a = _detect_one(xs, ys, ind, a.inclination_deg, a.centre, n_boot=n_boot,
+                        mask=_nearer(b, a, X, Y), **kw)
+        b = _detect_one(xs, ys, ind, b.inclination_deg, b.centre, n_boot=n_boot,
+                        mask=_nearer(a, b, X, Y), ref_amp=ref, **kw)
+    except NoBandError as err:
+        return _single(xs, ys, ind, inc_a, p_a, n_boot, kw, f"no second band: {err}")
+    n_scan = ys.size if _acute(b.inclination_deg) >= 45.0 else xs.size
+    dinc = abs(((b.inclination_deg - a.inclination_deg + 90.0) % 180.0) - 90.0)
+    why = ("" if b.amplitude >= min_second * a.amplitude else
+           f"second band amplitude {b.amplitude:.3g} < {min_second} x {a.amplitude:.3g}")
+    if not why and b.n_lines < max(5, min_lines_second * n_scan):
+        why = f"second band on {b.n_lines} of {n_scan} scan lines"
+    if not why and dinc < 15.0:
+        why = f"second band drifted to {dinc:.1f}° from the first"
+    if why:
+        return _single(xs, ys, ind, inc_a, p_a, n_boot, kw, why)
+    bands = sorted([a, b], key=_strength, reverse=True)
+    return BandPattern("pair", bands, _crossing(a, b), [_strength(x) for x in bands])
+
+
+def mirror_band(b: Band, x_axis: float) -> Band:
+    """The band mirrored about the vertical line x = x_axis."""
+    inc = (180.0 - b.inclination_deg) % 180.0
+    ext = b.extent if b.angle_deg >= 45.0 else (2 * x_axis - b.extent[1], 2 * x_axis - b.extent[0])
+    return Band((2.0 * x_axis - b.centre[0], b.centre[1]), (-b.direction[0], b.direction[1]),
+                inc, b.angle_deg, b.width, b.sigma_inclination_deg, b.sigma_centre,
+                b.sigma_width, ext, b.n_lines, b.amplitude, b.background,
+                b.profile_offset, b.profile_value)
+
+
+def _single(xs, ys, ind, inc, p, n_boot, kw, note) -> BandPattern:
+    a = _detect_one(xs, ys, ind, inc, p, n_boot=n_boot, **kw)
+    return BandPattern("single", [a], None, [_strength(a)], note)
+
+
+def _strength(b: Band) -> float:
+    return float(b.amplitude * b.width) if np.isfinite(b.width) else 0.0
+
+
+def _spacing(xs, ys) -> float:
+    return float(min(np.diff(xs).min(), np.diff(ys).min()))
+
+
+def _distance(b: Band, X, Y):
+    """Signed normal distance of the grid points to the band's centre line."""
+    n = b.normal
+    return (X - b.centre[0]) * n[0] + (Y - b.centre[1]) * n[1]
+
+
+def _nearer(other: Band, this: Band, X, Y):
+    """Grid points where `other` dominates `this`: its Gaussian model A exp(−4 ln2 (d/w)²)
+    (amplitude A, FWHM w, distance d to the centre line) is the larger of the two."""
+    def log_model(b):
+        return np.log(max(b.amplitude, 1e-300)) - 4 * np.log(2) * (_distance(b, X, Y) / b.width) ** 2
+    return log_model(other) > log_model(this)
+
+
+def _line_band(inc_deg, point, width, amplitude) -> Band:
+    """A stand-in Band for a Hough line (for the distance helpers)."""
+    t = np.radians(inc_deg)
+    return Band(tuple(point), (float(np.cos(t)), float(np.sin(t))), inc_deg, _acute(inc_deg),
+                float(width), *([np.nan] * 3), (0.0, 0.0), 0, float(amplitude), 0.0, [], [])
+
+
+def _crossing(a: Band, b: Band):
+    A = np.column_stack([a.direction, -np.asarray(b.direction)])
+    if abs(np.linalg.det(A)) < 1e-9:
+        return None
+    t, _ = np.linalg.solve(A, np.asarray(b.centre) - np.asarray(a.centre))
+    c = np.asarray(a.centre) + t * np.asarray(a.direction)
+    return float(c[0]), float(c[1])
+
+
+def _detect_one(xs, ys, ind, inc0, p0, *, min_prominence, scan_range, n_boot, seed,
+                mask=None, ref_amp=None) -> Band:
+    """Refine one band from a seed line (inclination, point); `mask`: grid points excluded
+    (the other band of a pair); `ref_amp`: the amplitude the scan-line peaks are judged
+    against (default: this band's own)."""
+    if mask is not None:
+        ind = np.where(mask, np.nan, ind)
     t0 = np.array([np.cos(np.radians(inc0)), np.sin(np.radians(inc0))])
+    args = (min_prominence, scan_range, n_boot, seed)
     if _acute(inc0) >= 45.0:
         seed_line = (p0[0], t0[0] / t0[1], p0[1])           # x = a + s (y - y0)
-        return _detect_rows(xs, ys, ind, min_prominence, scan_range, n_boot, seed, seed_line)
+        return _detect_rows(xs, ys, ind, *args, seed_line, ref_amp)
     # shallow band: swap axes, detect x_c(y) as y_c(x), mirror the geometry back
     seed_line = (p0[1], t0[1] / t0[0], p0[0])
-    b = _detect_rows(ys, xs, ind.T, min_prominence, scan_range, n_boot, seed, seed_line)
+    b = _detect_rows(ys, xs, ind.T, *args, seed_line, ref_amp)
     cx, cy = b.centre[1], b.centre[0]
     dx, dy = b.direction[1], b.direction[0]
     if dy < 0:
@@ -100,14 +251,26 @@ def detect_band(xs: np.ndarray, ys: np.ndarray, ind: np.ndarray, *, min_prominen
                 b.profile_offset, b.profile_value)
 
 
-def _hough_line(xs, ys, ind, step_deg: float = 0.5):
-    """Strongest straight ridge of the indicator's upper half: for each direction θ the
-    weights are summed in strips of 2h across it; the (θ, strip) with the largest sum wins.
-    Separates crossing (conjugate) bands, where a principal-axis estimate would average them.
-    Returns (inclination in degrees, a point on the line)."""
-    h = float(min(np.diff(xs).min(), np.diff(ys).min()))
-    b = np.percentile(ind, 25)
-    w = np.clip(ind - (b + 0.5 * (ind.max() - b)), 0.0, None).ravel()
+def _hough_weights(ind):
+    """The indicator's upper half (above half of its robust range; NaN = excluded) as
+    weights, capped at the 99th percentile so that a few hot grid points (a trigger corner)
+    do not outweigh a band."""
+    v = ind[np.isfinite(ind)]
+    if v.size < 9:
+        raise NoBandError("fewer than 9 grid points left")
+    b, top = np.percentile(v, 25), np.percentile(v, 99)
+    half = b + 0.5 * (top - b)
+    return np.clip(np.nan_to_num(ind, nan=half) - half, 0.0, top - half)
+
+
+def _hough_line(xs, ys, weights, thetas=None):
+    """Strongest straight ridge of the weights (`_hough_weights`): for each direction θ of
+    `thetas` (default 0°, 0.5°, ..., 179.5°) the weights are summed in strips of 2h across it;
+    the (θ, strip) with the largest sum wins. Separates crossing (conjugate) bands, where a
+    principal-axis estimate would average them.
+    Returns (inclination in degrees, a point on the line, the strip sum)."""
+    h = _spacing(xs, ys)
+    w = weights.ravel()
     X, Y = np.meshgrid(xs, ys)
     sel = w > 0
     if not sel.any():
@@ -117,7 +280,7 @@ def _hough_line(xs, ys, ind, step_deg: float = 0.5):
     px, py = px - cx, py - cy
     best = (-1.0, 90.0, 0.0)
     width = 2.0 * h
-    for th in np.arange(0.0, 180.0, step_deg):
+    for th in (np.arange(0.0, 180.0, 0.5) if thetas is None else thetas):
         t = np.radians(th)
         sn = -px * np.sin(t) + py * np.cos(t)       # distance normal to direction θ
         k = np.floor(sn / width).astype(np.int64)
@@ -127,9 +290,9 @@ def _hough_line(xs, ys, ind, step_deg: float = 0.5):
         j = int(np.argmax(pair))
         if pair[j] > best[0]:
             best = (float(pair[j]), float(th), (j + k0 + 1) * width)
-    _, th, sn = best
+    score, th, sn = best
     t = np.radians(th)
-    return th, (cx - sn * np.sin(t), cy + sn * np.cos(t))
+    return th, (cx - sn * np.sin(t), cy + sn * np.cos(t)), score
 
 
 def _acute(inc_deg: float) -> float:
@@ -138,23 +301,27 @@ def _acute(inc_deg: float) -> float:
 
 
 def _row_peaks(xs, ind, lo_hi=None):
-    """Per row: sub-grid peak position, peak value, background (row 25th percentile)."""
+    """Per row: sub-grid peak position, peak value, background (row 25th percentile).
+    NaN values are masked grid points (the other band of a pair)."""
     ny, nx = ind.shape
     pos = np.full(ny, np.nan)
     peak = np.full(ny, np.nan)
-    bg = np.percentile(ind, 25, axis=1)
+    bg = np.full(ny, np.nan)
     for j in range(ny):
         row = ind[j]
+        fin = np.isfinite(row)
+        if fin.sum() < 3:
+            continue
+        bg[j] = np.percentile(row[fin], 25)
+        sel = np.nonzero(fin)[0]
         if lo_hi is not None:
             lo, hi = lo_hi[j]
-            sel = np.nonzero((xs >= lo) & (xs <= hi))[0]
+            sel = sel[(xs[sel] >= lo) & (xs[sel] <= hi)]
             if sel.size < 3:
                 continue
-            k = sel[np.argmax(row[sel])]
-        else:
-            k = int(np.argmax(row))
+        k = int(sel[np.argmax(row[sel])])
         peak[j] = row[k]
-        if 0 < k < nx - 1:
+        if 0 < k < nx - 1 and fin[k - 1] and fin[k + 1]:
             f0, f1, f2 = row[k - 1], row[k], row[k + 1]
             den = f0 - 2 * f1 + f2
             shift = 0.5 * (f0 - f2) / den if den < 0 else 0.0
@@ -217,7 +384,7 @@ def _mean_profile(xs, ys, ind, rows, a, s, ym, sin_t, h, half_window):
     X = xs[None, :] - (a + s * (ys[rows] - ym))[:, None]
     d = (X * sin_t).ravel()
     v = ind[rows].ravel()
-    m = np.abs(d) <= half_window
+    m = (np.abs(d) <= half_window) & np.isfinite(v)
     d, v = d[m], v[m]
     dbin = 0.25 * h * sin_t
     edges = np.arange(-half_window, half_window + dbin, dbin)
@@ -232,9 +399,10 @@ def _mean_profile(xs, ys, ind, rows, a, s, ym, sin_t, h, half_window):
 
 def _profile_width(off, val, w0):
     """FWHM of the mean profile with noise-robust levels: background = mean of the far field
-    (|d| ≥ 1.5 w0), peak = vertex of a least-squares parabola over the top ±w0/4 (biased by
+    (|d| ≥ 1.5 w0, or the outer 20 % of a shorter profile), peak = vertex of a least-squares parabola over the top ±w0/4 (biased by
     < 0.2 % for a Gaussian, where the plain maximum of noisy bins is biased upwards)."""
-    far = np.abs(off) >= 1.5 * w0
+    # (a profile cut short by the specimen edge or the other band of a pair: its outer 20 %)
+    far = np.abs(off) >= min(1.5 * w0, 0.8 * np.abs(off).max())
     bg = float(val[far].mean()) if far.sum() >= 3 else float(np.percentile(val, 25))
     k = int(np.argmax(val))
     top = np.abs(off - off[k]) <= 0.25 * w0
@@ -274,8 +442,9 @@ def _estimate(xs, ys, ind, rows, pos, h, half_window, w0):
     return a, s, ym, rows_in, inc, width, amp, bg, off, val
 
 
-def _detect_rows(xs, ys, ind, min_prominence, scan_range, n_boot, seed, seed_line) -> Band:
-    h = float(min(np.diff(xs).min(), np.diff(ys).min()))
+def _detect_rows(xs, ys, ind, min_prominence, scan_range, n_boot, seed, seed_line,
+                 ref_amp=None) -> Band:
+    h = _spacing(xs, ys)
     rows_all = np.arange(ys.size)
     if scan_range is not None:
         rows_all = rows_all[(ys >= scan_range[0]) & (ys <= scan_range[1])]
@@ -284,16 +453,19 @@ def _detect_rows(xs, ys, ind, min_prominence, scan_range, n_boot, seed, seed_lin
     win = max(0.1 * (xs[-1] - xs[0]), 4 * h) * np.hypot(s0, 1.0)
     xc0 = a0 + s0 * (ys - y0)
     pos, peak, bg = _row_peaks(xs, ind, np.column_stack([xc0 - win, xc0 + win]))
-    gb = float(np.percentile(ind, 25))
+    gb = float(np.nanpercentile(ind, 25))
     # reference amplitude: the 90th percentile of the scan lines' peaks (a few outlying grains
-    # or REVs must not make every other line insignificant)
+    # or REVs must not make every other line insignificant), or the first band's of a pair
     pk = peak[rows_all][np.isfinite(peak[rows_all])]
     gamp = float(np.percentile(pk, 90) - gb) if pk.size else 0.0
+    if ref_amp is not None:
+        gamp = float(ref_amp)
     if not gamp > 0:
         raise NoBandError("indicator is flat: no band")
 
     def significant(pk, b):
-        return (pk - b) >= min_prominence * gamp
+        with np.errstate(invalid="ignore"):
+            return np.nan_to_num(pk - b, nan=-np.inf) >= min_prominence * gamp
 
     ok0 = np.isfinite(pos[rows_all])
     rows = rows_all[ok0][significant(peak[rows_all][ok0], bg[rows_all][ok0])]
@@ -314,8 +486,12 @@ def _detect_rows(xs, ys, ind, min_prominence, scan_range, n_boot, seed, seed_lin
     lo_hi = np.column_stack([xc - 2 * wh, xc + 2 * wh])
     pos, peak, bg = _row_peaks(xs, ind, lo_hi)
     # a line where the band leaves the grid has its peak cut off: keep whole crossings only
-    inside = (xc[rows_all] >= xs[0] + 0.5 * wh) & (xc[rows_all] <= xs[-1] - 0.5 * wh)
-    ok = np.isfinite(pos[rows_all]) & significant(peak[rows_all], bg[rows_all]) & inside
+    inside = (xc[rows_all] >= xs[0] + EDGE * wh) & (xc[rows_all] <= xs[-1] - EDGE * wh)
+    # ... and, in a pair, only lines whose band core (±1 width) is clear of the other band
+    core = np.abs(xs[None, :] - xc[rows_all, None]) <= wh
+    clear = ~(core & ~np.isfinite(ind[rows_all])).any(axis=1)
+    ok = (np.isfinite(pos[rows_all]) & significant(peak[rows_all], bg[rows_all]) & inside
+          & clear)
     rows = rows_all[ok]
     if np.unique(ys[rows]).size < 3:
         raise NoBandError("band lost in the second pass (fewer than 3 scan lines)")
@@ -335,7 +511,7 @@ def _detect_rows(xs, ys, ind, min_prominence, scan_range, n_boot, seed, seed_lin
             continue
         xb = ab + sb * (ym - ymb)  # centre x at the main fit's mid-height
         boots.append((incb, xb, wb))
-    boots = np.asarray(boots) if boots else np.full((1, 3), np.nan)
+    boots = np.asarray(boots) if boots else np.full((1, 3), np.nan)   # n_boot = 0: no σ
     sin_t = np.sin(np.radians(_acute(inc)))
     sig_inc = float(np.nanstd(boots[:, 0], ddof=1)) if len(boots) > 1 else np.nan
     sig_c = float(np.nanstd(boots[:, 1], ddof=1)) * sin_t if len(boots) > 1 else np.nan

@@ -5,11 +5,19 @@
 2. aligns the DEM coordinates on the FEM specimen: the DEM points are translated so that the
    centre of their bounding box is the specimen centre (W/2, H/2) (REV centroids live in the
    current configuration and start half a grain inside the boundary; lengths stay in mm);
-3. detects the band in each model from its indicator (band.py) on a regular grid (the
-   model's own grid, else the indicator resampled at `grid_spacing`);
-4. samples every quantity of both models at the same cut points (default: horizontal through
-   the DEM band at the height of its centre, s = 0 at the DEM band's centre line);
-5. computes the agreement metrics per quantity (metrics.py) and the band differences.
+3. detects the band pattern of each model from its indicator (band.py: one band or a
+   conjugate X pair, the dominant band first) on a regular grid (the model's own grid, else
+   the indicator resampled at the detection spacing);
+4. samples every quantity of both models at the same cut points (default: the paper's
+   horizontal cut through the DEM's dominant band, at the height of its centre, or of the
+   middle of its longer arm for a pair; s = 0 at the DEM band's centre line);
+5. computes the agreement metrics per quantity (metrics.py) and the band differences;
+6. (`own_band_cuts`) the comparison along the cut normal to each model's own band: each model
+   is sampled along the normal through its own dominant band (s = 0 on its own centre line,
+   the same s for both), so a band offset or angle difference does not count against the
+   profiles' shapes. If the FEM has no band on the DEM band's side of the vertical, it is
+   mirrored about the specimen axis (fields.MIRROR_SIGN) - the biaxial test is symmetric and
+   which of the conjugate bands wins is chance; `normal.fem_mirrored` says so.
 """
 
 from __future__ import annotations
@@ -21,8 +29,8 @@ import numpy as np
 
 from common.h5meta import atomic_h5, atomic_write_text
 
-from .band import Band, NoBandError, detect_band
-from .cuts import Cut, make_cut, parse_cut
+from .band import Band, BandPattern, NoBandError, detect_bands, mirror_band
+from .cuts import Cut, cut_point, make_cut, normal_half_length, parse_cut, symmetric_normal_cut
 from .fields import DEFAULT_QUANTITIES, QUANTITIES, ModelState, indicator, read_fem, read_homog
 from .metrics import agreement
 from .sampling import grid_over, mesh_points
@@ -75,20 +83,30 @@ def _detection_spacing(state: ModelState) -> float:
     return 0.5 * ell if ell else state.spacing
 
 
-def find_band(state: ModelState, name: str, spacing=None, seed=0, n_boot=200,
-              scan_range=None) -> tuple[Band | None, str | None]:
+def find_bands(state: ModelState, name: str, spacing=None, seed=0, n_boot=200,
+               scan_range=None) -> tuple[BandPattern | None, str | None]:
+    """The band pattern of one model (single band or conjugate pair), or (None, why)."""
     try:
         xs, ys, v = indicator_grid(state, name, spacing)
-        return detect_band(xs, ys, v, seed=seed, n_boot=n_boot, scan_range=scan_range), None
+        return detect_bands(xs, ys, v, seed=seed, n_boot=n_boot, scan_range=scan_range), None
     except (NoBandError, KeyError) as err:
         return None, str(err)
+
+
+def find_band(state: ModelState, name: str, spacing=None, seed=0, n_boot=200,
+              scan_range=None) -> tuple[Band | None, str | None]:
+    """The dominant band of one model, or (None, why)."""
+    pat, why = find_bands(state, name, spacing, seed, n_boot, scan_range)
+    return (pat.dominant if pat is not None else None), why
 
 
 def compare(homog_h5, fem_out, *, cut: str = "horizontal", dem_frame=None, fem_step=None,
             dem_indicator: str = "rotation", fem_indicator: str = "plastic_strain",
             quantities=DEFAULT_QUANTITIES, n_points: int = 201, kernel_length=None,
-            couple_source: str = "Mbar", seed: int = 0, out=None, plot: bool = True) -> dict:
-    """Run the comparison; with `out`, writes metrics.json, profiles.h5 and cmp_fig6.png."""
+            couple_source: str = "Mbar", seed: int = 0, out=None, plot: bool = True,
+            own_band_cuts: bool = True) -> dict:
+    """Run the comparison; with `out`, writes metrics.json, profiles.h5 and cmp_fig6.png
+    (and cmp_fig6_normal.png for the cuts normal to each model's own band)."""
     cut_spec = parse_cut(cut) if isinstance(cut, str) else cut
     for q in quantities:
         if q not in QUANTITIES:
@@ -101,23 +119,21 @@ def compare(homog_h5, fem_out, *, cut: str = "horizontal", dem_frame=None, fem_s
     box = specimen_box(fem)
     dem, offset = align_on(dem, box)
 
-    band_dem, why_dem = find_band(dem, dem_indicator, seed=seed)
-    band_fem, why_fem = find_band(fem, fem_indicator, seed=seed)
-    ref = band_dem if band_dem is not None else band_fem
+    pat_dem, why_dem = find_bands(dem, dem_indicator, seed=seed)
+    pat_fem, why_fem = find_bands(fem, fem_indicator, seed=seed)
+    band_dem = pat_dem.dominant if pat_dem else None
+    band_fem = pat_fem.dominant if pat_fem else None
+    ref_pat = pat_dem if pat_dem is not None else pat_fem
+    ref = ref_pat.dominant if ref_pat is not None else None
     if ref is None and cut_spec["kind"] != "line" and cut_spec.get("y") is None:
         cut_spec = {"kind": "horizontal", "y": 0.5 * (box[0][1] + box[1][1])}
-    the_cut = make_cut(cut_spec, box, ref, n_points)
-    pts, s = the_cut.points, the_cut.s
-
-    profiles, metrics = {}, {}
-    for q in quantities:
-        try:
-            d, f = dem.sample(q, pts), fem.sample(q, pts)
-        except KeyError as err:
-            metrics[q] = {"error": str(err)}
-            continue
-        profiles[q] = (d, f)
-        metrics[q] = agreement(s, d, f)
+    point = cut_point(ref_pat, box) if ref_pat is not None else None
+    the_cut = make_cut(cut_spec, box, ref, n_points, point)
+    s = the_cut.s
+    profiles, metrics = _sample_pair(dem, fem, quantities, the_cut, the_cut)
+    normal = None
+    if own_band_cuts and pat_dem is not None and pat_fem is not None:
+        normal = own_band_comparison(dem, fem, pat_dem, pat_fem, box, quantities, n_points)
 
     result = {
         "format_version": FORMAT_VERSION,
@@ -125,14 +141,18 @@ def compare(homog_h5, fem_out, *, cut: str = "horizontal", dem_frame=None, fem_s
                 "axial_strain": dem.axial_strain, "indicator": dem_indicator,
                 "sampling": dem.meta.get("sampling"), "kernel_length": dem.meta.get("kernel_length"),
                 "couple_stress": couple_source, "alignment_offset": offset.tolist(),
-                "band": band_dem.to_json() if band_dem else None, "band_error": why_dem},
+                "band": band_dem.to_json() if band_dem else None, "band_error": why_dem,
+                "pattern": pat_dem.to_json() if pat_dem else None},
         "fem": {"file": str(fem.meta["file"]), "state": fem.label,
                 "axial_strain": fem.axial_strain, "indicator": fem_indicator,
-                "band": band_fem.to_json() if band_fem else None, "band_error": why_fem},
+                "band": band_fem.to_json() if band_fem else None, "band_error": why_fem,
+                "pattern": pat_fem.to_json() if pat_fem else None},
         "specimen_box": [list(box[0]), list(box[1])],
         "cut": the_cut.to_json(),
         "band_agreement": band_agreement(band_dem, band_fem),
         "quantities": metrics,
+        "normal": ({k: v for k, v in normal.items() if not k.startswith("_")}
+                   if normal else None),
     }
     if out is not None:
         out = Path(out)
@@ -140,18 +160,79 @@ def compare(homog_h5, fem_out, *, cut: str = "horizontal", dem_frame=None, fem_s
         atomic_write_text(out / "metrics.json", json.dumps(_jsonable(result), indent=2))
         with atomic_h5(out / "profiles.h5", FORMAT_VERSION, config=result["cut"]) as h:
             h["s"] = s
-            h["points"] = pts
+            h["points"] = the_cut.points
             for q, (d, f) in profiles.items():
                 h[f"dem/{q}"] = d
                 h[f"fem/{q}"] = f
+            if normal:   # own-band cuts: same s, each model's own points
+                h["normal/s"] = normal["_cut_dem"].s
+                h["normal/points_dem"] = normal["_cut_dem"].points
+                h["normal/points_fem"] = normal["_cut_fem_drawn"].points
+                for q, (d, f) in normal["_profiles"].items():
+                    h[f"normal/dem/{q}"] = d
+                    h[f"normal/fem/{q}"] = f
         if plot:
             from .plot import plot_fig6
-            plot_fig6(out / "cmp_fig6.png", dem, fem, band_dem, band_fem, the_cut, profiles,
+            plot_fig6(out / "cmp_fig6.png", dem, fem, pat_dem, pat_fem, the_cut, profiles,
                       metrics, dem_indicator, fem_indicator)
             result["figure"] = str(out / "cmp_fig6.png")
+            if normal:
+                plot_fig6(out / "cmp_fig6_normal.png", dem, fem, pat_dem, pat_fem,
+                          normal["_cut_dem"], normal["_profiles"], normal["quantities"],
+                          dem_indicator, fem_indicator, cut_fem=normal["_cut_fem_drawn"],
+                          title=("cuts normal to each model's own band"
+                                 + (" (FEM mirrored)" if normal["fem_mirrored"] else "")))
+                result["figure_normal"] = str(out / "cmp_fig6_normal.png")
     result["_profiles"] = {"s": s, **profiles}
     result["_cut"] = the_cut
     return result
+
+
+def _sample_pair(dem, fem, quantities, cut_dem: Cut, cut_fem: Cut, mirror_x=None):
+    """Profiles (dem, fem) and metrics per quantity; the FEM mirrored about x = mirror_x."""
+    profiles, metrics = {}, {}
+    for q in quantities:
+        try:
+            d = dem.sample(q, cut_dem.points)
+            f = (fem.sample(q, cut_fem.points) if mirror_x is None
+                 else fem.sample_mirrored(q, cut_fem.points, mirror_x))
+        except KeyError as err:
+            metrics[q] = {"error": str(err)}
+            continue
+        profiles[q] = (d, f)
+        metrics[q] = agreement(cut_dem.s, d, f)
+    return profiles, metrics
+
+
+def own_band_comparison(dem, fem, pat_dem: BandPattern, pat_fem: BandPattern, box,
+                        quantities, n_points: int) -> dict:
+    """Each model along the normal through its own dominant band (module docstring, 6.)."""
+    bd = pat_dem.dominant
+    pd = cut_point(pat_dem, box)
+    side = bd.inclination_deg - 90.0
+    same = [k for k, b in enumerate(pat_fem.bands) if (b.inclination_deg - 90.0) * side > 0]
+    x_axis = 0.5 * (box[0][0] + box[1][0])
+    mirrored = not same
+    k = same[0] if same else 0
+    bf, pf = pat_fem.bands[k], cut_point(pat_fem, box, k)
+    if mirrored:
+        bf = mirror_band(bf, x_axis)
+        pf = np.array([2 * x_axis - pf[0], pf[1]])
+    L = min(normal_half_length(bd, pd, box), normal_half_length(bf, pf, box))
+    cut_d = symmetric_normal_cut(bd, pd, box, n_points, L)
+    cut_f = symmetric_normal_cut(bf, pf, box, n_points, L)
+    profiles, metrics = _sample_pair(dem, fem, quantities, cut_d, cut_f,
+                                     x_axis if mirrored else None)
+    drawn = cut_f   # on the FEM's own map (unmirrored)
+    if mirrored:
+        p0, p1 = cut_f.p0.copy(), cut_f.p1.copy()
+        p0[0], p1[0] = 2 * x_axis - p0[0], 2 * x_axis - p1[0]
+        drawn = Cut("normal", p0, p1, cut_f.n, cut_f.origin)
+    return {"fem_mirrored": mirrored, "fem_band_index": k, "half_length": L,
+            "cut_dem": cut_d.to_json(), "cut_fem": drawn.to_json(),
+            "band_agreement": band_agreement(bd, bf), "quantities": metrics,
+            "_profiles": profiles, "_cut_dem": cut_d, "_cut_fem": cut_f,
+            "_cut_fem_drawn": drawn}
 
 
 def band_agreement(bd: Band | None, bf: Band | None) -> dict | None:

@@ -90,6 +90,44 @@ def line_cut(p0, p1, n: int = 201, band=None) -> Cut:
     return Cut("line", p0, p1, n, origin)
 
 
+def cut_point(pattern, box, which: int = 0) -> np.ndarray:
+    """Where a cut crosses band `which` (0: the dominant one) of a BandPattern: its centre
+    for a single band; for a conjugate pair the middle of that band's longer arm (crossing
+    to specimen edge), so that a cut there meets one band and not the crossing of both."""
+    b = pattern.bands[which]
+    c = np.asarray(b.centre, float)
+    if pattern.kind != "pair" or pattern.crossing is None:
+        return c
+    x = np.asarray(pattern.crossing, float)
+    try:
+        p0, p1 = _segment_in_box(x, np.asarray(b.direction, float), box)
+    except ValueError:        # the lines cross outside the specimen: two separate bands
+        return c
+    end = p0 if np.linalg.norm(p0 - x) >= np.linalg.norm(p1 - x) else p1
+    return 0.5 * (x + end)
+
+
+def symmetric_normal_cut(band, point, box, n: int = 201, half_length=None) -> Cut:
+    """Normal to `band` through `point` (on its centre line), s in [−L, L] (L: the shorter
+    side inside the box, or `half_length`), s = 0 on the centre line, s increasing to +x."""
+    nrm = band.normal
+    if nrm[0] < 0:
+        nrm = -nrm
+    c = np.asarray(point, float)
+    p0, p1 = _segment_in_box(c, nrm, box)
+    L = min(np.linalg.norm(p0 - c), np.linalg.norm(p1 - c))
+    if half_length is not None:
+        L = min(L, half_length)
+    return Cut("normal", c - L * nrm, c + L * nrm, n, c)
+
+
+def normal_half_length(band, point, box) -> float:
+    c = np.asarray(point, float)
+    nrm = band.normal
+    p0, p1 = _segment_in_box(c, nrm, box)
+    return float(min(np.linalg.norm(p0 - c), np.linalg.norm(p1 - c)))
+
+
 def parse_cut(spec: str) -> dict:
     """Validate a `--cut` spec string; returns {'kind': ..., params}."""
     kind, _, rest = spec.partition(":")
@@ -119,15 +157,19 @@ def parse_cut(spec: str) -> dict:
                       "line:X0,Y0,X1,Y1 (mm, two distinct points)")
 
 
-def make_cut(spec: dict, box, band=None, n: int = 201) -> Cut:
+def make_cut(spec: dict, box, band=None, n: int = 201, point=None) -> Cut:
+    """`point`: where a cut without y crosses the band (default the band's centre)."""
     kind = spec["kind"]
     if kind in ("horizontal", "normal") and band is None and spec.get("y") is None:
         raise ValueError(f"a '{kind}' cut without y needs a detected band")
     if kind == "horizontal":
-        y = spec["y"] if spec.get("y") is not None else band.centre[1]
+        y = spec["y"] if spec.get("y") is not None else \
+            (point[1] if point is not None else band.centre[1])
         return horizontal_cut(y, box, n, band)
     if kind == "normal":
         if band is None:
             raise ValueError("a 'normal' cut needs a detected band")
-        return normal_cut(band, box, n, spec.get("y"))
+        y = spec.get("y") if spec.get("y") is not None else \
+            (point[1] if point is not None else None)
+        return normal_cut(band, box, n, y)
     return line_cut(spec["p0"], spec["p1"], n, band)

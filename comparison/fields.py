@@ -37,6 +37,12 @@ QUANTITIES = {
     "shear_strain": ("max. shear strain √(((ε11−ε22)/2)² + ε12²)", "-"),
     "phi": ("rotation φ_3", "rad"),
 }
+# Sign of each quantity under the mirror x1 -> -x1 (the biaxial test's symmetry about its
+# vertical axis, which a conjugate band choice breaks): u1, T12, T21, ε12, ε21 change sign,
+# the rotation φ is a pseudo-scalar (φ -> -φ), so κ1 = φ,1 and m1 keep theirs, κ2, m2 flip.
+MIRROR_SIGN = {"m1": 1.0, "m2": -1.0, "kappa1": 1.0, "kappa2": -1.0, "skew_stress": -1.0,
+               "eps11": 1.0, "eps22": 1.0, "eps12": -1.0, "eps_skew": -1.0,
+               "shear_strain": 1.0, "phi": -1.0}
 DEFAULT_QUANTITIES = ("m1", "m2", "kappa1", "kappa2", "skew_stress", "eps11", "eps22", "eps12",
                       "phi")
 INDICATORS = {
@@ -65,6 +71,12 @@ class ModelState:
 
     def scalar(self, name: str) -> np.ndarray:
         return scalar_quantity(self.fields, name)
+
+    def sample_mirrored(self, name: str, targets: np.ndarray, x_axis: float) -> np.ndarray:
+        """The quantity of the state mirrored about the vertical line x = x_axis."""
+        t = np.asarray(targets, float).copy()
+        t[:, 0] = 2.0 * x_axis - t[:, 0]
+        return MIRROR_SIGN[name] * self.sample(name, t)
 
     def shifted(self, offset) -> ModelState:
         """The same state with its coordinates translated by `offset` (mm)."""

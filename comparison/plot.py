@@ -13,16 +13,16 @@ from .fields import QUANTITIES  # noqa: E402
 from .metrics import normalise  # noqa: E402
 
 
-def _map(ax, state, name, band, cut, title, indicator_grid):
+def _map(ax, state, name, pattern, cut, title, indicator_grid):
     xs, ys, v = indicator_grid(state, name)
     im = ax.pcolormesh(xs, ys, v, shading="auto", cmap="viridis")
     cb = plt.colorbar(im, ax=ax, fraction=0.08, pad=0.04)
     cb.ax.tick_params(labelsize=6)
-    if band is not None:
+    for k, band in enumerate(pattern.bands if pattern is not None else []):
         c, d = np.asarray(band.centre), np.asarray(band.direction)
         L = 2 * max(np.ptp(xs), np.ptp(ys))
         seg = np.array([c - L * d, c + L * d])
-        ax.plot(seg[:, 0], seg[:, 1], "w--", lw=1)
+        ax.plot(seg[:, 0], seg[:, 1], "w--" if k == 0 else "w:", lw=1)
     p = cut.points
     ax.plot(p[[0, -1], 0], p[[0, -1], 1], "r-", lw=1.5)
     ax.set_xlim(xs[0], xs[-1])
@@ -32,8 +32,10 @@ def _map(ax, state, name, band, cut, title, indicator_grid):
     ax.tick_params(labelsize=6)
 
 
-def plot_fig6(path, dem, fem, band_dem, band_fem, cut, profiles, metrics, dem_ind, fem_ind,
-              dpi=90):
+def plot_fig6(path, dem, fem, pat_dem, pat_fem, cut, profiles, metrics, dem_ind, fem_ind,
+              dpi=90, cut_fem=None, title=None):
+    """`pat_*`: BandPattern (dominant band dashed, its conjugate dotted) or None; `cut_fem`:
+    the FEM's own cut when it differs from the DEM's (own-band normal cuts)."""
     from .compare import indicator_grid
 
     qs = list(profiles)
@@ -41,14 +43,17 @@ def plot_fig6(path, dem, fem, band_dem, band_fem, cut, profiles, metrics, dem_in
     fig = plt.figure(figsize=(3.2 + 1.9 * nq, 6.4))
     left, right = fig.subfigures(1, 2, width_ratios=[3.2, 1.9 * nq])
 
-    def ang(b):
-        return f"{b.angle_deg:.1f}°, w={b.width:.2g} mm" if b else "no band"
+    def ang(p):
+        if p is None:
+            return "no band"
+        b = p.dominant
+        return f"{b.angle_deg:.1f}°, w={b.width:.2g} mm ({p.kind})"
 
     axl = left.subplots(2, 1)
-    _map(axl[0], fem, fem_ind, band_fem, cut,
-         f"continuum (FEM) {fem_ind}, {fem.label}\nband {ang(band_fem)}", indicator_grid)
-    _map(axl[1], dem, dem_ind, band_dem, cut,
-         f"homogenised (DEM) {dem_ind}, {dem.label}\nband {ang(band_dem)}", indicator_grid)
+    _map(axl[0], fem, fem_ind, pat_fem, cut_fem or cut,
+         f"continuum (FEM) {fem_ind}, {fem.label}\nband {ang(pat_fem)}", indicator_grid)
+    _map(axl[1], dem, dem_ind, pat_dem, cut,
+         f"homogenised (DEM) {dem_ind}, {dem.label}\nband {ang(pat_dem)}", indicator_grid)
     s = cut.s
     axr = right.subplots(3, nq, squeeze=False)
     right.subplots_adjust(wspace=0.5, hspace=0.45, left=0.04, right=0.99, top=0.88, bottom=0.1)
@@ -72,7 +77,7 @@ def plot_fig6(path, dem, fem, band_dem, band_fem, cut, profiles, metrics, dem_in
         for a in axr[:, k]:
             a.tick_params(labelsize=6)
             a.yaxis.get_offset_text().set_fontsize(6)
-    right.suptitle(f"{cut.kind} cut; top: continuum (FEM), middle: homogenised (DEM), "
+    right.suptitle(f"{title or cut.kind + ' cut'}; top: continuum (FEM), middle: homogenised (DEM), "
                    "bottom: normalised overlay", fontsize=8)
     fig.savefig(path, dpi=dpi)
     plt.close(fig)

@@ -124,3 +124,114 @@ def test_conjugate_crossing_bands_pick_the_stronger():
     b = detect_band(XS, YS, np.maximum(f1, f2), n_boot=20)
     assert b.inclination_deg == pytest.approx(60.0, abs=0.5)
     assert b.width == pytest.approx(3.0, rel=0.1)
+
+
+# ---------------------------------------------------------------- conjugate (X) pairs
+# Tolerances: each band of a pair is fitted on its own scan lines with the other band's
+# grid points (nearer it, in FWHM units) masked and the crossing lines skipped, so the
+# single-band resolution bounds above hold for each band (centre 0.05 h, angle 2·0.05h/L,
+# width 0.05 h). Exception, stated where used: bands so wide (FWHM 20 % of W) that the
+# scan lines kept nearest the crossing still carry the other band's tail at their centre
+# (summed field: it lifts the mean profile's peak by ~2 % of the amplitude, which narrows
+# the FWHM by ~2 %, dw/dlevel = −3.4σ at half level; a max-combined field also has its
+# far field cut short by the other band, background from the profile's outer 20 %);
+# tolerance 0.03 w.
+
+def _x_field(b1, b2, combine, noise=0.0, seed=0):
+    f1, n1 = gaussian_band(*b1[:2], centre=b1[2], amp=b1[3])
+    f2, n2 = gaussian_band(*b2[:2], centre=b2[2], amp=b2[3])
+    f = np.maximum(f1, f2) if combine == "max" else f1 + f2
+    if noise:
+        f = f + noise * np.random.default_rng(seed).standard_normal(f.shape)
+    return f, (n1, n2)
+
+
+def _match(pattern, truths):
+    """Each true band -> the detected band nearest in inclination."""
+    return [min(pattern.bands,
+                key=lambda b, a=t[0]: abs(((b.inclination_deg - a + 90.0) % 180.0) - 90.0))
+            for t in truths]
+
+
+@pytest.mark.parametrize("combine", ["max", "sum"])
+@pytest.mark.parametrize("b1,b2", [
+    ((60.0, 4.0, (20.0, 40.0), 1.0), (120.0, 4.0, (20.0, 40.0), 0.9)),   # symmetric X
+    ((58.0, 3.0, (18.0, 36.0), 1.0), (124.0, 5.0, (23.0, 46.0), 0.5)),   # off-centre X
+])
+def test_conjugate_pair_recovered_within_resolution(combine, b1, b2):
+    from comparison.band import detect_bands
+
+    f, normals = _x_field(b1, b2, combine)
+    p = detect_bands(XS, YS, f, n_boot=20)
+    assert p.kind == "pair"
+    for (angle, width, centre, _), n, b in zip((b1, b2), normals, _match(p, (b1, b2)), strict=True):
+        d_inc, d_w, d_c = _errors(b, angle, width, centre, n)
+        L = b.extent[1] - b.extent[0]
+        assert abs(d_inc) <= math.degrees(2 * 0.05 * H_GRID / L), (angle, d_inc)
+        assert abs(d_w) <= 0.05 * H_GRID, (angle, d_w)
+        assert abs(d_c) <= 0.05 * H_GRID, (angle, d_c)
+    # the dominant band carries more indicator across it (amplitude x FWHM)
+    s = [a * w for _, w, _, a in (b1, b2)]
+    assert p.dominant is _match(p, (b1, b2))[int(np.argmax(s))]
+    # the centre lines cross where the two true lines do
+    A = np.array([[math.cos(math.radians(b1[0])), -math.cos(math.radians(b2[0]))],
+                  [math.sin(math.radians(b1[0])), -math.sin(math.radians(b2[0]))]])
+    t = np.linalg.solve(A, np.subtract(b2[2], b1[2]))
+    truth = np.asarray(b1[2]) + t[0] * A[:, 0]
+    assert np.hypot(*(np.asarray(p.crossing) - truth)) <= 0.2 * H_GRID
+
+
+def test_wide_overlapping_pair():
+    """The quick FEM's regime: bands 20 % of the specimen width, their arms overlapping."""
+    from comparison.band import detect_bands
+
+    b1, b2 = (55.0, 8.0, (20.0, 40.0), 1.0), (125.0, 8.0, (20.0, 40.0), 1.0)
+    for combine in ("max", "sum"):
+        f, normals = _x_field(b1, b2, combine)
+        p = detect_bands(XS, YS, f, n_boot=10)
+        assert p.kind == "pair"
+        for (angle, width, centre, _), n, b in zip((b1, b2), normals, _match(p, (b1, b2)), strict=True):
+            d_inc, d_w, d_c = _errors(b, angle, width, centre, n)
+            assert abs(d_inc) <= math.degrees(2 * 0.05 * H_GRID / (b.extent[1] - b.extent[0]))
+            assert abs(d_c) <= 0.05 * H_GRID
+            assert abs(d_w) <= 0.03 * width, (combine, angle, d_w)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_noisy_pair_within_bootstrap_uncertainty(seed):
+    from comparison.band import detect_bands
+
+    b1, b2 = (60.0, 4.0, (20.0, 40.0), 1.0), (120.0, 4.0, (20.0, 40.0), 0.8)
+    f, normals = _x_field(b1, b2, "sum", noise=0.05, seed=seed)
+    p = detect_bands(XS, YS, f, n_boot=200, seed=1)
+    assert p.kind == "pair"
+    for (angle, width, centre, _), n, b in zip((b1, b2), normals, _match(p, (b1, b2)), strict=True):
+        d_inc, d_w, d_c = _errors(b, angle, width, centre, n)
+        L = b.extent[1] - b.extent[0]
+        assert abs(d_inc) <= 4 * b.sigma_inclination_deg + math.degrees(0.1 * H_GRID / L)
+        assert abs(d_w) <= 4 * b.sigma_width + 0.05 * H_GRID
+        assert abs(d_c) <= 4 * b.sigma_centre + 0.05 * H_GRID
+        assert 0 < b.sigma_inclination_deg < 1.0 and 0 < b.sigma_width < 0.1 * width
+
+
+@pytest.mark.parametrize("angle,width", [(30.0, 3.0), (60.0, 6.0), (75.0, 3.0), (150.0, 6.0)])
+def test_single_noisy_band_is_not_called_a_pair(angle, width):
+    """5 % noise: the residual after removing the band has no line rising 0.3 of the band's
+    amplitude above its background (noise maxima over a scan window stay below ~0.15)."""
+    from comparison.band import detect_bands
+
+    f, n = gaussian_band(angle, width, noise=0.05, seed=7)
+    p = detect_bands(XS, YS, f, n_boot=20)
+    assert p.kind == "single" and len(p.bands) == 1 and p.note
+    d_inc, d_w, d_c = _errors(p.dominant, angle, width, (20.3, 40.1), n)
+    assert abs(d_inc) <= 4 * p.dominant.sigma_inclination_deg + 0.05
+
+
+def test_second_band_below_threshold_is_reported_single():
+    from comparison.band import detect_bands
+
+    f, _ = _x_field((60.0, 4.0, (20.0, 40.0), 1.0), (120.0, 4.0, (20.0, 40.0), 0.15), "max")
+    p = detect_bands(XS, YS, f, n_boot=0)
+    assert p.kind == "single" and p.dominant.inclination_deg == pytest.approx(60.0, abs=0.05)
+    f, _ = _x_field((60.0, 4.0, (20.0, 40.0), 1.0), (120.0, 4.0, (20.0, 40.0), 0.5), "max")
+    assert detect_bands(XS, YS, f, n_boot=0).kind == "pair"
