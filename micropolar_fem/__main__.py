@@ -7,8 +7,8 @@
 Checkpoints every output.checkpoint_every steps (RUN_DIR/checkpoint/); `resume RUN_DIR` (the
 config stored in the checkpoint) or `run ... --resume` (the same config, refused if it
 differs) continues a killed or stopped run. --max-steps N stops after N accepted steps with a
-checkpoint. Exit status: 0 done, 2 invalid input, 3 stopped with a diagnosis, 4 stopped by
---max-steps (resumable).
+checkpoint, and so does SIGTERM (a batch system's notice before the kill). Exit status: 0 done,
+2 invalid input, 3 stopped with a diagnosis, 4 paused by --max-steps or SIGTERM (resumable).
 
 Parallel: .venv/bin/mpirun -n 2 .venv/bin/python -m micropolar_fem run ... (NUMBA_NUM_THREADS=1).
 """
@@ -92,10 +92,14 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _solve(cfg: dict, out: str, args, resume: bool) -> int:
+    import signal
+
     from mpi4py import MPI
 
+    from micropolar_fem.checkpoint import request_stop
     from micropolar_fem.run import run
 
+    signal.signal(signal.SIGTERM, request_stop)  # stop at the next step with a checkpoint
     res = run(cfg, out, MPI.COMM_WORLD, verbose=not args.quiet, resume=resume,
               max_steps=args.max_steps)
     state = "completed" if res.completed else "paused" if res.stopped else "STOPPED"
@@ -103,7 +107,8 @@ def _solve(cfg: dict, out: str, args, resume: bool) -> int:
         print(f"{state}: {len(res.curve['step']) - 1} steps, {res.n_dofs} dofs, "
               f"{res.wall_s:.1f} s -> {out}")
         if res.stopped:
-            print(f"resume with: python -m micropolar_fem resume {out}")
+            mpi = f"mpirun -n {MPI.COMM_WORLD.size} " if MPI.COMM_WORLD.size > 1 else ""
+            print(f"resume with: {mpi}python -m micropolar_fem resume {out}")
     return 0 if res.completed else 4 if res.stopped else 3
 
 

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import json
 import shutil
+import signal
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -61,6 +62,31 @@ def solution_config(cfg: dict) -> dict:
 
 def solution_hash(cfg: dict) -> str:
     return config_hash(solution_config(cfg))
+
+
+_STOP = {"requested": False}
+
+
+def request_stop(signum=None, frame=None) -> None:
+    """Signal handler (the CLI installs it for SIGTERM, a batch system's notice before the
+    kill): the run stops after the next converged step with a checkpoint."""
+    _STOP["requested"] = True
+
+
+def rearm_stop_handler() -> None:
+    """Re-install request_stop for SIGTERM if the CLI installed it: gmsh and PETSc replace the
+    C-level handler while they initialise (Python still reports its own), so the run calls
+    this once its set-up is built."""
+    if signal.getsignal(signal.SIGTERM) is request_stop:
+        signal.signal(signal.SIGTERM, request_stop)
+
+
+def stop_requested(comm) -> bool:
+    """Collective: a signal that reached any rank stops all of them at the same step (and is
+    consumed, so that a later run in the same process is not stopped by it)."""
+    stop = comm.allreduce(int(_STOP["requested"])) > 0
+    _STOP["requested"] = _STOP["requested"] and not stop
+    return stop
 
 
 def latest(out_dir: Path, comm) -> Path | None:

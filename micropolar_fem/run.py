@@ -12,7 +12,8 @@ Every `output.checkpoint_every` accepted steps a checkpoint is written (micropol
 together with fem.h5 and load_curve.csv of the steps so far (attribute complete = false);
 `run(..., resume=True)` continues from the newest one to the same final state, writing the
 fields of the continued steps to fields-from-NNNNNN.*; `max_steps` stops after that many
-accepted steps with a checkpoint (a job that must end before its time limit).
+accepted steps with a checkpoint (a job that must end before its time limit), and so does
+`checkpoint.request_stop()`, which the CLI calls on SIGTERM.
 """
 
 from __future__ import annotations
@@ -67,6 +68,7 @@ def run(cfg: dict, out_dir: str | Path | None, comm=MPI.COMM_WORLD, verbose: boo
     if out is not None and comm.rank == 0:
         out.mkdir(parents=True, exist_ok=True)
     setup = setup or build_setup(cfg, comm)
+    checkpoint.rearm_stop_handler()
     s = setup.solver
     res = RunResult(setup=setup, n_dofs=s.W.dofmap.index_map.size_global)
     write_fields = out is not None and cfg["output"]["fields"]
@@ -152,7 +154,8 @@ def run(cfg: dict, out_dir: str | Path | None, comm=MPI.COMM_WORLD, verbose: boo
                 dt = min(dt * ld["growth"], dt_max)
             steps_here += 1
             done = t >= 1.0 - 1e-12
-            res.stopped = max_steps is not None and steps_here >= max_steps and not done
+            res.stopped = not done and ((max_steps is not None and steps_here >= max_steps)
+                                        or checkpoint.stop_requested(comm))
             if out is not None and not done and (res.stopped or (ck_every and
                                                                  step % ck_every == 0)):
                 checkpoint.write(out, comm, cfg, s, checkpoint.LoadState(

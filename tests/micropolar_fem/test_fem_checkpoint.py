@@ -8,8 +8,10 @@ curve.
 """
 
 import os
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import h5py
@@ -123,13 +125,28 @@ def _cli(*args, mpi=0):
                           cwd=ROOT, capture_output=True, text=True, env=env, timeout=300)
 
 
-def test_paused_run_resumes_and_other_config_is_refused(tmp_path, uninterrupted):
+def test_sigterm_pauses_the_cli_run_and_resume_completes_it(tmp_path, uninterrupted):
+    """A real SIGTERM to the CLI once the checkpoint of step 2 exists: the run stops after the
+    step it is on with a checkpoint (exit 4); a resume with another config is refused
+    before any work; `resume DIR` completes it to the uninterrupted state."""
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(TOML + 'format = "vtx"\n')
     out = tmp_path / "o"
-    res = run(build_config({**USER, "output": {**USER["output"], "fields": True,
-                                               "format": "vtx"}}),
-              out, verbose=False, max_steps=3)
-    assert res.stopped and not res.completed
-    assert (out / "checkpoint/step-000003/state.h5").is_file()
+    env = dict(os.environ, NUMBA_NUM_THREADS="1")
+    p = subprocess.Popen([sys.executable, "-m", "micropolar_fem", "run", str(cfg), "--out",
+                          str(out), "--quiet"], cwd=ROOT, env=env, stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True)
+    t0 = time.monotonic()
+    while not (out / "checkpoint/step-000002/state.h5").exists() and p.poll() is None:
+        assert time.monotonic() - t0 < 240
+        time.sleep(0.02)
+    p.send_signal(signal.SIGTERM)
+    stdout, stderr = p.communicate(timeout=240)
+    assert p.returncode == 4, stderr
+    assert "resume" in stdout
+    (folder,) = (out / "checkpoint").iterdir()
+    stop = int(folder.name.split("-")[1])
+    assert 3 <= stop < 10 and (folder / "state.h5").is_file()
     fem_h5 = (out / "fem.h5").read_bytes()
     other = tmp_path / "other.toml"
     other.write_text(TOML.replace("n_steps = 10", "n_steps = 12"))
@@ -147,8 +164,8 @@ def test_paused_run_resumes_and_other_config_is_refused(tmp_path, uninterrupted)
     from test_fem_output_vtx import bp4_steps
 
     n = len(b[1])  # snapshots: steps 0..3 before the pause, the rest after it
-    assert bp4_steps(out / "fields.bp") == 4
-    assert bp4_steps(out / "fields-from-000003.bp") == n - 4
+    assert bp4_steps(out / "fields.bp") == stop + 1  # steps 0 .. stop, then the resumed ones
+    assert bp4_steps(out / f"fields-from-{stop:06d}.bp") == n - (stop + 1)
     r = _cli("resume", out)
     assert r.returncode == 2 and "checkpoint" in r.stderr  # the completed run removed it
 
