@@ -187,9 +187,11 @@ def stage_compare(ctx: StageContext) -> dict:
     fem = ctx.input_file("fem", "fem_h5")
     with IN_PROCESS:
         res = compare(homog, fem, out=ctx.dir, **ctx.config)
-    return {"files": {"metrics": "metrics.json", "figure": "cmp_fig6.png",
-                      "profiles": "profiles.h5"},
-            "band_agreement": res["band_agreement"]}
+    files = {"metrics": "metrics.json", "figure": "cmp_fig6.png", "profiles": "profiles.h5"}
+    if "figure_normal" in res:
+        files["figure_normal"] = "cmp_fig6_normal.png"
+    return {"files": files, "band_agreement": res["band_agreement"],
+            "patterns": {m: (res[m]["pattern"] or {}).get("kind") for m in ("dem", "fem")}}
 
 
 def stage_report(ctx: StageContext) -> dict:

@@ -20,8 +20,11 @@ FIGURES = (
     ("fig3_rotation", "Fig. 3: 2-d polydisperse packing, rotations"),
     ("fig3_dissipation", "Fig. 3: 2-d polydisperse packing, dissipated frictional energy"),
     ("fig5", "Fig. 5: homogenised fields of the 2-d monodisperse packing (last frame)"),
-    ("fig6", "Fig. 6: continuum (FEM, top) vs homogenised (DEM, middle) along the cut, "
-             "normalised overlay (bottom)"),
+    ("fig6", "Fig. 6: continuum (FEM, top) vs homogenised (DEM, middle) along the paper's "
+             "horizontal cut, normalised overlay (bottom)"),
+    ("fig6_normal", "Fig. 6 along the cut normal to each model's own dominant band (s = 0 on "
+                    "each band's centre line; the FEM mirrored if it chose the other "
+                    "conjugate)"),
     ("fig_fem", "FEM fields (micropolar continuum, last step)"),
     ("check3d", "3-d monodisperse plane-strain check: rotations about e3"),
     ("stress_strain", "Stress-strain and volumetric curves of the DEM runs and the FEM"),
@@ -101,6 +104,8 @@ def make_figures(out: Path, inputs: dict, figdir: Path) -> tuple[dict, list[dict
     fem = f("fem", "fem_h5")
     metrics = f("compare", "metrics")
     cmp_png = f("compare", "figure")
+    cmp_normal = (Path(inputs["compare"]["dir"]) / "cmp_fig6_normal.png"
+                  if "compare" in inputs else None)
 
     def attempt(key, fn):
         try:
@@ -120,8 +125,13 @@ def make_figures(out: Path, inputs: dict, figdir: Path) -> tuple[dict, list[dict
         return plot_maps(homog, ["skew_stress", "couple_stress", "eps_dev", "curvature"],
                          out=figdir / "fig5.png")
     attempt("fig5", fig5)
-    attempt("fig6", lambda: cmp_png if cmp_png and cmp_png.is_file() else (_ for _ in ()).throw(
-        FileNotFoundError("compare stage has no figure")))
+    def existing(path, why):
+        if path is None or not path.is_file():
+            raise FileNotFoundError(why)
+        return path
+    attempt("fig6", lambda: existing(cmp_png, "compare stage has no figure"))
+    attempt("fig6_normal", lambda: existing(
+        cmp_normal, "no own-band cuts (a model without a detected band)"))
 
     def fig_fem():
         from micropolar_fem.plot import plot_run
@@ -232,11 +242,29 @@ def write_report(out: Path, inputs: dict, stage_dir: Path, cfg: dict) -> Path:
                      "<p><i>band agreement unavailable: "
                      f"{html.escape(str(m['dem'].get('band_error')))} / "
                      f"{html.escape(str(m['fem'].get('band_error')))}</i></p>")
-        qrows = [{"quantity": q, **{k: v.get(k) for k in ("peak_offset", "lag", "width_ratio",
-                                                          "correlation", "l2",
-                                                          "peak_sign_agrees")}}
-                 for q, v in m["quantities"].items()]
-        parts.append(_table(qrows))
+        prow = []
+        for side in ("dem", "fem"):
+            pat = m[side].get("pattern")
+            for k, b in enumerate((pat or {}).get("bands", [])):
+                prow.append({"model": side, "pattern": pat["kind"],
+                             "band": "dominant" if k == 0 else "conjugate",
+                             "angle [°]": b["angle_deg"], "inclination [°]": b["inclination_deg"],
+                             "σ [°]": b["sigma_inclination_deg"], "FWHM [mm]": b["width"],
+                             "σ_w [mm]": b["sigma_width"], "centre": b["centre"],
+                             "scan lines": b["n_lines"]})
+            if not pat:
+                prow.append({"model": side, "pattern": m[side].get("band_error")})
+        parts.append("<h3>Band patterns</h3>" + _table(prow))
+        keys = ("peak_offset", "lag", "width_ratio", "correlation", "l2", "peak_sign_agrees")
+        parts.append("<h3>Paper's horizontal cut</h3>")
+        parts.append(_table([{"quantity": q, **{k: v.get(k) for k in keys}}
+                             for q, v in m["quantities"].items()]))
+        nrm = m.get("normal")
+        if nrm:
+            parts.append("<h3>Cuts normal to each model's own band (same s, s = 0 on each "
+                         f"centre line; FEM mirrored: {nrm['fem_mirrored']})</h3>")
+            parts.append(_table([{"quantity": q, **{k: v.get(k) for k in keys}}
+                                 for q, v in nrm["quantities"].items()]))
     # benchmarks
     parts.append("<h2>Speed against error (benchmarks/results/*.md)</h2>")
     mds = sorted((ROOT / "benchmarks" / "results").glob("*.md"))

@@ -5,8 +5,9 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
-from cmp_helpers import write_fem_h5, write_homog_h5
+from cmp_helpers import band_fields, write_fem_h5, write_homog_h5
 
 from comparison import compare
 
@@ -132,3 +133,79 @@ def test_unknown_format_or_3d_file_exit_2(files, tmp_path, capsys, which, attr, 
     err = capsys.readouterr().err
     assert f"{which}:{attr}" in err and str(value) in err
     assert not out.exists()
+
+
+def test_mirror_signs_are_those_of_the_reflected_band():
+    """Closed form: the fields of a band at 60° reflected about x = a (x1 -> 2a − x1) are the
+    fields of the band at 120° through the reflected centre with slip and rotation reversed
+    (φ is a pseudo-scalar); MIRROR_SIGN must turn one into the other for every quantity."""
+    from cmp_helpers import fem_points
+
+    from comparison.fields import MIRROR_SIGN, scalar_quantity
+
+    a = 20.0
+    pts = fem_points(spacing=2.0)
+    refl = pts.copy()
+    refl[:, 0] = 2 * a - refl[:, 0]
+    kw = dict(width=5.0, E0=((-0.001, 0.0), (0.0, -0.004)))
+    f60 = band_fields(refl, angle_deg=60.0, centre=(17.0, 40.0), Gamma=0.05, Phi=0.02, **kw)
+    f120 = band_fields(pts, angle_deg=120.0, centre=(2 * a - 17.0, 40.0), Gamma=-0.05,
+                       Phi=-0.02, **kw)
+    for q, sign in MIRROR_SIGN.items():
+        lhs = sign * scalar_quantity(f60, q)
+        rhs = scalar_quantity(f120, q)
+        assert np.allclose(lhs, rhs, atol=1e-12 * np.abs(rhs).max()), q
+        if np.abs(rhs).max() > 0 and q not in ("eps11", "eps22", "shear_strain", "m1",
+                                                "kappa1"):
+            # the sign matters: without it these quantities are anti-correlated
+            assert not np.allclose(scalar_quantity(f60, q), rhs), q
+
+
+def test_own_band_cuts_mirror_the_fem_that_chose_the_other_conjugate(tmp_path):
+    """DEM band at 120° (slip and rotation of the reflected band), FEM band at 60°: along the
+    cut normal to each model's own band, with the FEM mirrored, every quantity agrees; the
+    paper's horizontal cut sees the two bands at different places."""
+    W = 40.0
+    write_homog_h5(tmp_path / "homog.h5", angle_deg=120.0, centre=(W - 18.0, 40.0), width=5.0,
+                   Gamma=-0.05, Phi=-0.02)
+    write_fem_h5(tmp_path / "fem.h5", angle_deg=60.0, centre=(18.0, 40.0), width=5.0)
+    r = compare(tmp_path / "homog.h5", tmp_path / "fem.h5", plot=False)
+    nrm = r["normal"]
+    assert nrm["fem_mirrored"] is True
+    assert nrm["band_agreement"]["angle_difference_deg"] == pytest.approx(0.0, abs=0.3)
+    for q in ("phi", "eps12", "skew_stress", "kappa1", "kappa2", "m1", "m2", "eps22"):
+        m = nrm["quantities"][q]
+        # the MLS kernel smooths the DEM side (ℓ = 0.5 mm against FWHM 5 mm)
+        assert m["correlation"] > 0.97, (q, m["correlation"])
+        assert abs(m["lag"]) < 0.3, q
+    assert r["quantities"]["phi"]["correlation"] < 0.5     # horizontal: bands 8 mm apart
+
+
+def _x_fields(p, e, bands):
+    """Superposed band fields of several bands (homogeneous part once)."""
+    out = None
+    for k, kw in enumerate(bands):
+        f = band_fields(p, **kw, **({} if k == 0 else {"E0": ((0, 0), (0, 0))}))
+        out = f if out is None else {key: out[key] + f[key] for key in out}
+    return out
+
+
+def test_compare_reports_an_x_pair_and_cuts_its_dominant_arm(tmp_path):
+    x_pair = [dict(angle_deg=120.0, centre=(20.0, 40.0), width=4.0, Phi=0.03, P=0.15),
+              dict(angle_deg=60.0, centre=(20.0, 40.0), width=4.0, Phi=0.015, P=0.075)]
+    write_homog_h5(tmp_path / "homog.h5", field_fn=lambda p, e: _x_fields(p, e, x_pair),
+                   strains=(0.05,))
+    write_fem_h5(tmp_path / "fem.h5", angle_deg=60.0, centre=(20.0, 40.0), width=5.0)
+    r = compare(tmp_path / "homog.h5", tmp_path / "fem.h5", plot=False)
+    pat = r["dem"]["pattern"]
+    assert pat["kind"] == "pair" and r["fem"]["pattern"]["kind"] == "single"
+    incs = [b["inclination_deg"] for b in pat["bands"]]
+    assert incs[0] == pytest.approx(120.0, abs=0.5) and incs[1] == pytest.approx(60.0, abs=0.5)
+    assert np.hypot(*(np.asarray(pat["crossing"]) - [20.0, 40.0])) < 0.3
+    # the horizontal cut crosses the dominant band half way along its longer arm, not at the
+    # crossing (where it would meet both bands at once): |y − 40| ≈ a quarter of the band's
+    # vertical reach inside the box
+    y = r["cut"]["p0"][1]
+    assert 12.0 < abs(y - 40.0) < 25.0
+    # own-band cuts: the FEM has its band on the other side, so it is mirrored
+    assert r["normal"]["fem_mirrored"] is True

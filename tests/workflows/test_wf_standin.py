@@ -6,7 +6,7 @@ report lists every figure, a rerun hits the cache and an interrupted run resumes
 import re
 
 import pytest
-from wf_helpers import STANDINS, read_json
+from wf_helpers import STANDINS, read_json, sources_frozen
 
 from workflows.paper import paper_stages
 from workflows.report import FIGURES
@@ -17,6 +17,12 @@ def stages(extra=None):
     ov = dict(STANDINS)
     ov.update(extra or {})
     return paper_stages("tiny", ov)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _frozen_sources():
+    with sources_frozen():
+        yield
 
 
 @pytest.fixture(scope="module")

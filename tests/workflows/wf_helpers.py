@@ -4,13 +4,16 @@ the runner, calibration, comparison and report run end to end in seconds."""
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import sys
+from contextlib import contextmanager
 from pathlib import Path
 
 import h5py
 import numpy as np
+import pytest
 
 from common.h5meta import standard_attrs
 
@@ -113,6 +116,21 @@ def standin_fem(ctx):
 STANDINS = {"dem_mono2d": {"fn": standin_dem}, "dem_poly2d": {"fn": standin_dem},
             "dem_mono3d": {"fn": standin_dem}, "homog_mono2d": {"fn": standin_homog},
             "homog_poly2d": {"fn": standin_homog}, "fem": {"fn": standin_fem}}
+
+
+@contextmanager
+def sources_frozen():
+    """Hash each stage's sources once for the whole test module: on the shared machine other
+    engineers edit dem/ and micropolar_fem/ while a test runs, and a rerun would then miss
+    the cache for a reason the test is not about (the code-version key itself is tested on
+    private sources in test_wf_stages.py)."""
+    import workflows.stages as stg
+
+    real = stg.source_hash
+    memo = functools.cache(lambda paths: real(paths))
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(stg, "source_hash", lambda paths, root=stg.ROOT: memo(tuple(paths)))
+        yield
 
 
 def read_json(p):
