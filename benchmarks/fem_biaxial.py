@@ -52,27 +52,33 @@ def cli_run(args: list[str], out: Path, ranks: int = 1) -> dict:
             "newton_its_total": int(np.sum(its))}
 
 
-def band_row(h: float, l: float, tmp: Path) -> dict:
+def band_row(h: float, l: float, tmp: Path, eta: float | None = None) -> dict:
     from micropolar_fem.band import band_from_h5
 
-    cfg = tmp / f"band_{h}_{l}.toml"
-    cfg.write_text(f"[geometry]\nh = {h}\n[material]\nl = {l}\n[output]\ngrid_spacing = 0.5\n"
-                   "every = 2\nfields = false\n[loading]\naxial_strain = 0.06\nn_steps = 20\n")
-    out = tmp / f"band_{h}_{l}"
+    cfg = tmp / f"band_{h}_{l}_{eta}.toml"
+    visc = "" if eta is None else f"eta = {eta}\n"
+    cfg.write_text(f"[geometry]\nh = {h}\n[material]\nl = {l}\n{visc}[output]\n"
+                   "grid_spacing = 0.5\nevery = 2\nfields = false\n[loading]\n"
+                   "axial_strain = 0.06\nn_steps = 20\n")
+    out = tmp / f"band_{h}_{l}_{eta}"
     row = cli_run([str(cfg)], out)
-    row.update(h=h, l=l, **{k: v for k, v in band_from_h5(out / "fem.h5").items()
-                            if k in ("width", "localisation", "rotation_localisation")})
+    row.update(h=h, l=l, eta=eta, **{k: v for k, v in band_from_h5(out / "fem.h5").items()
+                            if k in ("width", "active_width", "inclination_deg",
+                                     "bands_per_cut", "localisation",
+                                     "rotation_localisation")})
     return row
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick-only", action="store_true")
-    ap.add_argument("--sizes", type=float, nargs="+", default=[2.0, 1.333, 1.0])
+    ap.add_argument("--sizes", type=float, nargs="+", default=[2.0, 1.5, 1.0])
     ap.add_argument("--lengths", type=float, nargs="+", default=[1.0, 0.05])
+    ap.add_argument("--etas", type=float, nargs="*", default=[0.0, 0.05],
+                    help="viscosities compared with the default on h = 2 (rate dependence)")
     args = ap.parse_args(argv)
     res = {"meta": {"machine": platform.node(),
-                    "note": "2 shared cores (six engineers): noisy"}, "quick": [], "band": []}
+                    "note": "2 shared cores (five engineers): noisy"}, "quick": [], "band": [], "eta": []}
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
         for ranks in (1, 2):
@@ -85,6 +91,10 @@ def main(argv=None):
                 for h in args.sizes:
                     res["band"].append(band_row(h, l, tmp))
                     print(res["band"][-1], flush=True)
+            for l in args.lengths:
+                for eta in args.etas:
+                    res["eta"].append(band_row(2.0, l, tmp, eta))
+                    print(res["eta"][-1], flush=True)
     OUT.mkdir(exist_ok=True)
     (OUT / "fem_biaxial.json").write_text(json.dumps(res, indent=1))
     L = ["# Biaxial runs", "", res["meta"]["note"] + ".", "",
@@ -98,12 +108,32 @@ def main(argv=None):
                  f"({100 * r['post_peak_drop']:.1f} %) |")
     if res["band"]:
         L += ["", "## Band width against mesh size", "",
-              "| l mm | h mm | dofs | wall s | complete | band width mm | localisation "
-              "(0.2 = uniform) | rotation localisation |", "|---|---|---|---|---|---|---|---|"]
+              "Half-maximum width along x of the plastic strain gained after the peak (since "
+              "peak) and over the last 1 % of axial strain (active), median over the cuts "
+              "0.55-0.85 H, at 6 % axial strain; inclination to the horizontal from the "
+              "profile maxima (`micropolar_fem.band`). Normal width = width x sin(incl.).", "",
+              "| l mm | h mm | dofs | wall s | complete | width since peak mm | active width mm"
+              " | active / h | incl. deg | bands per cut | localisation (0.2 = uniform) | "
+              "Newton its/step mean (max) | peak N/mm² | drop at 6 % |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in res["band"]:
             L.append(f"| {r['l']:g} | {r['h']:g} | {r['dofs']} | {r['wall_s']:.0f} | "
-                     f"{r['complete']} | {r['width']:.2f} | {r['localisation']:.2f} | "
-                     f"{r['rotation_localisation']:.2f} |")
+                     f"{r['complete']} | {r['width']:.2f} | {r['active_width']:.2f} | "
+                     f"{r['active_width'] / r['h']:.2f} | {r['inclination_deg']:.0f} | "
+                     f"{r['bands_per_cut']:g} | {r['localisation']:.2f} | "
+                     f"{r['newton_its_mean']:.1f} ({r['newton_its_max']}) | "
+                     f"{r['peak_stress']:.2f} | {100 * r['post_peak_drop']:.1f} % |")
+    if res["eta"]:
+        L += ["", "## Viscosity (h = 2 mm; default eta = 0.02 N/mm² in the table above)", "",
+              "| l mm | eta N/mm² | complete | wall s | peak N/mm² at strain | end stress | "
+              "width since peak mm | active width mm | Newton its/step mean (max) |",
+              "|---|---|---|---|---|---|---|---|---|"]
+        for r in res["eta"]:
+            L.append(f"| {r['l']:g} | {r['eta']:g} | {r['complete']} | {r['wall_s']:.0f} | "
+                     f"{r['peak_stress']:.2f} at {r['peak_strain']:.4f} | "
+                     f"{r['end_stress']:.2f} at {r['end_strain']:.4f} | {r['width']:.2f} | "
+                     f"{r['active_width']:.2f} | {r['newton_its_mean']:.1f} "
+                     f"({r['newton_its_max']}) |")
     (OUT / "fem_biaxial.md").write_text("\n".join(L) + "\n")
 
 

@@ -16,14 +16,19 @@ from common.config import ConfigError, check_choice, check_number, deep_merge, l
 PROBLEMS = ("biaxial", "mesh")
 
 # The material defaults are fem-material's documented set (ehlers.default_sand,
-# docs/ehlers_model.md §6) except the hardening/softening of the friction parameter: a band
-# under displacement control needs a post-peak branch without snap-back. Estimate: the
-# elastic unloading of the specimen after the peak (drop ~ 20 N/mm² over a modulus ~ 2100
-# N/mm², times H = 80 mm: ~ 0.8 mm) must be taken up by the band (width w ~ 6 - 8 mm) within
-# the softening scale, w xi_s >~ 1 mm, hence xi_s = 0.15; beta0 = 0.75 beta and beta_res =
-# 0.65 beta give a marked peak. Steeper softening (xi_s = 0.02 - 0.1) stops Newton at the
-# peak on the meshes we can afford here (README, limitations).
-BIAXIAL_OVERRIDES = {"beta0": 0.16, "beta_res": 0.14, "xi_h": 0.002, "xi_s": 0.15}
+# docs/ehlers_model.md §6) except the hardening/softening of the friction parameter and a
+# small viscosity. beta0 = 0.75 beta and beta_res = 0.65 beta give a marked peak; xi_s = 0.15
+# keeps the post-peak branch of the l = 1 mm specimen free of snap-back under displacement
+# control (estimate: the elastic unloading after the peak, ~ 20 N/mm² / 2100 N/mm² * H ~
+# 0.8 mm, must be taken up by the band within the softening scale, w xi_s >~ 1 mm).
+# eta: Perzyna viscosity per unit axial strain rate (the biaxial pseudo-time is the axial
+# strain): each load step's local and global problems stay solvable as the step is cut
+# back (eta/dtau grows), so Newton gets past the peak also in the Cauchy limit l -> 0,
+# where the band is as narrow as the mesh and the rate-independent branch snaps back.
+# eta = 0.02 N/mm² raises the peak by 0.8 % (0.05: 1.5 %) and changes the band width by
+# < 1 % (README, benchmarks/results/fem_biaxial.md).
+BIAXIAL_OVERRIDES = {"beta0": 0.16, "beta_res": 0.14, "xi_h": 0.002, "xi_s": 0.15,
+                     "eta": 0.02}
 
 
 def _material_defaults() -> dict:
