@@ -201,8 +201,14 @@ def restore(folder: Path, comm, solver) -> LoadState:
     return st
 
 
-def remove(out_dir: Path, comm) -> None:
-    """A fresh run (or a completed one) leaves no checkpoint behind to resume from."""
+def remove(out_dir: Path, comm, patterns: tuple[str, ...] = (DIRNAME,)) -> None:
+    """Delete the checkpoint (and whatever else matches `patterns`) in out_dir: a completed
+    run leaves nothing to resume from, a fresh one nothing of an older run."""
     if comm.rank == 0:
-        shutil.rmtree(out_dir / DIRNAME, ignore_errors=True)
+        for pattern in patterns:
+            for path in out_dir.glob(pattern):
+                if path.is_dir():
+                    shutil.rmtree(path, ignore_errors=True)
+                else:
+                    path.unlink(missing_ok=True)
     comm.barrier()

@@ -64,7 +64,8 @@ def run(cfg: dict, out_dir: str | Path | None, comm=MPI.COMM_WORLD, verbose: boo
     if ckpt is not None:
         checkpoint.check(ckpt, cfg, comm)  # another config or rank count: refused before work
     elif out is not None:
-        checkpoint.remove(out, comm)  # a fresh run: nothing stale to resume from later
+        # a fresh run: no checkpoint to resume from later, no field segments of an old run
+        checkpoint.remove(out, comm, (checkpoint.DIRNAME, "fields-from-*"))
     if out is not None and comm.rank == 0:
         out.mkdir(parents=True, exist_ok=True)
     setup = setup or build_setup(cfg, comm)
@@ -188,7 +189,7 @@ def run(cfg: dict, out_dir: str | Path | None, comm=MPI.COMM_WORLD, verbose: boo
         if res.completed:
             checkpoint.remove(out, comm)
     res.wall_s = time.perf_counter() - t_start
-    prog.done(step=step)
+    prog.update(t, force=True, step=step)
     return res
 
 

@@ -95,10 +95,13 @@ def test_killed_run_resumes_to_the_uninterrupted_state(tmp_path, monkeypatch, un
             raise Killed
         return write_h5(path, *args, **kwargs)
 
+    stale = tmp_path / "fields-from-000099.xdmf"  # a segment of an older run here
+    stale.write_text("old")
     monkeypatch.setattr(checkpoint, "atomic_h5", dying)
     with pytest.raises(Killed):
         run(cfg, tmp_path, verbose=False)
     monkeypatch.undo()
+    assert not stale.exists()  # a fresh run removed it
     ck = tmp_path / checkpoint.DIRNAME
     assert (ck / "step-000004/state.h5").is_file()
     assert not (ck / "step-000006/state.h5").exists()  # half-written: not a checkpoint
