@@ -203,17 +203,27 @@ def test_checkpoint_check_refuses_other_config_and_rank_count(tmp_path):
 
 @pytest.mark.mpi
 @pytest.mark.skipif(not MPIRUN.exists(), reason="the venv's mpirun is missing")
-def test_two_rank_checkpoint_resumes_on_two_ranks_only(tmp_path, uninterrupted):
+def test_two_rank_checkpoint_resumes_on_two_ranks_only(tmp_path):
+    """Per-rank checkpoint files; a resume on another rank count is refused; the 2-rank
+    paused-and-resumed run equals the serial one (a shorter plastic case, to save time)."""
+    short = {"axial_strain": 0.025, "n_steps": 5}
+    ref = tmp_path / "serial"
+    assert run(build_config({**USER, "loading": {**USER["loading"], **short}}), ref,
+               verbose=False).completed
     cfg = tmp_path / "c.toml"
-    cfg.write_text(TOML + "fields = false\n")
+    cfg.write_text(TOML.replace("axial_strain = 0.04", "axial_strain = 0.025")
+                   .replace("n_steps = 10", "n_steps = 5") + "fields = false\n")
     out = tmp_path / "p"
-    r = _cli("run", cfg, "--out", out, "--max-steps", 4, "--quiet", mpi=2)
+    r = _cli("run", cfg, "--out", out, "--max-steps", 2, "--quiet", mpi=2)
     assert r.returncode == 4, r.stderr
-    assert {p.name for p in (out / "checkpoint/step-000004").iterdir()} == {
+    assert "mpirun -n 2" in r.stdout
+    assert {p.name for p in (out / "checkpoint/step-000002").iterdir()} == {
         "rank-0.h5", "rank-1.h5", "state.h5"}
     r = _cli("resume", out, "--quiet")
     assert r.returncode == 2 and "2 MPI rank" in r.stderr
     r = _cli("resume", out, "--quiet", mpi=2)
     assert r.returncode == 0, r.stderr
+    a, b = _fem_h5(ref / "fem.h5"), _fem_h5(out / "fem.h5")
+    assert len(a[0]["step"]) > 3 and a[0]["newton_iterations"].max() > 2  # plastic steps
     # 2 ranks vs serial: the same to the round-off of the partitioned sums
-    _assert_same_run(uninterrupted, _fem_h5(out / "fem.h5"), exact=False)
+    _assert_same_run(a, b, exact=False)
