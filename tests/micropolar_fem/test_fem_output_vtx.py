@@ -87,7 +87,8 @@ def test_xdmf_cell_stress_integrates_to_the_platen_reaction(tmp_path):
                     reason="adios2 Python bindings not installed (pip install adios2)")
 def test_vtx_read_back_with_adios2(tmp_path):
     """The .bp data themselves: times, the stress identity and the platen displacement."""
-    import adios2
+    import adios2  # after dolfinx: the other order loads the wheel's ADIOS2 libraries first
+    # and dolfinx's then fail with an undefined symbol
 
     _, lc = _elastic_run(tmp_path, "both")
     with adios2.FileReader(str(tmp_path / "fields.bp")) as f:
