@@ -199,6 +199,10 @@ def test_checkpoint_check_refuses_other_config_and_rank_count(tmp_path):
         checkpoint.check(folder, cfg, TwoRanks())
     st2 = checkpoint.restore(folder, cfg_comm(), setup.solver)
     assert (st2.t, st2.step, st2.dt, st2.curve) == (0.25, 1, 0.2, {"step": [0, 1]})
+    # same config, other mesh (e.g. an edited .msh file under the same name): refused
+    other = build_setup(build_config({**USER, "geometry": {"h": 5.0}}), cfg_comm())
+    with pytest.raises(ConfigError, match="same mesh and partition"):
+        checkpoint.restore(folder, cfg_comm(), other.solver)
 
 
 @pytest.mark.mpi
