@@ -110,6 +110,10 @@ def check(folder: Path, cfg: dict, comm) -> None:
         stored = json.loads(f.attrs["config"])
         n_ranks = int(f.attrs["mpi_ranks"])
         version = str(f.attrs["code_version"])
+        fmt = str(f.attrs["format_version"])
+    if fmt != FORMAT_VERSION:
+        raise ConfigError("checkpoint", str(folder), f"checkpoint format {FORMAT_VERSION} "
+                          f"(this one has {fmt}): start the run afresh")
     if solution_hash(stored) != solution_hash(cfg):
         diff = ", ".join(_differences(solution_config(stored), solution_config(cfg))) or "?"
         raise ConfigError("checkpoint", str(folder),
