@@ -1,5 +1,6 @@
-"""Biaxial test (DESIGN.md §6): a peak, softening, localised plastic strain and
-micro-rotation started by the weak zone; band width against mesh size (slow)."""
+"""Biaxial test (DESIGN.md §6): a peak, softening, one inclined band of localised plastic
+strain and micro-rotation started by the weak zone; the Cauchy limit l -> 0 followed past
+the peak (Perzyna regularisation); band width against mesh size (slow)."""
 
 import numpy as np
 import pytest
@@ -9,48 +10,73 @@ from micropolar_fem.config import build_config
 from micropolar_fem.run import run
 
 
-def _run(tmp_path, h, l=1.0, name="b"):
-    cfg = build_config({"geometry": {"h": h}, "material": {"l": l},
+def _run(tmp_path, h, l=1.0, name="b", **material):
+    cfg = build_config({"geometry": {"h": h}, "material": {"l": l, **material},
                         "loading": {"axial_strain": 0.06, "n_steps": 20},
                         "output": {"every": 2, "grid_spacing": 0.5, "fields": False}})
     res = run(cfg, tmp_path / name, verbose=False)
     return cfg, res, tmp_path / name / "fem.h5"
 
 
-def test_biaxial_softens_and_localises(tmp_path):
-    cfg, res, h5 = _run(tmp_path, h=3.0)
-    assert res.completed, res.diagnosis
+def _post_peak(cfg, res):
     sig = np.array(res.curve["axial_stress"])
     k = int(np.argmax(sig))
+    assert res.completed, res.diagnosis
     assert 0 < k < len(sig) - 2  # a peak inside the path
     assert sig[k] > 3 * cfg["material"]["p0"]  # friction: q/p far above the confinement
-    assert sig[-1] < 0.95 * sig[k]  # softening branch reached
+    assert sig[-1] < 0.85 * sig[k]  # well into the softening branch
+    return sig
+
+
+@pytest.fixture(scope="module")
+def coarse(tmp_path_factory):
+    """The l = 1 mm specimen on the coarse mesh h = 3 mm (shared by the default tests)."""
+    return _run(tmp_path_factory.mktemp("coarse"), h=3.0)
+
+
+def test_biaxial_softens_and_localises_in_one_band(coarse):
+    cfg, res, h5 = coarse
+    sig = _post_peak(cfg, res)
     b = band_from_h5(h5)
     assert b["localisation"] > 0.4  # uniform field: 0.2
     assert b["rotation_localisation"] > 0.4
+    # one band crosses each cut (a rough-rough specimen gives the crossed pair: 2), inclined
+    assert b["bands_per_cut"] == 1
+    assert 30 < b["inclination_deg"] < 80
     assert res.newton_total_iterations / (len(sig) - 1) < 10
 
 
+def test_cauchy_limit_passes_the_peak_with_a_mesh_sized_band(tmp_path, coarse):
+    """l -> 0 on the same coarse mesh: Newton gets past the peak (viscous regularisation),
+    and the band is set by the mesh, far narrower than the Cosserat band of l = 1 mm
+    (~ 20 mm since the peak) and at most a few elements wide."""
+    cfg, res, h5 = _run(tmp_path, h=3.0, l=0.05, name="z")
+    _post_peak(cfg, res)
+    w0 = band_from_h5(h5)["width"]
+    w1 = band_from_h5(coarse[2])["width"]
+    assert w0 < 0.5 * w1, (w0, w1)
+    assert w0 < 4 * 3.0  # a few elements along the cut
+
+
 @pytest.mark.slow
-def test_band_width_mesh_objective_with_l_and_mesh_dependent_without(tmp_path):
-    """l = 1 mm: the half-maximum band width agrees within 10 % on h = 2, 1.5, 1 mm
-    (measured 21.3, 22.1, 21.7 mm) and so does the peak (81.38, 81.41, 81.36 N/mm²).
-    l = 0.05 mm (Cauchy limit): Newton stops at the peak with a diagnosis (consistent with
-    the loss of ellipticity), earlier and lower on the finer mesh (74.39 N/mm² at 2.66 % on
-    h = 2, 73.26 at 2.59 % on h = 1.5): the mesh dependence the Cosserat length removes."""
-    w_l, peak_l = [], []
-    for h in (2.0, 1.5, 1.0):
-        _, res, h5 = _run(tmp_path, h, 1.0, f"l{h}")
-        assert res.completed
-        w_l.append(band_from_h5(h5)["width"])
-        peak_l.append(max(res.curve["axial_stress"]))
-    assert (max(w_l) - min(w_l)) / np.mean(w_l) < 0.10, w_l
-    assert (max(peak_l) - min(peak_l)) / np.mean(peak_l) < 2e-3, peak_l
-    stop = []
-    for h in (2.0, 1.5):
-        _, res0, _ = _run(tmp_path, h, 0.05, f"z{h}")
-        sig = res0.curve["axial_stress"]
-        assert not res0.completed and res0.diagnosis["step"] > 0
-        assert res0.curve["axial_strain"][-1] < 0.03 and sig[-1] == max(sig)  # at the peak
-        stop.append(sig[-1])
-    assert stop[1] < 0.995 * stop[0], stop
+def test_band_width_mesh_objective_with_l_and_shrinking_without(tmp_path):
+    """l = 1 mm: the band width (since the peak and over the last 1 % of strain) agrees
+    within 10 % on h = 2, 1.5, 1 mm, and so does the peak (0.5 %). l = 0.05 mm (Cauchy
+    limit): the band narrows with the mesh (it is a few elements wide), the peak drops."""
+    rows = {}
+    for l in (1.0, 0.05):
+        for h in (2.0, 1.5, 1.0):
+            cfg, res, h5 = _run(tmp_path, h, l, f"l{l}h{h}")
+            _post_peak(cfg, res)
+            b = band_from_h5(h5)
+            rows[l, h] = (b["width"], b["active_width"], max(res.curve["axial_stress"]))
+    for k in range(3):
+        v = [rows[1.0, h][k] for h in (2.0, 1.5, 1.0)]
+        tol = 0.10 if k < 2 else 5e-3
+        assert (max(v) - min(v)) / np.mean(v) < tol, (k, v)
+    for k in range(2):
+        w = [rows[0.05, h][k] for h in (2.0, 1.5, 1.0)]
+        assert w[0] > w[1] > w[2] and w[2] < 0.85 * w[0], (k, w)  # outside the 10 % band
+        assert all(wi < 0.4 * rows[1.0, h][k] for wi, h in zip(w, (2.0, 1.5, 1.0), strict=True))
+    peaks = [rows[0.05, h][2] for h in (2.0, 1.5, 1.0)]
+    assert peaks[0] > peaks[2], peaks
