@@ -26,6 +26,8 @@ def _cli(*args, cwd=ROOT):
     ("[geometry]\nwidht = 40.0\n", "geometry.widht"),          # typo: unknown key
     ("[loading]\ncutback = 1.0\n", "loading.cutback"),
     ("[trigger]\nfactor = 0.0\n", "trigger.factor"),
+    ('[output]\nformat = "vtk"\n', "output.format"),             # xdmf, vtx or both
+    ("[output]\ncheckpoint_every = -1\n", "output.checkpoint_every"),
 ])
 def test_invalid_config_rejected_before_any_work(tmp_path, toml, field):
     cfg = tmp_path / "bad.toml"
