@@ -35,6 +35,9 @@ def _parser() -> argparse.ArgumentParser:
                    help="MLS kernel width over REV centres, mm (default rev_radius/2, the REV radius in mm)")
     r.add_argument("--couple-stress", default="Mbar", help="Mbar (default) or M")
     r.add_argument("--seed", type=int, default=0, help="bootstrap seed")
+    r.add_argument("--configuration", default="current",
+                   help="current (FEM points moved by its u, as the DEM's REV centroids; "
+                        "default) | reference (the FEM mesh points)")
     return p
 
 
@@ -61,6 +64,8 @@ def _validate(a) -> dict:
         raise ConfigError("kernel_length", a.kernel_length, "a number in (0, inf)")
     if a.couple_stress not in ("Mbar", "M"):
         raise ConfigError("couple_stress", a.couple_stress, "'Mbar', 'M'")
+    if a.configuration not in ("current", "reference"):
+        raise ConfigError("configuration", a.configuration, "current, reference")
     fem_h5 = fem / "fem.h5" if fem.is_dir() else fem
     for field, path, group, value in (("dem_frame", a.homog_h5, "frames", a.dem_frame),
                                       ("fem_step", fem_h5, "steps", a.fem_step)):
@@ -97,7 +102,8 @@ def main(argv: list[str] | None = None) -> int:
                   fem_step=a.fem_step, dem_indicator=a.dem_indicator,
                   fem_indicator=a.fem_indicator, quantities=checked["quantities"],
                   n_points=a.n_points, kernel_length=a.kernel_length,
-                  couple_source=a.couple_stress, seed=a.seed, out=out)
+                  couple_source=a.couple_stress, seed=a.seed, out=out,
+                  configuration=a.configuration)
     summary = {k: res[k] for k in ("band_agreement",)}
     for side in ("dem", "fem"):
         b = res[side]["band"]

@@ -2,9 +2,13 @@
 
 `compare(homog_h5, fem_out, ...)`:
 1. reads a homog.h5 frame (default: the last) and the fem.h5 step nearest to its axial strain;
-2. aligns the DEM coordinates on the FEM specimen: the DEM points are translated so that the
-   centre of their bounding box is the specimen centre (W/2, H/2) (REV centroids live in the
-   current configuration and start half a grain inside the boundary; lengths stay in mm);
+2. puts both models in the same configuration: the REV centroids of homog.h5 are current
+   positions, the FEM's fields live on its reference (mesh) points, so by default
+   (`configuration="current"`) the FEM points are moved to x = X + u(X) (its own
+   displacement; at 10 % axial strain the top of the quick specimen is 4 mm lower and the
+   sides 1 mm further out than the mesh); `"reference"` keeps the mesh points. The DEM points
+   are then translated so that the centre of their bounding box is the centre of the FEM's
+   (REV centroids start half a grain inside the boundary; lengths stay in mm);
 3. detects the band pattern of each model from its indicator (band.py: one band or a
    conjugate X pair, the dominant band first) on a regular grid (the model's own grid, else
    the indicator resampled at the detection spacing);
@@ -33,7 +37,13 @@ from .band import Band, BandPattern, NoBandError, detect_bands, mirror_band
 from .cuts import Cut, cut_point, make_cut, normal_half_length, parse_cut, symmetric_normal_cut
 from .fields import DEFAULT_QUANTITIES, QUANTITIES, ModelState, indicator, read_fem, read_homog
 from .metrics import agreement
-from .sampling import grid_over, mesh_points
+from .sampling import (
+    DeformedGridSampler,
+    GridSampler,
+    ScatteredLinearSampler,
+    grid_over,
+    mesh_points,
+)
 
 FORMAT_VERSION = "cmp-1"
 
@@ -41,7 +51,7 @@ FORMAT_VERSION = "cmp-1"
 def specimen_box(fem: ModelState) -> tuple[tuple[float, float], tuple[float, float]]:
     W, H = fem.meta.get("width"), fem.meta.get("height")
     lo = fem.points.min(axis=0)
-    if W is not None and H is not None:
+    if W is not None and H is not None and not fem.meta.get("deformed"):
         return (float(lo[0]), float(lo[1])), (float(lo[0] + W), float(lo[1] + H))
     hi = fem.points.max(axis=0)
     return (float(lo[0]), float(lo[1])), (float(hi[0]), float(hi[1]))
@@ -52,6 +62,22 @@ def align_on(dem: ModelState, box) -> tuple[ModelState, np.ndarray]:
     lo, hi = dem.points.min(axis=0), dem.points.max(axis=0)
     offset = centre - 0.5 * (lo + hi)
     return dem.shifted(offset), offset
+
+
+def deformed(state: ModelState) -> ModelState:
+    """The FEM state on its current points x = X + u(X): a grid state is sampled through
+    the inverse map (sampling.DeformedGridSampler), scattered points by linear interpolation
+    on the moved points' triangulation; both exact for linear fields."""
+    if "u" not in state.fields:
+        raise KeyError("configuration 'current' needs the displacement u in fem.h5")
+    u = np.asarray(state.fields["u"], float).reshape(len(state.points), -1)[:, :2]
+    pts = state.points + u
+    meta = {k: v for k, v in state.meta.items() if k != "_cache"}
+    meta["deformed"] = True
+    sampler = (DeformedGridSampler(state.sampler, u) if isinstance(state.sampler, GridSampler)
+               else ScatteredLinearSampler(pts))
+    return ModelState(state.model, pts, state.fields, sampler, state.spacing,
+                      state.axial_strain, state.label, meta, None)
 
 
 def indicator_grid(state: ModelState, name: str, spacing: float | None = None):
@@ -104,7 +130,7 @@ def compare(homog_h5, fem_out, *, cut: str = "horizontal", dem_frame=None, fem_s
             dem_indicator: str = "rotation", fem_indicator: str = "plastic_strain",
             quantities=DEFAULT_QUANTITIES, n_points: int = 201, kernel_length=None,
             couple_source: str = "Mbar", seed: int = 0, out=None, plot: bool = True,
-            own_band_cuts: bool = True) -> dict:
+            own_band_cuts: bool = True, configuration: str = "current") -> dict:
     """Run the comparison; with `out`, writes metrics.json, profiles.h5 and cmp_fig6.png
     (and cmp_fig6_normal.png for the cuts normal to each model's own band)."""
     cut_spec = parse_cut(cut) if isinstance(cut, str) else cut
@@ -115,7 +141,11 @@ def compare(homog_h5, fem_out, *, cut: str = "horizontal", dem_frame=None, fem_s
                      couple_source=couple_source)
     if fem_step is None and np.isfinite(dem.axial_strain):
         fem_step = ("strain", dem.axial_strain)
+    if configuration not in ("current", "reference"):
+        raise KeyError(f"configuration {configuration!r}; allowed: current, reference")
     fem = read_fem(fem_out, fem_step)
+    if configuration == "current":
+        fem = deformed(fem)
     box = specimen_box(fem)
     dem, offset = align_on(dem, box)
 
@@ -145,6 +175,7 @@ def compare(homog_h5, fem_out, *, cut: str = "horizontal", dem_frame=None, fem_s
                 "pattern": pat_dem.to_json() if pat_dem else None},
         "fem": {"file": str(fem.meta["file"]), "state": fem.label,
                 "axial_strain": fem.axial_strain, "indicator": fem_indicator,
+                "configuration": configuration,
                 "band": band_fem.to_json() if band_fem else None, "band_error": why_fem,
                 "pattern": pat_fem.to_json() if pat_fem else None},
         "specimen_box": [list(box[0]), list(box[1])],

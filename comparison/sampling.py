@@ -101,6 +101,42 @@ def _bilinear_impl(xs, ys, flat, tgt):
             + (1 - tx) * ty * flat[j + 1, i] + tx * ty * flat[j + 1, i + 1])
 
 
+class DeformedGridSampler:
+    """Fields on a regular reference grid X, evaluated at current points x = X + u(X): for
+    each target the material point X is found by the fixed-point iteration
+    X <- x − u(X) (u bilinear on the grid; it contracts while |grad u| < 1, which holds for
+    the strains of a biaxial test), then the grid sampler is evaluated at X. Exact for
+    fields and displacements linear in X, as the bilinear grid itself."""
+
+    def __init__(self, grid: GridSampler, u: np.ndarray, tol: float = 1e-10,
+                 max_iter: int = 100):
+        self.grid, self.tol, self.max_iter = grid, tol, max_iter
+        u = np.asarray(u, float)
+        if grid.index is not None:
+            u = u[grid.index]
+        self.u = u[..., :2]
+        self.spacing = grid.spacing
+
+    def material_points(self, targets: np.ndarray) -> np.ndarray:
+        xs, ys = self.grid.xs, self.grid.ys
+        x = np.asarray(targets, float)
+        flat = self.u.reshape(self.u.shape[0], self.u.shape[1], 2)
+        X = x.copy()
+        scale = max(np.ptp(xs), np.ptp(ys))
+        for _ in range(self.max_iter):
+            Xc = np.column_stack([np.clip(X[:, 0], xs[0], xs[-1]),
+                                  np.clip(X[:, 1], ys[0], ys[-1])])
+            new = x - _bilinear_impl(xs, ys, flat, Xc)
+            done = np.nanmax(np.abs(new - X)) <= self.tol * scale
+            X = new
+            if done:
+                break
+        return X
+
+    def __call__(self, values: np.ndarray, targets: np.ndarray) -> np.ndarray:
+        return self.grid(values, self.material_points(targets))
+
+
 class ScatteredLinearSampler:
     """Piecewise-linear interpolation on the Delaunay triangulation (exact for linear fields)."""
 

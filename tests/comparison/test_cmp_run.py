@@ -1,6 +1,7 @@
 """End to end on synthetic contract files: compare() and `python -m comparison run`."""
 
 import json
+import math
 import subprocess
 import sys
 from pathlib import Path
@@ -25,7 +26,9 @@ def files(tmp_path_factory):
 
 
 def test_compare_recovers_both_bands_and_their_difference(files, tmp_path):
-    r = compare(files / "homog.h5", files, out=tmp_path, n_points=161)
+    # the synthetic REV centres are the undeformed points X: compared on the FEM's mesh points
+    r = compare(files / "homog.h5", files, out=tmp_path, n_points=161,
+                configuration="reference")
     bd, bf = r["dem"]["band"], r["fem"]["band"]
     # FEM on its own 0.5 mm grid: the grid tolerances of test_cmp_band
     assert bf["inclination_deg"] == pytest.approx(55.0, abs=0.05)
@@ -209,3 +212,33 @@ def test_compare_reports_an_x_pair_and_cuts_its_dominant_arm(tmp_path):
     assert 12.0 < abs(y - 40.0) < 25.0
     # own-band cuts: the FEM has its band on the other side, so it is mirrored
     assert r["normal"]["fem_mirrored"] is True
+
+
+def test_fem_is_compared_in_the_dem_current_configuration(tmp_path):
+    """A band plus a large homogeneous deformation (−12 % axial, +8 % lateral): the DEM's REV
+    centroids sit at the current positions x = X + u(X), the FEM stores its fields on the
+    mesh points X. Moving the FEM points by its own u (default) puts both on the same
+    material points: band and profiles agree to the MLS smoothing; against the mesh points
+    the DEM band is rotated by the deformation."""
+    from cmp_helpers import rev_centres
+
+    E0 = ((0.08, 0.0), (0.0, -0.12))
+    band = dict(angle_deg=60.0, centre=(26.0, 52.0), width=4.0, E0=E0)
+    X = rev_centres()
+    ref = band_fields(X, **band)
+    x = X + ref["u"]
+    write_homog_h5(tmp_path / "homog.h5", centres=x, field_fn=lambda c, e: ref, strains=(0.1,))
+    write_fem_h5(tmp_path / "fem.h5", strains=(0.1,), field_fn=lambda p, e: band_fields(p, **band))
+    cur = compare(tmp_path / "homog.h5", tmp_path / "fem.h5", plot=False, own_band_cuts=False)
+    old = compare(tmp_path / "homog.h5", tmp_path / "fem.h5", plot=False, own_band_cuts=False,
+                  configuration="reference")
+    assert cur["band_agreement"]["angle_difference_deg"] == pytest.approx(0.0, abs=0.3)
+    assert abs(cur["band_agreement"]["centre_offset"]) < 0.15
+    for q in ("phi", "eps12", "kappa1"):
+        assert cur["quantities"][q]["correlation"] > 0.98, q
+        assert abs(cur["quantities"][q]["lag"]) < 0.2, q
+    # mesh points: the DEM's band is the FEM's rotated by the deformation gradient,
+    # tan θ' = tan θ (1 − 0.12)/(1 + 0.08): 54.8° against 60°
+    tilted = math.degrees(math.atan(math.tan(math.radians(60.0)) * 0.88 / 1.08))
+    assert old["band_agreement"]["angle_difference_deg"] == pytest.approx(tilted - 60.0, abs=0.3)
+    assert old["quantities"]["phi"]["correlation"] < cur["quantities"]["phi"]["correlation"]

@@ -135,3 +135,23 @@ def test_default_kernel_is_half_the_rev_radius_in_mm_not_in_diameters(tmp_path):
     exact = band_fields(tgt, angle_deg=60.0, centre=(20.0, 40.0), width=12.0)
     sig = 12.0 / 2.3548
     assert np.allclose(homog.sample("phi", tgt), exact["phi"], atol=1.0**2 / sig**2 * 0.02)
+
+
+def test_deformed_grid_sampler_inverts_the_displacement():
+    """Fields and displacement linear in X (a homogeneous deformation with shear): the
+    fixed-point inverse map finds the material point of each current point, so the sampled
+    field is exact (the bilinear interpolant of linear data is the data)."""
+    from comparison.sampling import DeformedGridSampler, GridSampler
+
+    xs, ys = np.linspace(0.0, 20.0, 41), np.linspace(0.0, 40.0, 81)
+    X, Y = np.meshgrid(xs, ys)
+    A = np.array([[0.08, 0.05], [0.02, -0.12]])
+    u = np.stack([A[0, 0] * X + A[0, 1] * Y + 0.3, A[1, 0] * X + A[1, 1] * Y - 0.2], axis=-1)
+    f = 2.0 * X - 0.5 * Y + 1.0
+    Xt = np.random.default_rng(0).uniform([1.0, 1.0], [19.0, 39.0], (200, 2))
+    xt = Xt + Xt @ A.T + np.array([0.3, -0.2])
+    s = DeformedGridSampler(GridSampler(xs, ys, 1), u)
+    assert np.allclose(s.material_points(xt), Xt, atol=1e-8)
+    assert np.allclose(s(f, xt), 2.0 * Xt[:, 0] - 0.5 * Xt[:, 1] + 1.0, atol=1e-8)
+    # a current point outside the deformed specimen has no material point in the grid
+    assert np.isnan(s(f, np.array([[-5.0, 20.0]]))).all()
