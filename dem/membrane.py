@@ -18,13 +18,21 @@ the bottom platen to the top one, R the 90° rotation towards the specimen's ins
 
 and the two chain ends also carry the strip between their centre and their foot point on the
 platen, so the pressures sum to p h x (the chord from platen to platen) exactly and the
-membrane covers the whole height between the platens. 3-d: the outer layer's (y, z) Delaunay
-triangles, each loaded by p x its area vector, one third to each vertex, plus the strips
-between the net's hull and the platens / e3 walls (half to each hull-edge end) and the
-corner patches, so the pressures sum to p x the membrane's area between the planes.
+membrane covers the whole height between the platens. These F_i are p h times the gradient
+of the polygon's area, so the pressure is a conservative load (work -p dV).
 
-Gaps: a chain link opened wider than gap_factor x the smallest diameter is flagged (grains
-can leak) and the chain is identified again from the current positions.
+3-d: the outer layer's (y, z) Delaunay net, extended to the face rectangle between the
+platens and the e3 walls by strips from its hull edges to the planes and corner patches;
+the loads are p times the gradient of the volume this surface encloses (pressure_forces_3d).
+At a vertex inside the net that is the classic p x (area vector / 3) of its triangles; at the
+hull it differs from sharing the strips' area vectors between their ends, which is not a
+gradient (its stiffness is not symmetric) and fed energy into the full-size 3-d specimen
+faster than the dashpots took it out. The loads sum to p x the face area H T.
+
+Topology: the membrane is identified again from the current positions when a link opens
+wider than gap_factor x the smallest diameter beyond its rest length (grains can leak), and in
+2-d also when the outer layer changes (a grain pushed out through the chain, or a chain grain
+pushed inward behind its neighbours); links that persist keep their rest length.
 """
 
 from __future__ import annotations
@@ -98,40 +106,94 @@ def pressure_forces_2d(x, chain, inward, p, h, y_bottom, y_top, force, load):
 
 
 @njit(cache=True)
-def pressure_forces_3d(x, tri, inward, p, force, load, verts):
-    """p x area vector of each triangle (oriented along inward, a unit vector), a third to each
-    vertex. verts maps triangle corners to positions in `load`. Adds into force."""
-    for k in range(load.shape[0]):
+def pressure_forces_3d(x, members, tri, strips, corners, plane_axis, plane_coord, sgn, p,
+                       force, load):
+    """Confining pressure on one side's net as the gradient of the enclosed volume:
+    load_i = sgn p dI/dx_i with I = integral of (x1 - x1_ref) over the face (y, z) rectangle
+    between the platens and the e3 walls, tiled by the net's triangles (x1 linear), the
+    strips from the hull edges to their planes (x1 constant across the strip) and the
+    corner patches (x1 of the corner grain). sgn = +1 left side, -1 right side. The load is
+    conservative (work = -p dV), so the dashpots can settle the specimen; it sums to
+    sgn p (H T, ., .) and, at a net vertex whose triangle fan is closed, it equals the
+    classic p x (area vector / 3) of the adjacent triangles. plane_axis[w] (1: normal e2,
+    2: normal e3) and plane_coord[w] locate the bounding planes; strips[k] = (a, b, w),
+    corners[k] = (v, w1, w2) index `members`. Adds into force, writes load (rows = members),
+    returns the face integral of x1 (the volume between the surface and the plane x1 = 0)."""
+    n = members.shape[0]
+    for k in range(n):
         for a in range(3):
             load[k, a] = 0.0
+    xref = x[members[0], 0]   # any constant: it shifts I by a node-independent amount
+    integral = 0.0
+    area_sum = 0.0
     for t in range(tri.shape[0]):
-        ia = verts[tri[t, 0]]
-        ib = verts[tri[t, 1]]
-        ic = verts[tri[t, 2]]
-        ax = x[ib, 0] - x[ia, 0]
-        ay = x[ib, 1] - x[ia, 1]
-        az = x[ib, 2] - x[ia, 2]
-        bx = x[ic, 0] - x[ia, 0]
-        by = x[ic, 1] - x[ia, 1]
-        bz = x[ic, 2] - x[ia, 2]
-        nx = 0.5 * (ay * bz - az * by)
-        ny = 0.5 * (az * bx - ax * bz)
-        nz = 0.5 * (ax * by - ay * bx)
-        if nx * inward[0] + ny * inward[1] + nz * inward[2] < 0.0:
-            nx, ny, nz = -nx, -ny, -nz
-        for c in range(3):
-            v = tri[t, c]
-            load[v, 0] += p * nx / 3.0
-            load[v, 1] += p * ny / 3.0
-            load[v, 2] += p * nz / 3.0
-    for k in range(load.shape[0]):
+        ia = tri[t, 0]
+        ib = tri[t, 1]
+        ic = tri[t, 2]
+        ya, za = x[members[ia], 1], x[members[ia], 2]
+        yb, zb = x[members[ib], 1], x[members[ib], 2]
+        yc, zc = x[members[ic], 1], x[members[ic], 2]
+        area = 0.5 * ((yb - ya) * (zc - za) - (zb - za) * (yc - ya))
+        s = 1.0 if area >= 0.0 else -1.0
+        xm = (x[members[ia], 0] + x[members[ib], 0] + x[members[ic], 0]) / 3.0 - xref
+        g = s * xm * 0.5
+        third = abs(area) / 3.0
+        integral += abs(area) * xm
+        area_sum += abs(area)
+        load[ia, 0] += third
+        load[ib, 0] += third
+        load[ic, 0] += third
+        load[ia, 1] += g * (zb - zc)
+        load[ib, 1] += g * (zc - za)
+        load[ic, 1] += g * (za - zb)
+        load[ia, 2] += g * (yc - yb)
+        load[ib, 2] += g * (ya - yc)
+        load[ic, 2] += g * (yb - ya)
+    for k in range(strips.shape[0]):
+        a = strips[k, 0]
+        b = strips[k, 1]
+        q = plane_axis[strips[k, 2]]         # the strip runs along e_q to its plane
+        r = 3 - q                            # and spans the edge along e_r
+        P = plane_coord[strips[k, 2]]
+        xa = x[members[a], 0] - xref
+        xb = x[members[b], 0] - xref
+        ga = P - x[members[a], q]
+        gb = P - x[members[b], q]
+        L = x[members[b], r] - x[members[a], r]
+        w = 2.0 * xa * ga + 2.0 * xb * gb + xa * gb + xb * ga
+        s = 1.0 if L * (ga + gb) >= 0.0 else -1.0
+        integral += s * L * w / 6.0
+        area_sum += s * L * (ga + gb) / 2.0
+        load[a, 0] += s * L * (2.0 * ga + gb) / 6.0
+        load[b, 0] += s * L * (2.0 * gb + ga) / 6.0
+        load[a, q] -= s * L * (2.0 * xa + xb) / 6.0
+        load[b, q] -= s * L * (2.0 * xb + xa) / 6.0
+        load[a, r] -= s * w / 6.0
+        load[b, r] += s * w / 6.0
+    for k in range(corners.shape[0]):
+        v = corners[k, 0]
+        q1 = plane_axis[corners[k, 1]]
+        q2 = plane_axis[corners[k, 2]]
+        g1 = plane_coord[corners[k, 1]] - x[members[v], q1]
+        g2 = plane_coord[corners[k, 2]] - x[members[v], q2]
+        s = 1.0 if g1 * g2 >= 0.0 else -1.0
+        xv = x[members[v], 0] - xref
+        integral += s * g1 * g2 * xv
+        area_sum += s * g1 * g2
+        load[v, 0] += s * g1 * g2
+        load[v, q1] -= s * g2 * xv
+        load[v, q2] -= s * g1 * xv
+    for k in range(n):
         for a in range(3):
-            force[verts[k], a] += load[k, a]
+            load[k, a] *= sgn * p
+            force[members[k], a] += load[k, a]
+    return integral + xref * area_sum
 
 
 @njit(cache=True)
-def max_link_gap(x, radius, links):
-    """Largest surface gap |x_i - x_j| - r_i - r_j over the links, and the link's index."""
+def max_link_opening(x, rest, links):
+    """Largest opening |x_i - x_j| - l_ij of a link beyond its rest length (for touching
+    neighbours, l_ij = r_i + r_j, the surface gap), and the link's index."""
     worst = -1e300
     where = -1
     for k in range(links.shape[0]):
@@ -140,7 +202,7 @@ def max_link_gap(x, radius, links):
         d2 = 0.0
         for a in range(x.shape[1]):
             d2 += (x[i, a] - x[j, a]) ** 2
-        g = np.sqrt(d2) - radius[i] - radius[j]
+        g = np.sqrt(d2) - rest[k]
         if g > worst:
             worst = g
             where = k
@@ -197,6 +259,11 @@ def chains_2d(x: np.ndarray, radius: np.ndarray, y_bottom: float,
     return np.asarray(left_chain, dtype=np.int64), np.asarray(right_chain, dtype=np.int64)
 
 
+def _polygon_distance(p, poly) -> float:
+    n = len(poly)
+    return min(_segment_distance(p, poly[k], poly[(k + 1) % n]) for k in range(n))
+
+
 def _segment_distance(p, a, b) -> float:
     e = b - a
     t = 0.0 if e @ e == 0 else float(np.clip((p - a) @ e / (e @ e), 0.0, 1.0))
@@ -218,8 +285,17 @@ def outer_layer_3d(x: np.ndarray, radius: np.ndarray, side: int) -> np.ndarray:
 
 
 def surface_network_3d(x: np.ndarray, members: np.ndarray):
-    """(y, z) Delaunay triangles of the outer layer (indices into members) and its edges."""
-    tri = Delaunay(x[members][:, 1:]).simplices.astype(np.int64)
+    """(y, z) Delaunay triangles of the outer layer (indices into members) and its edges.
+    Slivers (area below 1e-3 of the median, from collinear grains of a lattice row along
+    a wall) are dropped: their long edges would be membrane links across the whole
+    specimen, and their area, of either sign as the grains move, would break the tiling of
+    the face that the pressure integrates over."""
+    yz = x[members][:, 1:]
+    tri = Delaunay(yz).simplices.astype(np.int64)
+    a = yz[tri[:, 1]] - yz[tri[:, 0]]
+    b = yz[tri[:, 2]] - yz[tri[:, 0]]
+    area = 0.5 * np.abs(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0])
+    tri = tri[area > 1e-3 * np.median(area)]
     edges = set()
     for a, b, c in tri:
         for i, j in ((a, b), (b, c), (c, a)):
@@ -255,32 +331,13 @@ def boundary_strips_3d(x: np.ndarray, members: np.ndarray, tri: np.ndarray,
             np.array(corners, dtype=np.int64).reshape(-1, 3))
 
 
-def strip_loads_3d(x, members, strips, corners, wall_point, wall_normal, inward, p, load):
-    """p x the area vectors of the strips between the net's hull and the bounding planes
-    (half to each edge end) and of the corner patches (to the corner grain); adds into load
-    (rows = members)."""
-    xa = x[members[strips[:, 0]]]
-    xb = x[members[strips[:, 1]]]
-    P, N = wall_point[strips[:, 2]], wall_normal[strips[:, 2]]
-    fa, fb = _foot_rows(xa, P, N), _foot_rows(xb, P, N)
-    area = 0.5 * np.cross(fb - xa, fa - xb)
-    area *= np.sign(area @ inward)[:, None]
-    np.add.at(load, strips[:, 0], 0.5 * p * area)
-    np.add.at(load, strips[:, 1], 0.5 * p * area)
-    if len(corners):
-        xv = x[members[corners[:, 0]]]
-        P1, N1 = wall_point[corners[:, 1]], wall_normal[corners[:, 1]]
-        P2, N2 = wall_point[corners[:, 2]], wall_normal[corners[:, 2]]
-        f1 = _foot_rows(xv, P1, N1)
-        f2 = _foot_rows(xv, P2, N2)
-        f12 = _foot_rows(f1, P2, N2)
-        area = 0.5 * np.cross(f12 - xv, f2 - f1)
-        area *= np.sign(area @ inward)[:, None]
-        np.add.at(load, corners[:, 0], p * area)
-
-
-def _foot_rows(x, point, normal):
-    return x - np.einsum("kd,kd->k", x - point, normal)[:, None] * normal
+def plane_axes(point: np.ndarray, normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(axis, coordinate) of bounding planes normal to e2 or e3 (the platens and the plane
+    strain walls), as pressure_forces_3d wants them; other planes are refused."""
+    axis = np.argmax(np.abs(normal), axis=1).astype(np.int64)
+    if np.any(axis == 0) or np.any(np.abs(normal[np.arange(len(axis)), axis]) != 1.0):
+        raise ValueError("the 3-d membrane's bounding planes must be normal to e2 or e3")
+    return axis, np.ascontiguousarray(point[np.arange(len(axis)), axis])
 
 
 def rest_lengths(x: np.ndarray, radius: np.ndarray, links: np.ndarray) -> np.ndarray:
@@ -365,11 +422,13 @@ class Membrane:
         self.energy = 0.0
         self.enabled_pressure = True
         self.bounds = None if walls is None else (walls.point.copy(), walls.normal.copy())
+        self.links = None
         self.identify(x, radius, y_bottom, y_top)
 
     # -- topology
     def identify(self, x, radius, y_bottom, y_top):
-        """(Re-)build the chains / nets and their links from the current positions."""
+        """(Re-)build the chains / nets and their links from the current positions; a link
+        that was already there keeps its rest length (only new links start unstretched)."""
         if self.dim == 2:
             left, right = chains_2d(x, radius, y_bottom, y_top)
             self.sides = [left, right]
@@ -387,10 +446,29 @@ class Membrane:
                 self.corners.append(co)
                 parts.append(edges)
             links = np.vstack(parts)
-        self.links = np.ascontiguousarray(links, dtype=np.int64)
-        self.rest = rest_lengths(x, radius, self.links)
+        links = np.ascontiguousarray(links, dtype=np.int64)
+        rest = rest_lengths(x, radius, links)
+        if getattr(self, "links", None) is not None:   # links that persist keep their rest
+            old = {(int(i), int(j)): r for (i, j), r in zip(self.links, self.rest, strict=True)}
+            for k, (i, j) in enumerate(links):
+                rest[k] = old.get((int(i), int(j)), old.get((int(j), int(i)), rest[k]))
+        self.links, self.rest = links, rest
         self.link_force = np.zeros((len(self.links), self.dim))
         self.loads = [np.zeros((len(s), self.dim)) for s in self.sides]
+
+    def _pressure_3d(self, x, walls, force, loads) -> list[float]:
+        axis, coord = plane_axes(walls.point, walls.normal)
+        return [pressure_forces_3d(x, self.sides[side], self.tri[side], self.strips[side],
+                                   self.corners[side], axis, coord, sgn, self.p, force,
+                                   loads[side])
+                for side, sgn in ((LEFT, 1.0), (RIGHT, -1.0))]
+
+    def enclosed_volume_3d(self, x, walls) -> float:
+        """Volume between the two membrane surfaces (the nets through the grain centres,
+        extended to the platens and e3 walls): the volume the pressure acts on."""
+        scratch = [np.zeros((len(s), 3)) for s in self.sides]
+        left, right = self._pressure_3d(x, walls, np.zeros_like(x), scratch)
+        return float(right - left)
 
     def members(self) -> np.ndarray:
         return np.unique(np.concatenate(self.sides))
@@ -407,33 +485,66 @@ class Membrane:
                 pressure_forces_2d(x, self.sides[side], inward, self.p, self.h, yb, yt,
                                    sim.force, self.loads[side])
         else:
-            for side, sgn in ((LEFT, 1.0), (RIGHT, -1.0)):
-                members = self.sides[side]
-                inward = np.array([sgn, 0.0, 0.0])
-                pressure_forces_3d(x, self.tri[side], inward, self.p, sim.force,
-                                   self.loads[side], members)
-                strip = np.zeros_like(self.loads[side])
-                strip_loads_3d(x, members, self.strips[side], self.corners[side],
-                               sim.walls.point, sim.walls.normal, inward, self.p, strip)
-                self.loads[side] += strip
-                sim.force[members] += strip
+            self._pressure_3d(x, sim.walls, sim.force, self.loads)
         if self.check_every and (sim.step_count + 1) % self.check_every == 0:
-            self.check_gaps(sim)
+            self.check_topology(sim)
 
-    def check_gaps(self, sim) -> None:
+    def check_topology(self, sim) -> None:
+        """Re-identify the membrane when it no longer wraps the outer layer: a link opened
+        wider than the gap limit beyond its rest length (grains can leak through), or, in
+        2-d, the outermost layer changed (a grain pushed out through the chain, or a chain
+        grain pushed inward behind its neighbours). A change counts when it is clear of the
+        rays' resolution: a new outer grain whose centre lies outside the chain polygon, or
+        a dropped chain grain lying inside the new polygon by more than a quarter of the
+        smallest radius. 3-d nets are checked for openings only (their outer-layer search
+        is O(N^2))."""
         x, r = sim.particles.x, sim.particles.radius
-        gap, k = max_link_gap(x, r, self.links)
-        if gap <= self.gap:
-            return
-        i, j = self.links[k]
-        self.events.append((int(sim.step_count), f"gap {gap:.4g} mm between {i} and {j}"))
         yb = sim.walls.point[self.platens[0], 1]
         yt = sim.walls.point[self.platens[1], 1]
+        opening, k = max_link_opening(x, self.rest, self.links)
+        cause = None
+        if opening > self.gap:
+            i, j = self.links[k]
+            cause = f"gap {opening:.4g} mm between {i} and {j}"
+        elif self.dim == 2:
+            cause = self._outer_layer_change(x, r, yb, yt)
+        if cause is None:
+            return
+        self.events.append((int(sim.step_count), cause))
         try:
             self.identify(x, r, yb, yt)
         except ValueError as err:
-            raise MembraneError(sim.step_count, int(i), f"chain broken ({err})") from err
+            raise MembraneError(sim.step_count, -1, f"chain broken ({err})") from err
         self.events.append((int(sim.step_count), "membrane re-identified"))
+
+    def _outer_layer_change(self, x, r, yb, yt) -> str | None:
+        """Why the 2-d outer layer differs from the chains (None if it does not), searched
+        among the grains within 3 r_max of either chain."""
+        left, right = self.sides
+        band = 3.0 * float(r.max())
+        near = np.flatnonzero((x[:, 0] < x[left, 0].max() + band)
+                              | (x[:, 0] > x[right, 0].min() - band))
+        try:
+            new = [near[c] for c in chains_2d(x[near], r[near], yb, yt)]
+        except ValueError:
+            return None   # the opening check or the escape check will report it
+        if all(np.array_equal(a, b) for a, b in zip(new, self.sides, strict=True)):
+            return None
+        old_poly = specimen_polygon_2d(x, left, right, yb, yt)
+        new_poly = specimen_polygon_2d(x, new[0], new[1], yb, yt)
+        old_m, new_m = set(np.concatenate(self.sides).tolist()), set(np.concatenate(new).tolist())
+        joined = np.array(sorted(new_m - old_m), dtype=np.int64)
+        left_ = np.array(sorted(old_m - new_m), dtype=np.int64)
+        if len(points_outside_polygon(x[joined], old_poly, 2.0 * float(r.max()))):
+            return None   # a grain escaped: the run's escape check stops on it
+        out = joined[points_outside_polygon(x[joined], old_poly, 0.0)]
+        hidden = [int(i) for i in left_
+                  if not len(points_outside_polygon(x[i:i + 1], new_poly, 0.0))
+                  and _polygon_distance(x[i], new_poly) > 0.25 * float(r.min())]
+        if not len(out) and not hidden:
+            return None
+        return (f"outer layer changed: {out.tolist()} pushed out, {hidden} covered by "
+                "their neighbours")
 
     # -- output rows (DESIGN.md §4: kind 2 membrane links, kind 3 pressure loads)
     def contact_rows(self, x) -> dict:

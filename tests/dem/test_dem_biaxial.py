@@ -77,10 +77,14 @@ def test_shearing_keeps_inertia_number_below_limit_and_loads_the_specimen(tmp_pa
     assert np.all(np.abs(lat - 20.0) < 0.1 * 20.0)   # the membrane keeps the confinement
 
 
-def test_3d_plane_strain_consolidation_lateral_stress_equals_p(tmp_path):
-    """3-d FCC specimen between e3 walls: the membrane net's pressure (with its strips to
-    the platens and walls) gives a lateral contact stress p."""
-    cfg = small_biaxial_cfg(dim=3, packing={"kind": "fcc", "nx": 6, "ny": 10, "nz": 3})
+@pytest.mark.parametrize("nz", [3, 5])
+def test_3d_plane_strain_consolidation_lateral_stress_equals_p(tmp_path, nz):
+    """3-d FCC specimen between e3 walls: consolidation ends by its criteria (platen stress
+    and unbalanced-force ratio), the membrane net's pressure (with its strips to the platens
+    and walls) gives a lateral contact stress p, and the net is never re-identified. Five
+    layers is the case that did not settle before: its net has layer-spanning diagonals that
+    the old gap test flagged at every check, and its hull loads were not conservative."""
+    cfg = small_biaxial_cfg(dim=3, packing={"kind": "fcc", "nx": 6, "ny": 10, "nz": nz})
     test = BiaxialTest(cfg, tmp_path, progress=False)
     test.setup()
     test.open_writer()
@@ -89,8 +93,10 @@ def test_3d_plane_strain_consolidation_lateral_stress_equals_p(tmp_path):
     sim, spec = test.sim, test.spec
     sig = love_weber_stress(all_rows(sim, spec), sim.particles.x, spec.volume(sim))
     test.writer.abandon()
+    assert test.consolidation["unbalanced"] < cfg["loading"]["balance_tol"]
     assert abs(sig[0, 0] - 20.0) / 20.0 < 0.02
     assert abs(test.history["axial_stress"][-1] - 20.0) / 20.0 < 0.005
+    assert spec.membrane.events == []
     # plane strain: the e3 walls carry the out-of-plane stress
     assert abs(sim.walls.force[2, 2]) > 0 and abs(sim.walls.force[3, 2]) > 0
 

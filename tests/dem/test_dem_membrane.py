@@ -83,20 +83,96 @@ def test_pressure_on_closed_ring_is_hydrostatic():
     assert np.allclose(vir, -5.0 * area * np.eye(2), rtol=1e-12, atol=1e-10)
 
 
-def test_pressure_3d_sums_to_p_times_net_area():
-    q = stacked_lattice(5, 6, 4, 1.0, "fcc")
-    for side, sgn in ((mb.LEFT, 1.0), (mb.RIGHT, -1.0)):
-        members = mb.outer_layer_3d(q.x, q.radius, side)
-        tri, _ = mb.surface_network_3d(q.x, members)
-        force = np.zeros_like(q.x)
-        load = np.zeros((len(members), 3))
-        mb.pressure_forces_3d(q.x, tri, np.array([sgn, 0.0, 0.0]), 20.0, force, load, members)
-        yz = q.x[members][:, 1:]
-        a = yz[tri[:, 1]] - yz[tri[:, 0]]
-        b = yz[tri[:, 2]] - yz[tri[:, 0]]
-        area = 0.5 * np.abs(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]).sum()   # projected area
-        assert force.sum(axis=0)[0] == pytest.approx(sgn * 20.0 * area, rel=1e-12)
-        assert np.all(sgn * load[:, 0] >= 0)
+def _fcc_face(nx=5, ny=6, nz=5, amp=0.0, seed=0):
+    """An FCC block's left outer layer with its net, strips and corners, the four planes
+    (platens normal to e2, walls normal to e3), optionally with jiggled positions."""
+    q = stacked_lattice(nx, ny, nz, 1.0, "fcc")
+    H, T = q.box[1], q.box[2]
+    wp = np.array([[0, 0, 0], [0, H, 0], [0, 0, 0], [0, 0, T]], float)
+    wn = np.array([[0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float)
+    members = mb.outer_layer_3d(q.x, q.radius, mb.LEFT)
+    tri, edges = mb.surface_network_3d(q.x, members)
+    strips, corners = mb.boundary_strips_3d(q.x, members, tri, wp, wn)
+    x = q.x + amp * np.random.default_rng(seed).standard_normal(q.x.shape)
+    return x, members, tri, edges, strips, corners, wp, wn, H, T
+
+
+def _face_loads(x, members, tri, strips, corners, wp, wn, sgn=1.0, p=20.0):
+    axis, coord = mb.plane_axes(wp, wn)
+    force = np.zeros_like(x)
+    load = np.zeros((len(members), 3))
+    integral = mb.pressure_forces_3d(x, members, tri, strips, corners, axis, coord, sgn, p,
+                                     force, load)
+    return force, load, integral
+
+
+def test_pressure_3d_sums_to_p_times_face_and_is_the_area_vector_inside_the_net():
+    """On a jiggled 5-layer FCC face: the loads sum to p H T along e1 (net + strips +
+    corners tile the face rectangle), and at every vertex whose triangle fan is closed they
+    equal the classic p x (area vector / 3) of its triangles."""
+    x, members, tri, _, strips, corners, wp, wn, H, T = _fcc_face(amp=0.03)
+    force, load, _ = _face_loads(x, members, tri, strips, corners, wp, wn)
+    assert load[:, 0].sum() == pytest.approx(20.0 * H * T, rel=1e-12)
+    assert np.all(load[:, 0] > 0)                       # inward on the left side
+    assert np.allclose(force[members], load, rtol=0, atol=1e-12)
+    xm = x[members]
+    av = 0.5 * np.cross(xm[tri[:, 1]] - xm[tri[:, 0]], xm[tri[:, 2]] - xm[tri[:, 0]])
+    av *= np.sign(av[:, 0])[:, None]                    # oriented inward (+e1)
+    classic = np.zeros_like(load)
+    for c in range(3):
+        np.add.at(classic, tri[:, c], 20.0 * av / 3.0)
+    hull = np.unique(strips[:, :2])
+    inner = np.setdiff1d(np.arange(len(members)), hull)
+    assert len(inner) >= 10
+    assert np.allclose(load[inner], classic[inner], rtol=0, atol=1e-11)
+
+
+def test_pressure_3d_is_conservative():
+    """The loads are the gradient of p x the enclosed volume: their Jacobian is symmetric
+    (a follower load whose stiffness is not symmetric can feed energy into the specimen), and
+    their work over a small random displacement is p x the volume change. Central
+    differences: error O(eps^2) on a quadratic-in-x function, so 1e-7 relative."""
+    x, members, tri, _, strips, corners, wp, wn, _, _ = _fcc_face(nx=4, ny=5, nz=4, amp=0.03)
+    n = len(members)
+    eps = 1e-5
+    jac = np.zeros((3 * n, 3 * n))
+    for a, i in enumerate(members):
+        for c in range(3):
+            xp, xn = x.copy(), x.copy()
+            xp[i, c] += eps
+            xn[i, c] -= eps
+            dp = _face_loads(xp, members, tri, strips, corners, wp, wn)[1]
+            dn = _face_loads(xn, members, tri, strips, corners, wp, wn)[1]
+            jac[:, 3 * a + c] = ((dp - dn) / (2 * eps)).ravel()
+    assert np.abs(jac).max() > 1.0
+    assert np.abs(jac - jac.T).max() < 1e-7 * np.abs(jac).max()
+    du = np.zeros_like(x)
+    du[members] = 1e-4 * np.random.default_rng(1).standard_normal((n, 3))
+    f0, l0, i0 = _face_loads(x, members, tri, strips, corners, wp, wn)
+    f1, l1, i1 = _face_loads(x + du, members, tri, strips, corners, wp, wn)
+    work = 0.5 * np.sum((l0 + l1) * du[members])        # trapezoid: exact to O(du^3)
+    assert work == pytest.approx(20.0 * (i1 - i0), rel=1e-8)
+
+
+def test_five_layer_net_has_no_long_links_and_no_false_gap():
+    """A 5-layer FCC face: no sliver triangles (no link longer than the layer diagonal), and
+    a membrane built on the unloaded lattice reports no opening (the old criterion, the
+    surface gap of a link irrespective of its rest length, flagged the net's layer-spanning
+    diagonals at once and re-identified the net every check)."""
+    x, members, tri, edges, strips, corners, wp, wn, H, T = _fcc_face(nx=6, ny=10, nz=5)
+    length = np.linalg.norm(x[edges[:, 0]] - x[edges[:, 1]], axis=1)
+    assert length.max() < 3.0
+    q = stacked_lattice(6, 10, 5, 1.0, "fcc")
+    from dem.walls import Walls
+    walls = Walls.planes(wp, wn, np.array([1, 1, 0, 0]))
+    mem = mb.Membrane(q.x, q.radius, pressure=20.0, E_m=1e3, thickness=1.0, platens=(0, 1),
+                      y_bottom=0.0, y_top=H, walls=walls)
+    opening, _ = mb.max_link_opening(q.x, mem.rest, mem.links)
+    assert opening <= 1e-12
+    assert np.any(mem.rest > 2.0)                        # the layer-spanning diagonals exist
+    sim = _FakeSim(q.x, walls)
+    mem.check_topology(sim)
+    assert mem.events == []
 
 
 def test_hexagonal_chains_follow_the_zigzag_and_end_at_the_platens():
@@ -120,10 +196,14 @@ def test_chain_survives_a_perturbed_packing_and_polygon_contains_grains():
     assert mb.points_outside_polygon(far, poly, 1.0).tolist() == [0, 1]
 
 
-def test_gap_detection_finds_the_widest_link():
-    x = np.array([[0.0, 0.0], [1.0, 0.0], [3.2, 0.0], [4.2, 0.0]])
-    gap, k = mb.max_link_gap(x, np.full(4, 0.5), np.array([[0, 1], [1, 2], [2, 3]]))
-    assert k == 1 and gap == pytest.approx(1.2)
+def test_opening_is_measured_beyond_the_rest_length():
+    x = np.array([[0.0, 0.0], [1.0, 0.0], [3.2, 0.0], [4.2, 0.0], [6.5, 0.0]])
+    links = np.array([[0, 1], [1, 2], [2, 3], [3, 4]])
+    rest = np.array([1.0, 1.0, 1.0, 2.2])     # the last pair started 2.2 apart
+    opening, k = mb.max_link_opening(x, rest, links)
+    assert k == 1 and opening == pytest.approx(1.2)
+    opening, k = mb.max_link_opening(x, np.array([1.0, 2.2, 1.0, 1.0]), links)
+    assert k == 3 and opening == pytest.approx(1.3)
 
 
 def test_pressure_3d_with_strips_sums_to_p_times_full_face():
@@ -139,10 +219,17 @@ def test_pressure_3d_with_strips_sums_to_p_times_full_face():
     tri, _ = mb.surface_network_3d(x, members)
     strips, corners = mb.boundary_strips_3d(x, members, tri, wp, wn)
     assert len(corners) == 4
-    force = np.zeros_like(x)
-    load = np.zeros_like(x)
-    inward = np.array([1.0, 0.0, 0.0])
-    mb.pressure_forces_3d(x, tri, inward, 20.0, force, load, members)
-    mb.strip_loads_3d(x, members, strips, corners, wp, wn, inward, 20.0, load)
+    _, load, integral = _face_loads(x, members, tri, strips, corners, wp, wn)
     assert load.sum(axis=0) == pytest.approx([20.0 * H * T, 0.0, 0.0], abs=1e-9)
     assert np.all(load[:, 0] > 0) and np.allclose(load[:, 1:], 0.0, atol=1e-12)
+    assert integral == pytest.approx(r * H * T, rel=1e-12)   # a flat face at x1 = r
+
+
+class _FakeSim:
+    """What the membrane hook reads of a Simulation: positions, radii, walls, forces."""
+
+    def __init__(self, x, walls, radius=None, step=49):
+        from types import SimpleNamespace
+        r = np.full(len(x), 0.5) if radius is None else radius
+        self.particles = SimpleNamespace(x=x, radius=r)
+        self.walls, self.force, self.step_count = walls, np.zeros_like(x), step
