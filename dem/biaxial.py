@@ -12,7 +12,8 @@ time step grows with the mass while I stays below 1e-3. No other numerical dampi
 
 Measures (compression positive, 2-d stresses per thickness h):
 - specimen: the polygon through the membrane grains' centres closed by the platens, area
-  A (2-d) and V = A h; 3-d: V = (mean x distance of the two outer layers) x H x T.
+  A (2-d) and V = A h; 3-d: V = the volume between the two membrane nets (through the
+  centres, extended to the platens and e3 walls), the volume the pressure acts on.
 - axial stress = platen force / (V / H), lateral stress = -(1/V) sum over every force row of
   f_x (x_c - x_p)_x, the Love-Weber mean of the contact forces (pairs, walls, membrane links;
   pressure loads act at the centres and add nothing), which in equilibrium equals p by the
@@ -175,8 +176,7 @@ class Specimen:
             poly = mb.specimen_polygon_2d(x, left, right, sim.walls.point[BOTTOM, 1],
                                           sim.walls.point[TOP, 1])
             return mb.polygon_area(poly) * self.h
-        T = float(sim.walls.point[3, 2] - sim.walls.point[2, 2])
-        return float((x[right, 0].mean() - x[left, 0].mean()) * self.height(sim) * T)
+        return self.membrane.enclosed_volume_3d(x, sim.walls)
 
     def axial_stress(self, sim) -> float:
         f = 0.5 * (sim.walls.force[TOP, 1] - sim.walls.force[BOTTOM, 1])
@@ -417,18 +417,12 @@ class BiaxialTest:
 
     # ---- checkpoint
     def maybe_checkpoint(self, force: bool = False) -> None:
-        from dem.checkpoint import save_checkpoint
+        from dem.checkpoint import CheckpointClock, save_checkpoint
 
-        out = self.cfg["output"]
-        every, every_s = out["checkpoint_every"], out["checkpoint_every_s"]
-        now = time.perf_counter()
-        last = getattr(self, "_last_checkpoint", self.t_start if hasattr(self, "t_start")
-                       else now)
-        due = (every and self.sim.step_count % every == 0) or (every_s and now - last >= every_s)
-        if (force and (every or every_s)) or due:
-            # at a history chunk boundary: where and when it is taken cannot change the run
+        if getattr(self, "clock", None) is None:
+            self.clock = CheckpointClock(self.cfg["output"])
+        if self.clock.due(self.sim.step_count, force):
             save_checkpoint(self.out / "checkpoint.npz", self)
-            self._last_checkpoint = now
 
     def finish(self, status="complete") -> Path:
         mem = self.spec.membrane

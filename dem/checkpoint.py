@@ -1,14 +1,19 @@
-"""Checkpoints of a biaxial run and its resume (bitwise identical to an uninterrupted run).
+"""Checkpoints of a run (biaxial test or file scene) and its resume (bitwise identical to an
+uninterrupted run).
 
 A checkpoint is one .npz (written to a temporary name, then renamed): the engine's
-`state_dict()` under `sim/`, the membrane topology under `mem/`, and a JSON `meta` with the
-config, the stage, the reference measures, the history so far and the number of frames
-already in `dem.h5.partial` (later frames are dropped on resume and written again).
+`state_dict()` under `sim/`, the history so far under `hist/`, for a biaxial test the
+membrane topology under `mem/`, and a JSON `meta` with the config, the kind of run
+(`scene`), the stage, the reference measures and the number of frames already in
+`dem.h5.partial` (later frames are dropped on resume and written again). Checkpoints are
+taken only at history-sampling boundaries, so where and when they are taken cannot change
+the run.
 """
 
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +23,35 @@ from common.h5meta import atomic_path
 
 def _scalar(v):
     return v.item() if isinstance(v, np.ndarray) and v.ndim == 0 else v
+
+
+class CheckpointClock:
+    """When a checkpoint is due: every `output.checkpoint_every` steps and after
+    `output.checkpoint_every_s` wall seconds (either 0 = off)."""
+
+    def __init__(self, out_cfg: dict):
+        self.every, self.every_s = out_cfg["checkpoint_every"], out_cfg["checkpoint_every_s"]
+        self.last = time.perf_counter()
+
+    def due(self, step: int, force: bool = False) -> bool:
+        if not (self.every or self.every_s):
+            return False
+        now = time.perf_counter()
+        if (force or (self.every and step % self.every == 0)
+                or (self.every_s and now - self.last >= self.every_s)):
+            self.last = now
+            return True
+        return False
+
+
+def write_checkpoint(path: str | Path, meta: dict, arrays: dict) -> Path:
+    arrays = dict(arrays)
+    arrays["meta"] = np.array(json.dumps(meta, default=float))
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as f:
+            np.savez(f, **arrays)
+    return path
 
 
 def save_checkpoint(path: str | Path, test) -> Path:
@@ -30,7 +64,7 @@ def save_checkpoint(path: str | Path, test) -> Path:
         if key in test.pack_info:
             arrays[f"pack/{key}"] = np.asarray(test.pack_info[key])
     meta = {
-        "config": test.cfg, "stage": test.stage, "ref": spec.ref, "frame_steps": test.frame_steps,
+        "scene": "biaxial", "config": test.cfg, "stage": test.stage, "ref": spec.ref, "frame_steps": test.frame_steps,
         "n_frames": test.writer.n_frames, "density": test.density, "est": test.est,
         "walls_meta": test.walls_meta, "servo_active": test.servo.active,
         "servo": [test.servo.v_max, test.servo.gain], "timings": test.timings,
@@ -39,12 +73,7 @@ def save_checkpoint(path: str | Path, test) -> Path:
         "pack_info": {k: v for k, v in test.pack_info.items() if not isinstance(v, np.ndarray)},
         "spec": {"dim": spec.dim, "p": spec.p, "h": spec.h},
     }
-    arrays["meta"] = np.array(json.dumps(meta, default=float))
-    path = Path(path)
-    with atomic_path(path) as tmp:
-        with open(tmp, "wb") as f:
-            np.savez(f, **arrays)
-    return path
+    return write_checkpoint(path, meta, arrays)
 
 
 def load_checkpoint(path: str | Path) -> tuple[dict, dict]:
@@ -60,7 +89,8 @@ def load_checkpoint(path: str | Path) -> tuple[dict, dict]:
 
 
 def resume_test(out_dir: str | Path, progress: bool | None = None):
-    """Rebuild a BiaxialTest from DIR/checkpoint.npz, ready for `.run()`."""
+    """Rebuild the run of DIR/checkpoint.npz (a BiaxialTest or a file scene's SceneRun),
+    ready for `.run()`."""
     from dem import membrane as mb
     from dem.biaxial import BiaxialTest, PlatenServo, Specimen, contact_params
     from dem.engine import Simulation
@@ -68,6 +98,9 @@ def resume_test(out_dir: str | Path, progress: bool | None = None):
     out_dir = Path(out_dir)
     meta, g = load_checkpoint(out_dir / "checkpoint.npz")
     cfg = meta["config"]
+    if meta.get("scene") == "file":
+        from dem.scene_file import SceneRun
+        return SceneRun.from_checkpoint(meta, g, out_dir, progress)
     test = BiaxialTest(cfg, out_dir, progress)
     memb = mb.Membrane.restore(meta["membrane"], g["mem"])
     s = meta["spec"]

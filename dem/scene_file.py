@@ -159,35 +159,76 @@ def momenta(sim) -> tuple[np.ndarray, np.ndarray]:
     return lin, ang
 
 
-def run_scene(cfg: dict, out_dir: str | Path, progress: bool | None = None) -> Path:
-    from common.progress import Progress
-    from dem.config import public
-    from dem.output import HISTORY_FIELDS, DemWriter
+SCENE_HISTORY = ("momentum", "angular_momentum", "work_external")
 
-    sim, h = load_scene(cfg)
-    fc = cfg["file"]
-    n_steps = max(1, int(math.ceil(fc["duration"] / sim.dt)))
-    if n_steps > cfg["loading"]["max_steps"]:
-        raise ConfigError("file.duration", fc["duration"],
-                          f"<= loading.max_steps x dt = {cfg['loading']['max_steps'] * sim.dt:.3g}"
-                          f" s (dt = {sim.dt:.3g} s)")
-    dim = cfg["dim"]
-    p = sim.particles
-    nw = sim.walls.n
-    writer = DemWriter(Path(out_dir) / "dem.h5", config=public(cfg), dim=dim, thickness=h,
-                       particles={"radius": p.radius, "mass": p.mass, "inertia": p.inertia,
-                                  "group": p.group, "x0": p.x0},
-                       walls={"id": [-(k + 1) for k in range(nw)],
-                              "kind": ["platen" if k == 1 else "wall" for k in sim.walls.kind]},
-                       attrs={"scene": "file", "dt": sim.dt})
-    hist = {k: [] for k in HISTORY_FIELDS}
-    hist.update({"momentum": [], "angular_momentum": [], "work_external": []})
-    every = cfg["output"]["history_every"]
-    frame_every = max(1, n_steps // fc["n_frames"])
-    show = cfg["output"]["progress"] if progress is None else progress
-    prog = Progress("scene", n_steps, enabled=show)
 
-    def record():
+class SceneRun:
+    """A file scene's run: frames and history to dem.h5, checkpoints to DIR/checkpoint.npz
+    (every output.checkpoint_every steps and output.checkpoint_every_s wall seconds, at
+    history boundaries), and `dem resume DIR` continues it to the same bits."""
+
+    def __init__(self, cfg: dict, out_dir: str | Path, progress: bool | None = None):
+        self.cfg, self.out = cfg, Path(out_dir)
+        self.show = cfg["output"]["progress"] if progress is None else progress
+
+    def start(self) -> SceneRun:
+        from dem.output import HISTORY_FIELDS
+
+        self.sim, self.h = load_scene(self.cfg)
+        fc = self.cfg["file"]
+        self.n_steps = max(1, int(math.ceil(fc["duration"] / self.sim.dt)))
+        if self.n_steps > self.cfg["loading"]["max_steps"]:
+            raise ConfigError("file.duration", fc["duration"],
+                              f"<= loading.max_steps x dt = "
+                              f"{self.cfg['loading']['max_steps'] * self.sim.dt:.3g} s "
+                              f"(dt = {self.sim.dt:.3g} s)")
+        self.hist = {k: [] for k in HISTORY_FIELDS + SCENE_HISTORY}
+        self.open_writer()
+        self.record()
+        self.frame()
+        return self
+
+    def open_writer(self, resume=None) -> None:
+        from dem.config import public
+        from dem.output import DemWriter
+
+        p, nw = self.sim.particles, self.sim.walls.n
+        self.writer = DemWriter(self.out / "dem.h5", config=public(self.cfg), dim=p.dim,
+                                thickness=self.h,
+                                particles={"radius": p.radius, "mass": p.mass,
+                                           "inertia": p.inertia, "group": p.group,
+                                           "x0": p.x0},
+                                walls={"id": [-(k + 1) for k in range(nw)],
+                                       "kind": ["platen" if k == 1 else "wall"
+                                                for k in self.sim.walls.kind]},
+                                attrs={"scene": "file", "dt": self.sim.dt}, resume=resume)
+
+    @classmethod
+    def from_checkpoint(cls, meta: dict, groups: dict, out_dir, progress=None) -> SceneRun:
+        from dem.biaxial import contact_params
+        from dem.engine import Simulation
+
+        run = cls(meta["config"], out_dir, progress)
+        run.sim = Simulation.from_state_dict(groups["sim"], contact_params(run.cfg))
+        run.h, run.n_steps = meta["thickness"], meta["n_steps"]
+        run.hist = {}
+        for k, v in groups["hist"].items():   # rows of (momenta) vectors or scalars
+            arr = np.asarray(v, dtype=float)
+            run.hist[k] = list(arr) if arr.ndim == 2 else [float(a) for a in np.atleast_1d(arr)]
+        run.open_writer(resume=(meta["n_frames"], 0))
+        return run
+
+    def checkpoint(self) -> None:
+        from dem.checkpoint import write_checkpoint
+
+        arrays = {f"sim/{k}": np.asarray(v) for k, v in self.sim.state_dict().items()}
+        arrays.update({f"hist/{k}": np.asarray(v, dtype=float) for k, v in self.hist.items()})
+        meta = {"scene": "file", "config": self.cfg, "n_frames": self.writer.n_frames,
+                "thickness": self.h, "n_steps": self.n_steps}
+        write_checkpoint(self.out / "checkpoint.npz", meta, arrays)
+
+    def record(self) -> None:
+        sim, hist = self.sim, self.hist
         e = sim.energies()
         lin, ang = momenta(sim)
         for key, val in (("t", sim.t), ("kinetic_energy", e["kinetic"]),
@@ -205,31 +246,47 @@ def run_scene(cfg: dict, out_dir: str | Path, progress: bool | None = None) -> P
         hist["momentum"].append(lin)
         hist["angular_momentum"].append(ang)
 
-    def frame():
+    def frame(self) -> None:
+        sim, p = self.sim, self.sim.particles
         con = sim.contacts()
-        writer.write_frame(t=sim.t, step=sim.step_count, axial_strain=0.0, stage="run",
-                           x=p.x, x0=p.x0, phi=p.phi, v=p.v, omega=p.omega,
-                           contacts={k: np.asarray(con[k]) for k in con},
-                           wall_point=sim.walls.point, wall_normal=sim.walls.normal,
-                           wall_force=sim.walls.force)
+        self.writer.write_frame(t=sim.t, step=sim.step_count, axial_strain=0.0, stage="run",
+                                x=p.x, x0=p.x0, phi=p.phi, v=p.v, omega=p.omega,
+                                contacts={k: np.asarray(con[k]) for k in con},
+                                wall_point=sim.walls.point, wall_normal=sim.walls.normal,
+                                wall_force=sim.walls.force)
 
-    from dem.engine import DivergenceError
+    def run(self) -> Path:
+        from common.progress import Progress
+        from dem.checkpoint import CheckpointClock
+        from dem.engine import DivergenceError
 
-    record()
-    frame()
-    status = "complete"
-    try:
-        while sim.step_count < n_steps:
-            n = min(every, n_steps - sim.step_count, frame_every - sim.step_count % frame_every)
-            sim.step(n)
-            sim.check_state()
-            if sim.step_count % every == 0 or sim.step_count == n_steps:
-                record()
-            if sim.step_count % frame_every == 0 or sim.step_count == n_steps:
-                frame()
-            prog.update(sim.step_count)
-    except DivergenceError as err:
-        status = f"diverged: {err}"
-        writer.close(hist, status=status)
-        raise
-    return writer.close(hist, status=status)
+        sim, n_steps = self.sim, self.n_steps
+        every = self.cfg["output"]["history_every"]
+        frame_every = max(1, n_steps // self.cfg["file"]["n_frames"])
+        prog = Progress("scene", n_steps, enabled=self.show)
+        clock = CheckpointClock(self.cfg["output"])
+        try:
+            while sim.step_count < n_steps:
+                n = min(every, n_steps - sim.step_count,
+                        frame_every - sim.step_count % frame_every)
+                sim.step(n)
+                sim.check_state()
+                recorded = sim.step_count % every == 0 or sim.step_count == n_steps
+                if recorded:
+                    self.record()
+                if sim.step_count % frame_every == 0 or sim.step_count == n_steps:
+                    self.frame()
+                if recorded and sim.step_count < n_steps and clock.due(sim.step_count):
+                    self.checkpoint()
+                prog.update(sim.step_count)
+        except DivergenceError as err:
+            self.writer.close(self.hist, status=f"diverged: {err}")
+            raise
+        except BaseException:   # interrupted: keep dem.h5.partial for `dem resume`
+            self.writer.abandon()
+            raise
+        return self.writer.close(self.hist, status="complete")
+
+
+def run_scene(cfg: dict, out_dir: str | Path, progress: bool | None = None) -> Path:
+    return SceneRun(cfg, out_dir, progress).start().run()

@@ -15,7 +15,7 @@ from dem.scene_file import read_particles, run_scene
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def _write_scene(tmp_path, csv_text, duration=6e-4, dim=2, extra=""):
+def _write_scene(tmp_path, csv_text, duration=6e-4, dim=2, extra="", output="history_every = 2"):
     (tmp_path / "grains.csv").write_text(csv_text)
     toml = tmp_path / "scene.toml"
     toml.write_text(f"""scene = "file"
@@ -31,7 +31,7 @@ duration = {duration}
 n_frames = 10
 {extra}
 [output]
-history_every = 2
+{output}
 progress = false
 """)
     return toml
@@ -111,3 +111,62 @@ def test_divergence_stops_with_diagnosis_and_keeps_frames(tmp_path, capsys):
         assert f.attrs["status"].startswith("diverged")
         assert len(f["frames"]) >= 1
         assert np.all(np.isfinite(f["frames/000000/x"][()]))
+
+
+class _Kill(Exception):
+    pass
+
+
+def _box_scene(tmp_path, checkpoint_every):
+    """36 grains with random velocities under gravity in a 2-d box of four walls: contacts
+    between grains and with the walls open and close all through the run."""
+    rng = np.random.default_rng(7)
+    g = np.stack(np.meshgrid(np.arange(6), np.arange(6)), -1).reshape(-1, 2) * 1.1 + 0.6
+    r = rng.uniform(0.4, 0.5, len(g))
+    v = rng.uniform(-2000.0, 2000.0, g.shape)
+    rows = "\n".join(f"{a},{b},{c},{d},{e}" for (a, b), c, (d, e) in zip(g, r, v, strict=True))
+    (tmp_path / "walls.csv").write_text("px,py,nx,ny\n0,0,0,1\n0,7.2,0,-1\n0,0,1,0\n7.2,0,-1,0\n")
+    return _write_scene(tmp_path, "x,y,radius,vx,vy\n" + rows + "\n", duration=1e-3,
+                        extra='walls = "walls.csv"\ngravity = [0.0, -9.81e5, 0.0]',
+                        output=f"history_every = 20\ncheckpoint_every = {checkpoint_every}\n"
+                        "checkpoint_every_s = 0.0")
+
+
+def test_file_scene_resumes_after_a_kill_to_the_same_bits(tmp_path):
+    """Killed mid-run and resumed with `dem resume`, a file scene ends bitwise equal to the
+    uninterrupted run: last frame (x, v, phi, omega, contact forces), the whole history
+    (momenta included) and the frame count."""
+    from dem.checkpoint import resume_test
+    from dem.scene_file import SceneRun
+
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    ref = run_scene(load_config(_box_scene(tmp_path / "a", 0)), tmp_path / "a" / "out",
+                    progress=False)
+    run = SceneRun(load_config(_box_scene(tmp_path / "b", 100)), tmp_path / "b" / "out",
+                   progress=False).start()
+    n_steps = run.n_steps
+    assert n_steps > 400
+
+    def kill(sim):
+        if sim.step_count >= n_steps // 2 + 37:
+            raise _Kill()
+
+    run.sim.hooks.append(kill)
+    with pytest.raises(_Kill):
+        run.run()
+    out = tmp_path / "b" / "out"
+    assert not (out / "dem.h5").exists() and (out / "checkpoint.npz").is_file()
+    assert resume_test(out, progress=False).sim.step_count < n_steps // 2 + 37
+    assert main(["resume", str(out), "--no-progress"]) == 0
+    with h5py.File(ref) as f, h5py.File(out / "dem.h5") as g:
+        assert g.attrs["status"] == "complete"
+        assert sorted(f["frames"]) == sorted(g["frames"])
+        last = sorted(f["frames"], key=int)[-1]
+        for key in ("x", "v", "phi", "omega", "force", "pair"):
+            assert np.array_equal(f["frames"][last][key][()], g["frames"][last][key][()]), key
+        assert sorted(f["history"]) == sorted(g["history"])
+        for key in f["history"]:
+            assert np.array_equal(f["history"][key][()], g["history"][key][()],
+                                  equal_nan=True), key
+        assert np.sum(f["history/n_contacts"][()] > 0) >= 5   # collisions all through
