@@ -30,7 +30,9 @@ neither band pulls the other's centre or width. B counts only if its scan-line p
 `min_prominence` of A's amplitude above the background on at least `min_lines_second` of the
 scan lines and its amplitude is >= `min_second` of A's; else the pattern is "single". The
 dominant band is the one with the larger amplitude x FWHM (the indicator integrated across
-the band: e.g. the plastic slip it carries).
+the band: e.g. the plastic slip it carries). A "band" wider than half the specimen's smaller
+side, or fitted on fewer than a quarter of the scan lines it crosses, is a diffuse zone:
+NoBandError.
 
 Angles: `inclination_deg` is the band direction measured counter-clockwise from +x in
 [0, 180); `angle_deg` the acute angle to the horizontal (σ3 direction of the biaxial test),
@@ -138,9 +140,9 @@ def detect_bands(xs: np.ndarray, ys: np.ndarray, ind: np.ndarray, *, max_bands: 
     kw = dict(min_prominence=min_prominence, scan_range=scan_range, seed=seed)
     inc_a, p_a, _ = _hough_line(xs, ys, _hough_weights(ind))
     if max_bands < 2:
-        a = _detect_one(xs, ys, ind, inc_a, p_a, n_boot=n_boot, **kw)
+        a = _band_like(_detect_one(xs, ys, ind, inc_a, p_a, n_boot=n_boot, **kw), xs, ys)
         return BandPattern("single", [a], None, [_strength(a)])
-    a = _detect_one(xs, ys, ind, inc_a, p_a, n_boot=0, **kw)
+    a = _band_like(_detect_one(xs, ys, ind, inc_a, p_a, n_boot=0, **kw), xs, ys)
     # the conjugate search: A's strip removed, directions beyond the vertical from A
     resid = np.where(np.abs(_distance(a, X, Y)) <= max(a.width, 2 * _spacing(xs, ys)),
                      np.nan, ind)
@@ -167,6 +169,11 @@ def detect_bands(xs: np.ndarray, ys: np.ndarray, ind: np.ndarray, *, max_bands: 
         why = f"second band on {b.n_lines} of {n_scan} scan lines"
     if not why and dinc < 15.0:
         why = f"second band drifted to {dinc:.1f}° from the first"
+    if not why:
+        try:
+            _band_like(b, xs, ys)
+        except NoBandError as err:
+            why = f"second band: {err}"
     if why:
         return _single(xs, ys, ind, inc_a, p_a, n_boot, kw, why)
     bands = sorted([a, b], key=_strength, reverse=True)
@@ -183,8 +190,30 @@ def mirror_band(b: Band, x_axis: float) -> Band:
                 b.profile_offset, b.profile_value)
 
 
+def _band_like(b: Band, xs, ys, max_width=0.5, min_lines=0.25) -> Band:
+    """A band, not a diffuse zone: FWHM at most `max_width` of the specimen's smaller side,
+    found on at least `min_lines` of the scan lines its centre line crosses inside the
+    specimen (rows for a steep band, columns for a shallow one); else NoBandError (e.g. a
+    plastic zone spread over the specimen, whose "centre line" would be an artefact)."""
+    side = min(np.ptp(xs), np.ptp(ys))
+    (cx, cy), (dx, dy) = b.centre, b.direction
+    if b.angle_deg >= 45.0:
+        at = cx + (ys - cy) * dx / dy
+        n_scan = int(((at >= xs[0]) & (at <= xs[-1])).sum())
+    else:
+        at = cy + (xs - cx) * dy / dx
+        n_scan = int(((at >= ys[0]) & (at <= ys[-1])).sum())
+    if not b.width <= max_width * side:
+        raise NoBandError(f"diffuse zone, not a band: FWHM {b.width:.3g} mm > {max_width} x "
+                          f"the specimen's {side:.3g} mm")
+    if b.n_lines < min_lines * n_scan:
+        raise NoBandError(f"no straight band: a line fits on {b.n_lines} of the {n_scan} "
+                          f"scan lines it crosses (< {min_lines:.0%})")
+    return b
+
+
 def _single(xs, ys, ind, inc, p, n_boot, kw, note) -> BandPattern:
-    a = _detect_one(xs, ys, ind, inc, p, n_boot=n_boot, **kw)
+    a = _band_like(_detect_one(xs, ys, ind, inc, p, n_boot=n_boot, **kw), xs, ys)
     return BandPattern("single", [a], None, [_strength(a)], note)
 
 

@@ -235,3 +235,14 @@ def test_second_band_below_threshold_is_reported_single():
     assert p.kind == "single" and p.dominant.inclination_deg == pytest.approx(60.0, abs=0.05)
     f, _ = _x_field((60.0, 4.0, (20.0, 40.0), 1.0), (120.0, 4.0, (20.0, 40.0), 0.5), "max")
     assert detect_bands(XS, YS, f, n_boot=0).kind == "pair"
+
+
+def test_diffuse_zone_is_not_a_band():
+    """A plastic zone wider than half the specimen, or a blob, has no centre line to report."""
+    wide, _ = gaussian_band(60.0, 25.0)
+    with pytest.raises(NoBandError, match="diffuse"):
+        detect_band(XS, YS, wide, n_boot=0)
+    X, Y = np.meshgrid(XS, YS)
+    blob = np.exp(-((X - 20.0) ** 2 + (Y - 40.0) ** 2) / (2 * 3.0**2))
+    with pytest.raises(NoBandError):
+        detect_band(XS, YS, blob, n_boot=0)
