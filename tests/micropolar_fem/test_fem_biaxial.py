@@ -5,6 +5,7 @@ the peak (Perzyna regularisation); band width against mesh size (slow)."""
 import numpy as np
 import pytest
 
+from common.config import ConfigError
 from micropolar_fem.band import band_from_h5
 from micropolar_fem.config import build_config
 from micropolar_fem.run import run
@@ -26,6 +27,16 @@ def _post_peak(cfg, res):
     assert sig[k] > 3 * cfg["material"]["p0"]  # friction: q/p far above the confinement
     assert sig[-1] < 0.85 * sig[k]  # well into the softening branch
     return sig
+
+
+@pytest.mark.parametrize("user, field", [
+    ({"bc": {"top_platen": "sliding"}}, "bc.top_platen"),
+    ({"material": {"eta": -0.01}}, "material.eta"),
+])
+def test_invalid_platen_or_viscosity_rejected(user, field):
+    with pytest.raises(ConfigError) as err:
+        build_config(user)
+    assert err.value.field == field
 
 
 @pytest.fixture(scope="module")

@@ -32,6 +32,7 @@ from micropolar_fem.ehlers import (
     ("beta0", 0.3, "<= beta"),
     ("l", -1.0, ">= 0"),
     ("max_iter", 2.5, "integer"),
+    ("eta", -0.1, ">= 0"),
 ])
 def test_invalid_parameters_rejected_with_name_and_range(field, value, fragment):
     p = replace(default_sand(), alpha=0.01 if field == "beta" else 0.0, **{field: value})
