@@ -475,6 +475,8 @@ class Membrane:
 
     # -- the hook
     def __call__(self, sim) -> None:
+        if self.check_every and (sim.step_count + 1) % self.check_every == 0:
+            self.check_topology(sim)   # first: the loads below are then the new topology's
         x = sim.particles.x
         self.energy = membrane_spring_forces(x, self.links, self.rest, self.E_m, sim.force,
                                              self.link_force)
@@ -486,8 +488,6 @@ class Membrane:
                                    sim.force, self.loads[side])
         else:
             self._pressure_3d(x, sim.walls, sim.force, self.loads)
-        if self.check_every and (sim.step_count + 1) % self.check_every == 0:
-            self.check_topology(sim)
 
     def check_topology(self, sim) -> None:
         """Re-identify the membrane when it no longer wraps the outer layer: a link opened

@@ -233,3 +233,98 @@ class _FakeSim:
         r = np.full(len(x), 0.5) if radius is None else radius
         self.particles = SimpleNamespace(x=x, radius=r)
         self.walls, self.force, self.step_count = walls, np.zeros_like(x), step
+
+
+def _square_block(nx=5, ny=9, skip=(1, 4)):
+    """Grains of diameter 1 on a square grid (x = 0.5 + i, y = 0.5 + j) without grain
+    `skip`: the pore a pushed chain grain can sink into."""
+    ij = [(i, j) for j in range(ny) for i in range(nx) if (i, j) != skip]
+    x = np.array([(0.5 + i, 0.5 + j) for i, j in ij], float)
+    return x, {ij_: k for k, ij_ in enumerate(ij)}
+
+
+def _membrane_2d(x, H):
+    from dem.walls import Walls
+
+    walls = Walls.planes(np.array([[0.0, 0.0], [0.0, H]]), np.array([[0.0, 1.0], [0.0, -1.0]]),
+                         np.array([1, 1]))
+    mem = mb.Membrane(x, np.full(len(x), 0.5), pressure=20.0, E_m=1e3, thickness=1.3,
+                      platens=(0, 1), y_bottom=0.0, y_top=H)
+    return mem, walls
+
+
+def _check_chain(mem, sim, x, H, expect):
+    """The left chain is `expect` (ordered bottom to top), closed (no link opened), the
+    outermost layer (every grain inside the polygon), and its pressure sums to p h H."""
+    left = mem.sides[mb.LEFT]
+    assert left.tolist() == expect
+    assert np.all(np.diff(x[left, 1]) > 0)
+    opening, _ = mb.max_link_opening(x, mem.rest, mem.links)
+    assert opening < mem.gap
+    poly = mb.specimen_polygon_2d(x, *mem.sides, 0.0, H)
+    assert len(mb.points_outside_polygon(x, poly, 1e-9)) == 0
+    sim.force[:] = 0.0
+    mem(sim)
+    assert mem.loads[mb.LEFT].sum(axis=0) == pytest.approx([20.0 * 1.3 * H, 0.0], abs=1e-9)
+
+
+def test_chain_grain_pushed_inward_is_dropped_and_rejoins_when_pushed_out():
+    """A left chain grain sinks into a pore while its two chain neighbours close over it
+    (no link opens: only the outer-layer test sees it): the membrane is re-identified
+    without it, the neighbours linked directly, and the two grains their moves uncover join
+    the chain; pushed out again (centre outside the chain), it rejoins between its
+    neighbours and the uncovered grains drop out. Each time the chain stays ordered,
+    closed, outermost and loaded by p h H, and links that persist keep their rest length."""
+    x, at = _square_block()
+    H = 9.0
+    mem, walls = _membrane_2d(x, H)
+    col0 = [at[(0, j)] for j in range(9)]
+    _check_chain(mem, _FakeSim(x, walls), x, H, col0)
+    below, grain, above = at[(0, 3)], at[(0, 4)], at[(0, 5)]
+    behind_below, behind_above = at[(1, 3)], at[(1, 5)]
+    rest_before = {tuple(lk): r for lk, r in zip(mem.links.tolist(), mem.rest, strict=True)}
+
+    x[grain] = (1.5, 4.5)                      # into the pore at (1, 4)
+    x[below, 1], x[above, 1] = 4.0, 5.0        # the neighbours close the chain over it
+    sim = _FakeSim(x, walls)
+    mem.check_topology(sim)
+    assert [e[1] for e in mem.events] == [
+        f"outer layer changed: [] pushed out, [{grain}] covered by their neighbours",
+        "membrane re-identified"]
+    # (1, 3) and (1, 5) are exposed in the bands the neighbours' moves opened
+    expect = col0[:3] + [behind_below, below, above, behind_above] + col0[6:]
+    _check_chain(mem, sim, x, H, expect)
+    for (i, j), r in zip(mem.links.tolist(), mem.rest, strict=True):   # persisting: kept;
+        new = max(1.0, float(np.linalg.norm(x[i] - x[j])))             # new: unstretched
+        assert r == rest_before.get((i, j), new)
+
+    x[grain] = (-0.3, 4.5)                     # squeezed out between them again
+    x[below, 1], x[above, 1] = 3.55, 5.45
+    mem.check_topology(sim)
+    assert mem.events[-2][1] == (f"outer layer changed: [{grain}] pushed out, "
+                                 f"[{behind_below}, {behind_above}] covered by their neighbours")
+    _check_chain(mem, sim, x, H, col0)
+
+
+def test_3d_net_reidentified_after_an_opening_keeps_the_face_load():
+    """A 3-d net member pulled 3 d outward opens its links beyond the gap limit: the net is
+    identified again (the grain is still outermost), and the pressure still sums to p H T."""
+    from dem.walls import Walls
+
+    q = stacked_lattice(6, 10, 3, 1.0, "fcc")
+    H, T = q.box[1], q.box[2]
+    wp = np.array([[0, 0, 0], [0, H, 0], [0, 0, 0], [0, 0, T]], float)
+    wn = np.array([[0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float)
+    walls = Walls.planes(wp, wn, np.array([1, 1, 0, 0]))
+    mem = mb.Membrane(q.x, q.radius, pressure=20.0, E_m=1e3, thickness=1.0, platens=(0, 1),
+                      y_bottom=0.0, y_top=H, walls=walls)
+    x = q.x.copy()
+    k = int(mem.sides[mb.LEFT][len(mem.sides[mb.LEFT]) // 2])
+    x[k, 0] -= 3.0
+    sim = _FakeSim(x, walls)
+    mem.check_topology(sim)
+    assert mem.events[0][1].startswith("gap") and mem.events[1][1] == "membrane re-identified"
+    assert k in mem.sides[mb.LEFT]
+    mem(sim)
+    assert mem.loads[mb.LEFT][:, 0].sum() == pytest.approx(20.0 * H * T, rel=1e-12)
+    assert mem.loads[mb.RIGHT][:, 0].sum() == pytest.approx(-20.0 * H * T, rel=1e-12)
