@@ -496,7 +496,8 @@ class Membrane:
         grain pushed inward behind its neighbours). A change counts when it is clear of the
         rays' resolution: a new outer grain whose centre lies outside the chain polygon, or
         a dropped chain grain lying inside the new polygon by more than a quarter of the
-        smallest radius. 3-d nets are checked for openings only (their outer-layer search
+        smallest radius. The outer layer is searched at every 4th check (it costs ~20 ms
+        for 3680 grains); 3-d nets are checked for openings only (their outer-layer search
         is O(N^2))."""
         x, r = sim.particles.x, sim.particles.radius
         yb = sim.walls.point[self.platens[0], 1]
@@ -506,8 +507,8 @@ class Membrane:
         if opening > self.gap:
             i, j = self.links[k]
             cause = f"gap {opening:.4g} mm between {i} and {j}"
-        elif self.dim == 2:
-            cause = self._outer_layer_change(x, r, yb, yt)
+        elif self.dim == 2 and (sim.step_count + 1) % (4 * self.check_every) == 0:
+            cause = self._outer_layer_change(x, r, yb, yt)   # every 4th check: ~20 ms at 3680
         if cause is None:
             return
         self.events.append((int(sim.step_count), cause))

@@ -228,7 +228,7 @@ def test_pressure_3d_with_strips_sums_to_p_times_full_face():
 class _FakeSim:
     """What the membrane hook reads of a Simulation: positions, radii, walls, forces."""
 
-    def __init__(self, x, walls, radius=None, step=49):
+    def __init__(self, x, walls, radius=None, step=199):   # a step at which every check runs
         from types import SimpleNamespace
         r = np.full(len(x), 0.5) if radius is None else radius
         self.particles = SimpleNamespace(x=x, radius=r)
