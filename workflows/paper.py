@@ -45,7 +45,8 @@ DEM_TINY = {
                         "output": {"n_frames": 3, "progress": False}},
     "biaxial-2d-poly": {"packing": {"n_particles": 150, "max_cycles": 40},
                         "specimen": {"width": 10.0, "height": 20.0},
-                        "loading": {"final_strain": 0.01},
+                        # half the strain: its small grains cut dt by 3 (test time)
+                        "loading": {"final_strain": 0.005},
                         "output": {"n_frames": 3, "progress": False}},
     "biaxial-3d-mono": {"packing": {"nx": 5, "ny": 10, "nz": 2},
                         "loading": {"final_strain": 0.005},
