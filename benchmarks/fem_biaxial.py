@@ -76,9 +76,14 @@ def main(argv=None):
     ap.add_argument("--lengths", type=float, nargs="+", default=[1.0, 0.05])
     ap.add_argument("--etas", type=float, nargs="*", default=[0.0, 0.05],
                     help="viscosities compared with the default on h = 2 (rate dependence)")
+    ap.add_argument("--tables-only", action="store_true",
+                    help="rewrite the markdown from the stored JSON (no runs)")
     args = ap.parse_args(argv)
+    if args.tables_only:
+        write_tables(json.loads((OUT / "fem_biaxial.json").read_text()))
+        return
     res = {"meta": {"machine": platform.node(),
-                    "note": "2 shared cores (five engineers): noisy"}, "quick": [], "band": [], "eta": []}
+                    "note": "2 shared cores (five engineers, load average 5-9 during these runs): noisy"}, "quick": [], "band": [], "eta": []}
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
         for ranks in (1, 2):
@@ -97,6 +102,15 @@ def main(argv=None):
                     print(res["eta"][-1], flush=True)
     OUT.mkdir(exist_ok=True)
     (OUT / "fem_biaxial.json").write_text(json.dumps(res, indent=1))
+    write_tables(res)
+
+
+def _w(r, key):
+    """A band width only where the run got past the peak (else the increment is empty)."""
+    return f"{r[key]:.2f}" if r["complete"] else "–"
+
+
+def write_tables(res: dict) -> None:
     L = ["# Biaxial runs", "", res["meta"]["note"] + ".", "",
          "## Quick run (`python -m micropolar_fem run biaxial --quick`)", "",
          "| ranks | dofs | steps | wall s | Newton its/step mean | max | peak N/mm² at strain "
@@ -118,7 +132,7 @@ def main(argv=None):
               "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in res["band"]:
             L.append(f"| {r['l']:g} | {r['h']:g} | {r['dofs']} | {r['wall_s']:.0f} | "
-                     f"{r['complete']} | {r['width']:.2f} | {r['active_width']:.2f} | "
+                     f"{r['complete']} | {_w(r, 'width')} | {_w(r, 'active_width')} | "
                      f"{r['active_width'] / r['h']:.2f} | {r['inclination_deg']:.0f} | "
                      f"{r['bands_per_cut']:g} | {r['localisation']:.2f} | "
                      f"{r['newton_its_mean']:.1f} ({r['newton_its_max']}) | "
@@ -131,8 +145,8 @@ def main(argv=None):
         for r in res["eta"]:
             L.append(f"| {r['l']:g} | {r['eta']:g} | {r['complete']} | {r['wall_s']:.0f} | "
                      f"{r['peak_stress']:.2f} at {r['peak_strain']:.4f} | "
-                     f"{r['end_stress']:.2f} at {r['end_strain']:.4f} | {r['width']:.2f} | "
-                     f"{r['active_width']:.2f} | {r['newton_its_mean']:.1f} "
+                     f"{r['end_stress']:.2f} at {r['end_strain']:.4f} | {_w(r, 'width')} | "
+                     f"{_w(r, 'active_width')} | {r['newton_its_mean']:.1f} "
                      f"({r['newton_its_max']}) |")
     (OUT / "fem_biaxial.md").write_text("\n".join(L) + "\n")
 
