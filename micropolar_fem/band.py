@@ -75,11 +75,20 @@ def localisation_index(field: np.ndarray) -> float:
     return float(v[: max(1, len(v) // 5)].sum() / tot) if tot > 0 else float("nan")
 
 
+def rotation_coherence(phi: np.ndarray) -> float:
+    """|sum phi| / sum |phi|: 1 when the grains all turn one way (one band, one sense of
+    shear), near 0 for the crossed band pair of a specimen held at both ends (its four
+    lobes of micro-rotation alternate in sign)."""
+    a = np.nan_to_num(phi)
+    tot = float(np.sum(np.abs(a)))
+    return abs(float(np.sum(a))) / tot if tot > 0 else float("nan")
+
+
 def band_from_h5(path, ref_step: str | None = None, step: str | None = None,
                  active: float = 0.01) -> dict:
     """Band measures of the plastic-strain increment between ref_step (default: the peak of
     the load curve) and step (default: last): half-maximum width, inclination, number of
-    bands per cut, localisation index of it and of |phi|. `active_width` is the width of
+    bands per cut, localisation index of it and of |phi|, rotation coherence. `active_width` is the width of
     the increment over the last `active` of axial strain (the band that is still
     deforming; it narrows after the peak while the since-peak width remembers the early
     diffuse post-peak flow)."""
@@ -107,7 +116,8 @@ def band_from_h5(path, ref_step: str | None = None, step: str | None = None,
             return float(a["axial_strain"]) if "axial_strain" in a else float("nan")
 
         d = eps_p(step) - eps_p(ref_step)
-        phi = np.abs(f["steps"][step]["phi"][:].reshape(shape))
+        phi_signed = f["steps"][step]["phi"][:].reshape(shape)
+        phi = np.abs(phi_signed)
         strain = strain_of(step)
         late = [k for k in steps if k >= ref_step and strain_of(k) <= strain - active + 1e-12]
         d_active = eps_p(step) - eps_p(late[-1]) if late else d
@@ -119,5 +129,7 @@ def band_from_h5(path, ref_step: str | None = None, step: str | None = None,
             "participation_width": float(np.nanmedian([participation_width(d[i], sp)
                                                        for i in cuts])),
             "localisation": localisation_index(d),
-            "rotation_localisation": localisation_index(phi), "ref_step": ref_step,
+            "rotation_localisation": localisation_index(phi),
+            "rotation_coherence": rotation_coherence(phi_signed),
+            "ref_step": ref_step,
             "step": step, "axial_strain": strain}

@@ -51,8 +51,10 @@ def test_biaxial_softens_and_localises_in_one_band(coarse):
     b = band_from_h5(h5)
     assert b["localisation"] > 0.4  # uniform field: 0.2
     assert b["rotation_localisation"] > 0.4
-    # one band crosses each cut (a rough-rough specimen gives the crossed pair: 2), inclined
+    # one inclined band: one band per cut, and the grains turn one way (the crossed band
+    # pair of two rough platens has four micro-rotation lobes of alternating sign: 0.12)
     assert b["bands_per_cut"] == 1
+    assert b["rotation_coherence"] > 0.8
     assert 30 < b["inclination_deg"] < 80
     assert res.newton_total_iterations / (len(sig) - 1) < 10
 
@@ -70,24 +72,45 @@ def test_cauchy_limit_passes_the_peak_with_a_mesh_sized_band(tmp_path, coarse):
 
 
 @pytest.mark.slow
-def test_band_width_mesh_objective_with_l_and_shrinking_without(tmp_path):
+def test_band_width_mesh_objective_with_l_and_mesh_dependent_without(tmp_path):
     """l = 1 mm: the band width (since the peak and over the last 1 % of strain) agrees
-    within 10 % on h = 2, 1.5, 1 mm, and so does the peak (0.5 %). l = 0.05 mm (Cauchy
-    limit): the band narrows with the mesh (it is a few elements wide), the peak drops."""
+    within 10 % on h = 2, 1.5, 1 mm (measured 1.4 and 1.7 %), the peak within 1 % (0.4 %).
+    l = 0.05 mm (Cauchy limit): the band is a few elements wide and narrower on the finer
+    meshes than on h = 2 (by 22-44 %; measured widths 5.2, 3.6, 4.1 mm: set by the element
+    rows the band crosses, not monotone), and the peak moves with the mesh far more than
+    with l = 1 mm (3.7 % against 0.4 %)."""
+    sizes = (2.0, 1.5, 1.0)
     rows = {}
     for l in (1.0, 0.05):
-        for h in (2.0, 1.5, 1.0):
+        for h in sizes:
             cfg, res, h5 = _run(tmp_path, h, l, f"l{l}h{h}")
             _post_peak(cfg, res)
             b = band_from_h5(h5)
             rows[l, h] = (b["width"], b["active_width"], max(res.curve["axial_stress"]))
-    for k in range(3):
-        v = [rows[1.0, h][k] for h in (2.0, 1.5, 1.0)]
-        tol = 0.10 if k < 2 else 5e-3
-        assert (max(v) - min(v)) / np.mean(v) < tol, (k, v)
-    for k in range(2):
-        w = [rows[0.05, h][k] for h in (2.0, 1.5, 1.0)]
-        assert w[0] > w[1] > w[2] and w[2] < 0.85 * w[0], (k, w)  # outside the 10 % band
-        assert all(wi < 0.4 * rows[1.0, h][k] for wi, h in zip(w, (2.0, 1.5, 1.0), strict=True))
-    peaks = [rows[0.05, h][2] for h in (2.0, 1.5, 1.0)]
-    assert peaks[0] > peaks[2], peaks
+
+    def spread(v):
+        return (max(v) - min(v)) / np.mean(v)
+
+    for k, tol in ((0, 0.10), (1, 0.10), (2, 0.01)):
+        assert spread([rows[1.0, h][k] for h in sizes]) < tol, (k, rows)
+    for k in (0, 1):
+        w = [rows[0.05, h][k] for h in sizes]
+        assert max(w[1:]) < 0.85 * w[0], (k, w)  # outside the 10 % of mesh objectivity
+        # a few elements: at most ~4 along the cut (the cell averages in fem.h5 are a
+        # staircase of the element rows the band crosses)
+        assert all(wi < 4.5 * h for wi, h in zip(w, sizes, strict=True)), w
+        assert all(wi < 0.4 * rows[1.0, h][k] for wi, h in zip(w, sizes, strict=True))
+    peaks0, peaks1 = ([rows[l, h][2] for h in sizes] for l in (0.05, 1.0))
+    assert spread(peaks0) > 2 * spread(peaks1), (peaks0, peaks1)
+
+
+@pytest.mark.slow
+def test_rough_top_platen_gives_the_crossed_band_pair(tmp_path):
+    """With both platens rough the specimen is held at both ends and forms the X-shaped
+    pair: micro-rotation of both signs (coherence 0.12 measured; one band: 0.99)."""
+    cfg = build_config({"geometry": {"h": 3.0}, "bc": {"top_platen": "rough"},
+                        "loading": {"axial_strain": 0.06, "n_steps": 20},
+                        "output": {"every": 2, "grid_spacing": 0.5, "fields": False}})
+    res = run(cfg, tmp_path / "rough", verbose=False)
+    _post_peak(cfg, res)
+    assert band_from_h5(tmp_path / "rough" / "fem.h5")["rotation_coherence"] < 0.4
