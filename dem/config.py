@@ -32,7 +32,7 @@ DEFAULTS: dict = {
     },
     "membrane": {
         "E_m": 1.0e3,            # N/mm, tension-only chain spring (eq. 8)
-        "gap_factor": 1.0,       # a gap wider than gap_factor x smallest diameter is flagged
+        "gap_factor": 1.0,       # re-identify when a link opens > gap_factor x smallest diameter
     },
     "packing": {
         "kind": "hexagonal",     # hexagonal (2-d), fcc / hcp (3-d), inflation (poly, 2-d/3-d)

@@ -211,12 +211,13 @@ def max_link_opening(x, rest, links):
 
 # --------------------------------------------------------------------------- chain geometry
 def side_layer_2d(x: np.ndarray, radius: np.ndarray, y_bottom: float, y_top: float,
-                  side: int) -> list[int]:
+                  side: int, r_min: float | None = None) -> list[int]:
     """The outermost grains of one side in order of height: horizontal rays from outside
-    (spaced a quarter of the smallest radius) each hit one grain first; consecutive hits
-    are the chain."""
+    (spaced a quarter of the smallest radius, r_min if given: a subset of the grains must
+    be searched with the rays of the whole specimen) each hit one grain first; consecutive
+    hits are the chain."""
     sgn = -1.0 if side == LEFT else 1.0
-    dy = 0.25 * float(radius.min())
+    dy = 0.25 * float(radius.min() if r_min is None else r_min)
     ys = np.arange(y_bottom + 0.5 * dy, y_top, dy)
     dyi = ys[None, :] - x[:, 1:2]                         # (N, rays)
     half = np.sqrt(np.maximum(radius[:, None] ** 2 - dyi**2, 0.0))
@@ -231,15 +232,15 @@ def side_layer_2d(x: np.ndarray, radius: np.ndarray, y_bottom: float, y_top: flo
     return [i for i in chain if not (i in seen or seen.add(i))]   # a grain appears once
 
 
-def chains_2d(x: np.ndarray, radius: np.ndarray, y_bottom: float,
-              y_top: float) -> tuple[np.ndarray, np.ndarray]:
+def chains_2d(x: np.ndarray, radius: np.ndarray, y_bottom: float, y_top: float,
+              r_min: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Left and right membrane chains, each ordered from the bottom platen to the top one:
     the outermost grains of each side in order of height (`side_layer_2d`), plus any grain
     whose centre would lie outside the polygon through the chain centres (a small grain
     nestled between two large ones), inserted at its nearest link. The chain ends are the
     lowest and highest outer grains, the ones touching the platens."""
-    left_chain = side_layer_2d(x, radius, y_bottom, y_top, LEFT)
-    right_chain = side_layer_2d(x, radius, y_bottom, y_top, RIGHT)
+    left_chain = side_layer_2d(x, radius, y_bottom, y_top, LEFT, r_min)
+    right_chain = side_layer_2d(x, radius, y_bottom, y_top, RIGHT, r_min)
     if len(left_chain) < 2 or len(right_chain) < 2:
         raise ValueError("fewer than two grains on a side")
     if set(left_chain) & set(right_chain):
@@ -526,7 +527,7 @@ class Membrane:
         near = np.flatnonzero((x[:, 0] < x[left, 0].max() + band)
                               | (x[:, 0] > x[right, 0].min() - band))
         try:
-            new = [near[c] for c in chains_2d(x[near], r[near], yb, yt)]
+            new = [near[c] for c in chains_2d(x[near], r[near], yb, yt, float(r.min()))]
         except ValueError:
             return None   # the opening check or the escape check will report it
         if all(np.array_equal(a, b) for a, b in zip(new, self.sides, strict=True)):

@@ -328,3 +328,20 @@ def test_3d_net_reidentified_after_an_opening_keeps_the_face_load():
     mem(sim)
     assert mem.loads[mb.LEFT][:, 0].sum() == pytest.approx(20.0 * H * T, rel=1e-12)
     assert mem.loads[mb.RIGHT][:, 0].sum() == pytest.approx(-20.0 * H * T, rel=1e-12)
+
+
+@pytest.mark.parametrize("seed", [2, 3])
+def test_fresh_membrane_sees_no_outer_layer_change(seed):
+    """The outer-layer test searches only the grains near the chains, with the rays of the
+    whole specimen: on a jiggled lattice of unequal grains (one tiny grain in the middle)
+    it finds the chains the identification found. With the rays spaced by the subset's
+    own smallest radius it did not (these seeds), and a grain barely exposed was dropped
+    and re-added at every other check (63 re-identifications in a quick polydisperse run)."""
+    rng = np.random.default_rng(seed)
+    pk = hexagonal_lattice(10, 24, 1.0)
+    x = pk.x + 0.02 * rng.standard_normal(pk.x.shape)
+    r = rng.uniform(0.46, 0.5, len(x))
+    r[np.argmin(np.abs(x[:, 0] - 5) + np.abs(x[:, 1] - 10))] = 0.05
+    mem = mb.Membrane(x, r, pressure=20.0, E_m=1e3, thickness=1.0, platens=(0, 1),
+                      y_bottom=0.0, y_top=pk.box[1])
+    assert mem._outer_layer_change(x, r, 0.0, pk.box[1]) is None
