@@ -12,11 +12,21 @@ from pathlib import Path
 RESULTS = Path(__file__).resolve().parent / "results"
 
 
+LOADS: list[float] = []  # 1-min load averages sampled during the run (sample_load)
+
+
+def sample_load() -> float:
+    """Record the 1-minute load average now (call it around every timed run)."""
+    LOADS.append(os.getloadavg()[0])
+    return LOADS[-1]
+
+
 def machine_note() -> str:
-    """The machine and how busy it was when the benchmark started (the VMs are noisy)."""
-    load = os.getloadavg()[0]
-    return (f"{platform.node()} {os.cpu_count()} cores, load average {load:.1f} at the start "
-            f"(min and median of repeats reported)")
+    """The machine and how busy it was during the benchmark (the VMs are noisy)."""
+    loads = LOADS or [os.getloadavg()[0]]
+    return (f"{platform.node()} {os.cpu_count()} cores, 1-min load average "
+            f"{min(loads):.1f}-{max(loads):.1f} (median {statistics.median(loads):.1f}) "
+            f"over {len(loads)} samples during the run (min and median of repeats reported)")
 
 
 def timed(fn, repeats: int):
@@ -31,7 +41,7 @@ def timed(fn, repeats: int):
 
 def write_results(name: str, payload: dict, table_header: list[str], rows: list[list]) -> Path:
     RESULTS.mkdir(parents=True, exist_ok=True)
-    payload = dict(payload, machine=machine_note(),
+    payload = dict(payload, machine=machine_note(), load_samples=list(LOADS),
                    created=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
     (RESULTS / f"{name}.json").write_text(json.dumps(payload, indent=1, default=float))
     lines = ["| " + " | ".join(table_header) + " |",

@@ -2,21 +2,34 @@
 the same benchmark run, by LIGGGHTS and LAMMPS through the harness run_peers.sh.
 
 The project reads the same scene_*.data files (LAMMPS data format, SI) and converts them to
-mm-N-s-t. It runs its OWN contact law at matched constants (SCENE.md's linear-spring
-variant; closest peer `lammps-linear`):
-  E_n = E* = 38461.5 N/mm^2 (same Hertz spring, pair and wall), E_t = k_t = 2.0e6 N/m =
-  2000 N/mm, mu0 = mu = 0.5, gravity 9810 mm/s^2, dt = 1e-7 s, skin 0.1 mm.
+mm-N-s-t. It runs two contact laws (SCENE.md's linear-spring variant; closest peer
+`lammps-linear`), both with E_n = E* = 38461.5 N/mm^2 (same Hertz spring, pair and wall),
+E_t = k_t = 2.0e6 N/m = 2000 N/mm, mu0 = mu = 0.5, gravity 9810 mm/s^2, dt = 1e-7 s,
+skin 0.1 mm:
+  paper:        the paper's law (DESIGN.md §3) at matched constants;
+  restitution:  ContactParams(damping="restitution", restitution=0.5), LIGGGHTS' damping.
 What differs (stated in the output):
-  - damping: constant D_n = gamma_n of LIGGGHTS at the dense overlap delta0 = 2 um
-    (gamma_n = 2 sqrt(5/6)|beta| sqrt(2 E* sqrt(R* delta) m*)); the peers' gamma_n grows
-    with delta^(1/4);
-  - no tangential dashpot (the peers have gamma_t), normal force clamped >= 0 (peers not);
-  - xi projection: ours keeps |xi| (like LAMMPS), LIGGGHTS projects only.
+  - paper law: constant D_n = gamma_n of LIGGGHTS at the dense overlap delta0 = 2 um
+    (gamma_n = 2 sqrt(5/6)|beta| sqrt(2 E* sqrt(R* delta) m*)), the peers' gamma_n grows
+    with delta^(1/4); no tangential dashpot (the peers have gamma_t); normal force clamped
+    >= 0 (peers not);
+  - restitution law: the peers' gamma_n and gamma_t, unclamped f_n; the slip return map is
+    LAMMPS' (LIGGGHTS drops the dashpot while sliding); k_t linear (lammps-linear; LIGGGHTS
+    and lammps use the Mindlin k_t = 8 G* a);
+  - both: xi projection keeps |xi| (like LAMMPS; LIGGGHTS projects only), lever arm
+    R - delta/2 (LAMMPS; LIGGGHTS R).
 End states compared: Z_pp, Z_all (same definition as common/count_contacts.py) and the
-kinetic energy at the last step.
+kinetic energy at the last step, as ratios to lammps-linear.
 
-usage: python benchmarks/dem_peers.py [--sizes 1000 8000 64000] [--repeats 3] [--no-peers]
+Threads: the engine picks its serial kernels below dem.engine.SERIAL_BELOW particles even
+when 2 threads are asked for (parallel start-up costs more than it saves there); the
+"kernels" column says which ran.
+
+usage (one command; about 25 min for 3 repeats on the quiet 2-core machine):
+  python benchmarks/dem_peers.py [--repeats 3] [--sizes 1000 8000 64000]
+      [--laws paper restitution] [--threads 1 2] [--no-peers]
 """
+
 
 from __future__ import annotations
 
@@ -35,7 +48,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks.dem_common import write_results  # noqa: E402
+import dem.engine  # noqa: E402
+from benchmarks.dem_common import sample_load, write_results  # noqa: E402
 from dem.contact_laws import ContactParams  # noqa: E402
 from dem.engine import Simulation  # noqa: E402
 from dem.particles import Particles  # noqa: E402
@@ -74,7 +88,14 @@ def read_scene(path: Path):
     return x, r, rho, vel[:, 1:4] * 1e3, vel[:, 4:7]
 
 
-def make_sim(scene: str, N: int, data_dir: Path) -> Simulation:
+def law_params(law: str) -> ContactParams:
+    if law == "restitution":
+        return ContactParams(E_n=E_STAR, E_t=E_T, D_n=0.0, mu0=MU, mu=MU,
+                             damping="restitution", restitution=0.5)
+    return ContactParams(E_n=E_STAR, E_t=E_T, D_n=gamma_n_at(2e-3), mu0=MU, mu=MU)
+
+
+def make_sim(scene: str, N: int, data_dir: Path, law: str = "paper") -> Simulation:
     base = data_dir / f"scene_{scene}_{N}"
     x, r, rho, v, w = read_scene(base.with_suffix(".data"))
     L = json.loads(base.with_suffix(".json").read_text())["L"] * 1e3
@@ -85,7 +106,7 @@ def make_sim(scene: str, N: int, data_dir: Path) -> Simulation:
         e[d] = 1.0
         pts += [np.zeros(3), np.full(3, L)]
         nrm += [e, -e]
-    prm = ContactParams(E_n=E_STAR, E_t=E_T, D_n=gamma_n_at(2e-3), mu0=MU, mu=MU)
+    prm = law_params(law)
     sim = Simulation(p, Walls.planes(pts, nrm), prm, dt=DT, gravity=[0.0, 0.0, -9810.0],
                      skin=0.1)
     sim.box_L = L
@@ -105,23 +126,24 @@ def end_state(sim: Simulation):
     return 2 * n_pp / N, (2 * n_pp + n_w) / N, ke
 
 
-def run_project_once(scene, N, data_dir, threads):
+def run_project_once(scene, N, data_dir, threads, law):
     """One timed run of the stepping loop (compiled beforehand); returns µs per
-    particle-step and the end state."""
+    particle-step (wall clock, like the peers' "Loop time"), the end state and the load
+    average around the run."""
     import numba
 
-    import dem.engine
-
     numba.set_num_threads(threads)
-    dem.engine.SERIAL_BELOW = 0  # use exactly the threads asked for
-    sim = make_sim(scene, N, data_dir)
+    sim = make_sim(scene, N, data_dir, law)
     sim.step(1)  # set-up evaluation and first list, like LAMMPS's setup
+    load0 = sample_load()
     t0 = time.perf_counter()
     sim.step(STEPS[scene] - 1)
     loop_s = time.perf_counter() - t0
+    load1 = sample_load()
     zpp, zall, ke = end_state(sim)
     return {"us": loop_s * 1e6 / (N * (STEPS[scene] - 1)), "Z_pp": zpp, "Z_all": zall,
-            "ke_J": ke, "builds": sim.neighbour_builds}
+            "ke_J": ke, "builds": sim.neighbour_builds, "load": [load0, load1],
+            "kernels": "threaded" if sim._parallel() else "serial"}
 
 
 def run_peers_once(scene, N, rep, data_dir, work):
@@ -130,8 +152,10 @@ def run_peers_once(scene, N, rep, data_dir, work):
     csv_path = work / "raw.csv"
     env = dict(os.environ, PY=sys.executable, PEERS_DATA=str(data_dir), PEERS_WORK=str(work),
                PEERS_CSV=str(csv_path))
+    sample_load()
     subprocess.run(["bash", str(PEERS / "run_peers.sh"), "-r", "1", "-f", str(rep), "-n",
                     str(N), "-s", scene], env=env, check=False)
+    sample_load()
 
 
 def collect_peers(work):
@@ -169,6 +193,8 @@ def main(argv=None):
     ap.add_argument("--scenes", nargs="+", default=["dense", "loose"])
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--threads", type=int, nargs="+", default=[1, 2])
+    ap.add_argument("--laws", nargs="+", default=["paper", "restitution"],
+                    choices=["paper", "restitution"])
     ap.add_argument("--no-peers", action="store_true")
     ap.add_argument("--data", default="/tmp/dem-peers-data")
     args = ap.parse_args(argv)
@@ -185,47 +211,64 @@ def main(argv=None):
     csv_path = work / "raw.csv"
     if csv_path.exists():
         csv_path.unlink()
-    warm = make_sim("dense", 1000, data_dir)
-    warm.step(10)  # compile outside the timing (the peers' start-up is excluded too)
+    import numba
+
+    # compile both kernel builds outside the timing (the peers' start-up is excluded too)
+    keep = dem.engine.SERIAL_BELOW
+    for law in args.laws:
+        for th, serial_below in ((1, keep), (2, 0)):
+            numba.set_num_threads(min(th, numba.config.NUMBA_NUM_THREADS))
+            dem.engine.SERIAL_BELOW = serial_below
+            make_sim("dense", 1000, data_dir, law).step(10)
+    dem.engine.SERIAL_BELOW = keep
     proj = {}
     for rep in range(1, args.repeats + 1):
         for scene in args.scenes:
             for N in args.sizes:
                 if not args.no_peers:
                     run_peers_once(scene, N, rep, data_dir, work)
-                for th in args.threads:
-                    r = run_project_once(scene, N, data_dir, th)
-                    proj.setdefault((scene, N, th), []).append(r)
-                    print(f"project({th} thr) {scene} {N} rep {rep}: {r['us']:.4f} µs/p-step",
-                          flush=True)
+                for law in args.laws:
+                    for th in args.threads:
+                        r = run_project_once(scene, N, data_dir, th, law)
+                        proj.setdefault((scene, N, law, th), []).append(r)
+                        print(f"project {law} ({th} thr, {r['kernels']}) {scene} {N} rep {rep}:"
+                              f" {r['us']:.4f} µs/p-step, load {r['load'][1]:.1f}", flush=True)
     peers = {} if args.no_peers else collect_peers(work)
     results, rows = [], []
     for scene in args.scenes:
         for N in args.sizes:
-            for th in args.threads:
-                runs = proj[(scene, N, th)]
-                us = [r["us"] for r in runs]
-                results.append(dict(runs[-1], code=f"project ({th} thr)", scene=scene, N=N,
-                                    threads=th, us_all=us, us_min=min(us),
-                                    us_median=float(np.median(us))))
+            for law in args.laws:
+                for th in args.threads:
+                    runs = proj[(scene, N, law, th)]
+                    us = [r["us"] for r in runs]
+                    results.append(dict(runs[-1], code=f"project {law} ({th} thr)", law=law,
+                                        scene=scene, N=N, threads=th, us_all=us,
+                                        us_min=min(us), us_median=float(np.median(us))))
             for peer in ("liggghts", "lammps", "lammps-linear"):
                 if (peer, scene, N) in peers:
                     results.append(dict(peers[(peer, scene, N)], code=peer, scene=scene, N=N,
-                                        threads=1))
-    lig = {(r["scene"], r["N"]): r["us_min"] for r in results if r["code"] == "liggghts"}
+                                        threads=1, kernels="-"))
+    lig = {(r["scene"], r["N"]): r for r in results if r["code"] == "liggghts"}
+    lin = {(r["scene"], r["N"]): r for r in results if r["code"] == "lammps-linear"}
     for r in results:
         ref = lig.get((r["scene"], r["N"]))
-        speedup = f"{ref / r['us_min']:.2f}" if ref else "-"
-        rows.append([r["scene"], r["N"], r["code"], f"{r['us_min']:.4f}",
-                     f"{r['us_median']:.4f}", speedup, f"{r['Z_pp']:.3f}", f"{r['Z_all']:.3f}",
-                     f"{r['ke_J']:.4g}"])
+        r["speedup_vs_liggghts"] = ref["us_min"] / r["us_min"] if ref else math.nan
+        e = lin.get((r["scene"], r["N"]))
+        for k in ("Z_pp", "Z_all", "ke_J"):
+            r[f"{k}_ratio"] = r[k] / e[k] if e and e[k] else math.nan
+        rows.append([r["scene"], r["N"], r["code"], r["kernels"], f"{r['us_min']:.4f}",
+                     f"{r['us_median']:.4f}", f"{r['speedup_vs_liggghts']:.2f}",
+                     f"{r['Z_pp']:.3f}", f"{r['Z_all']:.3f}", f"{r['ke_J']:.4g}",
+                     f"{r['Z_pp_ratio']:.3f} / {r['Z_all_ratio']:.3f} / {r['ke_J_ratio']:.3g}"])
     write_results("dem_peers", {"results": results, "steps": STEPS, "dt": DT,
                                 "project_constants": {"E_n": E_STAR, "E_t": E_T,
-                                                      "D_n": gamma_n_at(2e-3), "mu": MU},
+                                                      "D_n_paper": gamma_n_at(2e-3),
+                                                      "mu": MU, "restitution": 0.5},
                                 "differences": __doc__.split("What differs")[1]
                                 .split("End states")[0].strip()},
-                  ["scene", "N", "code", "µs/particle-step min", "median",
-                   "LIGGGHTS/this (min)", "Z_pp", "Z_all", "KE end (J)"], rows)
+                  ["scene", "N", "code", "kernels", "µs/particle-step min", "median",
+                   "LIGGGHTS/this (min)", "Z_pp", "Z_all", "KE end (J)",
+                   "Z_pp / Z_all / KE vs lammps-linear"], rows)
 
 
 if __name__ == "__main__":

@@ -23,7 +23,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import numba  # noqa: E402
 
 import dem.engine  # noqa: E402
-from benchmarks.dem_common import write_results  # noqa: E402
+from benchmarks.dem_common import sample_load, write_results  # noqa: E402
 from dem.contact_laws import ContactParams  # noqa: E402
 from dem.engine import Simulation  # noqa: E402
 from dem.particles import Particles  # noqa: E402
@@ -59,9 +59,11 @@ def measure(dim, n, threads, steps, repeats):
     for rep in range(repeats):
         sim = dense_box(dim, n, seed=rep)
         sim.step(2)
+        sample_load()
         t0 = time.perf_counter()
         sim.step(steps)
         us.append((time.perf_counter() - t0) * 1e6 / (sim.particles.n * steps))
+        sample_load()
     return {"dim": dim, "N": sim.particles.n, "threads": threads, "steps": steps,
             "us_min": min(us), "us_median": float(np.median(us)), "us_all": us,
             "contacts_per_particle": sim.coordination(),
@@ -79,8 +81,11 @@ def main(argv=None):
     args = ap.parse_args(argv)
     max_threads = numba.config.NUMBA_NUM_THREADS
     threads = sorted({1, max_threads})
-    for dim in args.dims:  # compile outside the timing
-        dense_box(dim, 64).step(3)
+    for dim in args.dims:  # compile both kernel builds outside the timing
+        for th in threads:
+            numba.set_num_threads(th)
+            dem.engine.SERIAL_BELOW = 0
+            dense_box(dim, 64).step(3)
     res, rows = [], []
     for dim in args.dims:
         for n in args.sizes:

@@ -12,16 +12,30 @@ Per contact between particles i and j (a wall has infinite radius, r* = r_i):
 Contact point of a pair: the middle of the overlap, x_i - (r_i - delta/2) n; of a wall
 contact: the foot point of the centre on the wall. Moments l_c x f_c.
 
+Optional terms that are not in the paper, off by default (nothing extra is computed then),
+for comparisons with LIGGGHTS/LAMMPS (bench-peers SCENE.md):
+  D_t > 0                  tangential dashpot, trial f_t = -E_t xi - D_t v_t;
+  damping="restitution"    the Tsuji/LIGGGHTS damping of a restitution coefficient e:
+                           gamma_n = 2 sqrt(5/6)|beta| sqrt(S_n m*), S_n = 2 E_n a,
+                           a = sqrt(r* delta), beta = ln e/sqrt(ln^2 e + pi^2); the total
+                           normal force is NOT clamped; tangential dashpot
+                           gamma_t = 2 sqrt(5/6)|beta| sqrt(E_t m*) (linear k_t = E_t);
+                           m* = m_i m_j/(m_i + m_j), m_i on a wall. D_n, D_t are unused.
+With a dashpot the return map leaves xi such that -E_t xi - g_t v_t is the capped force
+(LAMMPS `granular`); the Coulomb cap is mu |f_n|.
+
 Friction off (mu0 == mu == 0): no tangential history is allocated or updated.
 
 Storage (struct of arrays, one slot per neighbour-list pair, see neighbours.py):
   state (M,) uint8   0 no contact, 1 stick, 2 slip (1 for a frictionless contact)
   xi (M, D)          tangential spring (empty when friction is off)
   diss (M,)          frictional work of the current contact
-  fric, damp (M,)    frictional and dashpot work accumulated in this slot (energy balance)
-  fdp (M,)           dashpot part of the normal force at the last step (for that work)
-  fj (M, D), tqj (M, R)   force and moment on the second particle, last step
-and per particle and wall the same arrays with shape (N, W, ...).
+  fdp (M,)           dashpot part of the normal force at the last step (for its work)
+  fj (M, D)          force on the second particle, last step (contacts())
+  tqj (M, R)         its moment: scratch of the threaded pass only
+and per particle and wall the same arrays with shape (N, W, ...). The frictional and dashpot
+work of all contacts is accumulated per particle (the row owner), work (N, 2), so a list
+rebuild has nothing to carry for the energy balance.
 """
 
 from __future__ import annotations
@@ -37,16 +51,19 @@ from .integrator import CHUNK
 
 @dataclass(frozen=True)
 class ContactParams:
-    """Table 1 of the paper (mm, N, s, t)."""
+    """Table 1 of the paper (mm, N, s, t), plus the optional damping terms above."""
 
     E_n: float = 1.0e4  # N/mm^2, Hertz contact modulus (used as E* in eq. 4)
     E_t: float = 1.0e2  # N/mm, tangential spring
     D_n: float = 1.0e2  # N s/mm, normal dashpot
     mu0: float = 0.8  # static (sticking) friction coefficient
     mu: float = 0.6  # kinetic (sliding) friction coefficient
+    D_t: float = 0.0  # N s/mm, tangential dashpot (not in the paper)
+    damping: str = "paper"  # "paper" (D_n, D_t, f_n >= 0) or "restitution" (from e)
+    restitution: float = 0.5  # e of damping="restitution"
 
     def __post_init__(self):
-        for name in ("E_n", "E_t", "D_n", "mu0", "mu"):
+        for name in ("E_n", "E_t", "D_n", "mu0", "mu", "D_t"):
             val = getattr(self, name)
             if not (math.isfinite(val) and val >= 0):
                 raise ValueError(f"ContactParams.{name} = {val!r}; allowed: finite >= 0")
@@ -56,14 +73,31 @@ class ContactParams:
             raise ValueError(f"ContactParams.mu0 = {self.mu0!r}; allowed: >= mu = {self.mu!r}")
         if self.friction and self.E_t <= 0:
             raise ValueError(f"ContactParams.E_t = {self.E_t!r}; allowed: > 0 with friction")
+        if self.damping not in ("paper", "restitution"):
+            raise ValueError(f"ContactParams.damping = {self.damping!r}; allowed: 'paper', "
+                             "'restitution'")
+        if not 0.0 < self.restitution <= 1.0:
+            raise ValueError(f"ContactParams.restitution = {self.restitution!r}; allowed: "
+                             "(0, 1]")
 
     @property
     def friction(self) -> bool:
         return self.mu0 > 0.0 or self.mu > 0.0
 
+    @property
+    def damping_coefficient(self) -> float:
+        """2 sqrt(5/6)|beta| of the restitution model (0 for the paper's damping)."""
+        if self.damping != "restitution":
+            return 0.0
+        le = math.log(self.restitution)
+        return 2.0 * math.sqrt(5.0 / 6.0) * abs(le) / math.sqrt(le * le + math.pi**2)
+
     def as_tuple(self):
-        return (float(self.E_n), float(self.E_t), float(self.D_n), float(self.mu0),
-                float(self.mu))
+        """Kernel parameters (E_n, E_t, D_n, mu0, mu, D_t, tsuji, c_damp)."""
+        tsuji = self.damping == "restitution"
+        return (float(self.E_n), float(self.E_t), 0.0 if tsuji else float(self.D_n),
+                float(self.mu0), float(self.mu), 0.0 if tsuji else float(self.D_t),
+                tsuji, self.damping_coefficient)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -76,6 +110,16 @@ def hertz_normal_force(E_n, D_n, rstar, delta, delta_dot):
     return f_n, f_s
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def tsuji_normal_force(E_n, c_damp, rstar, mstar, delta, delta_dot):
+    """Hertz spring with the restitution (Tsuji/LIGGGHTS) dashpot gamma_n = c sqrt(S_n m*),
+    S_n = 2 E_n a, a = sqrt(r* delta), c = 2 sqrt(5/6)|beta|; not clamped (as the peers).
+    Returns (f_n, elastic part f_s)."""
+    a = math.sqrt(rstar * delta)
+    f_s = (4.0 / 3.0) * E_n * a * delta
+    return f_s + c_damp * math.sqrt(2.0 * E_n * a * mstar) * delta_dot, f_s
+
+
 @njit(cache=True, error_model="numpy")
 def hertz_energy(E_n, rstar, delta):
     """Elastic energy of the Hertz spring, integral of (4/3) E_n sqrt(r*) delta^{3/2}."""
@@ -84,277 +128,39 @@ def hertz_energy(E_n, rstar, delta):
 
 @njit(cache=True, error_model="numpy", inline="always")
 def coulomb_return_map(ft_trial2, f_n, mu0, mu, state):
-    """Eqs. (5)-(6) with mu0/mu hysteresis, on the squared trial force |f_t|^2. Returns
-    (scale of the trial force, new state, |f_t trial| when sliding)."""
-    cap = mu * f_n if state == 2 else mu0 * f_n
+    """Eqs. (5)-(6) with mu0/mu hysteresis, on the squared trial force |f_t|^2 (cap on |f_n|:
+    the restitution model's normal force may pull). Returns (scale of the trial force, new
+    state, |f_t trial| when sliding)."""
+    fa = abs(f_n)
+    cap = mu * fa if state == 2 else mu0 * fa
     if ft_trial2 > cap * cap:
         ftn = math.sqrt(ft_trial2)
-        return mu * f_n / ftn, 2, ftn
+        return mu * fa / ftn, 2, ftn
     return 1.0, 1, 0.0
 
 
-@njit(cache=True, error_model="numpy")
-def particle_contact_forces(x, v, om, radius, mass, gravity, has_gravity, prm, friction,
-                            dt, update, nl, hist, walls, whist, force, torque, chunk_wf,
-                            par=True):
-    """Sum contact forces and moments of every particle's own slots (pairs whose first
-    particle it is) and its walls; store the second particle's share in the slots.
-    update=False evaluates forces without advancing the contact history. par=False runs
-    the serial build of the same kernel (no thread-pool start-up for small scenes)."""
-    a = (x, v, om, radius, mass, gravity, has_gravity, prm, friction, dt, update, nl, hist,
-         walls, whist, force, torque, chunk_wf)
-    if x.shape[1] == 3:
-        if par:
-            _contact_forces_3d(*a)
-        else:
-            _contact_forces_3ds(*a)
-    elif par:
-        _contact_forces_2d(*a)
-    else:
-        _contact_forces_2ds(*a)
-
-
-@njit(cache=True, error_model="numpy", parallel=True)
-def _contact_forces_3d(x, v, om, radius, mass, gravity, has_gravity, prm, friction, dt,
-                       update, nl, hist, walls, whist, force, torque, chunk_wf):
-    _contact_forces(3, x, v, om, radius, mass, gravity, has_gravity, prm, friction, dt,
-                    update, nl, hist, walls, whist, force, torque, chunk_wf)
-
-
-@njit(cache=True, error_model="numpy")
-def _contact_forces_3ds(x, v, om, radius, mass, gravity, has_gravity, prm, friction, dt,
-                       update, nl, hist, walls, whist, force, torque, chunk_wf):
-    _contact_forces(3, x, v, om, radius, mass, gravity, has_gravity, prm, friction, dt,
-                    update, nl, hist, walls, whist, force, torque, chunk_wf)
-
-
-@njit(cache=True, error_model="numpy", parallel=True)
-def _contact_forces_2d(x, v, om, radius, mass, gravity, has_gravity, prm, friction, dt,
-                       update, nl, hist, walls, whist, force, torque, chunk_wf):
-    _contact_forces(2, x, v, om, radius, mass, gravity, has_gravity, prm, friction, dt,
-                    update, nl, hist, walls, whist, force, torque, chunk_wf)
-
-
-@njit(cache=True, error_model="numpy")
-def _contact_forces_2ds(x, v, om, radius, mass, gravity, has_gravity, prm, friction, dt,
-                       update, nl, hist, walls, whist, force, torque, chunk_wf):
-    _contact_forces(2, x, v, om, radius, mass, gravity, has_gravity, prm, friction, dt,
-                    update, nl, hist, walls, whist, force, torque, chunk_wf)
-
-
 @njit(cache=True, error_model="numpy", inline="always")
-def _contact_forces(DIM, x, v, om, radius, mass, gravity, has_gravity, prm, friction, dt,
-                    update, nl, hist, walls, whist, force, torque, chunk_wf):
-    """The kernel body; DIM is a literal of the callers above, so each dimension is
-    compiled on its own and 2-d code carries no third component."""
-    E_n, E_t, D_n, mu0, mu = prm
-    row, nbr, wrow, wnbr = nl[0], nl[1], nl[4], nl[5]
-    state, xi, diss, fric, damp, fdp, fj, tqj = hist
-    wp, wn, wv = walls
-    wstate, wxi, wdiss, wfric, wdamp, wfdp, wf = whist
-    damping = D_n > 0.0
-    nw = wp.shape[0]
-    n = x.shape[0]
-    for c in prange(chunk_wf.shape[0]):
-        for w in range(nw):
-            for d in range(DIM):
-                chunk_wf[c, w, d] = 0.0
-        for i in range(c * CHUNK, min(n, (c + 1) * CHUNK)):
-            ri = radius[i]
-            fx = 0.0
-            fy = 0.0
-            fz = 0.0
-            tx = 0.0
-            ty = 0.0
-            tz = 0.0
-            if has_gravity:
-                fx = mass[i] * gravity[0]
-                fy = mass[i] * gravity[1]
-                if DIM == 3:
-                    fz = mass[i] * gravity[2]
-            xi0 = x[i, 0]
-            xi1 = x[i, 1]
-            xi2 = x[i, 2] if DIM == 3 else 0.0
-            vi0 = v[i, 0]
-            vi1 = v[i, 1]
-            vi2 = v[i, 2] if DIM == 3 else 0.0
-            wi0 = om[i, 0]
-            wi1 = om[i, 1] if DIM == 3 else 0.0
-            wi2 = om[i, 2] if DIM == 3 else 0.0
-            # --- particle pairs (i, j), j > i, in this row of the half list
-            for s in range(row[i], row[i + 1]):
-                j = nbr[s]
-                rj = radius[j]
-                dx = xi0 - x[j, 0]
-                dy = xi1 - x[j, 1]
-                d2 = dx * dx + dy * dy
-                dz = 0.0
-                if DIM == 3:
-                    dz = xi2 - x[j, 2]
-                    d2 += dz * dz
-                rsum = ri + rj
-                if d2 >= rsum * rsum:
-                    if state[s] != 0:  # contact lost: its history ends
-                        state[s] = 0
-                        diss[s] = 0.0
-                        if damping:
-                            fdp[s] = 0.0
-                        if friction:
-                            for k in range(DIM):
-                                xi[s, k] = 0.0
-                    continue
-                dist = math.sqrt(d2)
-                inv = 1.0 / dist
-                nx = dx * inv
-                ny = dy * inv
-                nz = dz * inv
-                delta = rsum - dist
-                ai = ri - 0.5 * delta  # branch lengths to the middle of the overlap
-                aj = rj - 0.5 * delta
-                rstar = ri * rj / rsum
-                # relative velocity of the contact point, v_rel = dv - (ai w_i + aj w_j) x n
-                if DIM == 3:
-                    W0 = ai * wi0 + aj * om[j, 0]
-                    W1 = ai * wi1 + aj * om[j, 1]
-                    W2 = ai * wi2 + aj * om[j, 2]
-                    vr0 = vi0 - v[j, 0] - (W1 * nz - W2 * ny)
-                    vr1 = vi1 - v[j, 1] - (W2 * nx - W0 * nz)
-                    vr2 = vi2 - v[j, 2] - (W0 * ny - W1 * nx)
-                    vn = vr0 * nx + vr1 * ny + vr2 * nz
-                else:
-                    W2 = ai * wi0 + aj * om[j, 0]
-                    vr0 = vi0 - v[j, 0] + W2 * ny
-                    vr1 = vi1 - v[j, 1] - W2 * nx
-                    vr2 = 0.0
-                    vn = vr0 * nx + vr1 * ny
-                f_n, f_s = hertz_normal_force(E_n, D_n, rstar, delta, -vn)
-                if damping and update:
-                    # dashpot work with the trapezoid of the forces at both ends of the drift,
-                    # which is exactly the work velocity Verlet does
-                    fd = f_n - f_s
-                    damp[s] += 0.5 * (fdp[s] + fd) * (-vn) * dt
-                    fdp[s] = fd
-                ft0 = 0.0
-                ft1 = 0.0
-                ft2 = 0.0
-                st = 1
-                if friction:
-                    ft0, ft1, ft2, st = _tangential(DIM, xi, diss, fric, s, state[s], nx, ny, nz,
-                                                    vr0 - vn * nx, vr1 - vn * ny,
-                                                    vr2 - vn * nz, f_n, E_t, mu0, mu, dt,
-                                                    update)
-                state[s] = st
-                f0 = f_n * nx + ft0
-                f1 = f_n * ny + ft1
-                fx += f0
-                fy += f1
-                fj[s, 0] = -f0
-                fj[s, 1] = -f1
-                if DIM == 3:
-                    f2 = f_n * nz + ft2
-                    fz += f2
-                    fj[s, 2] = -f2
-                    c0 = ny * ft2 - nz * ft1  # n x f_t; l_i = -ai n, l_j = +aj n
-                    c1 = nz * ft0 - nx * ft2
-                    c2 = nx * ft1 - ny * ft0
-                    tx -= ai * c0
-                    ty -= ai * c1
-                    tz -= ai * c2
-                    tqj[s, 0] = -aj * c0
-                    tqj[s, 1] = -aj * c1
-                    tqj[s, 2] = -aj * c2
-                else:
-                    c2 = nx * ft1 - ny * ft0
-                    tx -= ai * c2
-                    tqj[s, 0] = -aj * c2
-            # --- walls: infinite radius, contact point at the foot of the centre
-            for q in range(wrow[i], wrow[i + 1]):
-                w = wnbr[q]
-                h = (xi0 - wp[w, 0]) * wn[w, 0] + (xi1 - wp[w, 1]) * wn[w, 1]
-                if DIM == 3:
-                    h += (xi2 - wp[w, 2]) * wn[w, 2]
-                delta = ri - h
-                if delta <= 0.0:
-                    if wstate[i, w] != 0:
-                        wstate[i, w] = 0
-                        wdiss[i, w] = 0.0
-                        if damping:
-                            wfdp[i, w] = 0.0
-                        if friction:
-                            for k in range(DIM):
-                                wxi[i, w, k] = 0.0
-                    continue
-                nx = wn[w, 0]
-                ny = wn[w, 1]
-                nz = wn[w, 2] if DIM == 3 else 0.0
-                if DIM == 3:
-                    vr0 = vi0 - wv[w, 0] - h * (wi1 * nz - wi2 * ny)
-                    vr1 = vi1 - wv[w, 1] - h * (wi2 * nx - wi0 * nz)
-                    vr2 = vi2 - wv[w, 2] - h * (wi0 * ny - wi1 * nx)
-                    vn = vr0 * nx + vr1 * ny + vr2 * nz
-                else:
-                    vr0 = vi0 - wv[w, 0] + h * wi0 * ny
-                    vr1 = vi1 - wv[w, 1] - h * wi0 * nx
-                    vr2 = 0.0
-                    vn = vr0 * nx + vr1 * ny
-                f_n, f_s = hertz_normal_force(E_n, D_n, ri, delta, -vn)
-                if damping and update:
-                    fd = f_n - f_s
-                    wdamp[i, w] += 0.5 * (wfdp[i, w] + fd) * (-vn) * dt
-                    wfdp[i, w] = fd
-                ft0 = 0.0
-                ft1 = 0.0
-                ft2 = 0.0
-                st = 1
-                if friction:
-                    ft0, ft1, ft2, st = _tangential_wall(DIM, wxi, wdiss, wfric, i, w,
-                                                         wstate[i, w],
-                                                         nx, ny, nz, vr0 - vn * nx,
-                                                         vr1 - vn * ny, vr2 - vn * nz, f_n,
-                                                         E_t, mu0, mu, dt, update)
-                wstate[i, w] = st
-                f0 = f_n * nx + ft0
-                f1 = f_n * ny + ft1
-                fx += f0
-                fy += f1
-                wf[i, w, 0] = f0
-                wf[i, w, 1] = f1
-                chunk_wf[c, w, 0] += f0
-                chunk_wf[c, w, 1] += f1
-                if DIM == 3:
-                    f2 = f_n * nz + ft2
-                    fz += f2
-                    wf[i, w, 2] = f2
-                    chunk_wf[c, w, 2] += f2
-                    tx -= h * (ny * ft2 - nz * ft1)
-                    ty -= h * (nz * ft0 - nx * ft2)
-                    tz -= h * (nx * ft1 - ny * ft0)
-                else:
-                    tx -= h * (nx * ft1 - ny * ft0)
-            force[i, 0] = fx
-            force[i, 1] = fy
-            torque[i, 0] = tx
-            if DIM == 3:
-                force[i, 2] = fz
-                torque[i, 1] = ty
-                torque[i, 2] = tz
-
-@njit(cache=True, error_model="numpy", inline="always")
-def _spring_update(x0, x1, x2, nx, ny, nz, vt0, vt1, vt2, f_n, E_t, mu0, mu, dt, update,
-                   state):
-    """Rotate xi into the current tangent plane (keeping its length), add the slip
-    increment v_t dt, return-map. Returns the new xi, f_t, state and dissipated work."""
+def tangential_spring_force(x0, x1, x2, nx, ny, nz, vt0, vt1, vt2, f_n, E_t, g_t, mu0, mu,
+                            dt, update, state):
+    """Eq. (7): rotate xi into the current tangent plane keeping its length, add the slip
+    increment v_t dt, trial f_t = -E_t xi (- g_t v_t with the optional dashpot),
+    return-map (eqs. 5-6; on sliding xi is reset so that -E_t xi - g_t v_t is the capped
+    force). Returns the new xi, f_t, state, frictional and dashpot work."""
     xn = x0 * nx + x1 * ny + x2 * nz
-    old2 = x0 * x0 + x1 * x1 + x2 * x2
-    x0 -= xn * nx
-    x1 -= xn * ny
-    x2 -= xn * nz
-    new2 = x0 * x0 + x1 * x1 + x2 * x2
-    if new2 > 0.0 and new2 != old2:
-        sc = math.sqrt(old2 / new2)
-        x0 *= sc
-        x1 *= sc
-        x2 *= sc
+    if xn != 0.0:
+        old2 = x0 * x0 + x1 * x1 + x2 * x2
+        x0 -= xn * nx
+        x1 -= xn * ny
+        x2 -= xn * nz
+        new2 = x0 * x0 + x1 * x1 + x2 * x2
+        if new2 > 0.0:
+            q = old2 / new2 - 1.0
+            # the normal turns by ~1e-6 rad per step: sqrt(1 + q) by its series (exact to
+            # round-off for |q| < 1e-6), one square root less per contact
+            sc = 1.0 + q * (0.5 - 0.125 * q) if q < 1e-6 else math.sqrt(1.0 + q)
+            x0 *= sc
+            x1 *= sc
+            x2 *= sc
     if update:
         x0 += vt0 * dt
         x1 += vt1 * dt
@@ -362,6 +168,13 @@ def _spring_update(x0, x1, x2, nx, ny, nz, vt0, vt1, vt2, f_n, E_t, mu0, mu, dt,
     ft0 = -E_t * x0
     ft1 = -E_t * x1
     ft2 = -E_t * x2
+    wd = 0.0
+    if g_t > 0.0:
+        ft0 -= g_t * vt0
+        ft1 -= g_t * vt1
+        ft2 -= g_t * vt2
+        if update:
+            wd = g_t * (vt0 * vt0 + vt1 * vt1 + vt2 * vt2) * dt
     scale, st, ftn = coulomb_return_map(ft0 * ft0 + ft1 * ft1 + ft2 * ft2, f_n, mu0, mu,
                                         state)
     work = 0.0
@@ -370,43 +183,300 @@ def _spring_update(x0, x1, x2, nx, ny, nz, vt0, vt1, vt2, f_n, E_t, mu0, mu, dt,
         ft1 *= scale
         ft2 *= scale
         # plastic work: cap force times the slip removed from the spring
-        work = mu * f_n * (ftn - mu * f_n) / E_t
-        x0 = -ft0 / E_t
-        x1 = -ft1 / E_t
-        x2 = -ft2 / E_t
-    return x0, x1, x2, ft0, ft1, ft2, st, work
+        cap = mu * abs(f_n)
+        work = cap * (ftn - cap) / E_t
+        x0 = -(ft0 + g_t * vt0) / E_t
+        x1 = -(ft1 + g_t * vt1) / E_t
+        x2 = -(ft2 + g_t * vt2) / E_t
+    return x0, x1, x2, ft0, ft1, ft2, st, work, wd
+
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _tangential(DIM, xi, diss, fric, s, state, nx, ny, nz, vt0, vt1, vt2, f_n, E_t, mu0, mu,
-                dt, update):
-    x2 = xi[s, 2] if DIM == 3 else 0.0
-    x0, x1, x2, ft0, ft1, ft2, st, work = _spring_update(
-        xi[s, 0], xi[s, 1], x2, nx, ny, nz, vt0, vt1, vt2, f_n, E_t, mu0, mu, dt, update,
-        state)
-    if update:
-        xi[s, 0] = x0
-        xi[s, 1] = x1
+def chunk_contact_forces(DIM, SCATTER, c, x, v, om, radius, mass, gravity, has_gravity, prm,
+                         friction, dt, update, nl, hist, walls, whist, force, torque, work,
+                         fin, tin, chunk_wf):
+    """Forces and moments of the particles i of chunk c from their own slots (pairs
+    (i, j > i) of the half list) and walls, plus gravity, into force/torque[i]; the work of
+    those contacts into work[i] (frictional, dashpot), the chunk's wall forces into
+    chunk_wf[c]. The second particle's share goes to fin/tin[j] (SCATTER, the serial pass,
+    where j's row comes later) or waits in the slot (fj, tqj) for the threaded gather.
+    DIM and SCATTER are literals: each variant is compiled on its own and 2-d code carries
+    no third component. (The arrays are unpacked once per chunk, not per particle.)"""
+    E_n, E_t, D_n, mu0, mu, D_t, tsuji, c_damp = prm
+    row, nbr, wrow, wnbr = nl[0], nl[1], nl[4], nl[5]
+    state, xi, diss, fdp, fj, tqj = hist
+    wp, wn, wv = walls
+    wstate, wxi, wdiss, wfdp, wf = whist
+    damping = D_n > 0.0 or tsuji
+    n = x.shape[0]
+    for w in range(chunk_wf.shape[1]):
+        for d in range(DIM):
+            chunk_wf[c, w, d] = 0.0
+    for i in range(c * CHUNK, min(n, (c + 1) * CHUNK)):
+        g_t = D_t
+        ri = radius[i]
+        mi = mass[i]
+        fx = 0.0
+        fy = 0.0
+        fz = 0.0
+        tx = 0.0
+        ty = 0.0
+        tz = 0.0
+        wfric = 0.0
+        wdamp = 0.0
+        if has_gravity:
+            fx = mi * gravity[0]
+            fy = mi * gravity[1]
+            if DIM == 3:
+                fz = mi * gravity[2]
+        xi0 = x[i, 0]
+        xi1 = x[i, 1]
+        xi2 = x[i, 2] if DIM == 3 else 0.0
+        vi0 = v[i, 0]
+        vi1 = v[i, 1]
+        vi2 = v[i, 2] if DIM == 3 else 0.0
+        wi0 = om[i, 0]
+        wi1 = om[i, 1] if DIM == 3 else 0.0
+        wi2 = om[i, 2] if DIM == 3 else 0.0
+        # --- particle pairs (i, j), j > i, in this row of the half list
+        for s in range(row[i], row[i + 1]):
+            j = nbr[s]
+            rj = radius[j]
+            dx = xi0 - x[j, 0]
+            dy = xi1 - x[j, 1]
+            d2 = dx * dx + dy * dy
+            dz = 0.0
+            if DIM == 3:
+                dz = xi2 - x[j, 2]
+                d2 += dz * dz
+            rsum = ri + rj
+            if d2 >= rsum * rsum:
+                if state[s] != 0:  # contact lost: its history ends
+                    state[s] = 0
+                    diss[s] = 0.0
+                    if damping:
+                        fdp[s] = 0.0
+                    if friction:
+                        for k in range(DIM):
+                            xi[s, k] = 0.0
+                continue
+            dist = math.sqrt(d2)
+            inv = 1.0 / dist
+            nx = dx * inv
+            ny = dy * inv
+            nz = dz * inv
+            delta = rsum - dist
+            ai = ri - 0.5 * delta  # branch lengths to the middle of the overlap
+            aj = rj - 0.5 * delta
+            rstar = ri * rj / rsum
+            # relative velocity of the contact point, v_rel = dv - (ai w_i + aj w_j) x n
+            if DIM == 3:
+                W0 = ai * wi0 + aj * om[j, 0]
+                W1 = ai * wi1 + aj * om[j, 1]
+                W2 = ai * wi2 + aj * om[j, 2]
+                vr0 = vi0 - v[j, 0] - (W1 * nz - W2 * ny)
+                vr1 = vi1 - v[j, 1] - (W2 * nx - W0 * nz)
+                vr2 = vi2 - v[j, 2] - (W0 * ny - W1 * nx)
+                vn = vr0 * nx + vr1 * ny + vr2 * nz
+            else:
+                W2 = ai * wi0 + aj * om[j, 0]
+                vr0 = vi0 - v[j, 0] + W2 * ny
+                vr1 = vi1 - v[j, 1] - W2 * nx
+                vr2 = 0.0
+                vn = vr0 * nx + vr1 * ny
+            if tsuji:
+                mj = mass[j]
+                mstar = mi * mj / (mi + mj)
+                f_n, f_s = tsuji_normal_force(E_n, c_damp, rstar, mstar, delta, -vn)
+                g_t = c_damp * math.sqrt(E_t * mstar)
+            else:
+                f_n, f_s = hertz_normal_force(E_n, D_n, rstar, delta, -vn)
+            if damping and update:
+                # dashpot work with the trapezoid of the forces at both ends of the drift,
+                # which is exactly the work velocity Verlet does
+                fd = f_n - f_s
+                wdamp += 0.5 * (fdp[s] + fd) * (-vn) * dt
+                fdp[s] = fd
+            ft0 = 0.0
+            ft1 = 0.0
+            ft2 = 0.0
+            st = 1
+            if friction:
+                x2 = xi[s, 2] if DIM == 3 else 0.0
+                x0, x1, x2, ft0, ft1, ft2, st, wk, wd = tangential_spring_force(
+                    xi[s, 0], xi[s, 1], x2, nx, ny, nz, vr0 - vn * nx, vr1 - vn * ny,
+                    vr2 - vn * nz, f_n, E_t, g_t, mu0, mu, dt, update, state[s])
+                if update:
+                    xi[s, 0] = x0
+                    xi[s, 1] = x1
+                    if DIM == 3:
+                        xi[s, 2] = x2
+                    if wk != 0.0:
+                        diss[s] += wk
+                        wfric += wk
+                    wdamp += wd
+            state[s] = st
+            f0 = f_n * nx + ft0
+            f1 = f_n * ny + ft1
+            fx += f0
+            fy += f1
+            fj[s, 0] = -f0
+            fj[s, 1] = -f1
+            if SCATTER:
+                fin[j, 0] -= f0
+                fin[j, 1] -= f1
+            if DIM == 3:
+                f2 = f_n * nz + ft2
+                fz += f2
+                fj[s, 2] = -f2
+                c0 = ny * ft2 - nz * ft1  # n x f_t; l_i = -ai n, l_j = +aj n
+                c1 = nz * ft0 - nx * ft2
+                c2 = nx * ft1 - ny * ft0
+                tx -= ai * c0
+                ty -= ai * c1
+                tz -= ai * c2
+                if SCATTER:
+                    fin[j, 2] -= f2
+                    tin[j, 0] -= aj * c0
+                    tin[j, 1] -= aj * c1
+                    tin[j, 2] -= aj * c2
+                else:
+                    tqj[s, 0] = -aj * c0
+                    tqj[s, 1] = -aj * c1
+                    tqj[s, 2] = -aj * c2
+            else:
+                c2 = nx * ft1 - ny * ft0
+                tx -= ai * c2
+                if SCATTER:
+                    tin[j, 0] -= aj * c2
+                else:
+                    tqj[s, 0] = -aj * c2
+        # --- walls: infinite radius (r* = r_i, m* = m_i), contact point at the foot of the centre
+        for q in range(wrow[i], wrow[i + 1]):
+            w = wnbr[q]
+            h = (xi0 - wp[w, 0]) * wn[w, 0] + (xi1 - wp[w, 1]) * wn[w, 1]
+            if DIM == 3:
+                h += (xi2 - wp[w, 2]) * wn[w, 2]
+            delta = ri - h
+            if delta <= 0.0:
+                if wstate[i, w] != 0:
+                    wstate[i, w] = 0
+                    wdiss[i, w] = 0.0
+                    if damping:
+                        wfdp[i, w] = 0.0
+                    if friction:
+                        for k in range(DIM):
+                            wxi[i, w, k] = 0.0
+                continue
+            nx = wn[w, 0]
+            ny = wn[w, 1]
+            nz = wn[w, 2] if DIM == 3 else 0.0
+            if DIM == 3:
+                vr0 = vi0 - wv[w, 0] - h * (wi1 * nz - wi2 * ny)
+                vr1 = vi1 - wv[w, 1] - h * (wi2 * nx - wi0 * nz)
+                vr2 = vi2 - wv[w, 2] - h * (wi0 * ny - wi1 * nx)
+                vn = vr0 * nx + vr1 * ny + vr2 * nz
+            else:
+                vr0 = vi0 - wv[w, 0] + h * wi0 * ny
+                vr1 = vi1 - wv[w, 1] - h * wi0 * nx
+                vr2 = 0.0
+                vn = vr0 * nx + vr1 * ny
+            if tsuji:
+                f_n, f_s = tsuji_normal_force(E_n, c_damp, ri, mi, delta, -vn)
+                g_t = c_damp * math.sqrt(E_t * mi)
+            else:
+                f_n, f_s = hertz_normal_force(E_n, D_n, ri, delta, -vn)
+            if damping and update:
+                fd = f_n - f_s
+                wdamp += 0.5 * (wfdp[i, w] + fd) * (-vn) * dt
+                wfdp[i, w] = fd
+            ft0 = 0.0
+            ft1 = 0.0
+            ft2 = 0.0
+            st = 1
+            if friction:
+                x2 = wxi[i, w, 2] if DIM == 3 else 0.0
+                x0, x1, x2, ft0, ft1, ft2, st, wk, wd = tangential_spring_force(
+                    wxi[i, w, 0], wxi[i, w, 1], x2, nx, ny, nz, vr0 - vn * nx, vr1 - vn * ny,
+                    vr2 - vn * nz, f_n, E_t, g_t, mu0, mu, dt, update, wstate[i, w])
+                if update:
+                    wxi[i, w, 0] = x0
+                    wxi[i, w, 1] = x1
+                    if DIM == 3:
+                        wxi[i, w, 2] = x2
+                    if wk != 0.0:
+                        wdiss[i, w] += wk
+                        wfric += wk
+                    wdamp += wd
+            wstate[i, w] = st
+            f0 = f_n * nx + ft0
+            f1 = f_n * ny + ft1
+            fx += f0
+            fy += f1
+            wf[i, w, 0] = f0
+            wf[i, w, 1] = f1
+            chunk_wf[c, w, 0] += f0
+            chunk_wf[c, w, 1] += f1
+            if DIM == 3:
+                f2 = f_n * nz + ft2
+                fz += f2
+                wf[i, w, 2] = f2
+                chunk_wf[c, w, 2] += f2
+                tx -= h * (ny * ft2 - nz * ft1)
+                ty -= h * (nz * ft0 - nx * ft2)
+                tz -= h * (nx * ft1 - ny * ft0)
+            else:
+                tx -= h * (nx * ft1 - ny * ft0)
+        force[i, 0] = fx
+        force[i, 1] = fy
+        torque[i, 0] = tx
         if DIM == 3:
-            xi[s, 2] = x2
-        diss[s] += work
-        fric[s] += work
-    return ft0, ft1, ft2, st
+            force[i, 2] = fz
+            torque[i, 1] = ty
+            torque[i, 2] = tz
+        if update:
+            work[i, 0] += wfric
+            work[i, 1] += wdamp
+
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _tangential_wall(DIM, wxi, wdiss, wfric, i, w, state, nx, ny, nz, vt0, vt1, vt2, f_n, E_t,
-                     mu0, mu, dt, update):
-    x2 = wxi[i, w, 2] if DIM == 3 else 0.0
-    x0, x1, x2, ft0, ft1, ft2, st, work = _spring_update(
-        wxi[i, w, 0], wxi[i, w, 1], x2, nx, ny, nz, vt0, vt1, vt2, f_n, E_t, mu0, mu, dt,
-        update, state)
-    if update:
-        wxi[i, w, 0] = x0
-        wxi[i, w, 1] = x1
-        if DIM == 3:
-            wxi[i, w, 2] = x2
-        wdiss[i, w] += work
-        wfric[i, w] += work
-    return ft0, ft1, ft2, st
+def _contact_forces_all(DIM, x, v, om, radius, mass, gravity, has_gravity, prm, friction, dt,
+                        update, nl, hist, walls, whist, force, torque, work, chunk_wf):
+    """Threaded pass: every particle's own row; second-particle shares stay in the slots."""
+    for c in prange(chunk_wf.shape[0]):
+        chunk_contact_forces(DIM, False, c, x, v, om, radius, mass, gravity, has_gravity,
+                             prm, friction, dt, update, nl, hist, walls, whist, force, torque,
+                             work, force, torque, chunk_wf)
+
+
+@njit(cache=True, error_model="numpy", parallel=True)
+def _contact_forces_3d(x, v, om, radius, mass, gravity, has_gravity, prm, friction, dt,
+                       update, nl, hist, walls, whist, force, torque, work, chunk_wf):
+    _contact_forces_all(3, x, v, om, radius, mass, gravity, has_gravity, prm, friction, dt,
+                        update, nl, hist, walls, whist, force, torque, work, chunk_wf)
+
+
+@njit(cache=True, error_model="numpy", parallel=True)
+def _contact_forces_2d(x, v, om, radius, mass, gravity, has_gravity, prm, friction, dt,
+                       update, nl, hist, walls, whist, force, torque, work, chunk_wf):
+    _contact_forces_all(2, x, v, om, radius, mass, gravity, has_gravity, prm, friction, dt,
+                        update, nl, hist, walls, whist, force, torque, work, chunk_wf)
+
+
+@njit(cache=True, error_model="numpy")
+def particle_contact_forces(x, v, om, radius, mass, gravity, has_gravity, prm, friction,
+                            dt, update, nl, hist, walls, whist, force, torque, work,
+                            chunk_wf):
+    """Threaded pass over all particles' own slots and walls (the serial pass is fused
+    with the integrator, engine.py). update=False evaluates forces without advancing the
+    contact history."""
+    a = (x, v, om, radius, mass, gravity, has_gravity, prm, friction, dt, update, nl, hist,
+         walls, whist, force, torque, work, chunk_wf)
+    if x.shape[1] == 3:
+        _contact_forces_3d(*a)
+    else:
+        _contact_forces_2d(*a)
+
 
 @njit(cache=True, error_model="numpy")
 def wall_reactions(chunk_wf, wv, dt, wall_force):
@@ -464,13 +534,14 @@ def contact_elastic_energy(x, radius, nbr_first, nbr, state, xi, wp, wn, wstate,
 
 
 def empty_history(m: int, dim: int, friction: bool):
-    """Slot arrays of m pair slots (tuple order used by the kernels)."""
+    """Slot arrays of m pair slots (tuple order used by the kernels): state, xi, diss,
+    fdp, fj, tqj."""
     rdim = 1 if dim == 2 else 3
     return (np.zeros(m, np.uint8), np.zeros((m if friction else 0, dim)), np.zeros(m),
-            np.zeros(m), np.zeros(m), np.zeros(m), np.zeros((m, dim)), np.zeros((m, rdim)))
+            np.zeros(m), np.zeros((m, dim)), np.zeros((m, rdim)))
 
 
 def empty_wall_history(n: int, nw: int, dim: int, friction: bool):
+    """Per particle and wall: state, xi, diss, fdp, f."""
     return (np.zeros((n, nw), np.uint8), np.zeros((n if friction else 0, nw, dim)),
-            np.zeros((n, nw)), np.zeros((n, nw)), np.zeros((n, nw)), np.zeros((n, nw)),
-            np.zeros((n, nw, dim)))
+            np.zeros((n, nw)), np.zeros((n, nw)), np.zeros((n, nw, dim)))

@@ -30,6 +30,7 @@ from numba import njit
 
 from .contact_laws import (
     ContactParams,
+    chunk_contact_forces,
     contact_elastic_energy,
     empty_history,
     empty_wall_history,
@@ -37,9 +38,9 @@ from .contact_laws import (
     wall_reactions,
 )
 from .integrator import (
-    gather_kick,
-    gather_kick_kick_drift,
-    gather_second_particle,
+    CHUNK,
+    finish_particle,
+    gather_kicks,
     kick,
     kick_drift,
     move_walls,
@@ -58,6 +59,9 @@ NU_RAYLEIGH = 0.3
 DASHPOT_LAMBDA = {2: 6.0, 3: 8.0}
 # Below this many particles a step uses the serial kernels (parallel start-up dominates).
 SERIAL_BELOW = 4000
+# state_dict names of the slot and wall history arrays (contact_laws.empty_history order)
+HIST_KEYS = ("state", "xi", "diss", "fdp", "fj", "tqj")
+WHIST_KEYS = ("state", "xi", "diss", "fdp", "f")
 
 
 class DivergenceError(RuntimeError):
@@ -75,7 +79,10 @@ def time_step_limits(particles: Particles, params: ContactParams,
     rayleigh: pi r sqrt(rho/G)/(0.1631 nu + 0.8766), G = (1 - nu) E_n (nu = 0.3);
     hertz:    2/omega of the stiffest pair, omega^2 = k/m*, k = 2 E_n sqrt(r* delta) at
               delta = max_overlap_ratio * r (equal spheres: r* = r/2, m* = m/2);
-    dashpot:  2 m/(lambda D_n), lambda = DASHPOT_LAMBDA[dim] (explicit dashpot).
+    dashpot:  2 m/(lambda D_n), lambda = DASHPOT_LAMBDA[dim] (explicit dashpot), and
+              2 m/(3.5 lambda D_t) for the optional tangential dashpot (the contact point of
+              a pair has the mass m/7 once rotation is counted, 3.5 x less than m* = m/2);
+              none for damping="restitution" (its damping ratio is fixed by e).
     """
     r = particles.radius
     m = particles.mass
@@ -85,7 +92,12 @@ def time_step_limits(particles: Particles, params: ContactParams,
     omega2 = 4.0 * params.E_n * r * np.sqrt(0.5 * max_overlap_ratio) / m
     t_h = float(np.min(2.0 / np.sqrt(omega2)))
     lam = DASHPOT_LAMBDA[particles.dim]
-    t_d = float(2.0 * np.min(m) / (lam * params.D_n)) if params.D_n > 0 else math.inf
+    t_d = math.inf
+    if params.damping == "paper":  # the restitution model's dashpots scale with the springs
+        if params.D_n > 0:
+            t_d = float(2.0 * np.min(m) / (lam * params.D_n))
+        if params.D_t > 0:  # tangential: contact-point mass m/7 of a pair (rotation)
+            t_d = min(t_d, float(2.0 * np.min(m) / (3.5 * lam * params.D_t)))
     return {"rayleigh": t_r, "hertz": t_h, "dashpot": t_d}
 
 
@@ -97,26 +109,88 @@ def stable_time_step(particles: Particles, params: ContactParams,
     return safety * min(time_step_limits(particles, params, max_overlap_ratio).values())
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _serial_pass(DIM, integrate, drift, P, F, prm, friction, gravity, has_gravity, dt, update,
+                 nl, hist, walls, whist, B):
+    """One sweep over the particles in index order, chunk by chunk: the rows and walls of
+    the chunk's particles (shares of later particles j scattered into fin/tin[j]); then
+    every particle of the chunk has its complete force, since all rows that touch it came
+    before, and gets its second half kick and, with drift, the next step's first half kick
+    and drift at once (no later row reads its state). One pass over memory per step."""
+    x, v, om, phi, quat, mass, inertia, radius = P
+    force, torque, work, fin, tin = F
+    x_build, r_build, chunk_max, chunk_wf = B
+    n = x.shape[0]
+    for c in range(chunk_wf.shape[0]):
+        chunk_contact_forces(DIM, True, c, x, v, om, radius, mass, gravity, has_gravity, prm,
+                             friction, dt, update, nl, hist, walls, whist, force, torque,
+                             work, fin, tin, chunk_wf)
+        m = 0.0
+        for i in range(c * CHUNK, min(n, (c + 1) * CHUNK)):
+            # own row first, then the incoming shares: the threaded gather's order
+            for d in range(DIM):
+                force[i, d] += fin[i, d]
+                fin[i, d] = 0.0
+            for d in range(1 if DIM == 2 else 3):
+                torque[i, d] += tin[i, d]
+                tin[i, d] = 0.0
+            t2 = finish_particle(DIM, integrate, drift, i, x, v, om, phi, quat, force, torque,
+                                 mass, inertia, dt, x_build, r_build, radius)
+            if t2 > m:
+                m = t2
+        if drift:
+            chunk_max[c] = m
+
+
 @njit(cache=True, error_model="numpy")
-def compute_forces(x, v, om, radius, mass, gravity, has_gravity, prm, friction, dt, update,
-                   nl, hist, walls, whist, force, torque, wall_force, acc, chunk_wf, par):
-    """Contact forces on the first particle of each slot and the walls' reactions; the
-    second-particle shares wait in the slots for the gather."""
-    particle_contact_forces(x, v, om, radius, mass, gravity, has_gravity, prm, friction,
-                            dt, update, nl, hist, walls, whist, force, torque, chunk_wf,
-                            par)
+def _serial_pass_3(integrate, drift, P, F, prm, friction, gravity, has_gravity, dt, update,
+                   nl, hist, walls, whist, B):
+    _serial_pass(3, integrate, drift, P, F, prm, friction, gravity, has_gravity, dt, update,
+                 nl, hist, walls, whist, B)
+
+
+@njit(cache=True, error_model="numpy")
+def _serial_pass_2(integrate, drift, P, F, prm, friction, gravity, has_gravity, dt, update,
+                   nl, hist, walls, whist, B):
+    _serial_pass(2, integrate, drift, P, F, prm, friction, gravity, has_gravity, dt, update,
+                 nl, hist, walls, whist, B)
+
+
+@njit(cache=True, error_model="numpy")
+def forces_and_kicks(par, integrate, drift, P, F, prm, friction, gravity, has_gravity, dt,
+                     update, nl, hist, walls, whist, B, wall_force, acc):
+    """Contact forces (complete, second particles included) and the walls' reactions;
+    integrate: then the second half kick; drift: then the next step's first half kick and
+    drift. par: the threaded two-pass build, else the fused serial pass (same bits)."""
+    x, v, om, phi, quat, mass, inertia, radius = P
+    force, torque, work, fin, tin = F
+    x_build, r_build, chunk_max, chunk_wf = B
+    if par:
+        particle_contact_forces(x, v, om, radius, mass, gravity, has_gravity, prm, friction,
+                                dt, update, nl, hist, walls, whist, force, torque, work,
+                                chunk_wf)
+        gather_kicks(integrate, drift, nl[2], nl[3], hist[0], hist[4], hist[5], x, v, om,
+                     phi, quat, force, torque, mass, inertia, dt, x_build, r_build, radius,
+                     chunk_max)
+    elif x.shape[1] == 3:
+        _serial_pass_3(integrate, drift, P, F, prm, friction, gravity, has_gravity, dt,
+                       update, nl, hist, walls, whist, B)
+    else:
+        _serial_pass_2(integrate, drift, P, F, prm, friction, gravity, has_gravity, dt,
+                       update, nl, hist, walls, whist, B)
     acc[1] += wall_reactions(chunk_wf, walls[2], dt, wall_force)
 
 
 @njit(cache=True, error_model="numpy")
-def advance(nsteps, x, v, om, phi, quat, mass, inertia, radius, gravity, has_gravity, prm,
-            friction, dt, nl, hist, walls, whist, force, torque, wall_force, acc, x_build,
-            r_build, half_skin, chunk_max, chunk_wf, wp_build, par):
-    """Up to nsteps full steps without hooks, two passes over memory per step. Stops
-    after the drift of a step that needs a new neighbour list and returns the number of
-    completed steps and True then. On entry the forces are complete (gathered)."""
-    tr_row, tr_slot = nl[2], nl[3]
-    state, fj, tqj = hist[0], hist[6], hist[7]
+def advance(nsteps, P, F, prm, friction, gravity, has_gravity, dt, nl, hist, walls, whist, B,
+            wall_force, acc, half_skin, wp_build, par):
+    """Up to nsteps full steps without hooks, one pass over memory per step (serial) or
+    two (threaded). Stops after the drift of a step that needs a new neighbour list and
+    returns the number of completed steps and True then. On entry the forces are
+    complete."""
+    x, v, om, phi, quat, mass, inertia, radius = P
+    force, torque = F[0], F[1]
+    x_build, r_build, chunk_max = B[0], B[1], B[2]
     lim2 = half_skin * half_skin
     kick_drift(x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build, r_build,
                radius, chunk_max, par)
@@ -124,17 +198,9 @@ def advance(nsteps, x, v, om, phi, quat, mass, inertia, radius, gravity, has_gra
         move_walls(walls[0], walls[2], dt)
         if chunk_max.max() > lim2 or wall_travel2(walls[0], wp_build) > lim2:
             return k, True
-        compute_forces(x, v, om, radius, mass, gravity, has_gravity, prm, friction, dt,
-                       True, nl, hist, walls, whist, force, torque, wall_force, acc, chunk_wf,
-                       par)
+        forces_and_kicks(par, True, k < nsteps - 1, P, F, prm, friction, gravity,
+                         has_gravity, dt, True, nl, hist, walls, whist, B, wall_force, acc)
         acc[0] += dt
-        if k == nsteps - 1:
-            gather_kick(tr_row, tr_slot, state, fj, tqj, force, torque, v, om, mass, inertia,
-                        dt, par)
-        else:
-            gather_kick_kick_drift(tr_row, tr_slot, state, fj, tqj, x, v, om, phi, quat,
-                                   force, torque, mass, inertia, dt, x_build, r_build, radius,
-                                   chunk_max, par)
     return nsteps, False
 
 
@@ -176,7 +242,7 @@ class Simulation:
         self.torque = np.zeros((n, 1 if dim == 2 else 3))
         self.step_count = 0
         self._acc = np.zeros(2)  # t, work done by moving walls on the particles
-        self._retired = np.zeros(2)  # friction and dashpot work of dropped list slots
+        self._work = np.zeros((n, 2))  # frictional, dashpot work of each particle's contacts
         self._nl = NeighbourList(self.skin)
         self._nl.build(particles.x, particles.radius, walls.point, walls.normal)
         self._hist = empty_history(self._nl.nbr.size, dim, params.friction)
@@ -208,39 +274,41 @@ class Simulation:
 
     # ------------------------------------------------------------------ stepping
     def _kernel_args(self):
+        """The array tuples of the kernels: particles P, forces F, build/chunk state B."""
         p = self.particles
         quat = p.quat if p.quat is not None else np.zeros((0, 4))
-        return p, quat
+        shape = (n_chunks(p.n), self.walls.n, self.dim)
+        if getattr(self, "_cwf", None) is None or self._cwf.shape != shape:
+            self._cwf = np.zeros(shape)
+            self._cmax = np.zeros(shape[0])
+            self._fin = np.zeros_like(self.force)  # scatter buffers of the serial pass
+            self._tin = np.zeros_like(self.torque)
+        P = (p.x, p.v, p.omega, p.phi, quat, p.mass, p.inertia, p.radius)
+        F = (self.force, self.torque, self._work, self._fin, self._tin)
+        B = (self._nl.x_build, self._nl.r_build, self._cmax, self._cwf)
+        return P, F, B
 
     def _walls_view(self):
         w = self.walls
         return (w.point, w.normal, w.velocity)
 
-    def _compute_forces(self, update: bool):
-        p = self.particles
-        compute_forces(p.x, p.v, p.omega, p.radius, p.mass, self.gravity,
-                       bool(np.any(self.gravity != 0)), self.params.as_tuple(),
-                       self.params.friction, self.dt, update, self._nl.kernel_view,
-                       self._hist, self._walls_view(), self._whist, self.force, self.torque,
-                       self.walls.force, self._acc, self._chunk_wf(), self._parallel())
-        nl = self._nl
-        gather_second_particle(nl.tr_row, nl.tr_slot, self._hist[0], self._hist[6],
-                               self._hist[7], self.force, self.torque, self._parallel())
+    def _law_args(self):
+        return (self.params.as_tuple(), self.params.friction, self.gravity,
+                bool(np.any(self.gravity != 0)), self.dt)
+
+    def _forces(self, update: bool, integrate: bool = False):
+        P, F, B = self._kernel_args()
+        forces_and_kicks(self._parallel(), integrate, False, P, F, *self._law_args(), update,
+                         self._nl.kernel_view, self._hist, self._walls_view(), self._whist,
+                         B, self.walls.force, self._acc)
 
     def _parallel(self) -> bool:
         """Threaded kernels only where they pay: several threads and a large scene."""
         return numba.get_num_threads() > 1 and self.particles.n >= SERIAL_BELOW
 
-    def _chunk_wf(self):
-        shape = (n_chunks(self.particles.n), self.walls.n, self.dim)
-        if getattr(self, "_cwf", None) is None or self._cwf.shape != shape:
-            self._cwf = np.zeros(shape)
-            self._cmax = np.zeros(shape[0])
-        return self._cwf
-
     def _initial_forces(self):
         acc1 = self._acc[1]
-        self._compute_forces(update=False)
+        self._forces(update=False)
         self._acc[1] = acc1  # no work counted for the setup evaluation
         for hook in self.hooks:
             hook(self)
@@ -251,38 +319,39 @@ class Simulation:
         old_row, old_nbr, old_hist = self._nl.row, self._nl.nbr, self._hist
         self._nl.build(p.x, p.radius, self.walls.point, self.walls.normal)
         new_hist = empty_history(self._nl.nbr.size, self.dim, self.params.friction)
-        kf, kd = transfer_history(old_row, old_nbr, self._nl.row, self._nl.nbr, old_hist[:6],
-                                  new_hist[:6], self.params.friction)
-        self._retired[0] += kf
-        self._retired[1] += kd
+        transfer_history(old_row, old_nbr, self._nl.row, self._nl.nbr, old_hist[:4],
+                         new_hist[:4], self.params.friction)
         self._hist = new_hist
 
     def _finish_step(self):
         """Forces at the drifted positions, hooks, second half kick."""
         p = self.particles
-        self._compute_forces(update=True)
-        for hook in self.hooks:
-            hook(self)
-        kick(p.v, p.omega, self.force, self.torque, p.mass, p.inertia, self.dt,
-             self._parallel())
+        if self.hooks:
+            self._forces(update=True)
+            for hook in self.hooks:
+                hook(self)
+            kick(p.v, p.omega, self.force, self.torque, p.mass, p.inertia, self.dt,
+                 self._parallel())
+        else:
+            self._forces(update=True, integrate=True)
         self._acc[0] += self.dt
         self.step_count += 1
 
     def step(self, n: int = 1) -> None:
-        """Advance n steps. Small scenes (or one thread) use the serial builds of the
-        kernels: a parallel region costs more than it saves below a few thousand particles
-        and on a loaded machine (the results are the same bits either way)."""
+        """Advance n steps. Small scenes (or one thread) use the serial kernels: a parallel
+        region costs more than it saves below a few thousand particles and on a loaded
+        machine (the results are the same bits either way)."""
         if not self._forces_valid:
             self._initial_forces()
-        p, quat = self._kernel_args()
         done = 0
         while done < n:
-            cwf = self._chunk_wf()
+            P, F, B = self._kernel_args()
             half_skin = 0.5 * self._nl.skin
             if self.hooks:
-                kick_drift(p.x, p.v, p.omega, p.phi, quat, self.force, self.torque, p.mass,
-                           p.inertia, self.dt, self._nl.x_build, self._nl.r_build, p.radius,
-                           self._cmax, self._parallel())
+                p = self.particles
+                kick_drift(*P[:5], self.force, self.torque, p.mass, p.inertia, self.dt,
+                           self._nl.x_build, self._nl.r_build, p.radius, self._cmax,
+                           self._parallel())
                 move_walls(self.walls.point, self.walls.velocity, self.dt)
                 if (self._cmax.max() > half_skin * half_skin
                         or wall_travel2(self.walls.point, self._nl.wp_build)
@@ -291,13 +360,10 @@ class Simulation:
                 self._finish_step()
                 done += 1
                 continue
-            k, mid = advance(n - done, p.x, p.v, p.omega, p.phi, quat, p.mass, p.inertia,
-                             p.radius, self.gravity, bool(np.any(self.gravity != 0)),
-                             self.params.as_tuple(), self.params.friction, self.dt,
-                             self._nl.kernel_view, self._hist, self._walls_view(),
-                             self._whist, self.force, self.torque, self.walls.force,
-                             self._acc, self._nl.x_build, self._nl.r_build, half_skin,
-                             self._cmax, cwf, self._nl.wp_build, self._parallel())
+            k, mid = advance(n - done, P, F, *self._law_args(), self._nl.kernel_view,
+                             self._hist, self._walls_view(), self._whist, B,
+                             self.walls.force, self._acc, half_skin, self._nl.wp_build,
+                             self._parallel())
             self.step_count += k
             done += k
             if mid:
@@ -309,7 +375,7 @@ class Simulation:
     def contacts(self) -> dict:
         """Snapshot of the open contacts (pairs kind 0, walls kind 1) of the last step."""
         p = self.particles
-        state, _, diss, _, _, _, fj, _ = self._hist
+        state, _, diss, _, fj, _ = self._hist
         s = np.nonzero(state)[0]
         i = self._nl.first[s]
         j = self._nl.nbr[s]
@@ -318,7 +384,7 @@ class Simulation:
         nrm = dx / dist[:, None]
         delta = p.radius[i] + p.radius[j] - dist
         point_p = p.x[i] - (p.radius[i] - 0.5 * delta)[:, None] * nrm
-        wstate, _, wdiss, _, _, _, wf = self._whist
+        wstate, _, wdiss, _, wf = self._whist
         iw, w = np.nonzero(wstate)
         h = np.einsum("kd,kd->k", p.x[iw] - self.walls.point[w], self.walls.normal[w])
         point_w = p.x[iw] - h[:, None] * self.walls.normal[w]
@@ -348,10 +414,8 @@ class Simulation:
         out = {
             "kinetic": kinetic,
             "elastic": float(elastic),
-            "dissipated_friction": float(self._retired[0] + self._hist[3].sum()
-                                         + self._whist[3].sum()),
-            "dissipated_damping": float(self._retired[1] + self._hist[4].sum()
-                                        + self._whist[4].sum()),
+            "dissipated_friction": float(self._work[:, 0].sum()),
+            "dissipated_damping": float(self._work[:, 1].sum()),
             "work_external": float(self._acc[1]),
         }
         if np.any(self.gravity != 0):
@@ -435,17 +499,17 @@ class Simulation:
                   "wall_point": w.point, "wall_normal": w.normal, "wall_velocity": w.velocity,
                   "wall_kind": w.kind, "wall_force": w.force, "gravity": self.gravity,
                   "force": self.force, "torque": self.torque, "acc": self._acc,
-                  "retired": self._retired, "nl_row": self._nl.row, "nl_nbr": self._nl.nbr,
+                  "work": self._work, "nl_row": self._nl.row, "nl_nbr": self._nl.nbr,
                   "nl_x_build": self._nl.x_build, "nl_r_build": self._nl.r_build,
                   "nl_wrow": self._nl.wrow, "nl_wnbr": self._nl.wnbr,
                   "nl_wp_build": self._nl.wp_build}
         if p.quat is not None:
             arrays["quat"] = p.quat
-        for k, a in zip(("state", "xi", "diss", "fric", "damp", "fdp", "fj", "tqj"),
+        for k, a in zip(HIST_KEYS,
                         self._hist,
                         strict=True):
             arrays["hist_" + k] = a
-        for k, a in zip(("state", "xi", "diss", "fric", "damp", "fdp", "f"),
+        for k, a in zip(WHIST_KEYS,
                         self._whist,
                         strict=True):
             arrays["whist_" + k] = a
@@ -478,7 +542,7 @@ class Simulation:
         sim.hooks = list(hooks)
         sim.force, sim.torque = a["force"], a["torque"]
         sim.step_count = int(a["step_count"])
-        sim._acc, sim._retired = a["acc"], a["retired"]
+        sim._acc, sim._work = a["acc"], a["work"]
         nl = NeighbourList(sim.skin)
         nl.row, nl.nbr = a["nl_row"], a["nl_nbr"]
         nl.first = np.repeat(np.arange(p.n, dtype=np.int64), np.diff(nl.row))
@@ -487,9 +551,7 @@ class Simulation:
         nl.wrow, nl.wnbr, nl.wp_build = a["nl_wrow"], a["nl_wnbr"], a["nl_wp_build"]
         nl.n_builds = int(a["n_builds"])
         sim._nl = nl
-        sim._hist = tuple(a["hist_" + k] for k in
-                          ("state", "xi", "diss", "fric", "damp", "fdp", "fj", "tqj"))
-        sim._whist = tuple(a["whist_" + k] for k in ("state", "xi", "diss", "fric", "damp",
-                                                     "fdp", "f"))
+        sim._hist = tuple(a["hist_" + k] for k in HIST_KEYS)
+        sim._whist = tuple(a["whist_" + k] for k in WHIST_KEYS)
         sim._forces_valid = bool(a["forces_valid"])
         return sim

@@ -9,8 +9,9 @@ The dashpot acts on the half-step velocities, as in LAMMPS/LIGGGHTS nve/sphere.
 
 Loops run over fixed chunks of CHUNK particles so that every reduction (largest travel
 since the last neighbour build, wall reactions) has an order independent of the number
-of threads. The fused kernels gather the second-particle shares of the contact forces
-(see contact_laws.py) and apply the kicks in the same pass over memory.
+of threads. The threaded kernels here gather the second-particle shares of the contact
+forces (contact_laws.py) and apply the kicks in the same pass over memory; the serial
+step is one fused pass (engine.py) that gives the same bits.
 """
 
 from __future__ import annotations
@@ -54,7 +55,7 @@ def _rotate_quaternion(q, i, w0, w1, w2, dt):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _kick_drift_one(DIM, i, x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build,
+def kick_drift_particle(DIM, i, x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build,
                     r_build, radius):
     """Half kick + drift of particle i; returns its squared travel since the last build
     (radius growth added). DIM is a literal (2 or 3): the small loops unroll."""
@@ -82,7 +83,7 @@ def _kick_drift_one(DIM, i, x, v, om, phi, quat, force, torque, mass, inertia, d
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _kick_one(DIM, i, v, om, force, torque, mass, inertia, dt):
+def kick_particle(DIM, i, v, om, force, torque, mass, inertia, dt):
     h = 0.5 * dt
     a = h / mass[i]
     for d in range(DIM):
@@ -93,14 +94,46 @@ def _kick_one(DIM, i, v, om, force, torque, mass, inertia, dt):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def finish_particle(DIM, integrate, drift, i, x, v, om, phi, quat, force, torque, mass,
+                    inertia, dt, x_build, r_build, radius):
+    """Once particle i's force is complete: its second half kick (integrate) and the next
+    step's first half kick and drift (drift). Returns its squared travel (0 without)."""
+    if integrate:
+        kick_particle(DIM, i, v, om, force, torque, mass, inertia, dt)
+        if drift:
+            return kick_drift_particle(DIM, i, x, v, om, phi, quat, force, torque, mass,
+                                       inertia, dt, x_build, r_build, radius)
+    return 0.0
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def _gather_one(DIM, j, tr_row, tr_slot, state, fj, tqj, force, torque):
+    """Add the shares of the slots where j is the second particle: first their sum in slot
+    order (increasing first particle), then onto j's own row sum. The serial pass's
+    scatter (engine.py) performs exactly these operations, so both give the same bits."""
+    f0 = 0.0
+    f1 = 0.0
+    f2 = 0.0
+    t0 = 0.0
+    t1 = 0.0
+    t2 = 0.0
     for k in range(tr_row[j], tr_row[j + 1]):
         s = tr_slot[k]
         if state[s] != 0:
-            for d in range(DIM):
-                force[j, d] += fj[s, d]
-            for d in range(1 if DIM == 2 else 3):
-                torque[j, d] += tqj[s, d]
+            f0 += fj[s, 0]
+            f1 += fj[s, 1]
+            t0 += tqj[s, 0]
+            if DIM == 3:
+                f2 += fj[s, 2]
+                t1 += tqj[s, 1]
+                t2 += tqj[s, 2]
+    force[j, 0] += f0
+    force[j, 1] += f1
+    torque[j, 0] += t0
+    if DIM == 3:
+        force[j, 2] += f2
+        torque[j, 1] += t1
+        torque[j, 2] += t2
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -110,7 +143,7 @@ def _kick_drift_all(DIM, x, v, om, phi, quat, force, torque, mass, inertia, dt, 
     for c in prange(chunk_max.shape[0]):
         m = 0.0
         for i in range(c * CHUNK, min(n, (c + 1) * CHUNK)):
-            t2 = _kick_drift_one(DIM, i, x, v, om, phi, quat, force, torque, mass, inertia, dt,
+            t2 = kick_drift_particle(DIM, i, x, v, om, phi, quat, force, torque, mass, inertia, dt,
                                  x_build, r_build, radius)
             if t2 > m:
                 m = t2
@@ -118,19 +151,22 @@ def _kick_drift_all(DIM, x, v, om, phi, quat, force, torque, mass, inertia, dt, 
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _gkkd_all(DIM, tr_row, tr_slot, state, fj, tqj, x, v, om, phi, quat, force, torque, mass,
-              inertia, dt, x_build, r_build, radius, chunk_max):
+def _gather_kicks_all(DIM, integrate, drift, tr_row, tr_slot, state, fj, tqj, x, v, om, phi,
+                      quat, force, torque, mass, inertia, dt, x_build, r_build, radius,
+                      chunk_max):
+    """Threaded gather; with integrate the second half kick, with drift also the next
+    step's first half kick and drift (chunk_max as in kick_drift)."""
     n = x.shape[0]
     for c in prange(chunk_max.shape[0]):
         m = 0.0
         for j in range(c * CHUNK, min(n, (c + 1) * CHUNK)):
             _gather_one(DIM, j, tr_row, tr_slot, state, fj, tqj, force, torque)
-            _kick_one(DIM, j, v, om, force, torque, mass, inertia, dt)
-            t2 = _kick_drift_one(DIM, j, x, v, om, phi, quat, force, torque, mass, inertia, dt,
-                                 x_build, r_build, radius)
+            t2 = finish_particle(DIM, integrate, drift, j, x, v, om, phi, quat, force, torque,
+                                 mass, inertia, dt, x_build, r_build, radius)
             if t2 > m:
                 m = t2
-        chunk_max[c] = m
+        if drift:
+            chunk_max[c] = m
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
@@ -142,7 +178,7 @@ def _kick_drift_2(x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build
 
 @njit(cache=True, error_model="numpy")
 def _kick_drift_2s(x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build, r_build,
-                  radius, chunk_max):
+                   radius, chunk_max):
     _kick_drift_all(2, x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build,
                     r_build, radius, chunk_max)
 
@@ -156,7 +192,7 @@ def _kick_drift_3(x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build
 
 @njit(cache=True, error_model="numpy")
 def _kick_drift_3s(x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build, r_build,
-                  radius, chunk_max):
+                   radius, chunk_max):
     _kick_drift_all(3, x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build,
                     r_build, radius, chunk_max)
 
@@ -165,7 +201,8 @@ def _kick_drift_3s(x, v, om, phi, quat, force, torque, mass, inertia, dt, x_buil
 def kick_drift(x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build, r_build,
                radius, chunk_max, par=True):
     """First half kick and drift; chunk_max[c] = largest squared travel in chunk c."""
-    a = (x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build, r_build, radius, chunk_max)
+    a = (x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build, r_build, radius,
+         chunk_max)
     if x.shape[1] == 3:
         if par:
             _kick_drift_3(*a)
@@ -180,25 +217,25 @@ def kick_drift(x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build, r
 @njit(cache=True, error_model="numpy", parallel=True)
 def _kick_2(v, om, force, torque, mass, inertia, dt):
     for i in prange(v.shape[0]):
-        _kick_one(2, i, v, om, force, torque, mass, inertia, dt)
+        kick_particle(2, i, v, om, force, torque, mass, inertia, dt)
 
 
 @njit(cache=True, error_model="numpy")
 def _kick_2s(v, om, force, torque, mass, inertia, dt):
-    for i in prange(v.shape[0]):
-        _kick_one(2, i, v, om, force, torque, mass, inertia, dt)
+    for i in range(v.shape[0]):
+        kick_particle(2, i, v, om, force, torque, mass, inertia, dt)
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
 def _kick_3(v, om, force, torque, mass, inertia, dt):
     for i in prange(v.shape[0]):
-        _kick_one(3, i, v, om, force, torque, mass, inertia, dt)
+        kick_particle(3, i, v, om, force, torque, mass, inertia, dt)
 
 
 @njit(cache=True, error_model="numpy")
 def _kick_3s(v, om, force, torque, mass, inertia, dt):
-    for i in prange(v.shape[0]):
-        _kick_one(3, i, v, om, force, torque, mass, inertia, dt)
+    for i in range(v.shape[0]):
+        kick_particle(3, i, v, om, force, torque, mass, inertia, dt)
 
 
 @njit(cache=True, error_model="numpy")
@@ -217,130 +254,33 @@ def kick(v, om, force, torque, mass, inertia, dt, par=True):
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
-def _gather_2(tr_row, tr_slot, state, fj, tqj, force, torque):
-    for j in prange(force.shape[0]):
-        _gather_one(2, j, tr_row, tr_slot, state, fj, tqj, force, torque)
-
-
-@njit(cache=True, error_model="numpy")
-def _gather_2s(tr_row, tr_slot, state, fj, tqj, force, torque):
-    for j in prange(force.shape[0]):
-        _gather_one(2, j, tr_row, tr_slot, state, fj, tqj, force, torque)
+def _gather_kicks_2(integrate, drift, tr_row, tr_slot, state, fj, tqj, x, v, om, phi, quat,
+                    force, torque, mass, inertia, dt, x_build, r_build, radius, chunk_max):
+    _gather_kicks_all(2, integrate, drift, tr_row, tr_slot, state, fj, tqj, x, v, om, phi,
+                      quat, force, torque, mass, inertia, dt, x_build, r_build, radius,
+                      chunk_max)
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
-def _gather_3(tr_row, tr_slot, state, fj, tqj, force, torque):
-    for j in prange(force.shape[0]):
-        _gather_one(3, j, tr_row, tr_slot, state, fj, tqj, force, torque)
+def _gather_kicks_3(integrate, drift, tr_row, tr_slot, state, fj, tqj, x, v, om, phi, quat,
+                    force, torque, mass, inertia, dt, x_build, r_build, radius, chunk_max):
+    _gather_kicks_all(3, integrate, drift, tr_row, tr_slot, state, fj, tqj, x, v, om, phi,
+                      quat, force, torque, mass, inertia, dt, x_build, r_build, radius,
+                      chunk_max)
 
 
 @njit(cache=True, error_model="numpy")
-def _gather_3s(tr_row, tr_slot, state, fj, tqj, force, torque):
-    for j in prange(force.shape[0]):
-        _gather_one(3, j, tr_row, tr_slot, state, fj, tqj, force, torque)
-
-
-@njit(cache=True, error_model="numpy")
-def gather_second_particle(tr_row, tr_slot, state, fj, tqj, force, torque, par=True):
-    """Add the slots' second-particle shares (fixed order: thread-count independent)."""
-    a = (tr_row, tr_slot, state, fj, tqj, force, torque)
-    if force.shape[1] == 3:
-        if par:
-            _gather_3(*a)
-        else:
-            _gather_3s(*a)
-    elif par:
-        _gather_2(*a)
-    else:
-        _gather_2s(*a)
-
-
-@njit(cache=True, error_model="numpy", parallel=True)
-def _gather_kick_2(tr_row, tr_slot, state, fj, tqj, force, torque, v, om, mass, inertia, dt):
-    for j in prange(force.shape[0]):
-        _gather_one(2, j, tr_row, tr_slot, state, fj, tqj, force, torque)
-        _kick_one(2, j, v, om, force, torque, mass, inertia, dt)
-
-
-@njit(cache=True, error_model="numpy")
-def _gather_kick_2s(tr_row, tr_slot, state, fj, tqj, force, torque, v, om, mass, inertia, dt):
-    for j in prange(force.shape[0]):
-        _gather_one(2, j, tr_row, tr_slot, state, fj, tqj, force, torque)
-        _kick_one(2, j, v, om, force, torque, mass, inertia, dt)
-
-
-@njit(cache=True, error_model="numpy", parallel=True)
-def _gather_kick_3(tr_row, tr_slot, state, fj, tqj, force, torque, v, om, mass, inertia, dt):
-    for j in prange(force.shape[0]):
-        _gather_one(3, j, tr_row, tr_slot, state, fj, tqj, force, torque)
-        _kick_one(3, j, v, om, force, torque, mass, inertia, dt)
-
-
-@njit(cache=True, error_model="numpy")
-def _gather_kick_3s(tr_row, tr_slot, state, fj, tqj, force, torque, v, om, mass, inertia, dt):
-    for j in prange(force.shape[0]):
-        _gather_one(3, j, tr_row, tr_slot, state, fj, tqj, force, torque)
-        _kick_one(3, j, v, om, force, torque, mass, inertia, dt)
-
-
-@njit(cache=True, error_model="numpy")
-def gather_kick(tr_row, tr_slot, state, fj, tqj, force, torque, v, om, mass, inertia, dt, par=True):
-    """Gather + second half kick in one pass (no hooks)."""
-    a = (tr_row, tr_slot, state, fj, tqj, force, torque, v, om, mass, inertia, dt)
-    if force.shape[1] == 3:
-        if par:
-            _gather_kick_3(*a)
-        else:
-            _gather_kick_3s(*a)
-    elif par:
-        _gather_kick_2(*a)
-    else:
-        _gather_kick_2s(*a)
-
-
-@njit(cache=True, error_model="numpy", parallel=True)
-def _gkkd_2(tr_row, tr_slot, state, fj, tqj, x, v, om, phi, quat, force, torque, mass,
-            inertia, dt, x_build, r_build, radius, chunk_max):
-    _gkkd_all(2, tr_row, tr_slot, state, fj, tqj, x, v, om, phi, quat, force, torque, mass,
-              inertia, dt, x_build, r_build, radius, chunk_max)
-
-
-@njit(cache=True, error_model="numpy")
-def _gkkd_2s(tr_row, tr_slot, state, fj, tqj, x, v, om, phi, quat, force, torque, mass,
-            inertia, dt, x_build, r_build, radius, chunk_max):
-    _gkkd_all(2, tr_row, tr_slot, state, fj, tqj, x, v, om, phi, quat, force, torque, mass,
-              inertia, dt, x_build, r_build, radius, chunk_max)
-
-
-@njit(cache=True, error_model="numpy", parallel=True)
-def _gkkd_3(tr_row, tr_slot, state, fj, tqj, x, v, om, phi, quat, force, torque, mass,
-            inertia, dt, x_build, r_build, radius, chunk_max):
-    _gkkd_all(3, tr_row, tr_slot, state, fj, tqj, x, v, om, phi, quat, force, torque, mass,
-              inertia, dt, x_build, r_build, radius, chunk_max)
-
-
-@njit(cache=True, error_model="numpy")
-def _gkkd_3s(tr_row, tr_slot, state, fj, tqj, x, v, om, phi, quat, force, torque, mass,
-            inertia, dt, x_build, r_build, radius, chunk_max):
-    _gkkd_all(3, tr_row, tr_slot, state, fj, tqj, x, v, om, phi, quat, force, torque, mass,
-              inertia, dt, x_build, r_build, radius, chunk_max)
-
-
-@njit(cache=True, error_model="numpy")
-def gather_kick_kick_drift(tr_row, tr_slot, state, fj, tqj, x, v, om, phi, quat, force,
-                           torque, mass, inertia, dt, x_build, r_build, radius, chunk_max, par=True):
-    """End of step n (gather, second half kick) and start of step n+1 (first half kick,
-    drift) in one pass: the same operations, in the same order, as the separate kernels."""
-    a = (tr_row, tr_slot, state, fj, tqj, x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build, r_build, radius, chunk_max)
+def gather_kicks(integrate, drift, tr_row, tr_slot, state, fj, tqj, x, v, om, phi, quat,
+                 force, torque, mass, inertia, dt, x_build, r_build, radius, chunk_max):
+    """Threaded end of a step: gather the slots' second-particle shares; integrate: second
+    half kick; drift: also the next step's first half kick and drift, in the same order of
+    operations as the separate kernels."""
+    a = (integrate, drift, tr_row, tr_slot, state, fj, tqj, x, v, om, phi, quat, force,
+         torque, mass, inertia, dt, x_build, r_build, radius, chunk_max)
     if x.shape[1] == 3:
-        if par:
-            _gkkd_3(*a)
-        else:
-            _gkkd_3s(*a)
-    elif par:
-        _gkkd_2(*a)
+        _gather_kicks_3(*a)
     else:
-        _gkkd_2s(*a)
+        _gather_kicks_2(*a)
 
 
 @njit(cache=True, error_model="numpy")

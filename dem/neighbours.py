@@ -171,39 +171,28 @@ def build_pairs(x, radius, skin):
 
 @njit(cache=True, error_model="numpy")
 def transfer_history(old_row, old_nbr, new_row, new_nbr, old, new, friction):
-    """Copy each pair's history (state, xi, diss, fric, damp, fdp) to its slot in the new list,
-    matched by pair id (rows are sorted by j). Returns the friction and dashpot work of
-    dropped slots, which the energy balance keeps."""
-    ostate, oxi, odiss, ofric, odamp, ofdp = old[0], old[1], old[2], old[3], old[4], old[5]
-    nstate, nxi, ndiss, nfric, ndamp, nfdp = new[0], new[1], new[2], new[3], new[4], new[5]
+    """Copy each pair's history (state, xi, diss, fdp) to its slot in the new list,
+    matched by pair id (rows are sorted by j). The work done by the contacts is kept per
+    particle, so dropped slots lose nothing the energy balance needs."""
+    ostate, oxi, odiss, ofdp = old[0], old[1], old[2], old[3]
+    nstate, nxi, ndiss, nfdp = new[0], new[1], new[2], new[3]
     n = new_row.shape[0] - 1
     dim = nxi.shape[1]
-    kept_fric = 0.0
-    kept_damp = 0.0
     for i in range(n):
         p = old_row[i]
         pe = old_row[i + 1]
         for s in range(new_row[i], new_row[i + 1]):
             j = new_nbr[s]
             while p < pe and old_nbr[p] < j:
-                kept_fric += ofric[p]
-                kept_damp += odamp[p]
                 p += 1
             if p < pe and old_nbr[p] == j:
                 nstate[s] = ostate[p]
                 ndiss[s] = odiss[p]
-                nfric[s] = ofric[p]
-                ndamp[s] = odamp[p]
                 nfdp[s] = ofdp[p]
                 if friction:
                     for d in range(dim):
                         nxi[s, d] = oxi[p, d]
                 p += 1
-        while p < pe:
-            kept_fric += ofric[p]
-            kept_damp += odamp[p]
-            p += 1
-    return kept_fric, kept_damp
 
 
 @njit(cache=True, error_model="numpy")

@@ -214,3 +214,94 @@ def test_sliding_sphere_reaches_rolling_at_five_sevenths(dim):
     # rolling without slip: omega x r = -v (about e3 in 2-d, about e2 in 3-d for motion in x)
     spin = np.mean(ws) * R
     assert abs(spin) == pytest.approx(v_roll, rel=0.01)
+
+
+# --- optional damping terms (off by default; SCENE.md's LIGGGHTS law for comparisons)
+
+def _restitution_impact(wall, v, dt=1e-7):
+    prm = ContactParams(E_n=E_STAR, E_t=0.0, D_n=0.0, mu0=0.0, mu=0.0,
+                        damping="restitution", restitution=0.5)
+    if wall:
+        p = Particles.spheres([[R + 1e-3, 0.0, 0.0]], R, RHO, v=[[-v, 0.0, 0.0]])
+        walls = Walls.planes([[0.0, 0.0, 0.0]], [[1.0, 0.0, 0.0]])
+    else:
+        p = Particles.spheres([[0.0, 0.0, 0.0], [2 * R + 1e-3, 0.0, 0.0]], R, RHO,
+                              v=[[0.5 * v, 0.0, 0.0], [-0.5 * v, 0.0, 0.0]])
+        walls = None
+    sim = Simulation(p, walls, prm, dt=dt, dt_check=False)
+    gap = lambda: p.x[0, 0] - R if wall else p.x[1, 0] - p.x[0, 0] - 2 * R  # noqa: E731
+    touched = False
+    while not (touched and gap() > 0):
+        sim.step(20)
+        touched |= gap() < 0
+        assert sim.step_count < 200000
+    v_out = p.v[0, 0] if wall else p.v[1, 0] - p.v[0, 0]
+    return v_out / v, sim
+
+
+@pytest.mark.parametrize("wall", [False, True], ids=["sphere-sphere", "sphere-wall"])
+def test_restitution_model_gives_tsuji_restitution_at_any_speed(wall):
+    """gamma_n = 2 sqrt(5/6)|beta| sqrt(S_n m*) (LIGGGHTS hertz, not clamped): at e = 0.5
+    the measured restitution is 0.501 (SCENE.md, LIGGGHTS at dt = 1e-7 s) and, as the
+    damping scales with the Hertz stiffness, independent of the impact speed and of the
+    pair/wall geometry; the KE lost equals the dashpot work."""
+    m = _mass()
+    e1, sim = _restitution_impact(wall, V)
+    # the same number of steps per contact (t_c ~ v^-1/5): the discrete impacts are
+    # similar too, so only the start phase differs
+    e01, _ = _restitution_impact(wall, 0.1 * V, dt=1e-7 * 10**0.2)
+    assert e1 == pytest.approx(0.501, abs=0.005)
+    assert e01 == pytest.approx(e1, rel=1e-3)  # a constant D_n: 0.58 vs 0.84 (D_n = 1e-3)
+    ke0 = (0.5 if wall else 0.25) * m * V**2
+    en = sim.energies()
+    assert en["dissipated_damping"] == pytest.approx(ke0 - en["kinetic"], rel=0.01)
+
+
+def test_tangential_dashpot_is_a_damped_oscillator():
+    """A sphere resting on a wall under gravity, sticking (mu huge), launched tangentially:
+    the contact-point slip obeys m_eff xi'' = -E_t xi - D_t xi' with
+    1/m_eff = 1/m + h^2/I (rotation couples in), so the period and the ratio of successive
+    peaks are those of the damped oscillator (dt = 1/1700 period: O(dt) dashpot lag 0.4 %);
+    energy is conserved with the dashpot work."""
+    g, E_n, E_t, zeta, v0, dt = 9810.0, 1e4, 1e2, 0.1, 1.0, 2e-8
+    m = _mass()
+    inertia = 0.4 * m * R**2
+    delta0 = (3.0 * m * g / (4.0 * E_n * math.sqrt(R))) ** (2.0 / 3.0)
+    h = R - delta0
+    m_eff = 1.0 / (1.0 / m + h * h / inertia)
+    D_t = 2.0 * zeta * math.sqrt(E_t * m_eff)
+    prm = ContactParams(E_n=E_n, E_t=E_t, D_n=0.0, mu0=1e3, mu=1e3, D_t=D_t)
+    p = Particles.spheres([[0.0, 0.0, h]], R, RHO, v=[[v0, 0.0, 0.0]])
+    sim = Simulation(p, Walls.planes([[0.0, 0.0, 0.0]], [[0.0, 0.0, 1.0]]), prm, dt=dt,
+                     gravity=[0.0, 0.0, -g])
+    e0 = sum(sim.energies().values())  # kinetic + elastic + gravity, nothing dissipated
+    w_d = math.sqrt(E_t / m_eff) * math.sqrt(1.0 - zeta**2)
+    xi = []
+    for _ in range(int(3.2 * 2 * math.pi / w_d / dt)):
+        sim.step(1)
+        xi.append(sim._whist[1][0, 0, 0])
+    xi = np.array(xi)
+    peaks = [k for k in range(1, xi.size - 1) if xi[k - 1] < xi[k] >= xi[k + 1] and xi[k] > 0]
+    assert len(peaks) >= 3
+    ratio = xi[peaks[1]] / xi[peaks[0]]
+    assert ratio == pytest.approx(math.exp(-2 * math.pi * zeta / math.sqrt(1 - zeta**2)),
+                                  rel=0.01)
+    assert (peaks[2] - peaks[1]) * dt == pytest.approx(2 * math.pi / w_d, rel=0.01)
+    en = sim.energies()
+    # only the slip mode's energy 0.5 m_eff v0^2 (2/7 of the KE) can be dissipated: the
+    # angular momentum about the contact point is kept (the sphere ends up rolling at 5/7
+    # v0); after 3.2 periods 1 - exp(-4.0) = 98 % of it is gone
+    assert en["dissipated_damping"] == pytest.approx(0.5 * m_eff * v0**2, rel=0.03)
+    assert sum(en.values()) == pytest.approx(e0, rel=0.01)
+
+
+def test_damping_options_are_validated():
+    with pytest.raises(ValueError, match="damping"):
+        ContactParams(damping="tsuji")
+    with pytest.raises(ValueError, match="restitution"):
+        ContactParams(damping="restitution", restitution=0.0)
+    with pytest.raises(ValueError, match="D_t"):
+        ContactParams(D_t=-1.0)
+    assert ContactParams().as_tuple()[5:] == (0.0, False, 0.0)  # off by default
+    c = ContactParams(damping="restitution", restitution=0.5).damping_coefficient
+    assert c == pytest.approx(2 * math.sqrt(5 / 6) * 0.215454, rel=1e-5)  # SCENE.md beta

@@ -167,24 +167,30 @@ def test_resume_is_bitwise_identical_and_paths_agree(dim):
     assert not np.shares_memory(d["x"], split.particles.x)
 
 
-def test_results_do_not_depend_on_thread_count(monkeypatch):
-    import dem.engine
-
-    monkeypatch.setattr(dem.engine, "SERIAL_BELOW", 0)  # use the threads even for small N
+@pytest.mark.parametrize("law", ["paper", "restitution"])
+def test_results_do_not_depend_on_thread_count(monkeypatch, law):
+    """The fused serial pass (scatter), the threaded two-pass build on one thread and on
+    all threads give the same bits (same operations in the same order)."""
     prm = ContactParams(E_n=1e4, E_t=1e2, D_n=1e-5, mu0=0.6, mu=0.5)
+    if law == "restitution":
+        prm = ContactParams(E_n=1e4, E_t=1e2, mu0=0.6, mu=0.5, damping="restitution")
     out = []
     nthreads = numba.config.NUMBA_NUM_THREADS
-    for threads in sorted({1, nthreads}):
+    for threads, threaded in sorted({(1, False), (1, True), (nthreads, True)}):
+        monkeypatch.setattr(Simulation, "_parallel", lambda self, t=threaded: t)
         numba.set_num_threads(threads)
         try:
             p = _cloud(3, 5, 4)
             sim = Simulation(p, _box(3, 2.05 * 5 - 0.8), prm)
             sim.step(700)
-            out.append(p.x.copy())
+            out.append((p.x.copy(), p.omega.copy(), sim.energies()))
         finally:
             numba.set_num_threads(nthreads)
-    for x in out[1:]:
-        np.testing.assert_array_equal(out[0], x)
+    assert out[0][2]["dissipated_friction"] > 0 and out[0][2]["dissipated_damping"] > 0
+    for x, om, en in out[1:]:
+        np.testing.assert_array_equal(out[0][0], x)
+        np.testing.assert_array_equal(out[0][1], om)
+        assert en == out[0][2]
 
 
 def test_check_state_names_step_particle_and_cause():
