@@ -7,8 +7,7 @@
    (`configuration="current"`) the FEM points are moved to x = X + u(X) (its own
    displacement; at 10 % axial strain the top of the quick specimen is 4 mm lower and the
    sides 1 mm further out than the mesh); `"reference"` keeps the mesh points. The DEM points
-   are then translated so that the centre of their bounding box is the centre of the FEM's
-   (REV centroids start half a grain inside the boundary; lengths stay in mm);
+   are then translated so that their centroid is the FEM points' (lengths stay in mm);
 3. detects the band pattern of each model from its indicator (band.py: one band or a
    conjugate X pair, the dominant band first) on a regular grid (the model's own grid, else
    the indicator resampled at the detection spacing);
@@ -21,7 +20,8 @@
    the same s for both), so a band offset or angle difference does not count against the
    profiles' shapes. If the FEM has no band on the DEM band's side of the vertical, it is
    mirrored about the specimen axis (fields.MIRROR_SIGN) - the biaxial test is symmetric and
-   which of the conjugate bands wins is chance; `normal.fem_mirrored` says so.
+   which of the conjugate bands wins is chance; `normal.fem_mirrored` says so. A FEM
+   without a band is sampled along the DEM band's normal cut (`normal.fem_on_dem_cut`).
 """
 
 from __future__ import annotations
@@ -57,10 +57,11 @@ def specimen_box(fem: ModelState) -> tuple[tuple[float, float], tuple[float, flo
     return (float(lo[0]), float(lo[1])), (float(hi[0]), float(hi[1]))
 
 
-def align_on(dem: ModelState, box) -> tuple[ModelState, np.ndarray]:
-    centre = 0.5 * (np.asarray(box[0]) + np.asarray(box[1]))
-    lo, hi = dem.points.min(axis=0), dem.points.max(axis=0)
-    offset = centre - 0.5 * (lo + hi)
+def align_on(dem: ModelState, fem: ModelState) -> tuple[ModelState, np.ndarray]:
+    """Translate the DEM so that the centroid of its REV centres is the centroid of the FEM
+    points (both sample the material about uniformly; unlike the bounding box, the centroid
+    does not follow one block that slides out at a smooth platen)."""
+    offset = fem.points.mean(axis=0) - dem.points.mean(axis=0)
     return dem.shifted(offset), offset
 
 
@@ -147,7 +148,7 @@ def compare(homog_h5, fem_out, *, cut: str = "horizontal", dem_frame=None, fem_s
     if configuration == "current":
         fem = deformed(fem)
     box = specimen_box(fem)
-    dem, offset = align_on(dem, box)
+    dem, offset = align_on(dem, fem)
 
     pat_dem, why_dem = find_bands(dem, dem_indicator, seed=seed)
     pat_fem, why_fem = find_bands(fem, fem_indicator, seed=seed)
@@ -162,7 +163,7 @@ def compare(homog_h5, fem_out, *, cut: str = "horizontal", dem_frame=None, fem_s
     s = the_cut.s
     profiles, metrics = _sample_pair(dem, fem, quantities, the_cut, the_cut)
     normal = None
-    if own_band_cuts and pat_dem is not None and pat_fem is not None:
+    if own_band_cuts and pat_dem is not None:
         normal = own_band_comparison(dem, fem, pat_dem, pat_fem, box, quantities, n_points)
 
     result = {
@@ -211,7 +212,9 @@ def compare(homog_h5, fem_out, *, cut: str = "horizontal", dem_frame=None, fem_s
                 plot_fig6(out / "cmp_fig6_normal.png", dem, fem, pat_dem, pat_fem,
                           normal["_cut_dem"], normal["_profiles"], normal["quantities"],
                           dem_indicator, fem_indicator, cut_fem=normal["_cut_fem_drawn"],
-                          title=("cuts normal to each model's own band"
+                          title=("cut normal to the DEM band (the FEM has no band)"
+                                 if normal["fem_on_dem_cut"] else
+                                 "cuts normal to each model's own band"
                                  + (" (FEM mirrored)" if normal["fem_mirrored"] else "")))
                 result["figure_normal"] = str(out / "cmp_fig6_normal.png")
     result["_profiles"] = {"s": s, **profiles}
@@ -235,11 +238,20 @@ def _sample_pair(dem, fem, quantities, cut_dem: Cut, cut_fem: Cut, mirror_x=None
     return profiles, metrics
 
 
-def own_band_comparison(dem, fem, pat_dem: BandPattern, pat_fem: BandPattern, box,
+def own_band_comparison(dem, fem, pat_dem: BandPattern, pat_fem: BandPattern | None, box,
                         quantities, n_points: int) -> dict:
-    """Each model along the normal through its own dominant band (module docstring, 6.)."""
+    """Each model along the normal through its own dominant band (module docstring, 6.); a
+    FEM without a band is sampled at the DEM cut's points."""
     bd = pat_dem.dominant
     pd = cut_point(pat_dem, box)
+    if pat_fem is None:
+        cut = symmetric_normal_cut(bd, pd, box, n_points)
+        profiles, metrics = _sample_pair(dem, fem, quantities, cut, cut)
+        return {"fem_mirrored": False, "fem_band_index": None, "fem_on_dem_cut": True,
+                "half_length": float(np.linalg.norm(cut.p1 - cut.origin)),
+                "cut_dem": cut.to_json(), "cut_fem": cut.to_json(), "band_agreement": None,
+                "quantities": metrics, "_profiles": profiles, "_cut_dem": cut,
+                "_cut_fem": cut, "_cut_fem_drawn": cut}
     side = bd.inclination_deg - 90.0
     same = [k for k, b in enumerate(pat_fem.bands) if (b.inclination_deg - 90.0) * side > 0]
     x_axis = 0.5 * (box[0][0] + box[1][0])
@@ -259,7 +271,8 @@ def own_band_comparison(dem, fem, pat_dem: BandPattern, pat_fem: BandPattern, bo
         p0, p1 = cut_f.p0.copy(), cut_f.p1.copy()
         p0[0], p1[0] = 2 * x_axis - p0[0], 2 * x_axis - p1[0]
         drawn = Cut("normal", p0, p1, cut_f.n, cut_f.origin)
-    return {"fem_mirrored": mirrored, "fem_band_index": k, "half_length": L,
+    return {"fem_mirrored": mirrored, "fem_band_index": k, "fem_on_dem_cut": False,
+            "half_length": L,
             "cut_dem": cut_d.to_json(), "cut_fem": drawn.to_json(),
             "band_agreement": band_agreement(bd, bf), "quantities": metrics,
             "_profiles": profiles, "_cut_dem": cut_d, "_cut_fem": cut_f,

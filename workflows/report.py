@@ -261,7 +261,9 @@ def write_report(out: Path, inputs: dict, stage_dir: Path, cfg: dict) -> Path:
                              for q, v in m["quantities"].items()]))
         nrm = m.get("normal")
         if nrm:
-            parts.append("<h3>Cuts normal to each model's own band (same s, s = 0 on each "
+            parts.append("<h3>Cut normal to the DEM band, FEM at the same points (the FEM "
+                         "has no band)</h3>" if nrm.get("fem_on_dem_cut") else
+                         "<h3>Cuts normal to each model's own band (same s, s = 0 on each "
                          f"centre line; FEM mirrored: {nrm['fem_mirrored']})</h3>")
             parts.append(_table([{"quantity": q, **{k: v.get(k) for k in keys}}
                                  for q, v in nrm["quantities"].items()]))

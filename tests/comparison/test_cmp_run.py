@@ -242,3 +242,14 @@ def test_fem_is_compared_in_the_dem_current_configuration(tmp_path):
     tilted = math.degrees(math.atan(math.tan(math.radians(60.0)) * 0.88 / 1.08))
     assert old["band_agreement"]["angle_difference_deg"] == pytest.approx(tilted - 60.0, abs=0.3)
     assert old["quantities"]["phi"]["correlation"] < cur["quantities"]["phi"]["correlation"]
+
+
+def test_fem_without_band_is_sampled_on_the_dem_band_normal(tmp_path):
+    write_homog_h5(tmp_path / "homog.h5", angle_deg=60.0, centre=(20.0, 40.0), width=4.0)
+    write_fem_h5(tmp_path / "fem.h5", angle_deg=60.0, centre=(20.0, 40.0), width=4.0, P=0.0)
+    r = compare(tmp_path / "homog.h5", tmp_path / "fem.h5", plot=False)
+    assert r["fem"]["band"] is None and r["fem"]["band_error"]
+    nrm = r["normal"]
+    assert nrm["fem_on_dem_cut"] and nrm["cut_fem"] == nrm["cut_dem"]
+    # the same band in the other fields: the profiles along the DEM band's normal agree
+    assert nrm["quantities"]["phi"]["correlation"] > 0.97
