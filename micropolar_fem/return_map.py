@@ -12,6 +12,8 @@ Backward Euler (closest-point form, Simo & Hughes 1998 §3.6 for a non-associate
 
     r_s = sig - sig_trial + dlam D n(sig, xi) = 0,   r_F = F(sig, xi) = 0,   xi = xi_n + dlam
 
+(with the Perzyna viscosity eta > 0 and the step's pseudo-time dtau set by the solver,
+r_F = F - (eta/dtau) dlam: the overstress law dlam/dtau = <F>/eta, docs/ehlers_model.md §4b)
 solved by a local Newton on (sig, dlam) with a backtracking line search on |r|^2; if it
 fails, the strain increment e - e_n is subdivided (2, 4, ... up to max_substeps pieces).
 Apex rule: when the smooth return fails or reverses the deviator, and the trial lies beyond
@@ -228,7 +230,7 @@ def _jacobian(x, pp, D, n, dn, g, dbeta, J, visc):
         J[a, a] += 1.0
     for b in range(6):
         J[6, b] = g[b]
-    J[6, 6] = dbeta * (x[0] + x[1] + x[2]) - visc  # dF/dxi = beta'(xi) I
+    J[6, 6] = dbeta * (x[0] + x[1] + x[2]) - visc  # dF/dxi = beta'(xi) I; viscous term
 
 
 @njit(cache=True)
