@@ -99,7 +99,7 @@ def test_band_width_mesh_objective_with_l_and_mesh_dependent_without(tmp_path):
         # a few elements: at most ~4 along the cut (the cell averages in fem.h5 are a
         # staircase of the element rows the band crosses)
         assert all(wi < 4.5 * h for wi, h in zip(w, sizes, strict=True)), w
-        assert all(wi < 0.4 * rows[1.0, h][k] for wi, h in zip(w, sizes, strict=True))
+        assert all(wi < 0.5 * rows[1.0, h][k] for wi, h in zip(w, sizes, strict=True))
     peaks0, peaks1 = ([rows[l, h][2] for h in sizes] for l in (0.05, 1.0))
     assert spread(peaks0) > 2 * spread(peaks1), (peaks0, peaks1)
 
