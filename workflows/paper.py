@@ -125,21 +125,48 @@ def run_tool(ctx: StageContext, args: list[str], log_name: str = "log.txt",
 
 
 def stage_dem(ctx: StageContext) -> dict:
-    """One DEM biaxial test; resumes from DIR/checkpoint.npz after an interruption."""
+    """One DEM biaxial test; resumes from DIR/checkpoint.npz after an interruption. A run the
+    DEM stopped with a diagnosis (exit 3: divergence, membrane failure; dem.h5 keeps the
+    frames so far and says `status = "diverged: ..."`) is a result, not a crash: the stage
+    records it (`completed: false`, `stopped`) and the report shows what there is; a rerun
+    of the same scene keeps it (the DEM is deterministic, it would stop again)."""
     d = ctx.dir
     scene = toml_dumps(ctx.config["scene"])
     same = (d / "scene.toml").is_file() and (d / "scene.toml").read_text() == scene
-    if same and (d / "checkpoint.npz").is_file() and not (d / "dem.h5").is_file():
-        run_tool(ctx, ["dem", "resume", str(d), "--no-progress"])
+    status = _dem_status(d / "dem.h5") if same else None
+    if status is not None and status.startswith("diverged"):
+        ctx.log(f"[workflow] {ctx.name}: keeping the stopped run of this scene ({status})")
+    elif same and (d / "checkpoint.npz").is_file() and not (d / "dem.h5").is_file():
+        run_tool(ctx, ["dem", "resume", str(d), "--no-progress"], ok_codes=(0, 3))
     else:   # fresh (a checkpoint of another scene must not be resumed)
         for old in ("checkpoint.npz", "dem.h5", "dem.h5.partial"):
             (d / old).unlink(missing_ok=True)
         (d / "scene.toml").write_text(scene)
-        run_tool(ctx, ["dem", "run", str(d / "scene.toml"), "--out", str(d), "--no-progress"])
+        run_tool(ctx, ["dem", "run", str(d / "scene.toml"), "--out", str(d), "--no-progress"],
+                 ok_codes=(0, 3))
+    status = _dem_status(d / "dem.h5")
+    if status is None:
+        raise RuntimeError(f"the DEM wrote no dem.h5 in {d}")
     from .figures import dem_summary
     with IN_PROCESS:
-        summary = dem_summary(d / "dem.h5")
-    return {"files": {"dem_h5": "dem.h5", "scene": "scene.toml"}, **summary}
+        try:
+            summary = dem_summary(d / "dem.h5")
+        except Exception as err:  # noqa: BLE001 - e.g. a run stopped before shearing
+            summary = {"summary_error": f"{type(err).__name__}: {err}"}
+    out = {"files": {"dem_h5": "dem.h5", "scene": "scene.toml"}, **summary,
+           "completed": status == "complete"}
+    if status != "complete":
+        out["stopped"] = status
+    return out
+
+
+def _dem_status(path: Path) -> str | None:
+    """dem.h5's `status` attribute ("complete", "diverged: ..."), None without the file."""
+    if not path.is_file():
+        return None
+    import h5py
+    with IN_PROCESS, h5py.File(path, "r") as f:
+        return str(f.attrs.get("status", "complete"))
 
 
 def stage_homog(ctx: StageContext) -> dict:

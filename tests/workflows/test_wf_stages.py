@@ -226,3 +226,34 @@ def test_every_paper_stage_hashes_existing_sources():
         assert len(source_hash(st.code)) == 16
     with pytest.raises(FileNotFoundError, match="no_such_pkg"):
         source_hash(("no_such_pkg",))
+
+
+def test_a_dem_run_stopped_with_a_diagnosis_is_kept_not_rerun(tmp_path, monkeypatch):
+    """The full 3-d DEM stops in consolidation (membrane failure, exit 3, dem.h5 with
+    status "diverged: ..."): the stage records it as a result (completed: false, the
+    diagnosis) so the report still runs, and a rerun of the same scene keeps it."""
+    import h5py
+    from wf_helpers import write_dem_h5
+
+    import workflows.paper as paper
+    from workflows.stages import StageContext
+
+    calls = []
+
+    def fake_tool(ctx, args, ok_codes=(0,), **kw):
+        calls.append((args[:2], tuple(ok_codes)))
+        write_dem_h5(ctx.dir / "dem.h5")
+        with h5py.File(ctx.dir / "dem.h5", "a") as f:
+            f.attrs["status"] = "diverged: membrane failure at step 22200"
+        return 3
+
+    monkeypatch.setattr(paper, "run_tool", fake_tool)
+    scene = paper.dem_scene("biaxial-3d-mono", "tiny")
+    d = tmp_path / "dem_mono3d"
+    d.mkdir()
+    ctx = StageContext("dem_mono3d", d, {"scene": scene}, {}, tmp_path, log=lambda m: None)
+    s = paper.stage_dem(ctx)
+    assert calls == [(["dem", "run"], (0, 3))]
+    assert s["completed"] is False and "membrane failure" in s["stopped"]
+    s2 = paper.stage_dem(ctx)
+    assert len(calls) == 1 and s2["stopped"] == s["stopped"]
