@@ -26,8 +26,9 @@ platens and the e3 walls by strips from its hull edges to the planes and corner 
 the loads are p times the gradient of the volume this surface encloses (pressure_forces_3d).
 At a vertex inside the net that is the classic p x (area vector / 3) of its triangles; at the
 hull it differs from sharing the strips' area vectors between their ends, which is not a
-gradient (its stiffness is not symmetric) and fed energy into the full-size 3-d specimen
-faster than the dashpots took it out. The loads sum to p x the face area H T.
+gradient (its stiffness is not symmetric). Being a gradient, the loads do work -p dV and
+their virial is exactly -p V, so the Love-Weber lateral stress equals p in equilibrium (but
+for the walls' friction). The loads sum to p x the face area H T.
 
 Topology: the membrane is identified again from the current positions when a link opens
 wider than gap_factor x the smallest diameter beyond its rest length (grains can leak), and in
@@ -536,11 +537,11 @@ class Membrane:
         new_poly = specimen_polygon_2d(x, new[0], new[1], yb, yt)
         old_m, new_m = set(np.concatenate(self.sides).tolist()), set(np.concatenate(new).tolist())
         joined = np.array(sorted(new_m - old_m), dtype=np.int64)
-        left_ = np.array(sorted(old_m - new_m), dtype=np.int64)
+        dropped = np.array(sorted(old_m - new_m), dtype=np.int64)
         if len(points_outside_polygon(x[joined], old_poly, 2.0 * float(r.max()))):
             return None   # a grain escaped: the run's escape check stops on it
         out = joined[points_outside_polygon(x[joined], old_poly, 0.0)]
-        hidden = [int(i) for i in left_
+        hidden = [int(i) for i in dropped
                   if not len(points_outside_polygon(x[i:i + 1], new_poly, 0.0))
                   and _polygon_distance(x[i], new_poly) > 0.25 * float(r.min())]
         if not len(out) and not hidden:

@@ -83,7 +83,8 @@ def test_3d_plane_strain_consolidation_lateral_stress_equals_p(tmp_path, nz):
     and unbalanced-force ratio), the membrane net's pressure (with its strips to the platens
     and walls) gives a lateral contact stress p, and the net is never re-identified. Five
     layers is the case that did not settle before: its net has layer-spanning diagonals that
-    the old gap test flagged at every check, and its hull loads were not conservative."""
+    the old gap test (surface gap, not opening beyond the rest length) flagged at every
+    check, re-identifying the net every 50 steps."""
     cfg = small_biaxial_cfg(dim=3, packing={"kind": "fcc", "nx": 6, "ny": 10, "nz": nz})
     test = BiaxialTest(cfg, tmp_path, progress=False)
     test.setup()
