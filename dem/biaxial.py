@@ -332,10 +332,12 @@ class BiaxialTest:
         wp[:nw], wn[:nw], wf[:nw] = sim.walls.point, sim.walls.normal, sim.walls.force
         for side in (0, 1):   # pressure rows: the total load on each side
             wf[nw + side] = -self.spec.membrane.loads[side].sum(axis=0)
+        group = np.zeros(p.n, np.uint8)
+        group[self.spec.membrane.members()] = 1
         self.writer.write_frame(t=sim.t, step=sim.step_count, axial_strain=(H0 - H) / H0,
                                 stage=self.stage, x=p.x, x0=p.x0, phi=p.phi, v=p.v,
                                 omega=p.omega, contacts=rows, wall_point=wp, wall_normal=wn,
-                                wall_force=wf)
+                                wall_force=wf, group=group)
         self.frame_steps.append(sim.step_count)
 
     # ---- checks

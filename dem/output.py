@@ -4,7 +4,8 @@ Layout (names are the contract):
 - root attrs: format_version, units, dim, thickness, config, seed, code_version, created,
   plus status ("complete" or "diverged: ..."), mass_scaling, density, ...
 - /particles: radius, mass, inertia, group (uint8: 0 interior, 1 membrane), x0 (N x D)
-- /frames/NNNNNN (attrs t, step, axial_strain, stage): x, u = x - x0, phi, v, omega and the
+- /frames/NNNNNN (attrs t, step, axial_strain, stage): x, u = x - x0, phi, v, omega, group
+  (biaxial runs: the membrane of that frame, after any re-identification) and the
   contact rows pair, force (on the first particle), point, state (1 stick, 2 slip, 0 not a
   friction contact), dissipation, kind (0 pair, 1 wall/platen, 2 membrane link, 3 pressure);
   x3 / v3 (N x 3, zero-padded in 2-d) only for the XDMF sidecar.
@@ -90,7 +91,9 @@ class DemWriter:
         self.f.flush()
 
     def write_frame(self, *, t, step, axial_strain, stage, x, x0, phi, v, omega,
-                    contacts: dict, wall_point, wall_normal, wall_force) -> int:
+                    contacts: dict, wall_point, wall_normal, wall_force, group=None) -> int:
+        """group: the grains' groups at this frame (a re-identified membrane changes them;
+        /particles/group keeps the first membrane)."""
         k = self.n_frames
         g = self.f["frames"].create_group(frame_name(k))
         write_attrs(g, {"t": float(t), "step": int(step), "axial_strain": float(axial_strain),
@@ -102,6 +105,8 @@ class DemWriter:
         g["omega"] = np.asarray(omega, dtype=float).reshape(x.shape[0], -1)
         for key in CONTACT_FIELDS:
             g[key] = contacts[key]
+        if group is not None:
+            g["group"] = np.asarray(group, dtype=np.uint8)
         if self.dim == 2:   # ParaView wants 3-component points and vectors
             g["x3"] = np.column_stack([x, np.zeros(len(x))])
             g["v3"] = np.column_stack([v, np.zeros(len(v))])

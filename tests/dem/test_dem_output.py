@@ -78,8 +78,11 @@ def test_dem_h5_names_and_shapes(run):
             assert np.allclose(g["u"][()], g["x"][()] - f["particles/x0"][()])
             ids = g["pair"][()][:, 1]
             assert set(ids[ids < 0]) <= set(f["walls/id"][()])
-        k3 = f["frames"][frames[-1]]["kind"][()] == 3
-        assert k3.sum() == int(np.sum(f["particles/group"][()] == 1))
+            # the frame's membrane: one pressure row on each of its grains, none elsewhere
+            assert g["group"].dtype == np.uint8 and g["group"].shape == (n,)
+            k3 = g["kind"][()] == 3
+            assert sorted(g["pair"][()][k3, 0]) == np.flatnonzero(g["group"][()] == 1).tolist()
+        assert np.array_equal(f["frames"][frames[0]]["group"][()], f["particles/group"][()])
         w = f["walls"]
         assert w["point"].shape == (len(frames), len(w["id"]), 2)
         for key in HISTORY_FIELDS:
