@@ -21,9 +21,9 @@ What differs (stated in the output):
 End states compared: Z_pp, Z_all (same definition as common/count_contacts.py) and the
 kinetic energy at the last step, as ratios to lammps-linear.
 
-Threads: the engine picks its serial kernels below dem.engine.SERIAL_BELOW particles even
+Threads: the engine runs a step on one thread below dem.engine.SERIAL_BELOW particles even
 when 2 threads are asked for (parallel start-up costs more than it saves there); the
-"kernels" column says which ran.
+"kernels" column says how many threads ran.
 
 usage (one command; about 25 min for 3 repeats on the quiet 2-core machine):
   python benchmarks/dem_peers.py [--repeats 3] [--sizes 1000 8000 64000]
@@ -48,7 +48,6 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import dem.engine  # noqa: E402
 from benchmarks.dem_common import sample_load, write_results  # noqa: E402
 from dem.contact_laws import ContactParams  # noqa: E402
 from dem.engine import Simulation  # noqa: E402
@@ -143,7 +142,7 @@ def run_project_once(scene, N, data_dir, threads, law):
     zpp, zall, ke = end_state(sim)
     return {"us": loop_s * 1e6 / (N * (STEPS[scene] - 1)), "Z_pp": zpp, "Z_all": zall,
             "ke_J": ke, "builds": sim.neighbour_builds, "load": [load0, load1],
-            "kernels": "threaded" if sim._parallel() else "serial"}
+            "kernels": f"{sim.threads()} thr"}
 
 
 def run_peers_once(scene, N, rep, data_dir, work):
@@ -211,16 +210,8 @@ def main(argv=None):
     csv_path = work / "raw.csv"
     if csv_path.exists():
         csv_path.unlink()
-    import numba
-
-    # compile both kernel builds outside the timing (the peers' start-up is excluded too)
-    keep = dem.engine.SERIAL_BELOW
-    for law in args.laws:
-        for th, serial_below in ((1, keep), (2, 0)):
-            numba.set_num_threads(min(th, numba.config.NUMBA_NUM_THREADS))
-            dem.engine.SERIAL_BELOW = serial_below
-            make_sim("dense", 1000, data_dir, law).step(10)
-    dem.engine.SERIAL_BELOW = keep
+    for law in args.laws:  # compile outside the timing (the peers' start-up is excluded too)
+        make_sim("dense", 1000, data_dir, law).step(10)
     proj = {}
     for rep in range(1, args.repeats + 1):
         for scene in args.scenes:

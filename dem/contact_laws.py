@@ -31,8 +31,7 @@ Storage (struct of arrays, one slot per neighbour-list pair, see neighbours.py):
   xi (M, D)          tangential spring (empty when friction is off)
   diss (M,)          frictional work of the current contact
   fdp (M,)           dashpot part of the normal force at the last step (for its work)
-  fj (M, D)          force on the second particle, last step (contacts())
-  tqj (M, R)         its moment: scratch of the threaded pass only
+  fj (M, D), tqj (M, R)   force and moment on the second particle, last step
 and per particle and wall the same arrays with shape (N, W, ...). The frictional and dashpot
 work of all contacts is accumulated per particle (the row owner), work (N, 2), so a list
 rebuild has nothing to carry for the energy balance.
@@ -192,16 +191,15 @@ def tangential_spring_force(x0, x1, x2, nx, ny, nz, vt0, vt1, vt2, f_n, E_t, g_t
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def chunk_contact_forces(DIM, SCATTER, c, x, v, om, radius, mass, gravity, has_gravity, prm,
-                         friction, dt, update, nl, hist, walls, whist, force, torque, work,
-                         fin, tin, chunk_wf):
+def chunk_contact_forces(DIM, c, x, v, om, radius, mass, gravity, has_gravity, prm, friction,
+                         dt, update, nl, hist, walls, whist, force, torque, work, chunk_wf):
     """Forces and moments of the particles i of chunk c from their own slots (pairs
     (i, j > i) of the half list) and walls, plus gravity, into force/torque[i]; the work of
     those contacts into work[i] (frictional, dashpot), the chunk's wall forces into
-    chunk_wf[c]. The second particle's share goes to fin/tin[j] (SCATTER, the serial pass,
-    where j's row comes later) or waits in the slot (fj, tqj) for the threaded gather.
-    DIM and SCATTER are literals: each variant is compiled on its own and 2-d code carries
-    no third component. (The arrays are unpacked once per chunk, not per particle.)"""
+    chunk_wf[c]. The second particle's share waits in the slot (fj, tqj) for the gather.
+    DIM is a literal: each dimension is compiled on its own and 2-d code carries no third
+    component. The arrays are unpacked once per chunk: unpacking the tuples per particle
+    made the kernel 4x slower."""
     E_n, E_t, D_n, mu0, mu, D_t, tsuji, c_damp = prm
     row, nbr, wrow, wnbr = nl[0], nl[1], nl[4], nl[5]
     state, xi, diss, fdp, fj, tqj = hist
@@ -322,9 +320,6 @@ def chunk_contact_forces(DIM, SCATTER, c, x, v, om, radius, mass, gravity, has_g
             fy += f1
             fj[s, 0] = -f0
             fj[s, 1] = -f1
-            if SCATTER:
-                fin[j, 0] -= f0
-                fin[j, 1] -= f1
             if DIM == 3:
                 f2 = f_n * nz + ft2
                 fz += f2
@@ -335,22 +330,13 @@ def chunk_contact_forces(DIM, SCATTER, c, x, v, om, radius, mass, gravity, has_g
                 tx -= ai * c0
                 ty -= ai * c1
                 tz -= ai * c2
-                if SCATTER:
-                    fin[j, 2] -= f2
-                    tin[j, 0] -= aj * c0
-                    tin[j, 1] -= aj * c1
-                    tin[j, 2] -= aj * c2
-                else:
-                    tqj[s, 0] = -aj * c0
-                    tqj[s, 1] = -aj * c1
-                    tqj[s, 2] = -aj * c2
+                tqj[s, 0] = -aj * c0
+                tqj[s, 1] = -aj * c1
+                tqj[s, 2] = -aj * c2
             else:
                 c2 = nx * ft1 - ny * ft0
                 tx -= ai * c2
-                if SCATTER:
-                    tin[j, 0] -= aj * c2
-                else:
-                    tqj[s, 0] = -aj * c2
+                tqj[s, 0] = -aj * c2
         # --- walls: infinite radius (r* = r_i, m* = m_i), contact point at the foot of the centre
         for q in range(wrow[i], wrow[i + 1]):
             w = wnbr[q]
@@ -444,9 +430,9 @@ def _contact_forces_all(DIM, x, v, om, radius, mass, gravity, has_gravity, prm, 
                         update, nl, hist, walls, whist, force, torque, work, chunk_wf):
     """Threaded pass: every particle's own row; second-particle shares stay in the slots."""
     for c in prange(chunk_wf.shape[0]):
-        chunk_contact_forces(DIM, False, c, x, v, om, radius, mass, gravity, has_gravity,
-                             prm, friction, dt, update, nl, hist, walls, whist, force, torque,
-                             work, force, torque, chunk_wf)
+        chunk_contact_forces(DIM, c, x, v, om, radius, mass, gravity, has_gravity, prm,
+                             friction, dt, update, nl, hist, walls, whist, force, torque, work,
+                             chunk_wf)
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
@@ -467,9 +453,9 @@ def _contact_forces_2d(x, v, om, radius, mass, gravity, has_gravity, prm, fricti
 def particle_contact_forces(x, v, om, radius, mass, gravity, has_gravity, prm, friction,
                             dt, update, nl, hist, walls, whist, force, torque, work,
                             chunk_wf):
-    """Threaded pass over all particles' own slots and walls (the serial pass is fused
-    with the integrator, engine.py). update=False evaluates forces without advancing the
-    contact history."""
+    """Pass over all particles' own slots and walls (second-particle shares into the slots,
+    gathered by integrator.gather_kicks). update=False evaluates forces without advancing
+    the contact history."""
     a = (x, v, om, radius, mass, gravity, has_gravity, prm, friction, dt, update, nl, hist,
          walls, whist, force, torque, work, chunk_wf)
     if x.shape[1] == 3:

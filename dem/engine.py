@@ -30,7 +30,6 @@ from numba import njit
 
 from .contact_laws import (
     ContactParams,
-    chunk_contact_forces,
     contact_elastic_energy,
     empty_history,
     empty_wall_history,
@@ -38,8 +37,6 @@ from .contact_laws import (
     wall_reactions,
 )
 from .integrator import (
-    CHUNK,
-    finish_particle,
     gather_kicks,
     kick,
     kick_drift,
@@ -109,83 +106,26 @@ def stable_time_step(particles: Particles, params: ContactParams,
     return safety * min(time_step_limits(particles, params, max_overlap_ratio).values())
 
 
-@njit(cache=True, error_model="numpy", inline="always")
-def _serial_pass(DIM, integrate, drift, P, F, prm, friction, gravity, has_gravity, dt, update,
-                 nl, hist, walls, whist, B):
-    """One sweep over the particles in index order, chunk by chunk: the rows and walls of
-    the chunk's particles (shares of later particles j scattered into fin/tin[j]); then
-    every particle of the chunk has its complete force, since all rows that touch it came
-    before, and gets its second half kick and, with drift, the next step's first half kick
-    and drift at once (no later row reads its state). One pass over memory per step."""
-    x, v, om, phi, quat, mass, inertia, radius = P
-    force, torque, work, fin, tin = F
-    x_build, r_build, chunk_max, chunk_wf = B
-    n = x.shape[0]
-    for c in range(chunk_wf.shape[0]):
-        chunk_contact_forces(DIM, True, c, x, v, om, radius, mass, gravity, has_gravity, prm,
-                             friction, dt, update, nl, hist, walls, whist, force, torque,
-                             work, fin, tin, chunk_wf)
-        m = 0.0
-        for i in range(c * CHUNK, min(n, (c + 1) * CHUNK)):
-            # own row first, then the incoming shares: the threaded gather's order
-            for d in range(DIM):
-                force[i, d] += fin[i, d]
-                fin[i, d] = 0.0
-            for d in range(1 if DIM == 2 else 3):
-                torque[i, d] += tin[i, d]
-                tin[i, d] = 0.0
-            t2 = finish_particle(DIM, integrate, drift, i, x, v, om, phi, quat, force, torque,
-                                 mass, inertia, dt, x_build, r_build, radius)
-            if t2 > m:
-                m = t2
-        if drift:
-            chunk_max[c] = m
-
-
 @njit(cache=True, error_model="numpy")
-def _serial_pass_3(integrate, drift, P, F, prm, friction, gravity, has_gravity, dt, update,
-                   nl, hist, walls, whist, B):
-    _serial_pass(3, integrate, drift, P, F, prm, friction, gravity, has_gravity, dt, update,
-                 nl, hist, walls, whist, B)
-
-
-@njit(cache=True, error_model="numpy")
-def _serial_pass_2(integrate, drift, P, F, prm, friction, gravity, has_gravity, dt, update,
-                   nl, hist, walls, whist, B):
-    _serial_pass(2, integrate, drift, P, F, prm, friction, gravity, has_gravity, dt, update,
-                 nl, hist, walls, whist, B)
-
-
-@njit(cache=True, error_model="numpy")
-def forces_and_kicks(par, integrate, drift, P, F, prm, friction, gravity, has_gravity, dt,
-                     update, nl, hist, walls, whist, B, wall_force, acc):
+def forces_and_kicks(integrate, drift, P, F, prm, friction, gravity, has_gravity, dt, update,
+                     nl, hist, walls, whist, B, wall_force, acc):
     """Contact forces (complete, second particles included) and the walls' reactions;
     integrate: then the second half kick; drift: then the next step's first half kick and
-    drift. par: the threaded two-pass build, else the fused serial pass (same bits)."""
+    drift. Two passes over memory: the rows, then the gather with the kicks."""
     x, v, om, phi, quat, mass, inertia, radius = P
-    force, torque, work, fin, tin = F
+    force, torque, work = F
     x_build, r_build, chunk_max, chunk_wf = B
-    if par:
-        particle_contact_forces(x, v, om, radius, mass, gravity, has_gravity, prm, friction,
-                                dt, update, nl, hist, walls, whist, force, torque, work,
-                                chunk_wf)
-        gather_kicks(integrate, drift, nl[2], nl[3], hist[0], hist[4], hist[5], x, v, om,
-                     phi, quat, force, torque, mass, inertia, dt, x_build, r_build, radius,
-                     chunk_max)
-    elif x.shape[1] == 3:
-        _serial_pass_3(integrate, drift, P, F, prm, friction, gravity, has_gravity, dt,
-                       update, nl, hist, walls, whist, B)
-    else:
-        _serial_pass_2(integrate, drift, P, F, prm, friction, gravity, has_gravity, dt,
-                       update, nl, hist, walls, whist, B)
+    particle_contact_forces(x, v, om, radius, mass, gravity, has_gravity, prm, friction, dt,
+                            update, nl, hist, walls, whist, force, torque, work, chunk_wf)
+    gather_kicks(integrate, drift, nl[2], nl[3], hist[0], hist[4], hist[5], x, v, om, phi,
+                 quat, force, torque, mass, inertia, dt, x_build, r_build, radius, chunk_max)
     acc[1] += wall_reactions(chunk_wf, walls[2], dt, wall_force)
 
 
 @njit(cache=True, error_model="numpy")
 def advance(nsteps, P, F, prm, friction, gravity, has_gravity, dt, nl, hist, walls, whist, B,
-            wall_force, acc, half_skin, wp_build, par):
-    """Up to nsteps full steps without hooks, one pass over memory per step (serial) or
-    two (threaded). Stops after the drift of a step that needs a new neighbour list and
+            wall_force, acc, half_skin, wp_build):
+    """Up to nsteps full steps without hooks, two passes over memory per step. Stops after the drift of a step that needs a new neighbour list and
     returns the number of completed steps and True then. On entry the forces are
     complete."""
     x, v, om, phi, quat, mass, inertia, radius = P
@@ -193,13 +133,13 @@ def advance(nsteps, P, F, prm, friction, gravity, has_gravity, dt, nl, hist, wal
     x_build, r_build, chunk_max = B[0], B[1], B[2]
     lim2 = half_skin * half_skin
     kick_drift(x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build, r_build,
-               radius, chunk_max, par)
+               radius, chunk_max)
     for k in range(nsteps):
         move_walls(walls[0], walls[2], dt)
         if chunk_max.max() > lim2 or wall_travel2(walls[0], wp_build) > lim2:
             return k, True
-        forces_and_kicks(par, True, k < nsteps - 1, P, F, prm, friction, gravity,
-                         has_gravity, dt, True, nl, hist, walls, whist, B, wall_force, acc)
+        forces_and_kicks(True, k < nsteps - 1, P, F, prm, friction, gravity, has_gravity,
+                         dt, True, nl, hist, walls, whist, B, wall_force, acc)
         acc[0] += dt
     return nsteps, False
 
@@ -281,10 +221,8 @@ class Simulation:
         if getattr(self, "_cwf", None) is None or self._cwf.shape != shape:
             self._cwf = np.zeros(shape)
             self._cmax = np.zeros(shape[0])
-            self._fin = np.zeros_like(self.force)  # scatter buffers of the serial pass
-            self._tin = np.zeros_like(self.torque)
         P = (p.x, p.v, p.omega, p.phi, quat, p.mass, p.inertia, p.radius)
-        F = (self.force, self.torque, self._work, self._fin, self._tin)
+        F = (self.force, self.torque, self._work)
         B = (self._nl.x_build, self._nl.r_build, self._cmax, self._cwf)
         return P, F, B
 
@@ -298,13 +236,14 @@ class Simulation:
 
     def _forces(self, update: bool, integrate: bool = False):
         P, F, B = self._kernel_args()
-        forces_and_kicks(self._parallel(), integrate, False, P, F, *self._law_args(), update,
+        forces_and_kicks(integrate, False, P, F, *self._law_args(), update,
                          self._nl.kernel_view, self._hist, self._walls_view(), self._whist,
                          B, self.walls.force, self._acc)
 
-    def _parallel(self) -> bool:
-        """Threaded kernels only where they pay: several threads and a large scene."""
-        return numba.get_num_threads() > 1 and self.particles.n >= SERIAL_BELOW
+    def threads(self) -> int:
+        """Threads a step runs on: one below SERIAL_BELOW particles (a parallel region's
+        start-up costs more than it saves there), else numba's current setting."""
+        return 1 if self.particles.n < SERIAL_BELOW else numba.get_num_threads()
 
     def _initial_forces(self):
         acc1 = self._acc[1]
@@ -330,17 +269,23 @@ class Simulation:
             self._forces(update=True)
             for hook in self.hooks:
                 hook(self)
-            kick(p.v, p.omega, self.force, self.torque, p.mass, p.inertia, self.dt,
-                 self._parallel())
+            kick(p.v, p.omega, self.force, self.torque, p.mass, p.inertia, self.dt)
         else:
             self._forces(update=True, integrate=True)
         self._acc[0] += self.dt
         self.step_count += 1
 
     def step(self, n: int = 1) -> None:
-        """Advance n steps. Small scenes (or one thread) use the serial kernels: a parallel
-        region costs more than it saves below a few thousand particles and on a loaded
-        machine (the results are the same bits either way)."""
+        """Advance n steps (on self.threads() threads; the results are the same bits for any
+        number)."""
+        outer = numba.get_num_threads()
+        numba.set_num_threads(min(outer, self.threads()))
+        try:
+            self._step(n)
+        finally:
+            numba.set_num_threads(outer)
+
+    def _step(self, n: int) -> None:
         if not self._forces_valid:
             self._initial_forces()
         done = 0
@@ -350,8 +295,7 @@ class Simulation:
             if self.hooks:
                 p = self.particles
                 kick_drift(*P[:5], self.force, self.torque, p.mass, p.inertia, self.dt,
-                           self._nl.x_build, self._nl.r_build, p.radius, self._cmax,
-                           self._parallel())
+                           self._nl.x_build, self._nl.r_build, p.radius, self._cmax)
                 move_walls(self.walls.point, self.walls.velocity, self.dt)
                 if (self._cmax.max() > half_skin * half_skin
                         or wall_travel2(self.walls.point, self._nl.wp_build)
@@ -362,8 +306,7 @@ class Simulation:
                 continue
             k, mid = advance(n - done, P, F, *self._law_args(), self._nl.kernel_view,
                              self._hist, self._walls_view(), self._whist, B,
-                             self.walls.force, self._acc, half_skin, self._nl.wp_build,
-                             self._parallel())
+                             self.walls.force, self._acc, half_skin, self._nl.wp_build)
             self.step_count += k
             done += k
             if mid:

@@ -9,9 +9,11 @@ The dashpot acts on the half-step velocities, as in LAMMPS/LIGGGHTS nve/sphere.
 
 Loops run over fixed chunks of CHUNK particles so that every reduction (largest travel
 since the last neighbour build, wall reactions) has an order independent of the number
-of threads. The threaded kernels here gather the second-particle shares of the contact
-forces (contact_laws.py) and apply the kicks in the same pass over memory; the serial
-step is one fused pass (engine.py) that gives the same bits.
+of threads. The gather kernel collects the second-particle shares of the contact forces
+(contact_laws.py) and applies the kicks in the same pass over memory.
+There is one (parallel) build of each kernel; the engine runs it on one thread for small
+scenes. A non-parallel build of the same loops compiled 1.5-3x slower with numba 0.68
+(measured on the peer scene), so it was removed.
 """
 
 from __future__ import annotations
@@ -176,13 +178,6 @@ def _kick_drift_2(x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build
                     r_build, radius, chunk_max)
 
 
-@njit(cache=True, error_model="numpy")
-def _kick_drift_2s(x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build, r_build,
-                   radius, chunk_max):
-    _kick_drift_all(2, x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build,
-                    r_build, radius, chunk_max)
-
-
 @njit(cache=True, error_model="numpy", parallel=True)
 def _kick_drift_3(x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build, r_build,
                   radius, chunk_max):
@@ -191,38 +186,20 @@ def _kick_drift_3(x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build
 
 
 @njit(cache=True, error_model="numpy")
-def _kick_drift_3s(x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build, r_build,
-                   radius, chunk_max):
-    _kick_drift_all(3, x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build,
-                    r_build, radius, chunk_max)
-
-
-@njit(cache=True, error_model="numpy")
 def kick_drift(x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build, r_build,
-               radius, chunk_max, par=True):
+               radius, chunk_max):
     """First half kick and drift; chunk_max[c] = largest squared travel in chunk c."""
     a = (x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build, r_build, radius,
          chunk_max)
     if x.shape[1] == 3:
-        if par:
-            _kick_drift_3(*a)
-        else:
-            _kick_drift_3s(*a)
-    elif par:
-        _kick_drift_2(*a)
+        _kick_drift_3(*a)
     else:
-        _kick_drift_2s(*a)
+        _kick_drift_2(*a)
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
 def _kick_2(v, om, force, torque, mass, inertia, dt):
     for i in prange(v.shape[0]):
-        kick_particle(2, i, v, om, force, torque, mass, inertia, dt)
-
-
-@njit(cache=True, error_model="numpy")
-def _kick_2s(v, om, force, torque, mass, inertia, dt):
-    for i in range(v.shape[0]):
         kick_particle(2, i, v, om, force, torque, mass, inertia, dt)
 
 
@@ -233,24 +210,12 @@ def _kick_3(v, om, force, torque, mass, inertia, dt):
 
 
 @njit(cache=True, error_model="numpy")
-def _kick_3s(v, om, force, torque, mass, inertia, dt):
-    for i in range(v.shape[0]):
-        kick_particle(3, i, v, om, force, torque, mass, inertia, dt)
-
-
-@njit(cache=True, error_model="numpy")
-def kick(v, om, force, torque, mass, inertia, dt, par=True):
+def kick(v, om, force, torque, mass, inertia, dt):
     """Second half kick with the new forces."""
-    a = (v, om, force, torque, mass, inertia, dt)
     if v.shape[1] == 3:
-        if par:
-            _kick_3(*a)
-        else:
-            _kick_3s(*a)
-    elif par:
-        _kick_2(*a)
+        _kick_3(v, om, force, torque, mass, inertia, dt)
     else:
-        _kick_2s(*a)
+        _kick_2(v, om, force, torque, mass, inertia, dt)
 
 
 @njit(cache=True, error_model="numpy", parallel=True)

@@ -169,19 +169,22 @@ def test_resume_is_bitwise_identical_and_paths_agree(dim):
 
 @pytest.mark.parametrize("law", ["paper", "restitution"])
 def test_results_do_not_depend_on_thread_count(monkeypatch, law):
-    """The fused serial pass (scatter), the threaded two-pass build on one thread and on
-    all threads give the same bits (same operations in the same order)."""
+    """One thread and all threads give the same bits (fixed chunks, every sum in a fixed
+    order; the gather adds the sum of the incoming shares to the own-row sum)."""
+    import dem.engine
+
+    monkeypatch.setattr(dem.engine, "SERIAL_BELOW", 0)  # use the threads even for small N
     prm = ContactParams(E_n=1e4, E_t=1e2, D_n=1e-5, mu0=0.6, mu=0.5)
     if law == "restitution":
         prm = ContactParams(E_n=1e4, E_t=1e2, mu0=0.6, mu=0.5, damping="restitution")
     out = []
     nthreads = numba.config.NUMBA_NUM_THREADS
-    for threads, threaded in sorted({(1, False), (1, True), (nthreads, True)}):
-        monkeypatch.setattr(Simulation, "_parallel", lambda self, t=threaded: t)
+    for threads in sorted({1, nthreads}):
         numba.set_num_threads(threads)
         try:
             p = _cloud(3, 5, 4)
             sim = Simulation(p, _box(3, 2.05 * 5 - 0.8), prm)
+            assert sim.threads() == threads
             sim.step(700)
             out.append((p.x.copy(), p.omega.copy(), sim.energies()))
         finally:
