@@ -191,7 +191,8 @@ def mirror_band(b: Band, x_axis: float) -> Band:
 
 
 def _band_like(b: Band, xs, ys, max_width=0.5, min_lines=0.25) -> Band:
-    """A band, not a diffuse zone: FWHM at most `max_width` of the specimen's smaller side,
+    """A band, not a diffuse zone or a spot: FWHM of at least two grid spacings and at most
+    `max_width` of the specimen's smaller side,
     found on at least `min_lines` of the scan lines its centre line crosses inside the
     specimen (rows for a steep band, columns for a shallow one); else NoBandError (e.g. a
     plastic zone spread over the specimen, whose "centre line" would be an artefact)."""
@@ -203,6 +204,9 @@ def _band_like(b: Band, xs, ys, max_width=0.5, min_lines=0.25) -> Band:
     else:
         at = cy + (xs - cx) * dy / dx
         n_scan = int(((at >= ys[0]) & (at <= ys[-1])).sum())
+    if not b.width >= 2.0 * _spacing(xs, ys):
+        raise NoBandError(f"no band: FWHM {b.width:.3g} mm is below two grid spacings "
+                          "(a peak, not a band)")
     if not b.width <= max_width * side:
         raise NoBandError(f"diffuse zone, not a band: FWHM {b.width:.3g} mm > {max_width} x "
                           f"the specimen's {side:.3g} mm")
@@ -281,15 +285,22 @@ def _detect_one(xs, ys, ind, inc0, p0, *, min_prominence, scan_range, n_boot, se
 
 
 def _hough_weights(ind):
-    """The indicator's upper half (above half of its robust range; NaN = excluded) as
-    weights, capped at the 99th percentile so that a few hot grid points (a trigger corner)
-    do not outweigh a band."""
-    v = ind[np.isfinite(ind)]
+    """The indicator above half of its typical band peak (NaN = excluded) as weights: the
+    peak level is the median of the row maxima or of the column maxima, whichever is larger
+    (every scan line across a band holds its peak), capped at the 99th percentile, so that a
+    hot trigger corner, where the plastic strain of a band is several times its value further
+    along, does not leave the rest of the band below the level."""
+    fin = np.isfinite(ind)
+    v = ind[fin]
     if v.size < 9:
         raise NoBandError("fewer than 9 grid points left")
-    b, top = np.percentile(v, 25), np.percentile(v, 99)
+    filled = np.where(fin, ind, -np.inf)
+    rows, cols = filled.max(axis=1), filled.max(axis=0)
+    typical = max(np.median(rows[np.isfinite(rows)]), np.median(cols[np.isfinite(cols)]))
+    b = np.percentile(v, 25)
+    top = min(typical, np.percentile(v, 99))
     half = b + 0.5 * (top - b)
-    return np.clip(np.nan_to_num(ind, nan=half) - half, 0.0, top - half)
+    return np.clip(np.nan_to_num(ind, nan=half) - half, 0.0, max(top - half, 0.0))
 
 
 def _hough_line(xs, ys, weights, thetas=None):
@@ -483,10 +494,13 @@ def _detect_rows(xs, ys, ind, min_prominence, scan_range, n_boot, seed, seed_lin
     xc0 = a0 + s0 * (ys - y0)
     pos, peak, bg = _row_peaks(xs, ind, np.column_stack([xc0 - win, xc0 + win]))
     gb = float(np.nanpercentile(ind, 25))
-    # reference amplitude: the 90th percentile of the scan lines' peaks (a few outlying grains
-    # or REVs must not make every other line insignificant), or the first band's of a pair
-    pk = peak[rows_all][np.isfinite(peak[rows_all])]
-    gamp = float(np.percentile(pk, 90) - gb) if pk.size else 0.0
+    # reference amplitude: the median peak of the scan lines the seed line crosses inside the
+    # grid (neither a few outlying grains nor a hot trigger corner, where a band's plastic
+    # strain is several times its value further along, may make the other lines
+    # insignificant), or the first band's of a pair
+    on = (xc0[rows_all] >= xs[0]) & (xc0[rows_all] <= xs[-1]) & np.isfinite(peak[rows_all])
+    pk = peak[rows_all][on] if on.sum() >= 3 else peak[rows_all][np.isfinite(peak[rows_all])]
+    gamp = float(np.median(pk) - gb) if pk.size else 0.0
     if ref_amp is not None:
         gamp = float(ref_amp)
     if not gamp > 0:

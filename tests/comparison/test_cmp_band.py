@@ -246,3 +246,26 @@ def test_diffuse_zone_is_not_a_band():
     blob = np.exp(-((X - 20.0) ** 2 + (Y - 40.0) ** 2) / (2 * 3.0**2))
     with pytest.raises(NoBandError):
         detect_band(XS, YS, blob, n_boot=0)
+
+
+def test_band_from_a_hot_trigger_corner():
+    """The FEM's band starts in the weakened trigger corner, where its plastic strain is
+    several times its value further along (here 4x, decaying over λ = 8 mm): the band is found
+    along its whole length (levels set by the typical scan-line peak, not by the hottest
+    points; with the hottest points it was lost). The amplitude gradient along the band moves
+    each scan line's peak towards the hot end by ≈ σ² |d ln a/ds| (≤ σ² 0.75/λ = 1.7 mm at the
+    corner), which tilts the fitted line by ~2°: a bias of the method, bounded here."""
+    angle, width, corner = 140.0, 10.0, np.array([0.0, 75.0])
+    f, n = gaussian_band(angle, width, centre=tuple(corner))
+    X, Y = np.meshgrid(XS, YS)
+    t = np.array([math.cos(math.radians(angle)), math.sin(math.radians(angle))])
+    along = -((X - corner[0]) * t[0] + (Y - corner[1]) * t[1])     # distance from the corner
+    f = f * (1.0 + 3.0 * np.exp(-np.clip(along, 0, None) / 8.0))
+    b = detect_band(XS, YS, f, n_boot=50)
+    d_inc, d_w, d_c = _errors(b, angle, width, corner, n)
+    assert abs(d_inc) <= 3.0
+    assert abs(d_c) <= 1.0
+    assert abs(d_w) <= 0.1 * width
+    # the same band without the gradient: back to the resolution bounds
+    b0 = detect_band(XS, YS, gaussian_band(angle, width, centre=tuple(corner))[0], n_boot=0)
+    assert abs(_errors(b0, angle, width, corner, n)[0]) <= 0.05
