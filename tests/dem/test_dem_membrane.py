@@ -345,3 +345,22 @@ def test_fresh_membrane_sees_no_outer_layer_change(seed):
     mem = mb.Membrane(x, r, pressure=20.0, E_m=1e3, thickness=1.0, platens=(0, 1),
                       y_bottom=0.0, y_top=pk.box[1])
     assert mem._outer_layer_change(x, r, 0.0, pk.box[1]) is None
+
+
+def test_3d_enclosed_volume_of_a_cubic_block_is_width_times_face():
+    """Simple cubic block (spacing 1, radius 0.5) between platens and e3 walls touching its
+    outer grains: the volume between the two membrane nets is (x_R - x_L) H T, with x the
+    outer layers' centres (the strips and corners carry the nets to the planes)."""
+    from dem.walls import Walls
+
+    nx, ny, nz = 5, 7, 4
+    g = np.stack(np.meshgrid(np.arange(nx), np.arange(ny), np.arange(nz), indexing="ij"),
+                 -1).reshape(-1, 3) + 0.5
+    H, T = float(ny), float(nz)
+    wp = np.array([[0, 0, 0], [0, H, 0], [0, 0, 0], [0, 0, T]], float)
+    wn = np.array([[0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float)
+    walls = Walls.planes(wp, wn, np.array([1, 1, 0, 0]))
+    mem = mb.Membrane(g, np.full(len(g), 0.5), pressure=20.0, E_m=1e3, thickness=1.0,
+                      platens=(0, 1), y_bottom=0.0, y_top=H, walls=walls)
+    assert [len(s) for s in mem.sides] == [ny * nz, ny * nz]
+    assert mem.enclosed_volume_3d(g, walls) == pytest.approx((nx - 1) * H * T, rel=1e-12)
