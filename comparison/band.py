@@ -1,20 +1,23 @@
 """Shear-band detection from a localisation indicator on a regular grid (DESIGN.md §7).
 
-Method (one primary, straight band):
+Method (one straight band; pairs below):
 1. Seed line: a Hough-type search over directions (0.5° steps) for the strip of 2h holding
-   the most of the indicator's upper half (picks one band of a conjugate pair). A band
-   steeper than 45° is scanned along rows (x_c(y)), a shallower one along columns (the grid
-   is transposed and the result rotated back).
+   the most of the indicator above half of its typical band peak (the median of the row or
+   column maxima, capped at the 99th percentile: a hot trigger corner must not leave the
+   rest of a band below the level). A band steeper than 45° is scanned along rows (x_c(y)),
+   a shallower one along columns (the grid is transposed and the result rotated back).
 2. Per scan line: background b = 25th percentile, peak = arg max within ±10 % of the
-   specimen width of the seed line, with a three-point parabola for the sub-grid position; lines whose peak rises less than `min_prominence` of the
-   reference peak (90th percentile of the lines' peaks) above b are skipped (no band there).
+   specimen width of the seed line, with a three-point parabola for the sub-grid position;
+   lines whose peak rises less than `min_prominence` of the reference peak (the median peak
+   of the lines the seed line crosses) above b are skipped (no band there).
 3. Centre line: least squares x_c = a + s (y − ȳ), refitted after dropping peaks further
    than 3 scaled MADs from the line, then a second pass searching each line only within
    ±2 widths of the fitted centre (so a secondary band elsewhere does not capture it).
 4. Width: every grid value near the line is put at its signed normal distance
    d = (x − x_c(y)) sin θ, averaged in bins of h/4 (h grid spacing) into one mean profile
    across the band; the width is that profile's full width at half maximum above the
-   background (mean of the far field |d| ≥ 1.5 w), the peak taken from a parabola fit over
+   background (mean of the far field |d| ≥ 1.5 w, or the outer 20 % of a shorter profile),
+   the peak taken from a parabola fit over
    the top (noise-robust), half-level crossings interpolated linearly.
 5. Uncertainty: bootstrap over scan lines (`n_boot` resamples with the given seed): the
    standard deviations of the inclination, the centre position and the width.
@@ -30,9 +33,9 @@ neither band pulls the other's centre or width. B counts only if its scan-line p
 `min_prominence` of A's amplitude above the background on at least `min_lines_second` of the
 scan lines and its amplitude is >= `min_second` of A's; else the pattern is "single". The
 dominant band is the one with the larger amplitude x FWHM (the indicator integrated across
-the band: e.g. the plastic slip it carries). A "band" wider than half the specimen's smaller
-side, or fitted on fewer than a quarter of the scan lines it crosses, is a diffuse zone:
-NoBandError.
+the band: e.g. the plastic slip it carries). A "band" narrower than two grid spacings (a
+spot), wider than half the specimen's smaller side, or fitted on fewer than a quarter of the
+scan lines it crosses (a diffuse zone) is no band: NoBandError.
 
 Angles: `inclination_deg` is the band direction measured counter-clockwise from +x in
 [0, 180); `angle_deg` the acute angle to the horizontal (σ3 direction of the biaxial test),
