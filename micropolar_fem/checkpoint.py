@@ -150,7 +150,7 @@ def write(out_dir: Path, comm, cfg: dict, solver, st: LoadState) -> Path:
     with atomic_h5(folder / f"rank-{comm.rank}.h5", FORMAT_VERSION, rank=comm.rank) as f:
         for name, arr in (("w", s.w.x.array), ("hist", s.hist_old), ("status", s.status),
                           ("stress", s.stress()), ("strain", s.strain()),
-                          ("qpoints", s.qpoints)):
+                          ("tangent", s.q_C.x.array), ("qpoints", s.qpoints)):
             f[name] = arr
     comm.barrier()
     if comm.rank == 0:
@@ -191,6 +191,10 @@ def restore(folder: Path, comm, solver) -> LoadState:
         s.status[:] = f["status"][:]
         s.stress()[:] = f["stress"][:]
         s.strain()[:] = f["strain"][:]
+        s.q_C.x.array[:] = f["tangent"][:]
+    # the restored state is the converged reference: a failed first step must fall back to
+    # these copies, not to a new material call (with viscosity that relaxes the overstress)
+    s.commit()
     with h5py.File(folder / "state.h5", "r") as f:
         a = f.attrs
         st = LoadState(float(a["t"]), int(a["step"]), float(a["dt"]),

@@ -231,3 +231,25 @@ def test_two_rank_checkpoint_resumes_on_two_ranks_only(tmp_path):
     assert len(a[0]["step"]) > 3 and a[0]["newton_iterations"].max() > 2  # plastic steps
     # 2 ranks vs serial: the same to the round-off of the partitioned sums
     _assert_same_run(a, b, exact=False)
+
+
+def test_rejected_first_step_after_resume_falls_back_to_the_checkpointed_state(tmp_path):
+    """With viscosity a new material call at the converged strain relaxes the overstress, so
+    `solver.restore()` after a failed first step must give back the checkpoint's own stress
+    and tangent, not a recomputed one."""
+    cfg = build_config(USER)
+    assert cfg["material"]["eta"] > 0  # the viscous case is the one that can fail
+    res = run(cfg, tmp_path, verbose=False, max_steps=4)
+    assert not res.completed
+    folder = checkpoint.latest(tmp_path, cfg_comm())
+    with h5py.File(folder / "rank-0.h5") as f:
+        stress, tangent = f["stress"][:], f["tangent"][:]
+    from micropolar_fem.run import build_setup
+
+    s = build_setup(cfg, cfg_comm()).solver
+    checkpoint.restore(folder, cfg_comm(), s)
+    s.w.x.array[:] += 1e-3  # a rejected iterate
+    s.update_material()
+    assert not np.array_equal(s.stress(), stress)
+    s.restore()
+    assert np.array_equal(s.stress(), stress) and np.array_equal(s.q_C.x.array, tangent)
