@@ -19,7 +19,8 @@ What differs (stated in the output):
   - both: xi projection keeps |xi| (like LAMMPS; LIGGGHTS projects only), lever arm
     R - delta/2 (LAMMPS; LIGGGHTS R).
 End states compared: Z_pp, Z_all (same definition as common/count_contacts.py) and the
-kinetic energy at the last step, as ratios to lammps-linear.
+translational kinetic energy at the last step (the peers' thermo `ke` is translational
+only), as ratios to lammps-linear; the project's rotational KE is shown too.
 
 Threads: the engine runs a step on one thread below dem.engine.SERIAL_BELOW particles even
 when 2 threads are asked for (parallel start-up costs more than it saves there); the
@@ -113,16 +114,19 @@ def make_sim(scene: str, N: int, data_dir: Path, law: str = "paper") -> Simulati
 
 
 def end_state(sim: Simulation):
-    """Z_pp, Z_all as common/count_contacts.py (centre distance < 2R, wall distance < R)
-    and the kinetic energy (J, for comparison with the peers' thermo 'ke')."""
+    """Z_pp, Z_all as common/count_contacts.py (centre distance < 2R, wall distance < R),
+    the translational kinetic energy (J; the peers' thermo 'ke' is translational only, from
+    compute temp) and the rotational one."""
     from scipy.spatial import cKDTree
 
     x, R, N = sim.particles.x, float(sim.particles.radius[0]), sim.particles.n
     pairs = cKDTree(x).query_pairs(2 * R, output_type="ndarray")
     n_pp = int(np.count_nonzero(np.linalg.norm(x[pairs[:, 0]] - x[pairs[:, 1]], axis=1) < 2 * R))
     n_w = int(np.count_nonzero(x < R) + np.count_nonzero(sim.box_L - x < R))
-    ke = sim.energies()["kinetic"] * 1e-3  # N mm -> J
-    return 2 * n_pp / N, (2 * n_pp + n_w) / N, ke
+    p = sim.particles
+    ke = 0.5e-3 * float(np.sum(p.mass * np.sum(p.v**2, axis=1)))  # N mm -> J
+    ke_rot = 0.5e-3 * float(np.sum(p.inertia * np.sum(p.omega**2, axis=1)))
+    return 2 * n_pp / N, (2 * n_pp + n_w) / N, ke, ke_rot
 
 
 def run_project_once(scene, N, data_dir, threads, law):
@@ -139,9 +143,9 @@ def run_project_once(scene, N, data_dir, threads, law):
     sim.step(STEPS[scene] - 1)
     loop_s = time.perf_counter() - t0
     load1 = sample_load()
-    zpp, zall, ke = end_state(sim)
+    zpp, zall, ke, ke_rot = end_state(sim)
     return {"us": loop_s * 1e6 / (N * (STEPS[scene] - 1)), "Z_pp": zpp, "Z_all": zall,
-            "ke_J": ke, "builds": sim.neighbour_builds, "load": [load0, load1],
+            "ke_J": ke, "ke_rot_J": ke_rot, "builds": sim.neighbour_builds, "load": [load0, load1],
             "kernels": f"{sim.threads()} thr"}
 
 
@@ -225,7 +229,7 @@ def main(argv=None):
                         print(f"project {law} ({th} thr, {r['kernels']}) {scene} {N} rep {rep}:"
                               f" {r['us']:.4f} µs/p-step, load {r['load'][1]:.1f}", flush=True)
     peers = {} if args.no_peers else collect_peers(work)
-    results, rows = [], []
+    results = []
     for scene in args.scenes:
         for N in args.sizes:
             for law in args.laws:
@@ -239,8 +243,14 @@ def main(argv=None):
                 if (peer, scene, N) in peers:
                     results.append(dict(peers[(peer, scene, N)], code=peer, scene=scene, N=N,
                                         threads=1, kernels="-"))
+    write_tables(results)
+
+
+def write_tables(results):
+    """Speed-up vs LIGGGHTS and end-state ratios vs lammps-linear, JSON + markdown."""
     lig = {(r["scene"], r["N"]): r for r in results if r["code"] == "liggghts"}
     lin = {(r["scene"], r["N"]): r for r in results if r["code"] == "lammps-linear"}
+    rows = []
     for r in results:
         ref = lig.get((r["scene"], r["N"]))
         r["speedup_vs_liggghts"] = ref["us_min"] / r["us_min"] if ref else math.nan
@@ -250,6 +260,7 @@ def main(argv=None):
         rows.append([r["scene"], r["N"], r["code"], r["kernels"], f"{r['us_min']:.4f}",
                      f"{r['us_median']:.4f}", f"{r['speedup_vs_liggghts']:.2f}",
                      f"{r['Z_pp']:.3f}", f"{r['Z_all']:.3f}", f"{r['ke_J']:.4g}",
+                     f"{r['ke_rot_J']:.3g}" if "ke_rot_J" in r else "-",
                      f"{r['Z_pp_ratio']:.3f} / {r['Z_all_ratio']:.3f} / {r['ke_J_ratio']:.3g}"])
     write_results("dem_peers", {"results": results, "steps": STEPS, "dt": DT,
                                 "project_constants": {"E_n": E_STAR, "E_t": E_T,
@@ -258,8 +269,8 @@ def main(argv=None):
                                 "differences": __doc__.split("What differs")[1]
                                 .split("End states")[0].strip()},
                   ["scene", "N", "code", "kernels", "µs/particle-step min", "median",
-                   "LIGGGHTS/this (min)", "Z_pp", "Z_all", "KE end (J)",
-                   "Z_pp / Z_all / KE vs lammps-linear"], rows)
+                   "LIGGGHTS/this (min)", "Z_pp", "Z_all", "KE transl. end (J)",
+                   "KE rot. (J)", "Z_pp / Z_all / KE transl. vs lammps-linear"], rows)
 
 
 if __name__ == "__main__":
