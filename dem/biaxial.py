@@ -44,7 +44,8 @@ def contact_params(cfg: dict):
 
     m = cfg["material"]
     return ContactParams(E_n=float(m["E_n"]), E_t=float(m["E_t"]), D_n=float(m["D_n"]),
-                         mu0=float(m["mu0"]), mu=float(m["mu"]))
+                         mu0=float(m["mu0"]), mu=float(m["mu"]), D_t=float(m["D_t"]),
+                         damping=m["damping"], restitution=float(m["restitution"]))
 
 
 def mean_diameter(cfg: dict) -> float:

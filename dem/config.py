@@ -28,6 +28,10 @@ DEFAULTS: dict = {
         "D_n": 1.0e2,            # N s/mm, normal dashpot (eq. 4)
         "mu0": 0.8,              # static friction (eq. 6)
         "mu": 0.6,               # sliding friction (eq. 5)
+        "damping": "paper",      # "paper": eq. (4) dashpot D_n; "restitution": LIGGGHTS/Tsuji
+                                 # normal + tangential dashpots from the restitution below
+        "restitution": 0.5,      # coefficient of restitution (damping = "restitution" only)
+        "D_t": 0.0,              # N s/mm, optional tangential dashpot (paper law: none)
         "density": 2.65e-9,      # t/mm³ (quartz); scaled up for quasi-static runs
     },
     "membrane": {
@@ -133,6 +137,9 @@ def validate(cfg: dict) -> dict:
     check_number(cfg, "material.D_n", lo=0.0)
     mu = check_number(cfg, "material.mu", lo=0.0)
     check_number(cfg, "material.mu0", lo=mu)   # static >= sliding friction (eq. 6)
+    check_choice(cfg, "material.damping", ["paper", "restitution"])
+    check_number(cfg, "material.restitution", lo=0.0, lo_open=True, hi=1.0)
+    check_number(cfg, "material.D_t", lo=0.0)
     check_number(cfg, "material.density", lo=0.0, lo_open=True)
     if scene == "file":
         _validate_file_scene(cfg, dim)

@@ -170,3 +170,24 @@ def test_file_scene_resumes_after_a_kill_to_the_same_bits(tmp_path):
             assert np.array_equal(f["history"][key][()], g["history"][key][()],
                                   equal_nan=True), key
         assert np.sum(f["history/n_contacts"][()] > 0) >= 5   # collisions all through
+
+
+def test_scene_toml_selects_the_restitution_law(tmp_path):
+    """material.damping = "restitution" reaches the engine: a central impact of equal grains
+    rebounds with e (the Tsuji/LIGGGHTS dashpot gives e = 0.501 for e = 0.5 at this
+    resolution, SCENE.md), the paper's law with D_n = 0 with 1; a bad choice is a
+    ConfigError naming the field."""
+    from common.config import ConfigError
+
+    csv_text = "x,y,radius,vx\n0.0,0.0,0.5,500.0\n1.5,0.0,0.5,-500.0\n"
+    toml = _write_scene(tmp_path, csv_text, duration=1.2e-3)
+    toml.write_text(toml.read_text().replace('D_n = 0.0', 'D_n = 0.0\ndamping = "restitution"'
+                                             '\nrestitution = 0.5'))
+    path = run_scene(load_config(toml), tmp_path / "out", progress=False)
+    with h5py.File(path) as f:
+        v = f["frames"][sorted(f["frames"], key=int)[-1]]["v"][()]
+    e = (v[1, 0] - v[0, 0]) / 1000.0
+    assert e == pytest.approx(0.5, abs=0.01)
+    toml.write_text(toml.read_text().replace('"restitution"\n', '"tsuji"\n'))
+    with pytest.raises(ConfigError, match="material.damping"):
+        load_config(toml)
