@@ -10,7 +10,9 @@ Per contact between particles i and j (a wall has infinite radius, r* = r_i):
             keeps the cap mu f_n while its trial force exceeds it and sticks again below
             it (static mu0 >= kinetic mu, no stick-slip chatter). DESIGN.md §3.
 Contact point of a pair: the middle of the overlap, x_i - (r_i - delta/2) n; of a wall
-contact: the foot point of the centre on the wall. Moments l_c x f_c.
+contact: the foot point of the centre on the wall. Moments l_c x f_c. At wall w the
+friction coefficients are walls.friction[w] x (mu0, mu); a factor 0 (smooth wall) skips the
+tangential law there (no force, no history, no tangential dashpot).
 
 Optional terms that are not in the paper, off by default (nothing extra is computed then),
 for comparisons with LIGGGHTS/LAMMPS (bench-peers SCENE.md):
@@ -203,7 +205,7 @@ def chunk_contact_forces(DIM, c, x, v, om, radius, mass, gravity, has_gravity, p
     E_n, E_t, D_n, mu0, mu, D_t, tsuji, c_damp = prm
     row, nbr, wrow, wnbr = nl[0], nl[1], nl[4], nl[5]
     state, xi, diss, fdp, fj, tqj = hist
-    wp, wn, wv = walls
+    wp, wn, wv, wfr = walls
     wstate, wxi, wdiss, wfdp, wf = whist
     damping = D_n > 0.0 or tsuji
     n = x.shape[0]
@@ -380,11 +382,13 @@ def chunk_contact_forces(DIM, c, x, v, om, radius, mass, gravity, has_gravity, p
             ft1 = 0.0
             ft2 = 0.0
             st = 1
-            if friction:
+            fw = wfr[w]  # the wall's factor on mu0, mu; 0: smooth, no tangential force
+            if friction and fw > 0.0:
                 x2 = wxi[i, w, 2] if DIM == 3 else 0.0
                 x0, x1, x2, ft0, ft1, ft2, st, wk, wd = tangential_spring_force(
                     wxi[i, w, 0], wxi[i, w, 1], x2, nx, ny, nz, vr0 - vn * nx, vr1 - vn * ny,
-                    vr2 - vn * nz, f_n, E_t, g_t, mu0, mu, dt, update, wstate[i, w])
+                    vr2 - vn * nz, f_n, E_t, g_t, fw * mu0, fw * mu, dt, update,
+                    wstate[i, w])
                 if update:
                     wxi[i, w, 0] = x0
                     wxi[i, w, 1] = x1

@@ -228,7 +228,7 @@ class Simulation:
 
     def _walls_view(self):
         w = self.walls
-        return (w.point, w.normal, w.velocity)
+        return (w.point, w.normal, w.velocity, w.friction)
 
     def _law_args(self):
         return (self.params.as_tuple(), self.params.friction, self.gravity,
@@ -440,7 +440,8 @@ class Simulation:
         arrays = {"x": p.x, "v": p.v, "omega": p.omega, "phi": p.phi, "radius": p.radius,
                   "mass": p.mass, "inertia": p.inertia, "group": p.group, "x0": p.x0,
                   "wall_point": w.point, "wall_normal": w.normal, "wall_velocity": w.velocity,
-                  "wall_kind": w.kind, "wall_force": w.force, "gravity": self.gravity,
+                  "wall_kind": w.kind, "wall_force": w.force,
+                  "wall_friction": w.friction, "gravity": self.gravity,
                   "force": self.force, "torque": self.torque, "acc": self._acc,
                   "work": self._work, "nl_row": self._nl.row, "nl_nbr": self._nl.nbr,
                   "nl_x_build": self._nl.x_build, "nl_r_build": self._nl.r_build,
@@ -467,7 +468,8 @@ class Simulation:
                       mass=a["mass"], inertia=a["inertia"], group=a["group"],
                       quat=a.get("quat"), x0=a["x0"])
         w = Walls(point=a["wall_point"], normal=a["wall_normal"],
-                  velocity=a["wall_velocity"], kind=a["wall_kind"], force=a["wall_force"])
+                  velocity=a["wall_velocity"], kind=a["wall_kind"], force=a["wall_force"],
+                  friction=a.get("wall_friction"))  # absent in older checkpoints: 1
         w.normal = a["wall_normal"]  # exact bits, no renormalisation
         saved_friction = (a["hist_xi"].shape[0] == a["hist_state"].shape[0]
                           and a["whist_xi"].shape[0] == p.n)

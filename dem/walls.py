@@ -3,10 +3,15 @@
 A wall is a point on the plane and the unit normal pointing into the domain. Wall w
 translates by velocity[w]*dt every step; its id in contact lists is -(w+1). The contact law
 is the particle-particle law with the wall's radius taken as infinite (r* = r).
+
+friction[w] multiplies the law's mu0 and mu at wall w (default 1); 0 makes the wall smooth:
+no tangential force and no tangential history there (the plane-strain walls normal to e3 of
+the 3-d biaxial test).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -21,6 +26,7 @@ class Walls:
     velocity: np.ndarray  # (W, D) prescribed translation velocity
     kind: np.ndarray  # (W,) uint8: 0 fixed wall, 1 platen
     force: np.ndarray  # (W, D) force exerted BY the particles ON each wall, last step
+    friction: np.ndarray | None = None  # (W,) factor on mu0 and mu (None: 1; 0: smooth)
 
     def __post_init__(self):
         self.point = np.ascontiguousarray(self.point, dtype=np.float64)
@@ -32,6 +38,14 @@ class Walls:
         self.velocity = np.ascontiguousarray(self.velocity, dtype=np.float64)
         self.kind = np.ascontiguousarray(self.kind, dtype=np.uint8)
         self.force = np.ascontiguousarray(self.force, dtype=np.float64)
+        w = self.point.shape[0]
+        fr = np.ones(w) if self.friction is None else np.asarray(self.friction, np.float64)
+        if fr.shape != (w,):
+            raise ValueError(f"walls.friction has shape {fr.shape}; allowed: ({w},)")
+        for k, f in enumerate(fr):
+            if not (math.isfinite(f) and f >= 0.0):
+                raise ValueError(f"walls.friction[{k}] = {f!r}; allowed: finite >= 0")
+        self.friction = np.ascontiguousarray(fr)
 
     @property
     def n(self) -> int:
@@ -46,13 +60,16 @@ class Walls:
         return -(w + 1)
 
     @classmethod
-    def planes(cls, points, normals, kinds=None) -> Walls:
+    def planes(cls, points, normals, kinds=None, friction=None) -> Walls:
+        """Fixed planes (or platens by kind); friction: per-wall factor on mu0, mu."""
         points = np.array(points, dtype=np.float64, ndmin=2)
         normals = np.array(normals, dtype=np.float64, ndmin=2)
         w, d = points.shape
         kinds = np.zeros(w, np.uint8) if kinds is None else np.asarray(kinds, np.uint8)
+        if friction is not None and np.ndim(friction) == 0:
+            friction = np.full(w, friction, dtype=np.float64)
         return cls(point=points, normal=normals, velocity=np.zeros((w, d)), kind=kinds,
-                   force=np.zeros((w, d)))
+                   force=np.zeros((w, d)), friction=friction)
 
     @classmethod
     def empty(cls, dim: int) -> Walls:
