@@ -3,7 +3,10 @@
 Specimen: grains between a bottom platen (wall 0, fixed) and a top platen (wall 1, moved by
 the servo during consolidation, at constant velocity during shearing); left and right free
 sides carry the membrane and the confining pressure p (dem.membrane); in 3-d, fixed walls 2
-and 3 normal to e3 give plane strain. Friction applies at the platens (rough platens).
+and 3 normal to e3 give plane strain. Friction applies at the platens (rough platens,
+`specimen.platens`); the e3 walls are smooth by default (`specimen.plane_strain_walls`): plane
+strain constrains the normal displacement only, and wall friction there would carry part of
+the lateral load (+3.4 % of p at full 3-d size with rough walls).
 
 Quasi-static: with Table 1's dashpot the run is slow in physical time (the damping force
 D_n eps_rate d is small against p h d only for eps_rate << p h / D_n), so the density is scaled
@@ -259,7 +262,10 @@ class BiaxialTest:
             nrm += [np.eye(3)[2], -np.eye(3)[2]]
             kinds += [0, 0]
             names += ["front wall (plane strain)", "back wall (plane strain)"]
-        walls = Walls.planes(np.array(pts), np.array(nrm), np.array(kinds))
+        rough = {"rough": 1.0, "smooth": 0.0}
+        friction = [rough[cfg["specimen"]["platens"]]] * 2
+        friction += [rough[cfg["specimen"]["plane_strain_walls"]]] * (dim == 3) * 2
+        walls = Walls.planes(np.array(pts), np.array(nrm), np.array(kinds), friction=friction)
         nw = len(kinds)
         pids = (-(nw + 1), -(nw + 2))
         self.walls_meta = {"id": [-(w + 1) for w in range(nw)] + list(pids),

@@ -59,6 +59,8 @@ DEFAULTS: dict = {
         "height": 0.0,           # mm; 0 = from the lattice (ny); required for inflation
         "depth": 0.0,            # mm (3-d, e3 extent); 0 = from the lattice (nz)
         "thickness": 0.0,        # mm, 2-d out-of-plane h for stresses; 0 = mean diameter
+        "plane_strain_walls": "smooth",  # 3-d e3 walls: "smooth" (no friction) or "rough"
+        "platens": "rough",      # top/bottom platens: "rough" (the law's mu0, mu) or "smooth"
     },
     "loading": {
         "pressure": 20.0,        # N/mm², confining pressure p (and consolidation target)
@@ -178,6 +180,8 @@ def validate(cfg: dict) -> dict:
                 raise ConfigError(f"specimen.{ax}", cfg["specimen"][ax],
                                   "0 (lattice specimens take their size from nx, ny, nz)")
     check_number(cfg, "specimen.thickness", lo=0.0)
+    check_choice(cfg, "specimen.plane_strain_walls", ["smooth", "rough"])
+    check_choice(cfg, "specimen.platens", ["rough", "smooth"])
     check_number(cfg, "loading.pressure", lo=0.0, lo_open=True)
     check_number(cfg, "loading.strain_rate", lo=0.0, lo_open=True)
     check_number(cfg, "loading.final_strain", lo=0.0, lo_open=True, hi=0.5)

@@ -98,8 +98,11 @@ def test_3d_plane_strain_consolidation_lateral_stress_equals_p(tmp_path, nz):
     assert abs(sig[0, 0] - 20.0) / 20.0 < 0.02
     assert abs(test.history["axial_stress"][-1] - 20.0) / 20.0 < 0.005
     assert spec.membrane.events == []
-    # plane strain: the e3 walls carry the out-of-plane stress
+    # plane strain: the e3 walls carry the out-of-plane stress, and (smooth by default) no
+    # in-plane force, which would otherwise carry part of the lateral load
     assert abs(sim.walls.force[2, 2]) > 0 and abs(sim.walls.force[3, 2]) > 0
+    assert np.all(sim.walls.force[2:, :2] == 0.0)
+    assert np.any(sim.walls.force[:2, 0] != 0.0)      # the platens stay rough
 
 
 def test_divergence_keeps_last_good_frames_and_gives_a_diagnosis(tmp_path):
