@@ -33,6 +33,8 @@ def test_builtin_scenes_validate_in_both_sizes(scene):
     ({"loading": {"pressure": -20.0}}, "loading.pressure", "(0.0, inf)"),
     ({"loading": {"inertia_number": 0.01}}, "loading.inertia_number", "(0.0, 0.001]"),
     ({"seed": 1.5}, "seed", "an integer"),
+    ({"specimen": {"plane_strain_walls": "sticky"}}, "specimen.plane_strain_walls",
+     "'smooth', 'rough'"),
     ({"scene": "file", "file": {"particles": "/nonexistent.csv"}}, "file.particles",
      "an existing .csv or .h5 file"),
 ])
