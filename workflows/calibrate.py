@@ -13,8 +13,16 @@ same material).
 - the hardening/softening law (β0/β, β_res/β, ξ_h, ξ_s) is the FEM biaxial default's
   (fem-solver's, tuned to localise) unless `fit_softening`; the element size and the trigger
   square follow the specimen's width (`localisation_scaled`).
-- internal length l = `internal_length_factor` × the mean grain diameter (factor 1 by
-  default: the Cosserat length of a granular medium is of the order of the grain size).
+- internal length l (`internal_length`): rule "band_width" (default) sets l so that the
+  FEM's band is as wide as the DEM's: l = w_DEM / `band_width_per_length`, w_DEM the FWHM of
+  the DEM's dominant band measured by comparison's detector on the homogenised rotation
+  (the width that the compare stage reports), the ratio w_FEM / l measured on the FEM of the
+  DEM-sized specimen (`internal_length_for_band_width`); the element size follows l
+  (h = `h_per_length` × l, not below `min_h`). Rule "grain_diameter" (the old one, and the
+  fallback when the DEM has no band): l = `internal_length_factor` × the mean grain diameter.
+- FEM top platen (`top_platen`): "dem" (default) = the DEM scene's `specimen.platens`
+  (rough: the DEM's platens carry friction, and the FEM's smooth default lets the upper
+  block slide off along one wide band, which the DEM specimen cannot do), or rough/smooth.
 - specimen W × H from the consolidated DEM specimen (particle extent, in mm) = the first
   frame whose `stage` attribute is "shearing" (`consolidated_frame`; frame 0 is the
   as-packed state before consolidation), p from the DEM config; the FEM axial strain range
@@ -28,6 +36,75 @@ import math
 
 import h5py
 import numpy as np
+
+from common.config import ConfigError, check_choice, check_number
+
+INTERNAL_LENGTH_RULES = ("band_width", "grain_diameter")
+TOP_PLATENS = ("dem", "rough", "smooth")
+# The calibrate stage's options (paper.py merges a user's overrides on them: an unknown key is
+# a ConfigError). band_width_per_length: FWHM of the FEM's accumulated plastic strain (the
+# compare stage's detector) per internal length, measured on the quick DEM specimen with
+# rough platens and h = 0.5 mm: l = 0.25 mm -> 3.74 mm (15.0 l), l = 0.35 mm -> 3.98 mm
+# (11.4 l); the README section `comparison` has the table. h_per_length = 2: micropolar_fem's
+# band width is mesh-objective to 1.4 % at h = 2 l (l = 1 mm; h = 2, 1.5, 1 mm).
+CALIBRATION_DEFAULTS = {
+    "quick": True,
+    "fit_softening": False,
+    "internal_length": "band_width",
+    "internal_length_factor": 1.0,
+    "band_width_per_length": 12.0,
+    "h_per_length": 2.0,
+    "min_h": 0.5,
+    "top_platen": "dem",
+    "fem": {},
+}
+
+
+def validate_calibration(cfg: dict) -> None:
+    """Every calibrate option checked before any work (ConfigError names the field)."""
+    c = {"calibrate": {**CALIBRATION_DEFAULTS, **cfg}}
+    check_choice(c, "calibrate.internal_length", INTERNAL_LENGTH_RULES)
+    check_choice(c, "calibrate.top_platen", TOP_PLATENS)
+    for name, hi in (("internal_length_factor", 100.0), ("band_width_per_length", 1e3),
+                     ("h_per_length", 10.0), ("min_h", 1e3)):
+        check_number(c, "calibrate." + name, lo=0, hi=hi, lo_open=True)
+    if not isinstance(c["calibrate"]["fit_softening"], bool):
+        raise ConfigError("calibrate.fit_softening", cfg["fit_softening"], "true or false")
+
+
+def internal_length_for_band_width(width: float, width_per_length: float) -> float:
+    """The internal length whose FEM band is `width` wide (FWHM): the micropolar band width
+    scales with l (for a fixed coupling number N and material; de Borst & Mühlhaus), so
+    l = w / (w_FEM / l), the ratio measured on the FEM of this specimen."""
+    return float(width) / float(width_per_length)
+
+
+def mesh_size_for_length(ell: float, h_per_length: float, min_h: float, max_h: float) -> float:
+    """Element size for internal length l: h_per_length × l, within [min_h, max_h] (min_h
+    bounds the cost; max_h is the specimen-scaled size of the grain-diameter rule)."""
+    return float(min(max(h_per_length * ell, min_h), max_h))
+
+
+def dem_band(homog_h5, indicator: str = "rotation", seed: int = 0) -> tuple[dict | None, str]:
+    """The DEM's dominant band (comparison's detector on the last homogenised frame, as the
+    compare stage measures it), or (None, why not)."""
+    from comparison.compare import find_bands
+    from comparison.fields import read_homog
+
+    pat, why = find_bands(read_homog(homog_h5), indicator, seed=seed)
+    if pat is None:
+        return None, why or "no band"
+    b = pat.dominant
+    return {"kind": pat.kind, "angle_deg": b.angle_deg, "width": b.width,
+            "sigma_width": b.sigma_width, "inclination_deg": b.inclination_deg}, ""
+
+
+def dem_platens(dem_h5) -> str:
+    """The DEM scene's platen friction (`specimen.platens`; older dem.h5 files without the
+    key had friction at both platens: rough)."""
+    with h5py.File(dem_h5, "r") as f:
+        cfg = json.loads(f.attrs.get("config", "{}"))
+    return str(cfg.get("specimen", {}).get("platens", "rough"))
 
 
 def consolidated_frame(dem_h5) -> int:
@@ -159,24 +236,47 @@ def localisation_scaled(width: float, quick: bool) -> dict:
             "trigger": {"size": round(DEFAULTS["trigger"]["size"] * s, 6)}}
 
 
-def calibrate_fem(dem_h5, cfg: dict) -> tuple[dict, dict]:
-    """(FEM config dict for `micropolar_fem run biaxial --config`, calibration report)."""
+def internal_length_and_mesh(cfg: dict, geo: dict, homog_h5=None) -> dict:
+    """l, h and how they were chosen (module docstring: rule "band_width" with the DEM's
+    band from homog.h5, else or as its fallback "grain_diameter")."""
+    h_scaled = localisation_scaled(geo["width"], bool(cfg["quick"]))["geometry"]["h"]
+    band, why = None, ""
+    if cfg["internal_length"] == "band_width":
+        band, why = (dem_band(homog_h5) if homog_h5 is not None
+                     else (None, "no homogenised DEM fields given"))
+    if band is not None:
+        ell = internal_length_for_band_width(band["width"], cfg["band_width_per_length"])
+        return {"internal_length": ell, "internal_length_rule": "band_width",
+                "h": mesh_size_for_length(ell, cfg["h_per_length"], cfg["min_h"], h_scaled),
+                "dem_band_width": band["width"], "dem_band_sigma_width": band["sigma_width"],
+                "dem_band_angle_deg": band["angle_deg"], "dem_band_kind": band["kind"]}
+    rule = "grain_diameter" + (f" (fallback: {why})" if why else "")
+    return {"internal_length": cfg["internal_length_factor"] * geo["mean_diameter"],
+            "internal_length_rule": rule, "h": h_scaled, "dem_band_width": None}
+
+
+def calibrate_fem(dem_h5, cfg: dict, homog_h5=None) -> tuple[dict, dict]:
+    """(FEM config dict for `micropolar_fem run biaxial --config`, calibration report);
+    `homog_h5` (the homogenised DEM) for the internal length rule "band_width"."""
     from micropolar_fem.calibration import fit_ehlers_to_curves
     from micropolar_fem.config import material_names
 
+    cfg = {**CALIBRATION_DEFAULTS, **cfg}
+    validate_calibration(cfg)
     full = dem_curves(dem_h5)
     c, collapse = truncate_at_collapse(full)
     geo = specimen_geometry(dem_h5)
     p = geo["pressure"]
     R = c["axial_stress"] / c["lateral_stress"]
-    ell = cfg.get("internal_length_factor", 1.0) * geo["mean_diameter"]
+    length = internal_length_and_mesh(cfg, geo, homog_h5)
+    ell = length["internal_length"]
     fit_error = None
     base = fem_biaxial_base()
     try:
         prm, rep = fit_ehlers_to_curves(c["axial_strain"], R, c["volumetric_strain"], p,
                                         kind="biaxial", lateral_strain=c["lateral_strain"],
                                         internal_length=ell, base=base,
-                                        fit_softening=bool(cfg.get("fit_softening", False)))
+                                        fit_softening=cfg["fit_softening"])
     except (RuntimeError, ValueError, FloatingPointError, np.linalg.LinAlgError) as err:
         # the fit integrates the model's own biaxial path and falls back within itself (to
         # the base hardening shape, then to no softening); only if every level failed, the
@@ -192,9 +292,10 @@ def calibrate_fem(dem_h5, cfg: dict) -> tuple[dict, dict]:
            # the DEM test's whole strain range (also past a collapse: the DEM frames that
            # comparison reads are there)
            "loading": {"axial_strain": float(min(max(full["axial_strain"][-1], 0.005), 0.10))}}
-    scaled = localisation_scaled(geo["width"], bool(cfg.get("quick", True)))
-    fem["geometry"].update(scaled["geometry"])
-    fem["trigger"] = scaled["trigger"]
+    fem["geometry"]["h"] = round(length["h"], 6)
+    fem["trigger"] = localisation_scaled(geo["width"], bool(cfg["quick"]))["trigger"]
+    platen = dem_platens(dem_h5) if cfg["top_platen"] == "dem" else cfg["top_platen"]
+    fem["bc"] = {"top_platen": platen}
     over = cfg.get("fem", {})
     for sec, vals in over.items():
         fem.setdefault(sec, {}).update(vals)
@@ -211,6 +312,12 @@ def calibrate_fem(dem_h5, cfg: dict) -> tuple[dict, dict]:
                                 "micropolar_fem biaxial defaults (beta0/beta, beta_res/beta, "
                                 "xi_h, xi_s)"),
               "fem_h": fem["geometry"].get("h"), "trigger_size": fem["trigger"]["size"],
+              "fem_h_per_l": fem["geometry"].get("h", float("nan")) / ell if ell > 0 else None,
+              "top_platen": fem["bc"]["top_platen"],
+              **{k: v for k, v in length.items() if k not in ("h", "internal_length")},
+              "band_width_per_length": (cfg["band_width_per_length"]
+                                        if length["internal_length_rule"] == "band_width"
+                                        else None),
               "E": rep["E"], "nu": rep["nu"], "phi_peak_dem_deg": rep["phi_target_deg"],
               "psi_dem_deg": rep["psi_target_deg"], "phi_peak_fit_deg": rep["phi_fit_deg"],
               "psi_fit_deg": rep["psi_fit_deg"], "fit_error": fit_error, "internal_length": ell,

@@ -1,4 +1,5 @@
-"""`python -m workflows run paper [--quick|--size S] [--out DIR] [--force STAGE]`,
+"""`python -m workflows run paper [--quick|--size S] [--out DIR] [--force STAGE]
+[--set STAGE.KEY=VALUE]`,
 `python -m workflows list`, `python -m workflows status [--out DIR]`,
 `python -m workflows sweep PARAM --values A,B [--size S] [--out DIR] [-n 2]`."""
 
@@ -6,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import tomllib
 from pathlib import Path
 
 from common.config import ConfigError, cli_main
@@ -27,12 +29,14 @@ def _parser() -> argparse.ArgumentParser:
                    help="rerun this stage (and what depends on it) even if cached")
     r.add_argument("-j", "--jobs", type=int, default=2,
                    help="stages run concurrently when their inputs are ready (default 2)")
+    _add_set(r)
     sub.add_parser("list", help="named workflows and their stages")
     s = sub.add_parser("status", help="which stages of a run directory are cached")
     s.add_argument("workflow", nargs="?", default="paper")
     s.add_argument("--quick", action="store_true")
     s.add_argument("--size", default=None)
     s.add_argument("--out", default=None)
+    _add_set(s)
     w = sub.add_parser("sweep", help="independent cases in parallel (mpirun, mpi4py.futures)")
     w.add_argument("param", help="pressure | polydispersity | rev_size")
     w.add_argument("--values", required=True, help="comma-separated values")
@@ -40,6 +44,31 @@ def _parser() -> argparse.ArgumentParser:
     w.add_argument("--out", default=None)
     w.add_argument("-n", type=int, default=2, help="MPI workers (default 2)")
     return p
+
+
+def _add_set(p):
+    p.add_argument("--set", action="append", default=[], metavar="STAGE.KEY=VALUE",
+                   help="override a stage's config (VALUE in TOML syntax, else a string), "
+                        "e.g. calibrate.internal_length=grain_diameter; repeatable")
+
+
+def parse_sets(items: list[str]) -> dict:
+    """`--set a.b.c=v` items -> {"a": {"b": {"c": v}}} (v parsed as a TOML value)."""
+    out: dict = {}
+    for item in items:
+        key, eq, text = item.partition("=")
+        parts = key.strip().split(".")
+        if not eq or len(parts) < 2 or not all(parts):
+            raise ConfigError("--set", item, "STAGE.KEY=VALUE (e.g. calibrate.min_h=0.4)")
+        try:
+            value = tomllib.loads(f"v = {text}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = text
+        node = out
+        for part in parts[:-1]:
+            node = node.setdefault(part, {})
+        node[parts[-1]] = value
+    return out
 
 
 def _size(a) -> str:
@@ -81,7 +110,7 @@ def main(argv: list[str] | None = None) -> int:
         print(launch(a.param, values, a.size, out, a.n))
         return 0
     size = _size(a)
-    stages = _workflow(a.workflow)(size)
+    stages = _workflow(a.workflow)(size, parse_sets(a.set) or None)
     out = _out(a, a.workflow, size)
     if a.cmd == "status":
         rows = status(stages, out)

@@ -31,6 +31,7 @@ from pathlib import Path
 
 from common.config import deep_merge
 
+from .calibrate import CALIBRATION_DEFAULTS, validate_calibration
 from .stages import IN_PROCESS, Stage, StageContext
 from .tomlw import dumps as toml_dumps
 
@@ -56,7 +57,7 @@ FEM_SIZE = {
     "tiny": {"geometry": {"h": 2.5}, "loading": {"n_steps": 6},
              "output": {"every": 2, "grid_spacing": 1.0}},
     "quick": {"output": {"grid_spacing": 0.5}},
-    "full": {"geometry": {"h": 1.0}, "loading": {"n_steps": 80},
+    "full": {"loading": {"n_steps": 80},
              "output": {"every": 4, "grid_spacing": 0.5}},
 }
 # The sources whose code computes each stage's files (cache key, stages.source_hash); the
@@ -65,7 +66,7 @@ FEM_SIZE = {
 CODE = {
     "dem": ("dem", "common"),
     "homog": ("homogenisation", "workflows/calibrate.py", "common"),  # + reference frame rule
-    "calibrate": ("workflows/calibrate.py", "micropolar_fem", "common"),
+    "calibrate": ("workflows/calibrate.py", "micropolar_fem", "comparison", "common"),
     "fem": ("micropolar_fem", "common"),
     "compare": ("comparison", "common"),
     "report": ("workflows/report.py", "workflows/figures.py", "workflows/calibrate.py",
@@ -186,10 +187,13 @@ def stage_homog(ctx: StageContext) -> dict:
 
 
 def stage_calibrate(ctx: StageContext) -> dict:
+    """The FEM config from the 2-d mono DEM: material from its curves, internal length from
+    its homogenised band's width (calibrate.py)."""
     from .calibrate import calibrate_fem
     dem_h5 = ctx.input_file("dem_mono2d", "dem_h5")
+    homog_h5 = ctx.input_file("homog_mono2d", "homog_h5")
     with IN_PROCESS:
-        fem_cfg, report = calibrate_fem(dem_h5, ctx.config)
+        fem_cfg, report = calibrate_fem(dem_h5, ctx.config, homog_h5)
     (ctx.dir / "fem.toml").write_text(toml_dumps(fem_cfg))
     (ctx.dir / "calibration.json").write_text(json.dumps(report, indent=1, default=float))
     return {"files": {"fem_toml": "fem.toml", "calibration": "calibration.json"},
@@ -253,9 +257,9 @@ def paper_stages(size: str = "quick", overrides: dict | None = None) -> list[Sta
         Stage("homog_poly2d", stage_homog, {"dem": "dem_poly2d", **HOMOG[size]},
               deps=("dem_poly2d",), doc="homogenised 2-d poly fields", code=CODE["homog"]),
         Stage("calibrate", stage_calibrate,
-              {"fem": fem_over, "quick": size != "full", "internal_length_factor": 1.0,
-               "fit_softening": False},
-              deps=("dem_mono2d",), doc="Ehlers parameters from the DEM curves",
+              {**CALIBRATION_DEFAULTS, "fem": fem_over, "quick": size != "full"},
+              deps=("dem_mono2d", "homog_mono2d"),
+              doc="Ehlers parameters from the DEM curves, l from its band width",
               code=CODE["calibrate"]),
         Stage("fem", stage_fem, {"quick": size != "full"}, deps=("calibrate",),
               doc="micropolar FEM biaxial test", code=CODE["fem"]),
@@ -267,6 +271,11 @@ def paper_stages(size: str = "quick", overrides: dict | None = None) -> list[Sta
                     "homog_poly2d", "calibrate", "fem", "compare"),
               doc="report.html", code=CODE["report"]),
     ]
+    unknown = sorted(set(ov) - {st.name for st in stages})
+    if unknown:
+        from common.config import ConfigError
+        raise ConfigError(unknown[0], ov[unknown[0]],
+                          "a stage name: " + ", ".join(st.name for st in stages))
     for st in stages:
         o = ov.get(st.name)
         if not o:
@@ -275,6 +284,7 @@ def paper_stages(size: str = "quick", overrides: dict | None = None) -> list[Sta
         if "fn" in o:
             st.fn = o.pop("fn")
         st.config = deep_merge(st.config, o, st.name + ".")
+    validate_calibration(next(s for s in stages if s.name == "calibrate").config)
     return stages
 
 

@@ -30,6 +30,12 @@ def test_list_and_status(tmp_path):
     (("run", "paper", "--size", "huge"), "--size"),
     (("run", "paper", "--quick", "--force", "nothing"), "--force"),
     (("run", "paper", "--quick", "-j", "0"), "--jobs"),
+    (("run", "paper", "--quick", "--set", "calibrate.internal_length=width"),
+     "calibrate.internal_length"),
+    (("run", "paper", "--quick", "--set", "calibrate.band_width_per_length=-3"),
+     "calibrate.band_width_per_length"),
+    (("run", "paper", "--quick", "--set", "calibrte.min_h=0.4"), "calibrte"),
+    (("run", "paper", "--quick", "--set", "calibrate"), "--set"),
     (("sweep", "gravity", "--values", "1"), "param"),
     (("sweep", "pressure", "--values", "-5"), "--values"),
     (("sweep", "pressure", "--values", "a,b"), "--values"),
@@ -53,3 +59,16 @@ def test_pressure_sweep_runs_cases_on_two_mpi_workers(tmp_path):
     assert {r["rank"] for r in rows} == {1, 2}       # one case per worker, in parallel
     assert all(r["phi_peak_deg"] > 5 for r in rows)
     assert (tmp_path / "case_10" / "dem" / "stage.json").exists()
+
+
+def test_set_overrides_reach_the_stage_config():
+    """`--set` values are TOML (numbers, booleans, quoted strings) or plain strings."""
+    from workflows.cli import parse_sets
+    from workflows.paper import paper_stages
+
+    ov = parse_sets(["calibrate.min_h=0.4", "calibrate.internal_length=grain_diameter",
+                     "calibrate.fit_softening=true", "fem.quick=false"])
+    assert ov == {"calibrate": {"min_h": 0.4, "internal_length": "grain_diameter",
+                                "fit_softening": True}, "fem": {"quick": False}}
+    cal = next(s for s in paper_stages("quick", ov) if s.name == "calibrate").config
+    assert cal["min_h"] == 0.4 and cal["internal_length"] == "grain_diameter"
