@@ -52,20 +52,33 @@ def cli_run(args: list[str], out: Path, ranks: int = 1) -> dict:
             "newton_its_total": int(np.sum(its))}
 
 
-def band_row(h: float, l: float, tmp: Path, eta: float | None = None) -> dict:
-    from micropolar_fem.band import band_from_h5
+def band_row(h: float, l: float, tmp: Path, eta: float | None = None,
+             specimen: str = "biaxial") -> dict:
+    """One band run in-process (benchmarks/fem_band_scaling.measured_run: widths normal to
+    the band at the quadrature points) plus the fem.h5 grid measures along x. specimen
+    "biaxial": the default 40.5 x 79.7 mm, 20 steps to 6 %; "dem-quick": the paper
+    workflow's 20.2 x 39.4 mm specimen (fem_band_scaling.DEM_QUICK_SPECIMEN, trigger 4 mm)."""
+    from fem_band_scaling import case_config, measured_run
 
-    cfg = tmp / f"band_{h}_{l}_{eta}.toml"
-    visc = "" if eta is None else f"eta = {eta}\n"
-    cfg.write_text(f"[geometry]\nh = {h}\n[material]\nl = {l}\n{visc}[output]\n"
-                   "grid_spacing = 0.5\nevery = 2\nfields = false\n[loading]\n"
-                   "axial_strain = 0.06\nn_steps = 20\n")
-    out = tmp / f"band_{h}_{l}_{eta}"
-    row = cli_run([str(cfg)], out)
-    row.update(h=h, l=l, eta=eta, **{k: v for k, v in band_from_h5(out / "fem.h5").items()
-                            if k in ("width", "active_width", "inclination_deg",
-                                     "bands_per_cut", "localisation",
-                                     "rotation_localisation")})
+    from micropolar_fem.band import band_from_h5
+    from micropolar_fem.config import build_config
+
+    if specimen == "dem-quick":
+        cfg = case_config(l, h, 4.0)
+    else:
+        user = {"geometry": {"h": h}, "material": {"l": l},
+                "output": {"grid_spacing": 0.5, "every": 2, "fields": False,
+                           "checkpoint_every": 0},
+                "loading": {"axial_strain": 0.06, "n_steps": 20}}
+        if eta is not None:
+            user["material"]["eta"] = eta
+        cfg = build_config(user)
+    out = tmp / f"band_{specimen}_{h}_{l}_{eta}"
+    row = measured_run(cfg, out)
+    row.update(h=h, l=l, eta=eta, specimen=specimen,
+               **{f"grid_{k}": v for k, v in band_from_h5(out / "fem.h5").items()
+                  if k in ("width", "active_width", "inclination_deg", "bands_per_cut",
+                           "localisation", "rotation_localisation")})
     return row
 
 
@@ -78,12 +91,27 @@ def main(argv=None):
                     help="viscosities compared with the default on h = 2 (rate dependence)")
     ap.add_argument("--tables-only", action="store_true",
                     help="rewrite the markdown from the stored JSON (no runs)")
+    ap.add_argument("--band-study", choices=("biaxial", "dem-quick"), default=None,
+                    help="only the band width against h (lengths x sizes) on this specimen, "
+                         "merged into the stored JSON")
     args = ap.parse_args(argv)
     if args.tables_only:
         write_tables(json.loads((OUT / "fem_biaxial.json").read_text()))
         return
+    if args.band_study:
+        res = json.loads((OUT / "fem_biaxial.json").read_text())
+        with tempfile.TemporaryDirectory() as d:
+            for l in args.lengths:
+                for h in args.sizes:
+                    row = band_row(h, l, Path(d), specimen=args.band_study)
+                    print(json.dumps(row), flush=True)
+                    res["band_qp"] = [r for r in res.get("band_qp", []) if (
+                        r["specimen"], r["l"], r["h"]) != (args.band_study, l, h)] + [row]
+                    (OUT / "fem_biaxial.json").write_text(json.dumps(res, indent=1))
+        write_tables(res)
+        return
     res = {"meta": {"machine": platform.node(),
-                    "note": "2 shared cores (five engineers, load average 5-9 during these runs): noisy"}, "quick": [], "band": [], "eta": []}
+                    "note": "2 shared cores (five engineers, load average 5-9 during these runs): noisy"}, "quick": [], "band": [], "band_qp": [], "eta": []}
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
         for ranks in (1, 2):
@@ -94,8 +122,8 @@ def main(argv=None):
         if not args.quick_only:
             for l in args.lengths:
                 for h in args.sizes:
-                    res["band"].append(band_row(h, l, tmp))
-                    print(res["band"][-1], flush=True)
+                    res["band_qp"].append(band_row(h, l, tmp))
+                    print(res["band_qp"][-1], flush=True)
             for l in args.lengths:
                 for eta in args.etas:
                     res["eta"].append(band_row(2.0, l, tmp, eta))
@@ -106,8 +134,11 @@ def main(argv=None):
 
 
 def _w(r, key):
-    """A band width only where the run got past the peak (else the increment is empty)."""
-    return f"{r[key]:.2f}" if r["complete"] else "–"
+    """A band width only where the run got past the peak (else the increment is empty);
+    key "width" / "active_width": the fem.h5 grid measure (grid_* in the in-process rows)."""
+    v = r.get(key, r.get("grid_" + key))
+    v = v["width"] if isinstance(v, dict) else v
+    return f"{v:.2f}" if r["complete"] and v is not None else "–"
 
 
 def write_tables(res: dict) -> None:
@@ -121,7 +152,7 @@ def write_tables(res: dict) -> None:
                  f" at {r['peak_strain']:.4f} | {r['end_stress']:.2f} "
                  f"({100 * r['post_peak_drop']:.1f} %) |")
     if res["band"]:
-        L += ["", "## Band width against mesh size", "",
+        L += ["", "## Band width against mesh size: fem.h5 grid measure (session 2 runs)", "",
               "Half-maximum width along x of the plastic strain gained after the peak (since "
               "peak) and over the last 1 % of axial strain (active), median over the cuts "
               "0.55-0.85 H, at 6 % axial strain; inclination to the horizontal from the "
@@ -137,6 +168,41 @@ def write_tables(res: dict) -> None:
                      f"{r['bands_per_cut']:g} | {r['localisation']:.2f} | "
                      f"{r['newton_its_mean']:.1f} ({r['newton_its_max']}) | "
                      f"{r['peak_stress']:.2f} | {100 * r['post_peak_drop']:.1f} % |")
+    if res.get("band_qp"):
+        L += ["", "## Band width against mesh size: normal width at the quadrature points", "",
+              "Half-maximum width normal to the band of the plastic strain at the quadrature "
+              "points (`band.normal_band_width`, profile bins h/4, median of 4 segments along "
+              "the band), gained since the peak and over the last 1 % of axial strain "
+              "(active); at the end of the run (biaxial: 6 %, dem-quick: 9.9 %). The slope "
+              "is d ln(width) / d ln(h) over the rows of one (specimen, l).", "",
+              "| specimen | l mm | h mm | dofs | wall s | complete | width since peak mm | "
+              "/ h | active width mm | / h | incl. deg | Newton its/step mean (max) | "
+              "peak N/mm² |", "|" + "---|" * 13]
+        rows = sorted(res["band_qp"], key=lambda r: (r["specimen"], -r["l"], -r["h"]))
+        for r in rows:
+            sp, ac = r["since_peak"]["width"], r["active"]["width"]
+            L.append(f"| {r['specimen']} | {r['l']:g} | {r['h']:g} | {r['dofs']} | "
+                     f"{r['wall_s']:.0f} | {r['complete']} | {sp:.2f} | {sp / r['h']:.2f} | "
+                     f"{ac:.2f} | {ac / r['h']:.2f} | "
+                     f"{r['since_peak']['inclination_deg']:.0f} | "
+                     f"{r['newton_its_mean']:.1f} ({r['newton_its_max']}) | "
+                     f"{r['peak_stress']:.2f} |")
+        L += ["", "| specimen | l mm | h range mm | slope since peak | slope active | "
+              "spread since peak | spread active |", "|---|---|---|---|---|---|---|"]
+        for key in sorted({(r["specimen"], r["l"]) for r in rows}):
+            grp = [r for r in rows if (r["specimen"], r["l"]) == key and r["complete"]]
+            if len(grp) < 2:
+                continue
+            h = np.array([r["h"] for r in grp])
+            cells = []
+            for name in ("since_peak", "active"):
+                w = np.array([r[name]["width"] for r in grp])
+                cells.append(f"{np.polyfit(np.log(h), np.log(w), 1)[0]:.2f}")
+            for name in ("since_peak", "active"):
+                w = np.array([r[name]["width"] for r in grp])
+                cells.append(f"{100 * (w.max() - w.min()) / w.mean():.1f} %")
+            L.append(f"| {key[0]} | {key[1]:g} | {h.min():g}-{h.max():g} | "
+                     + " | ".join(cells) + " |")
     if res["eta"]:
         L += ["", "## Viscosity (h = 2 mm; default eta = 0.02 N/mm² in the table above)", "",
               "| l mm | eta N/mm² | complete | wall s | peak N/mm² at strain | end stress | "

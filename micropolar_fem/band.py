@@ -8,6 +8,13 @@ diffuse pre-peak plasticity. The band width is the median over the cuts. The def
 the trigger zone and the platens; with two rough platens it crosses the upper arms of the band
 pair where they are apart, so the width is that of the dominant arm. The width is measured
 along x: the band's normal width is this times sin(inclination).
+
+`normal_band_width` measures at the quadrature points instead (no sampling grid, no cell
+averages): a line x = x0 + c y through the band's profile maxima, the points' normal distances
+to it, and the half-maximum width of the profile binned finely along the normal, in a few
+segments along the band (each re-centred on its own peak, so a slightly curved band is not
+widened by the straight fit). This resolves a band one or two elements wide, which the
+cell averages on a 0.5 mm grid turn into a staircase.
 """
 
 from __future__ import annotations
@@ -21,11 +28,11 @@ def participation_width(profile: np.ndarray, dx: float) -> float:
     return float(np.sum(d) ** 2 / s2 * dx) if s2 > 0 else float("nan")
 
 
-def half_max_width(profile: np.ndarray, dx: float) -> float:
-    """Width of the contiguous run of samples around the maximum with d >= max/2, with the
-    half-maximum crossings interpolated linearly between samples."""
+def half_max_width(profile: np.ndarray, dx: float, k: int | None = None) -> float:
+    """Width of the contiguous run of samples around the maximum (or around sample k) with
+    d >= d[k]/2, with the half-maximum crossings interpolated linearly between samples."""
     d = np.nan_to_num(profile)
-    k = int(np.argmax(d))
+    k = int(np.argmax(d)) if k is None else int(k)
     half = 0.5 * d[k]
     if half <= 0:
         return float("nan")
@@ -66,6 +73,147 @@ def horizontal_band_width(field: np.ndarray, ys: np.ndarray, spacing: float, hei
             if window[0] * height <= y <= window[1] * height]
     rows = [w for w in rows if np.isfinite(w)]
     return float(np.median(rows)) if rows else float("nan")
+
+
+def _binned_mean(coord: np.ndarray, values: np.ndarray, lo: float, hi: float,
+                 width: float, min_count: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """Centres and mean values of bins of `width` over [lo, hi]; a bin with fewer than
+    min_count points (a few points would make a spike) takes the value interpolated between
+    its neighbours (NaN when no bin has enough)."""
+    n = max(int(np.ceil((hi - lo) / width)), 1)
+    k = np.clip(((coord - lo) / width).astype(np.int64), 0, n - 1)
+    tot = np.bincount(k, weights=values, minlength=n)
+    cnt = np.bincount(k, minlength=n)
+    centres = lo + (np.arange(n) + 0.5) * width
+    ok = cnt >= max(min_count, 1)
+    if not ok.any():
+        return centres, np.full(n, np.nan)
+    mean = np.interp(centres, centres[ok], tot[ok] / cnt[ok])
+    return centres, mean
+
+
+def band_line(points: np.ndarray, values: np.ndarray, window: tuple[float, float],
+              bin_width: float, slab: float) -> tuple[float, float]:
+    """(x0, c) of the centre line x = x0 + c y of a steep band: in slabs of thickness `slab`
+    across the y-window, the x of the maximum of the binned profile; a straight fit, refitted
+    once without the slabs more than 3 median deviations off (a second band's slab)."""
+    x, y, v = points[:, 0], points[:, 1], np.nan_to_num(values)
+    ym, xm = [], []
+    for a in np.arange(window[0], window[1] - 0.5 * slab, slab):
+        sel = (y >= a) & (y < a + slab)
+        if sel.sum() < 3:
+            continue
+        c, m = _binned_mean(x[sel], v[sel], x.min(), x.max(), bin_width, min_count=3)
+        if np.all(~np.isfinite(m)) or np.nanmax(m) <= 0:
+            continue
+        ym.append(a + 0.5 * slab)
+        xm.append(c[int(np.nanargmax(m))])
+    if len(ym) < 2:
+        raise ValueError("fewer than two slabs with a profile maximum in the window")
+    ym, xm = np.array(ym), np.array(xm)
+    c, x0 = np.polyfit(ym, xm, 1)
+    r = np.abs(xm - (x0 + c * ym))
+    keep = r <= 3 * max(np.median(r), bin_width)
+    if keep.sum() >= 2 and not keep.all():
+        c, x0 = np.polyfit(ym[keep], xm[keep], 1)
+    return float(x0), float(c)
+
+
+def normal_band_width(points: np.ndarray, values: np.ndarray, window: tuple[float, float],
+                      bin_width: float, n_segments: int = 4, slab: float | None = None,
+                      half_range: float | None = None, min_count: int = 4) -> dict:
+    """Half-maximum width normal to the band of a scattered field (quadrature points).
+
+    points (n, 2) and values (n,), e.g. the plastic strain gained since the peak; window: the
+    y-range (mm) crossed by the band away from its ends; bin_width: the resolution of the
+    normal profile (h/4 resolves a band of one element). The window is cut into n_segments
+    along the band; each segment's profile (mean of the values in normal-distance bins within
+    ±half_range of the line, default half the specimen's width; bins with fewer than
+    min_count points interpolated) is re-centred on its maximum within ±half_range/2 and its
+    half-maximum width taken; the result is the median. Returns width, the segment widths,
+    inclination_deg (to the horizontal) and the line (x0, c)."""
+    points, values = np.asarray(points, float), np.nan_to_num(np.asarray(values, float))
+    span = window[1] - window[0]
+    x0, c = band_line(points, values, window, bin_width, slab or max(span / 12, 2 * bin_width))
+    root = np.hypot(1.0, c)
+    d = (points[:, 0] - x0 - c * points[:, 1]) / root  # signed normal distance
+    R = half_range or 0.5 * (points[:, 0].max() - points[:, 0].min())
+    widths = []
+    edges = np.linspace(window[0], window[1], n_segments + 1)
+    for a, b in zip(edges[:-1], edges[1:], strict=True):
+        sel = (points[:, 1] >= a) & (points[:, 1] < b) & (np.abs(d) <= R)
+        if sel.sum() < 10:
+            continue
+        c_bins, m = _binned_mean(d[sel], values[sel], -R, R, bin_width, min_count)
+        m = np.nan_to_num(m)
+        central = np.flatnonzero(np.abs(c_bins) <= 0.5 * R)
+        widths.append(half_max_width(m, bin_width, central[int(np.argmax(m[central]))]))
+    widths = [w for w in widths if np.isfinite(w)]
+    return {"width": float(np.median(widths)) if widths else float("nan"),
+            "segment_widths": widths,
+            "inclination_deg": float(np.degrees(np.arctan2(1.0, abs(c)))),
+            "line": (x0, c)}
+
+
+def band_window(points: np.ndarray, values: np.ndarray, width: float, height: float,
+                trigger: float, bin_width: float) -> tuple[float, float]:
+    """The y-range where the centre line of a band from the top-left weak zone runs inside
+    the specimen away from its ends: below 1.5 trigger sizes from the top, its x within
+    15-85 % of the width, above 5 % of the height."""
+    x0, c = band_line(points, values, (0.1 * height, height - trigger), bin_width, 2.0)
+    ys = np.linspace(0.05 * height, height - 1.5 * trigger, 400)
+    xs = x0 + c * ys
+    inside = ys[(xs > 0.15 * width) & (xs < 0.85 * width)]
+    if inside.size < 2:
+        return (0.3 * height, 0.8 * height)
+    return (float(inside.min()), float(inside.max()))
+
+
+EPS_P_SLOT = 7  # return_map history slot: accumulated equivalent plastic strain
+
+
+class PlasticStrainRecorder:
+    """`run.run(cfg, out, on_step=rec)` hook: the accumulated plastic strain at the quadrature
+    points after every converged step, and the load curve's axial stress and strain (one
+    rank's points: use it in serial runs). `rec.band(...)` then measures the band at the
+    points, without the cell averages of fem.h5."""
+
+    def __init__(self):
+        self.points: np.ndarray | None = None
+        self.eps: list[np.ndarray] = []
+        self.stress: list[float] = []
+        self.strain: list[float] = []
+
+    def __call__(self, step, row, setup):
+        s = setup.solver
+        self.points = s.qpoints
+        self.eps.append(s.hist_old[:, EPS_P_SLOT].copy())
+        self.stress.append(float(row.get("axial_stress", np.nan)))
+        self.strain.append(float(row.get("axial_strain", np.nan)))
+
+    def band(self, width: float, height: float, trigger: float, bin_width: float,
+             active: float = 0.01) -> dict:
+        """Normal half-maximum widths (`normal_band_width`) of the plastic strain gained
+        since the peak of the axial stress (`since_peak`), over the last `active` of axial
+        strain (`active`, the band still deforming) and of the accumulated plastic strain
+        (`total`, the comparison module's indicator); each a dict with width,
+        inclination_deg, segment_widths and window, or width NaN and the error."""
+        k = int(np.nanargmax(self.stress))
+        e = np.asarray(self.strain)
+        late = np.flatnonzero(e <= e[-1] - active + 1e-12)
+        j = int(late[-1]) if late.size and late[-1] >= k else k
+        out = {"peak_step": k}
+        for name, v in (("since_peak", self.eps[-1] - self.eps[k]),
+                        ("active", self.eps[-1] - self.eps[j]), ("total", self.eps[-1])):
+            try:
+                win = band_window(self.points, v, width, height, trigger, bin_width)
+                m = normal_band_width(self.points, v, win, bin_width)
+                out[name] = {"width": m["width"], "inclination_deg": m["inclination_deg"],
+                             "segment_widths": m["segment_widths"], "window": win}
+            except ValueError as err:
+                out[name] = {"width": float("nan"), "inclination_deg": float("nan"),
+                             "error": str(err)}
+        return out
 
 
 def localisation_index(field: np.ndarray) -> float:
@@ -133,3 +281,57 @@ def band_from_h5(path, ref_step: str | None = None, step: str | None = None,
             "rotation_coherence": rotation_coherence(phi_signed),
             "ref_step": ref_step,
             "step": step, "axial_strain": strain}
+
+
+# Band width against the internal length on the paper workflow's quick DEM specimen
+# (20.2 x 39.4 mm, p = 20 N/mm², the material workflows/calibrate.py fits to the quick mono DEM
+# curves, trigger square 4 mm, 20 steps to 9.9 %): half-maximum width normal to the band of
+# the plastic strain gained since the peak, at the quadrature points; mesh-objective to 4 %
+# for h <= FWHM / 7 (benchmarks/fem_band_scaling.py, results/fem_band_scaling.md). Not
+# proportional to l in this range (FWHM / l = 43 at l = 0.125, 29 at 0.25 mm); from l ~ 0.5 mm
+# the band is no longer a single one on this 20 mm wide specimen (diffuse wedge, then an X).
+BAND_WIDTH_TABLE = ((0.125, 5.33), (0.25, 7.14))  # (l mm, FWHM mm), measured
+# the conditions of the table: workflows/calibrate.py on the quick mono DEM run of 20:08
+# (level peak_dilatancy: phi_p 33.1 deg, psi 12.3 deg fitted; the softening law the FEM
+# biaxial default's shape); a user config for config.build_config(..., quick=True) with
+# geometry.h, material.l and trigger.size added
+DEM_QUICK_SPECIMEN = {
+    "geometry": {"width": 20.225594, "height": 39.438746},
+    "material": {"lam": 561.0679472299614, "mu": 560.0018557630127,
+                 "mu_c": 140.00046394075318, "p0": 20.0, "beta": 0.18205140944674642,
+                 "psi2": 0.4406604591199373, "beta0": 0.13522853069396204,
+                 "beta_res": 0.1183249643572168, "eta": 0.02},
+    "loading": {"axial_strain": 0.09942736008519854},
+}
+ELEMENTS_ACROSS_BAND = 7.0  # h <= FWHM / 7: widths within 4 % of the finer mesh (measured)
+
+
+def band_width_for_internal_length(l: float) -> float:
+    """FWHM (mm) of the band for internal length l (mm): the power law FWHM = a l^n through
+    BAND_WIDTH_TABLE (n = 0.42), valid for l in [0.1, 0.33] mm (the single-band range of the
+    DEM-sized specimen, measured points +- 1/3)."""
+    (l0, w0), (l1, w1) = BAND_WIDTH_TABLE
+    n = np.log(w1 / w0) / np.log(l1 / l0)
+    lo, hi = 0.8 * l0, 4 / 3 * l1
+    if not lo <= l <= hi:
+        raise ValueError(f"internal length {l} mm outside the measured range [{lo:.3g}, "
+                         f"{hi:.3g}] mm of BAND_WIDTH_TABLE")
+    return float(w0 * (l / l0) ** n)
+
+
+def internal_length_for_band_width(fwhm: float) -> float:
+    """Internal length l (mm) whose FEM band on the DEM-sized quick specimen has this FWHM
+    (mm): the inverse of `band_width_for_internal_length`, e.g. the DEM's band FWHM. Raises
+    ValueError outside the measured single-band range (about 5-8 mm)."""
+    (l0, w0), (l1, w1) = BAND_WIDTH_TABLE
+    n = np.log(w1 / w0) / np.log(l1 / l0)
+    l = float(l0 * (fwhm / w0) ** (1 / n))
+    band_width_for_internal_length(l)  # range check
+    return l
+
+
+def element_size_for_band(fwhm: float) -> float:
+    """Element size (mm) resolving a band of this FWHM (mm) mesh-objectively:
+    FWHM / ELEMENTS_ACROSS_BAND (measured: l = 0.25 mm, h = 0.5 and 0.7 mm agree to 4 %;
+    l = 1 mm on the 40.5 mm specimen, h = 1 and 2 mm, to 1.4 %)."""
+    return float(fwhm / ELEMENTS_ACROSS_BAND)

@@ -57,7 +57,10 @@ def build_setup(cfg: dict, comm=MPI.COMM_WORLD) -> problems.Setup:
 
 def run(cfg: dict, out_dir: str | Path | None, comm=MPI.COMM_WORLD, verbose: bool = True,
         setup: problems.Setup | None = None, resume: bool = False,
-        max_steps: int | None = None) -> RunResult:
+        max_steps: int | None = None, on_step=None) -> RunResult:
+    """`on_step(step, row, setup)`, if given, is called on every rank after each converged
+    step (step 0 included) with the load-curve row: studies read quadrature-point history
+    there (e.g. `band.quadrature_band_width`) without a file format for it."""
     t_start = time.perf_counter()
     out = Path(out_dir) if out_dir is not None else None
     ckpt = checkpoint.latest(out, comm) if resume and out is not None else None
@@ -94,6 +97,8 @@ def run(cfg: dict, out_dir: str | Path | None, comm=MPI.COMM_WORLD, verbose: boo
         curve["newton_iterations"].append(it)
         for k, v in row.items():
             curve.setdefault(k, []).append(v)
+        if on_step is not None:
+            on_step(step, row, setup)
         return row
 
     def snapshot(row):
