@@ -9,7 +9,7 @@ Stages (OUT/<stage>/, cached by config hash, see stages.py):
 | dem_mono3d   | 3-d monodisperse plane-strain check                    | `python -m dem run`       |
 | homog_mono2d | homogenised fields of the last 2-d mono frame (Fig. 5) | `python -m homogenisation`|
 | homog_poly2d | the same for the polydisperse run                      | `python -m homogenisation`|
-| calibrate    | FEM material from the DEM curves (DESIGN.md §8)        | calibrate.py              |
+| calibrate    | FEM material from the DEM curves, l from its band      | calibrate.py              |
 | fem          | micropolar biaxial test with that material             | `python -m micropolar_fem`|
 | compare      | bands, cuts, agreement metrics, Fig. 6                 | `comparison.compare`      |
 | report       | figures + tables -> OUT/report.html                    | report.py                 |
