@@ -285,53 +285,48 @@ def band_from_h5(path, ref_step: str | None = None, step: str | None = None,
 
 # Band width against the internal length on the paper workflow's quick DEM specimen
 # (20.2 x 39.4 mm, p = 20 N/mm², the material workflows/calibrate.py fits to the quick mono DEM
-# curves, trigger square 4 mm, 20 steps to 9.9 %): half-maximum width normal to the band of
-# the plastic strain gained since the peak, at the quadrature points; mesh-objective to 4 %
-# for h <= FWHM / 7 (benchmarks/fem_band_scaling.py, results/fem_band_scaling.md). Not
-# proportional to l in this range (FWHM / l = 43 at l = 0.125, 29 at 0.25 mm); from l ~ 0.5 mm
-# the band is no longer a single one on this 20 mm wide specimen (diffuse wedge, then an X).
-BAND_WIDTH_TABLE = ((0.125, 5.33), (0.25, 7.14))  # (l mm, FWHM mm), measured
-# the conditions of the table: workflows/calibrate.py on the quick mono DEM run of 20:08
-# (level peak_dilatancy: phi_p 33.1 deg, psi 12.3 deg fitted; the softening law the FEM
-# biaxial default's shape); a user config for config.build_config(..., quick=True) with
-# geometry.h, material.l and trigger.size added
-DEM_QUICK_SPECIMEN = {
-    "geometry": {"width": 20.225594, "height": 39.438746},
-    "material": {"lam": 561.0679472299614, "mu": 560.0018557630127,
-                 "mu_c": 140.00046394075318, "p0": 20.0, "beta": 0.18205140944674642,
-                 "psi2": 0.4406604591199373, "beta0": 0.13522853069396204,
-                 "beta_res": 0.1183249643572168, "eta": 0.02},
-    "loading": {"axial_strain": 0.09942736008519854},
-}
-ELEMENTS_ACROSS_BAND = 7.0  # h <= FWHM / 7: widths within 4 % of the finer mesh (measured)
+# curves, smooth top platen, trigger square 4 mm, 20 steps to 9.9 %): half-maximum width
+# normal to the band of the plastic strain gained since the peak, at the quadrature points
+# (benchmarks/fem_band_scaling.py, benchmarks/results/fem_band_scaling.md). Mesh-objective:
+# h = 0.5 and 0.7 mm agree to 4 % (l = 0.25) and 1.5 % (l = 0.125), h = 0.5 to 1 mm to 1 %
+# (l = 0.05). Not proportional to l: FWHM / l = 69, 43, 29 at l = 0.05, 0.125, 0.25 mm, a
+# power law FWHM ∝ l^0.45 (l = 0: 2.4 mm at h = 1, set by the mesh). From l ~ 0.5 mm the
+# band is no single one on this 20 mm wide specimen (a diffuse wedge from the weak corner).
+BAND_WIDTH_TABLE = ((0.05, 3.44), (0.125, 5.33), (0.25, 7.14))  # (l mm, FWHM mm) measured
+ELEMENTS_ACROSS_BAND = 7.0  # h <= FWHM / 7: within 4 % of the finer mesh (measured)
+
+
+def _band_width_law() -> tuple[float, float]:
+    """(a, n) of the least-squares power law FWHM = a l^n through BAND_WIDTH_TABLE."""
+    l, w = np.log(np.array(BAND_WIDTH_TABLE)).T
+    n, ln_a = np.polyfit(l, w, 1)
+    return float(np.exp(ln_a)), float(n)
 
 
 def band_width_for_internal_length(l: float) -> float:
-    """FWHM (mm) of the band for internal length l (mm): the power law FWHM = a l^n through
-    BAND_WIDTH_TABLE (n = 0.42), valid for l in [0.1, 0.33] mm (the single-band range of the
-    DEM-sized specimen, measured points +- 1/3)."""
-    (l0, w0), (l1, w1) = BAND_WIDTH_TABLE
-    n = np.log(w1 / w0) / np.log(l1 / l0)
-    lo, hi = 0.8 * l0, 4 / 3 * l1
-    if not lo <= l <= hi:
+    """FWHM (mm) of the FEM band for internal length l (mm) on the DEM-sized quick specimen:
+    the power law through BAND_WIDTH_TABLE (n = 0.45, the table's points within 3 %), valid
+    for l within the measured range (0.05-0.25 mm) widened by 20 % / 33 %."""
+    lo, hi = 0.8 * BAND_WIDTH_TABLE[0][0], 4 / 3 * BAND_WIDTH_TABLE[-1][0]
+    if not lo * (1 - 1e-9) <= l <= hi * (1 + 1e-9):
         raise ValueError(f"internal length {l} mm outside the measured range [{lo:.3g}, "
                          f"{hi:.3g}] mm of BAND_WIDTH_TABLE")
-    return float(w0 * (l / l0) ** n)
+    a, n = _band_width_law()
+    return float(a * l**n)
 
 
 def internal_length_for_band_width(fwhm: float) -> float:
     """Internal length l (mm) whose FEM band on the DEM-sized quick specimen has this FWHM
-    (mm): the inverse of `band_width_for_internal_length`, e.g. the DEM's band FWHM. Raises
-    ValueError outside the measured single-band range (about 5-8 mm)."""
-    (l0, w0), (l1, w1) = BAND_WIDTH_TABLE
-    n = np.log(w1 / w0) / np.log(l1 / l0)
-    l = float(l0 * (fwhm / w0) ** (1 / n))
+    (mm), e.g. the DEM's band width: the inverse of `band_width_for_internal_length`. Raises
+    ValueError outside the measured single-band range (about 3.1-8.2 mm)."""
+    a, n = _band_width_law()
+    l = float((fwhm / a) ** (1 / n))
     band_width_for_internal_length(l)  # range check
     return l
 
 
 def element_size_for_band(fwhm: float) -> float:
-    """Element size (mm) resolving a band of this FWHM (mm) mesh-objectively:
+    """Element size (mm) that resolves a band of this FWHM (mm) mesh-objectively:
     FWHM / ELEMENTS_ACROSS_BAND (measured: l = 0.25 mm, h = 0.5 and 0.7 mm agree to 4 %;
     l = 1 mm on the 40.5 mm specimen, h = 1 and 2 mm, to 1.4 %)."""
     return float(fwhm / ELEMENTS_ACROSS_BAND)

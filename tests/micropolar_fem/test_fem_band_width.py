@@ -61,12 +61,13 @@ def test_internal_length_rule_inverts_the_measured_width_law():
     measured single-band range (the band of a larger l is no single band there)."""
     from micropolar_fem import band
 
-    for l, w in band.BAND_WIDTH_TABLE:
-        assert band.band_width_for_internal_length(l) == pytest.approx(w, rel=1e-12)
-        assert band.internal_length_for_band_width(w) == pytest.approx(l, rel=1e-12)
-    ls = [band.internal_length_for_band_width(w) for w in (5.0, 6.0, 7.0, 8.0)]
+    for l, w in band.BAND_WIDTH_TABLE:  # the power law fits the measured points to 3 %
+        assert band.band_width_for_internal_length(l) == pytest.approx(w, rel=0.03)
+        w_law = band.band_width_for_internal_length(l)
+        assert band.internal_length_for_band_width(w_law) == pytest.approx(l, rel=1e-12)
+    ls = [band.internal_length_for_band_width(w) for w in (3.5, 5.0, 6.0, 7.0, 8.0)]
     assert all(b > a for a, b in zip(ls, ls[1:], strict=False))
-    for w in (2.0, 15.0):
+    for w in (2.0, 12.0):
         with pytest.raises(ValueError, match="outside the measured range"):
             band.internal_length_for_band_width(w)
     # the mesh rule resolves the band by the measured number of elements
