@@ -234,8 +234,15 @@ def _sample_pair(dem, fem, quantities, cut_dem: Cut, cut_fem: Cut, mirror_x=None
             metrics[q] = {"error": str(err)}
             continue
         profiles[q] = (d, f)
-        metrics[q] = agreement(cut_dem.s, d, f)
+        metrics[q] = agreement(cut_dem.s, d, f, smooth=_smoothing_length(dem))
     return profiles, metrics
+
+
+def _smoothing_length(dem) -> float | None:
+    """The grain scale of the homogenised fields: the REV radius (mm), for the smoothed
+    correlation (metrics.py)."""
+    r = dem.meta.get("rev_radius")
+    return float(r) if r is not None and np.isfinite(r) and r > 0 else None
 
 
 def own_band_comparison(dem, fem, pat_dem: BandPattern, pat_fem: BandPattern | None, box,

@@ -14,7 +14,12 @@ f̂_fem), over the points where both are finite:
 - `peak_sign_agrees`: the signs of f − b at the peaks agree;
 - `lag`: the shift of f̂_dem against f̂_fem (mm) that maximises their cross-correlation
   (parabola-refined); for two-lobed profiles (curvature, couple stress across a band) it is
-  the robust offset where `peak_offset` may jump between lobes.
+  the robust offset where `peak_offset` may jump between lobes;
+- `correlation_dem_smoothed` (with `smooth` = L > 0): the correlation after a Gaussian
+  filter of standard deviation L along the cut on the DEM profile (compare: L = the REV
+  radius, one grain): the homogenised couple stress and curvature change sign every ~1 grain
+  across a band, noise that a continuum profile cannot follow; the raw `correlation` stays
+  the score, this one says how much of the disagreement is that noise.
 """
 
 from __future__ import annotations
@@ -67,7 +72,16 @@ def xcorr_lag(s: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
     return (k - (n - 1) + shift) * h
 
 
-def agreement(s: np.ndarray, dem: np.ndarray, fem: np.ndarray) -> dict:
+def smoothed(s: np.ndarray, f: np.ndarray, length: float) -> np.ndarray:
+    """f filtered by a Gaussian of standard deviation `length` along s (uniform spacing;
+    the ends reflected, so a constant stays constant)."""
+    from scipy.ndimage import gaussian_filter1d
+    h = float(np.mean(np.diff(s)))
+    return gaussian_filter1d(np.asarray(f, float), length / h, mode="reflect")
+
+
+def agreement(s: np.ndarray, dem: np.ndarray, fem: np.ndarray,
+              smooth: float | None = None) -> dict:
     """Metrics of the module docstring for one quantity."""
     s = np.asarray(s, float)
     ok = np.isfinite(dem) & np.isfinite(fem)
@@ -97,4 +111,9 @@ def agreement(s: np.ndarray, dem: np.ndarray, fem: np.ndarray) -> dict:
         peak_sign_agrees=bool(np.sign(dn[kd]) == np.sign(fn[kf])),
         lag=xcorr_lag(s, dn, fn) if contiguous else None,
     )
+    if smooth and contiguous and fn.std() > 0:
+        ds = normalise(smoothed(s, dem, smooth))[0]
+        out["correlation_dem_smoothed"] = (float(np.corrcoef(ds, fn)[0, 1]) if ds.std() > 0
+                                           else None)
+        out["smoothing_length"] = float(smooth)
     return out

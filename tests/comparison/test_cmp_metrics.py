@@ -60,3 +60,22 @@ def test_too_few_finite_points():
     d[:2] = 1.0
     m = agreement(S, d, gauss())
     assert m["correlation"] is None and m["n_points"] == 2
+
+
+def test_smoothed_correlation_removes_grain_scale_noise_and_nothing_else():
+    """DEM = Gaussian band (σ_g) + a grain-period ripple (λ = 1 mm): a Gaussian filter of
+    L = 1 mm damps the ripple by exp(−2π²L²/λ²) ≈ 3e-9 and turns the band into the Gaussian of
+    σ' = √(σ_g² + L²), so the smoothed correlation is that of two Gaussians (σ', σ_g), computed
+    here in closed form; the raw correlation stays low."""
+    s = np.linspace(-12.0, 12.0, 2401)
+    sg, L = 1.5, 1.0
+    fem = np.exp(-0.5 * s**2 / sg**2)
+    dem = fem + 0.8 * np.cos(2 * np.pi * s / 1.0)
+    m = agreement(s, dem, fem, smooth=L)
+    sp = np.hypot(sg, L)
+    expect = np.corrcoef(np.exp(-0.5 * s**2 / sp**2), fem)[0, 1]
+    # scipy truncates the filter at 4 σ: 6e-5 of its mass, far below the tolerance
+    assert m["correlation_dem_smoothed"] == pytest.approx(expect, abs=5e-4)
+    assert m["correlation"] < 0.6 < expect
+    assert m["smoothing_length"] == L
+    assert "correlation_dem_smoothed" not in agreement(s, dem, fem)
