@@ -33,19 +33,7 @@ import numpy as np  # noqa: E402
 
 OUT = Path(__file__).resolve().parent / "results"
 
-from micropolar_fem.band import DEM_QUICK_SPECIMEN  # noqa: E402
-
-
-def case_config(l: float, h: float, trigger: float, n_steps: int = 20) -> dict:
-    from micropolar_fem.config import build_config
-
-    user = {k: dict(v) for k, v in DEM_QUICK_SPECIMEN.items()}
-    user["geometry"]["h"] = h
-    user["material"]["l"] = l
-    user["loading"]["n_steps"] = n_steps
-    user.update(trigger={"size": trigger}, output={"grid_spacing": 0.5, "fields": False,
-                                                   "checkpoint_every": 0})
-    return build_config(user, quick=True)
+from micropolar_fem.band import dem_quick_config as case_config  # noqa: E402
 
 
 def measured_run(cfg: dict, out: Path) -> dict:

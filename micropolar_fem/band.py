@@ -292,6 +292,33 @@ def band_from_h5(path, ref_step: str | None = None, step: str | None = None,
 # (l = 0.05). Not proportional to l: FWHM / l = 69, 43, 29 at l = 0.05, 0.125, 0.25 mm, a
 # power law FWHM ∝ l^0.45 (l = 0: 2.4 mm at h = 1, set by the mesh). From l ~ 0.5 mm the
 # band is no single one on this 20 mm wide specimen (a diffuse wedge from the weak corner).
+# the conditions of the table: workflows/calibrate.py on the quick mono DEM run of 20:08
+# (level peak_dilatancy: phi_p 33.1 deg, psi 12.3 deg fitted; the softening law the FEM
+# biaxial default's shape), a user config for config.build_config(..., quick=True)
+DEM_QUICK_SPECIMEN = {
+    "geometry": {"width": 20.225594, "height": 39.438746},
+    "material": {"lam": 561.0679472299614, "mu": 560.0018557630127,
+                 "mu_c": 140.00046394075318, "p0": 20.0, "beta": 0.18205140944674642,
+                 "psi2": 0.4406604591199373, "beta0": 0.13522853069396204,
+                 "beta_res": 0.1183249643572168, "eta": 0.02},
+    "loading": {"axial_strain": 0.09942736008519854},
+}
+
+
+def dem_quick_config(l: float, h: float, trigger: float = 4.0, n_steps: int = 20) -> dict:
+    """The validated run config of BAND_WIDTH_TABLE's conditions with internal length l, element
+    size h and trigger square side (mm); no field files or checkpoints (studies)."""
+    from micropolar_fem.config import build_config
+
+    user = {k: dict(v) for k, v in DEM_QUICK_SPECIMEN.items()}
+    user["geometry"]["h"] = h
+    user["material"]["l"] = l
+    user["loading"]["n_steps"] = n_steps
+    user.update(trigger={"size": trigger}, output={"grid_spacing": 0.5, "fields": False,
+                                                   "checkpoint_every": 0})
+    return build_config(user, quick=True)
+
+
 BAND_WIDTH_TABLE = ((0.05, 3.44), (0.125, 5.33), (0.25, 7.14))  # (l mm, FWHM mm) measured
 ELEMENTS_ACROSS_BAND = 7.0  # h <= FWHM / 7: within 4 % of the finer mesh (measured)
 
