@@ -288,9 +288,9 @@ def band_from_h5(path, ref_step: str | None = None, step: str | None = None,
 # curves, smooth top platen, trigger square 4 mm, 20 steps to 9.9 %): half-maximum width
 # normal to the band of the plastic strain gained since the peak, at the quadrature points
 # (benchmarks/fem_band_scaling.py, benchmarks/results/fem_band_scaling.md). Mesh-objective:
-# h = 0.5 and 0.7 mm agree to 4 % (l = 0.25) and 1.5 % (l = 0.125), h = 0.5 to 1 mm to 1 %
+# h = 0.5 and 0.7 mm agree to 3 % (l = 0.25) and 0.1 % (l = 0.125), h = 0.5 to 1 mm to 1 %
 # (l = 0.05). Not proportional to l: FWHM / l = 69, 43, 29 at l = 0.05, 0.125, 0.25 mm, a
-# power law FWHM ∝ l^0.45 (l = 0: 2.4 mm at h = 1, set by the mesh). From l ~ 0.5 mm the
+# power law FWHM ∝ l^0.46 (l = 0: 2.4 mm at h = 1, set by the mesh). From l ~ 0.5 mm the
 # band is no single one on this 20 mm wide specimen (a diffuse wedge from the weak corner).
 # the conditions of the table: workflows/calibrate.py on the quick mono DEM run of 20:08
 # (level peak_dilatancy: phi_p 33.1 deg, psi 12.3 deg fitted; the softening law the FEM
@@ -319,8 +319,8 @@ def dem_quick_config(l: float, h: float, trigger: float = 4.0, n_steps: int = 20
     return build_config(user, quick=True)
 
 
-BAND_WIDTH_TABLE = ((0.05, 3.44), (0.125, 5.33), (0.25, 7.14))  # (l mm, FWHM mm) measured
-ELEMENTS_ACROSS_BAND = 7.0  # h <= FWHM / 7: within 4 % of the finer mesh (measured)
+BAND_WIDTH_TABLE = ((0.05, 3.44), (0.125, 5.32), (0.25, 7.24))  # (l mm, FWHM mm) measured
+ELEMENTS_ACROSS_BAND = 7.0  # h <= FWHM / 7: within 3 % of the finer mesh (measured)
 
 
 def _band_width_law() -> tuple[float, float]:
@@ -332,7 +332,7 @@ def _band_width_law() -> tuple[float, float]:
 
 def band_width_for_internal_length(l: float) -> float:
     """FWHM (mm) of the FEM band for internal length l (mm) on the DEM-sized quick specimen:
-    the power law through BAND_WIDTH_TABLE (n = 0.45, the table's points within 3 %), valid
+    the power law through BAND_WIDTH_TABLE (n = 0.46, the table's points within 1 %), valid
     for l within the measured range (0.05-0.25 mm) widened by 20 % / 33 %."""
     lo, hi = 0.8 * BAND_WIDTH_TABLE[0][0], 4 / 3 * BAND_WIDTH_TABLE[-1][0]
     if not lo * (1 - 1e-9) <= l <= hi * (1 + 1e-9):
@@ -345,7 +345,7 @@ def band_width_for_internal_length(l: float) -> float:
 def internal_length_for_band_width(fwhm: float) -> float:
     """Internal length l (mm) whose FEM band on the DEM-sized quick specimen has this FWHM
     (mm), e.g. the DEM's band width: the inverse of `band_width_for_internal_length`. Raises
-    ValueError outside the measured single-band range (about 3.1-8.2 mm)."""
+    ValueError outside the measured single-band range (about 3.1-8.3 mm)."""
     a, n = _band_width_law()
     l = float((fwhm / a) ** (1 / n))
     band_width_for_internal_length(l)  # range check
@@ -354,6 +354,6 @@ def internal_length_for_band_width(fwhm: float) -> float:
 
 def element_size_for_band(fwhm: float) -> float:
     """Element size (mm) that resolves a band of this FWHM (mm) mesh-objectively:
-    FWHM / ELEMENTS_ACROSS_BAND (measured: l = 0.25 mm, h = 0.5 and 0.7 mm agree to 4 %;
+    FWHM / ELEMENTS_ACROSS_BAND (measured: l = 0.25 mm, h = 0.5 and 0.7 mm agree to 3 %;
     l = 1 mm on the 40.5 mm specimen, h = 1 and 2 mm, to 1.4 %)."""
     return float(fwhm / ELEMENTS_ACROSS_BAND)

@@ -114,3 +114,34 @@ def test_rough_top_platen_gives_the_crossed_band_pair(tmp_path):
     res = run(cfg, tmp_path / "rough", verbose=False)
     _post_peak(cfg, res)
     assert band_from_h5(tmp_path / "rough" / "fem.h5")["rotation_coherence"] < 0.4
+
+
+def _dem_quick_band(tmp_path, l, h):
+    """The paper workflow's DEM-sized specimen (band.dem_quick_config), band measured at the
+    quadrature points."""
+    from micropolar_fem.band import PlasticStrainRecorder, dem_quick_config
+
+    cfg = dem_quick_config(l, h)
+    rec = PlasticStrainRecorder()
+    res = run(cfg, tmp_path / f"l{l}h{h}", verbose=False, on_step=rec)
+    _post_peak(cfg, res)
+    g = cfg["geometry"]
+    return rec.band(g["width"], g["height"], 4.0, h / 4), band_from_h5(
+        tmp_path / f"l{l}h{h}" / "fem.h5")
+
+
+@pytest.mark.slow
+def test_dem_sized_band_follows_the_width_law_and_cauchy_limit_shrinks_with_h(tmp_path):
+    """l = 0.125 mm, h = 0.7 mm (the quick setting for a DEM band of ~5 mm): one band from the
+    weak corner whose width normal to it is the rule's (band_width_for_internal_length,
+    fitted on h = 0.5: measured 5.32 against 5.28 mm). l = 0 (Cauchy): the band narrows with
+    the mesh (h = 1 -> 0.5 mm), far outside the 10 % of mesh objectivity."""
+    from micropolar_fem.band import band_width_for_internal_length
+
+    b, g = _dem_quick_band(tmp_path, 0.125, 0.7)
+    assert g["bands_per_cut"] == 1 and g["rotation_coherence"] > 0.9
+    assert b["since_peak"]["width"] == pytest.approx(band_width_for_internal_length(0.125),
+                                                     rel=0.05)
+    assert 40 < b["since_peak"]["inclination_deg"] < 60
+    w = [_dem_quick_band(tmp_path, 0.0, h)[0]["since_peak"]["width"] for h in (1.0, 0.5)]
+    assert w[1] < 0.8 * w[0], w
