@@ -255,7 +255,8 @@ def write_report(out: Path, inputs: dict, stage_dir: Path, cfg: dict) -> Path:
             if not pat:
                 prow.append({"model": side, "pattern": m[side].get("band_error")})
         parts.append("<h3>Band patterns</h3>" + _table(prow))
-        keys = ("peak_offset", "lag", "width_ratio", "correlation", "l2", "peak_sign_agrees")
+        keys = ("peak_offset", "lag", "width_ratio", "correlation", "l2", "peak_sign_agrees",
+                "correlation_dem_smoothed")
         parts.append("<h3>Paper's horizontal cut</h3>")
         parts.append(_table([{"quantity": q, **{k: v.get(k) for k in keys}}
                              for q, v in m["quantities"].items()]))
