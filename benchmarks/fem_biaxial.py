@@ -174,7 +174,8 @@ def write_tables(res: dict) -> None:
               "points (`band.normal_band_width`, profile bins h/4, median of 4 segments along "
               "the band), gained since the peak and over the last 1 % of axial strain "
               "(active); at the end of the run (biaxial: 6 %, dem-quick: 9.9 %). The slope "
-              "is d ln(width) / d ln(h) over the rows of one (specimen, l).", "",
+              "is d ln(width) / d ln(h) over the rows of one (specimen, l). l = 0.125-1 mm on the "
+              "DEM-sized specimen: benchmarks/results/fem_band_scaling.md.", "",
               "| specimen | l mm | h mm | dofs | wall s | complete | width since peak mm | "
               "/ h | active width mm | / h | incl. deg | Newton its/step mean (max) | "
               "peak N/mm² |", "|" + "---|" * 13]
