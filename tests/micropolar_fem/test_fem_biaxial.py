@@ -124,7 +124,9 @@ def _dem_quick_band(tmp_path, l, h):
     cfg = dem_quick_config(l, h)
     rec = PlasticStrainRecorder()
     res = run(cfg, tmp_path / f"l{l}h{h}", verbose=False, on_step=rec)
-    _post_peak(cfg, res)
+    assert res.completed, res.diagnosis
+    k = int(np.argmax(rec.stress))
+    assert 0 < k < len(rec.stress) - 2 and rec.stress[-1] < 0.85 * rec.stress[k]  # softened
     g = cfg["geometry"]
     return rec.band(g["width"], g["height"], 4.0, h / 4), band_from_h5(
         tmp_path / f"l{l}h{h}" / "fem.h5")
