@@ -136,8 +136,9 @@ def _dem_quick_band(tmp_path, l, h):
 def test_dem_sized_band_follows_the_width_law_and_cauchy_limit_shrinks_with_h(tmp_path):
     """l = 0.125 mm, h = 0.7 mm (the quick setting for a DEM band of ~5 mm): one band from the
     weak corner whose width normal to it is the rule's (band_width_for_internal_length,
-    fitted on h = 0.5: measured 5.32 against 5.28 mm). l = 0 (Cauchy): the band narrows with
-    the mesh (h = 1 -> 0.5 mm), far outside the 10 % of mesh objectivity."""
+    fitted on h = 0.5: measured 5.32 against 5.28 mm). l = 0 (Cauchy): the band is a few
+    elements wide and narrows with the mesh (h = 1 -> 0.5 mm: 2.44 -> 1.57 mm), far outside
+    the 10 % of mesh objectivity (not monotone: 0.77 mm on h = 0.7)."""
     from micropolar_fem.band import band_width_for_internal_length
 
     b, g = _dem_quick_band(tmp_path, 0.125, 0.7)
@@ -147,3 +148,5 @@ def test_dem_sized_band_follows_the_width_law_and_cauchy_limit_shrinks_with_h(tm
     assert 40 < b["since_peak"]["inclination_deg"] < 60
     w = [_dem_quick_band(tmp_path, 0.0, h)[0]["since_peak"]["width"] for h in (1.0, 0.5)]
     assert w[1] < 0.8 * w[0], w
+    # set by the mesh: a few elements (measured 2.4 and 3.1 h; 1.1 h on h = 0.7 mm)
+    assert all(wi < 4 * h for wi, h in zip(w, (1.0, 0.5), strict=True)), w
