@@ -45,6 +45,12 @@ def test_every_stage_runs_and_the_numbers_flow_through(run):
     assert abs(cal["phi_peak_fit_deg"] - cal["phi_peak_dem_deg"]) < 0.5
     fem_cfg = (out / "fem" / "used_config.toml").read_text()
     assert "[material]" in fem_cfg and "width = " in fem_cfg
+    # l from the homogenised DEM band (stand-in: FWHM 4 mm, seen through the 0.5 mm MLS
+    # kernel as sqrt(4² + (2.3548 · 0.5)²) = 4.17 mm), the DEM's rough platens (tiny: h fixed)
+    assert cal["internal_length_rule"] == "band_width"
+    assert cal["dem_band_width"] == pytest.approx(4.17, rel=0.01)
+    assert cal["internal_length"] == pytest.approx(cal["dem_band_width"] / 12.0, rel=1e-12)
+    assert f"l = {cal['internal_length']!r}" in fem_cfg and 'top_platen = "rough"' in fem_cfg
     m = read_json(out / "compare" / "metrics.json")
     assert m["band_agreement"]["angle_difference_deg"] == pytest.approx(5.0, abs=0.5)
     mono = recs["dem_mono2d"]["summary"]["band"]
