@@ -175,7 +175,10 @@ def write_tables(res: dict) -> None:
               "the band), gained since the peak and over the last 1 % of axial strain "
               "(active); at the end of the run (biaxial: 6 %, dem-quick: 9.9 %). The slope "
               "is d ln(width) / d ln(h) over the rows of one (specimen, l). l = 0.125-1 mm on the "
-              "DEM-sized specimen: benchmarks/results/fem_band_scaling.md.", "",
+              "DEM-sized specimen: benchmarks/results/fem_band_scaling.md. The median of four "
+              "segments is not robust for a band a third of the specimen wide (biaxial, l = 1 "
+              "mm: two segments merge with the side; the other two agree within 4.5 %, and "
+              "the grid measure above within 1.4 %).", "",
               "| specimen | l mm | h mm | dofs | wall s | complete | width since peak mm | "
               "/ h | active width mm | / h | incl. deg | Newton its/step mean (max) | "
               "peak N/mm² |", "|" + "---|" * 13]
