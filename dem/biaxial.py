@@ -262,11 +262,11 @@ class BiaxialTest:
             nrm += [np.eye(3)[2], -np.eye(3)[2]]
             kinds += [0, 0]
             names += ["front wall (plane strain)", "back wall (plane strain)"]
-        rough = {"rough": 1.0, "smooth": 0.0}
-        friction = [rough[cfg["specimen"]["platens"]]] * 2
-        friction += [rough[cfg["specimen"]["plane_strain_walls"]]] * (dim == 3) * 2
-        walls = Walls.planes(np.array(pts), np.array(nrm), np.array(kinds), friction=friction)
         nw = len(kinds)
+        factor = {"rough": 1.0, "smooth": 0.0}  # on the grains' mu0, mu
+        sp = cfg["specimen"]
+        friction = [factor[sp["platens"]]] * 2 + [factor[sp["plane_strain_walls"]]] * (nw - 2)
+        walls = Walls.planes(np.array(pts), np.array(nrm), np.array(kinds), friction=friction)
         pids = (-(nw + 1), -(nw + 2))
         self.walls_meta = {"id": [-(w + 1) for w in range(nw)] + list(pids),
                            "kind": ["platen" if k == 1 else "wall" for k in kinds]

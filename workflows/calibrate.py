@@ -17,7 +17,7 @@ same material).
   FEM's band is as wide as the DEM's: l = w_DEM / `band_width_per_length`, w_DEM the FWHM of
   the DEM's dominant band measured by comparison's detector on the homogenised rotation
   (the width that the compare stage reports), the ratio w_FEM / l measured on the FEM of the
-  DEM-sized specimen (`internal_length_for_band_width`); the element size follows l
+  DEM-sized specimen; the element size follows l
   (h = `h_per_length` × l, not below `min_h`). Rule "grain_diameter" (the old one, and the
   fallback when the DEM has no band): l = `internal_length_factor` × the mean grain diameter.
 - FEM top platen (`top_platen`): "dem" (default) = the DEM scene's `specimen.platens`
@@ -70,13 +70,6 @@ def validate_calibration(cfg: dict) -> None:
         check_number(c, "calibrate." + name, lo=0, hi=hi, lo_open=True)
     if not isinstance(c["calibrate"]["fit_softening"], bool):
         raise ConfigError("calibrate.fit_softening", cfg["fit_softening"], "true or false")
-
-
-def internal_length_for_band_width(width: float, width_per_length: float) -> float:
-    """The internal length whose FEM band is `width` wide (FWHM): the micropolar band width
-    scales with l (for a fixed coupling number N and material; de Borst & Mühlhaus), so
-    l = w / (w_FEM / l), the ratio measured on the FEM of this specimen."""
-    return float(width) / float(width_per_length)
 
 
 def mesh_size_for_length(ell: float, h_per_length: float, min_h: float, max_h: float) -> float:
@@ -245,7 +238,9 @@ def internal_length_and_mesh(cfg: dict, geo: dict, homog_h5=None) -> dict:
         band, why = (dem_band(homog_h5) if homog_h5 is not None
                      else (None, "no homogenised DEM fields given"))
     if band is not None:
-        ell = internal_length_for_band_width(band["width"], cfg["band_width_per_length"])
+        # l = w / (w_FEM / l), the ratio measured on the FEM of this specimen (the rough-platen
+        # X; micropolar_fem.band's own law is for the smooth-platen single band)
+        ell = float(band["width"]) / float(cfg["band_width_per_length"])
         return {"internal_length": ell, "internal_length_rule": "band_width",
                 "h": mesh_size_for_length(ell, cfg["h_per_length"], cfg["min_h"], h_scaled),
                 "dem_band_width": band["width"], "dem_band_sigma_width": band["sigma_width"],
