@@ -95,11 +95,14 @@ def law_params(law: str) -> ContactParams:
     return ContactParams(E_n=E_STAR, E_t=E_T, D_n=gamma_n_at(2e-3), mu0=MU, mu=MU)
 
 
-def make_sim(scene: str, N: int, data_dir: Path, law: str = "paper") -> Simulation:
+def make_sim(scene: str, N: int, data_dir: Path, law: str = "paper",
+             orientation: bool = False) -> Simulation:
+    """The scene as a Simulation. No orientation quaternion by default: the peers'
+    nve/sphere integrates none either (omega only)."""
     base = data_dir / f"scene_{scene}_{N}"
     x, r, rho, v, w = read_scene(base.with_suffix(".data"))
     L = json.loads(base.with_suffix(".json").read_text())["L"] * 1e3
-    p = Particles.spheres(x, r, rho, v=v, omega=w)
+    p = Particles.spheres(x, r, rho, v=v, omega=w, orientation=orientation)
     pts, nrm = [], []
     for d in range(3):
         e = np.zeros(3)

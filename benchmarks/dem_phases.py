@@ -4,10 +4,12 @@ particle-step of each kernel of the fused step, called K times inside one compil
 
 Phases (one thread; the kernels are the engine's own, dem/engine.py):
   fused      sim.step(STEPS - 1): everything, list rebuilds included (builds counted)
+  +orient    the same with the 3-d orientation quaternion tracked (orientation=True; the
+             peers' nve/sphere tracks none, and no output of this engine reads it)
   contacts   contact_laws.particle_contact_forces: every row of the half list + walls
   gather     integrator.gather_kicks without kicks: sum of the second-particle shares
   +kick      gather and second half kick
-  +drift     gather, second half kick, next first half kick, drift, quaternion, travel
+  +drift     gather, second half kick, next first half kick, drift, travel
   rebuild    one neighbour-list build + history transfer, per particle (not per step)
   step(1)    sim.step(1) called from Python: the per-call path (hooks-free)
   region     an empty parallel region (numba's threading layer), µs per launch
@@ -80,6 +82,9 @@ def phases(scene: str, N: int) -> dict:
     b0 = sim.neighbour_builds
     out = {"fused": cpu(lambda: sim.step(STEPS[scene] - 1)) * 1e6 / (N * (STEPS[scene] - 1)),
            "builds": sim.neighbour_builds - b0}
+    so = make_sim(scene, N, DATA, orientation=True)
+    so.step(1)
+    out["+orient"] = cpu(lambda: so.step(STEPS[scene] - 1)) * 1e6 / (N * (STEPS[scene] - 1))
     out["rebuild"] = cpu(lambda: [sim._rebuild() for _ in range(3)]) * 1e6 / (3 * N)
     K = max(10, int(1e6 / N))
     P, F, B = sim._kernel_args()
@@ -123,7 +128,7 @@ def main(argv=None):
                 sample_load()
                 print(scene, N, {k: round(v, 4) for k, v in runs[(scene, N)][-1].items()},
                       flush=True)
-    keys = ["fused", "contacts", "gather", "+kick", "+drift", "step(1)", "rebuild"]
+    keys = ["fused", "+orient", "contacts", "gather", "+kick", "+drift", "step(1)", "rebuild"]
     rows, results = [], []
     for (scene, N), rs in runs.items():
         med = {k: statistics.median(r[k] for r in rs) for k in keys + ["builds"]}

@@ -3,7 +3,8 @@
 For spheres the gyroscopic term of eq. (1) vanishes, so omega obeys I d(omega)/dt = M.
 A step: half kick (v, omega), drift (x), accumulate phi += omega dt (the small-increment
 rotation vector DESIGN.md §3 asks for), and in 3-d advance the orientation quaternion
-q <- exp(omega dt/2) q (visualisation only); then new forces, then the second half kick.
+q <- exp(omega dt/2) q where Particles.quat is tracked (visualisation only; a quarter of a
+loose packing's step); then new forces, then the second half kick.
 The dashpot acts on the half-step velocities, as in LAMMPS/LIGGGHTS nve/sphere.
 2-d: D = 2 translational and one rotational component (about e3); no 3-d work.
 
@@ -75,7 +76,7 @@ def kick_drift_particle(DIM, i, x, v, om, phi, quat, force, torque, mass, inerti
     for d in range(rdim):
         om[i, d] += b * torque[i, d]
         phi[i, d] += dt * om[i, d]
-    if rdim == 3:
+    if rdim == 3 and quat.shape[0] > 0:  # the orientation is tracked (Particles.quat)
         _rotate_quaternion(quat, i, om[i, 0], om[i, 1], om[i, 2], dt)
     g = radius[i] - r_build[i]
     if g > 0.0:

@@ -3,7 +3,9 @@
 2-d scenes are spheres whose centres move in the x1-x2 plane and rotate about e3 only:
 positions have D = 2 columns and angular quantities R = 1 column; mass and inertia are those
 of the sphere in both cases. `group` is 0 for interior grains and 1 for membrane grains (set
-by the biaxial module).
+by the biaxial module). The 3-d orientation quaternion is integrated only where a scene asks
+for it (`quat` not None, `Particles.spheres(..., orientation=True)`): no output reads it, and
+it was a quarter of a loose packing's step.
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ class Particles:
     mass: np.ndarray  # (N,)
     inertia: np.ndarray  # (N,) 2/5 m r^2, also in 2-d (the grains are spheres)
     group: np.ndarray  # (N,) uint8: 0 interior, 1 membrane
-    quat: np.ndarray | None  # (N, 4) orientation (w, x, y, z) in 3-d only, for visualisation
+    quat: np.ndarray | None  # (N, 4) orientation (w, x, y, z), 3-d, if tracked (else None)
     x0: np.ndarray  # (N, D) reference positions (u = x - x0)
 
     def __post_init__(self):
@@ -42,8 +44,9 @@ class Particles:
             if getattr(self, name).shape != shape:
                 raise ValueError(f"particles.{name} has shape {getattr(self, name).shape}; "
                                  f"allowed: {shape}")
-        if d == 3 and (self.quat is None or self.quat.shape != (n, 4)):
-            raise ValueError("particles.quat must be (N, 4) in 3-d")
+        if self.quat is not None and (d == 2 or self.quat.shape != (n, 4)):
+            raise ValueError(f"particles.quat has shape {self.quat.shape}; allowed: None or "
+                             f"(N, 4) = {(n, 4)} in 3-d, None in 2-d")
         if np.any(self.radius <= 0) or np.any(self.mass <= 0):
             raise ValueError("particle radii and masses must be > 0")
 
@@ -56,8 +59,10 @@ class Particles:
         return self.x.shape[0]
 
     @classmethod
-    def spheres(cls, x, radius, density, v=None, omega=None) -> Particles:
-        """Spheres of the given radii and density (t/mm^3), at rest unless v/omega given."""
+    def spheres(cls, x, radius, density, v=None, omega=None,
+                orientation: bool = False) -> Particles:
+        """Spheres of the given radii and density (t/mm^3), at rest unless v/omega given;
+        orientation: also track the 3-d orientation quaternion (from the identity)."""
         x = np.array(x, dtype=np.float64, ndmin=2)
         n, d = x.shape
         rdim = 1 if d == 2 else 3
@@ -69,7 +74,7 @@ class Particles:
         omega = (np.zeros((n, rdim)) if omega is None
                  else np.array(omega, dtype=np.float64).reshape(n, rdim))
         quat = None
-        if d == 3:
+        if d == 3 and orientation:
             quat = np.zeros((n, 4))
             quat[:, 0] = 1.0
         return cls(x=x, v=v, omega=omega, phi=np.zeros((n, rdim)), radius=radius, mass=mass,

@@ -46,3 +46,7 @@ from .study import rev_size_study, write_study
 __all__ = ["DemFile", "derived_fields", "homogenise", "homogenise_frame",
            "interpolate_to_grid", "open_dem", "read_homog", "rev_size_study", "run",
            "scalar_field", "select_centres", "write_study"]
+
+from common.numba_cache import drop_stale_cache
+
+drop_stale_cache(__file__)  # cached kernels inline code from sibling files

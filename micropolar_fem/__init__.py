@@ -11,3 +11,7 @@ band measures and the band-width rule: `band.band_from_h5`, `band.normal_band_wi
 # h5py must be loaded before dolfinx.fem.petsc: the other order fails inside h5py with
 # "ValueError: Not a datatype" (measured here with h5py 3.16 / dolfinx 0.11 wheels).
 import h5py  # noqa: F401
+
+from common.numba_cache import drop_stale_cache
+
+drop_stale_cache(__file__)  # cached kernels inline code from sibling files

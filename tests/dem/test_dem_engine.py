@@ -15,7 +15,7 @@ from dem.walls import Walls
 RHO = 2.65e-9
 
 
-def _cloud(dim, n_side, seed, speed=3000.0, spacing=2.05):
+def _cloud(dim, n_side, seed, speed=3000.0, spacing=2.05, orientation=False):
     rng = np.random.default_rng(seed)
     g = np.arange(n_side) * spacing
     x = np.stack(np.meshgrid(*[g] * dim, indexing="ij"), -1).reshape(-1, dim)
@@ -23,7 +23,8 @@ def _cloud(dim, n_side, seed, speed=3000.0, spacing=2.05):
     r = rng.uniform(0.6, 1.0, len(x))
     rdim = 1 if dim == 2 else 3
     return Particles.spheres(x, r, RHO, v=rng.uniform(-speed, speed, x.shape),
-                             omega=rng.uniform(-3000, 3000, (len(x), rdim)))
+                             omega=rng.uniform(-3000, 3000, (len(x), rdim)),
+                             orientation=orientation)
 
 
 def _box(dim, L):
@@ -134,7 +135,7 @@ def test_resume_is_bitwise_identical_and_paths_agree(dim):
     n = 8 if dim == 2 else 4
 
     def make():
-        p = _cloud(dim, n, 7)
+        p = _cloud(dim, n, 7, orientation=True)
         walls = _box(dim, 2.05 * n - 0.8)
         walls.kind[-1] = 1
         walls.velocity[-1, -1] = -200.0  # a moving platen
@@ -161,6 +162,7 @@ def test_resume_is_bitwise_identical_and_paths_agree(dim):
         assert ref.energies() == other.energies()
     assert ref.energies()["dissipated_friction"] > 0
     if dim == 3:
+        assert not np.all(ref.particles.quat[:, 0] == 1.0)  # the orientation was integrated
         np.testing.assert_array_equal(ref.particles.quat, resumed.particles.quat)
     # the state_dict holds copies
     d["x"][:] = 0.0
@@ -271,6 +273,29 @@ def test_hook_force_and_gravity_free_flight():
     sim.step(1000)
     a = F / p.mass[0] + np.array([0.0, 0.0, -9810.0])
     np.testing.assert_allclose(p.x[0], 0.5 * a * sim.t**2, rtol=1e-9)
+
+
+def test_orientation_quaternion_of_a_free_spin_is_the_closed_form():
+    """A free sphere spinning at constant omega: q(t) = (cos(|w|t/2), sin(|w|t/2) w/|w|),
+    unit length to round-off; without orientation=True no quaternion is kept or updated."""
+    w = np.array([[3.0e4, -1.0e4, 2.0e4]])  # rad/s: 1.9 rad per 50 us
+    p = Particles.spheres([[0.0, 0.0, 0.0]], 1.0, RHO, omega=w, orientation=True)
+    sim = Simulation(p, None, ContactParams(D_n=0.0), dt=1e-8)
+    sim.step(5000)
+    ang = np.linalg.norm(w) * sim.t
+    exact = np.concatenate([[math.cos(ang / 2)], math.sin(ang / 2) * w[0] / np.linalg.norm(w)])
+    # the per-step series is exact to round-off: the error is 5000 steps of round-off
+    np.testing.assert_allclose(p.quat[0], exact, atol=1e-10)
+    assert abs(np.linalg.norm(p.quat[0]) - 1.0) < 1e-13
+    np.testing.assert_allclose(p.phi[0], w[0] * sim.t, rtol=1e-12)
+    q = Particles.spheres([[0.0, 0.0, 0.0]], 1.0, RHO, omega=w)
+    Simulation(q, None, ContactParams(D_n=0.0), dt=1e-8).step(10)
+    assert q.quat is None
+    with pytest.raises(ValueError, match="quat"):
+        Particles(x=np.zeros((1, 2)), v=np.zeros((1, 2)), omega=np.zeros((1, 1)),
+                  phi=np.zeros((1, 1)), radius=np.ones(1), mass=np.ones(1),
+                  inertia=np.ones(1), group=np.zeros(1), quat=np.zeros((1, 4)),
+                  x0=np.zeros((1, 2)))
 
 
 def test_scene_needs_only_what_it_uses():
