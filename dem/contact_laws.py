@@ -49,6 +49,12 @@ from numba import njit, prange
 
 from .integrator import CHUNK
 
+# LLVM fast-math flags of the contact pass only: fused multiply-adds, reciprocals,
+# reassociation, approximate functions, no signed zeros; NaN and inf keep their IEEE
+# meaning (nnan/ninf are not set, so check_state still sees a diverged run). Every path
+# (fused, hooks, any thread count) runs this one kernel: the bitwise tests still hold.
+FASTMATH = {"contract", "arcp", "reassoc", "afn", "nsz"}
+
 
 @dataclass(frozen=True)
 class ContactParams:
@@ -441,14 +447,14 @@ def _contact_forces_all(DIM, x, v, om, radius, mass, gravity, has_gravity, prm, 
                              chunk_wf)
 
 
-@njit(cache=True, error_model="numpy", parallel=True)
+@njit(cache=True, error_model="numpy", parallel=True, fastmath=FASTMATH)
 def _contact_forces_3d(x, v, om, radius, mass, gravity, has_gravity, prm, friction, dt,
                        update, nl, hist, walls, whist, force, torque, work, chunk_wf):
     _contact_forces_all(3, x, v, om, radius, mass, gravity, has_gravity, prm, friction, dt,
                         update, nl, hist, walls, whist, force, torque, work, chunk_wf)
 
 
-@njit(cache=True, error_model="numpy", parallel=True)
+@njit(cache=True, error_model="numpy", parallel=True, fastmath=FASTMATH)
 def _contact_forces_2d(x, v, om, radius, mass, gravity, has_gravity, prm, friction, dt,
                        update, nl, hist, walls, whist, force, torque, work, chunk_wf):
     _contact_forces_all(2, x, v, om, radius, mass, gravity, has_gravity, prm, friction, dt,
