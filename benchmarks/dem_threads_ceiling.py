@@ -28,17 +28,12 @@ from benchmarks.dem_common import sample_load, write_results  # noqa: E402
 
 DATA = Path("/tmp/dem-peers-data")
 CHILD = """
-import json, sys, time
+import json, sys
 sys.path.insert(0, {root!r})
-import numba
 from pathlib import Path
-from benchmarks.dem_peers import STEPS, make_sim
-numba.set_num_threads({threads})
-sim = make_sim({scene!r}, {N}, Path({data!r}))
-sim.step(1)
-t0 = time.perf_counter()
-sim.step(STEPS[{scene!r}] - 1)
-print(json.dumps({{"us": (time.perf_counter() - t0) * 1e6 / ({N} * (STEPS[{scene!r}] - 1))}}))
+from benchmarks.dem_peers import run_project_once
+r = run_project_once({scene!r}, {N}, Path({data!r}), {threads}, "paper")
+print(json.dumps({{"us": r["us"]}}))
 """
 
 

@@ -430,11 +430,9 @@ def chunk_contact_forces(DIM, c, x, v, om, radius, mass, gravity, has_gravity, p
             force[i, 2] = fz
             torque[i, 1] = ty
             torque[i, 2] = tz
-        if update:  # (no store where the particle's contacts did no work)
-            if wfric != 0.0:
-                work[i, 0] += wfric
-            if wdamp != 0.0:
-                work[i, 1] += wdamp
+        if update:
+            work[i, 0] += wfric
+            work[i, 1] += wdamp
 
 
 @njit(cache=True, error_model="numpy", inline="always")
