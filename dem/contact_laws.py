@@ -218,7 +218,8 @@ def chunk_contact_forces(DIM, c, x, v, om, radius, mass, gravity, has_gravity, p
     for w in range(chunk_wf.shape[1]):
         for d in range(DIM):
             chunk_wf[c, w, d] = 0.0
-    for i in range(c * CHUNK, min(n, (c + 1) * CHUNK)):
+    for k_ in range(c * CHUNK, min(n, (c + 1) * CHUNK)):
+        i = np.uint32(k_)  # unsigned: no negative-index wraparound
         g_t = D_t
         ri = radius[i]
         mi = mass[i]

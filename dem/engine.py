@@ -43,7 +43,7 @@ from .integrator import (
     move_walls,
     n_chunks,
 )
-from .neighbours import NeighbourList, transfer_history, transpose, wall_travel2
+from .neighbours import NeighbourList, transfer_history, wall_travel2
 from .particles import Particles
 from .walls import Walls
 
@@ -489,11 +489,9 @@ class Simulation:
         sim.step_count = int(a["step_count"])
         sim._acc, sim._work = a["acc"], a["work"]
         nl = NeighbourList(sim.skin)
-        nl.row, nl.nbr = a["nl_row"], a["nl_nbr"]
-        nl.first = np.repeat(np.arange(p.n, dtype=np.int64), np.diff(nl.row))
-        nl.tr_row, nl.tr_slot = transpose(p.n, nl.row, nl.nbr)
+        nl.set_pairs(a["nl_row"], a["nl_nbr"], a["nl_wrow"], a["nl_wnbr"])
         nl.x_build, nl.r_build = a["nl_x_build"], a["nl_r_build"]
-        nl.wrow, nl.wnbr, nl.wp_build = a["nl_wrow"], a["nl_wnbr"], a["nl_wp_build"]
+        nl.wp_build = a["nl_wp_build"]
         nl.n_builds = int(a["n_builds"])
         sim._nl = nl
         sim._hist = tuple(a["hist_" + k] for k in HIST_KEYS)

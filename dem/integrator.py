@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 from numba import njit, prange
 
 CHUNK = 256
@@ -145,7 +146,8 @@ def _kick_drift_all(DIM, x, v, om, phi, quat, force, torque, mass, inertia, dt, 
     n = x.shape[0]
     for c in prange(chunk_max.shape[0]):
         m = 0.0
-        for i in range(c * CHUNK, min(n, (c + 1) * CHUNK)):
+        for k_ in range(c * CHUNK, min(n, (c + 1) * CHUNK)):
+            i = np.uint32(k_)  # unsigned: no negative-index wraparound
             t2 = kick_drift_particle(DIM, i, x, v, om, phi, quat, force, torque, mass, inertia, dt,
                                  x_build, r_build, radius)
             if t2 > m:
@@ -162,7 +164,8 @@ def _gather_kicks_all(DIM, integrate, drift, tr_row, tr_slot, state, fj, tqj, x,
     n = x.shape[0]
     for c in prange(chunk_max.shape[0]):
         m = 0.0
-        for j in range(c * CHUNK, min(n, (c + 1) * CHUNK)):
+        for k_ in range(c * CHUNK, min(n, (c + 1) * CHUNK)):
+            j = np.uint32(k_)  # unsigned: no negative-index wraparound
             _gather_one(DIM, j, tr_row, tr_slot, state, fj, tqj, force, torque)
             t2 = finish_particle(DIM, integrate, drift, j, x, v, om, phi, quat, force, torque,
                                  mass, inertia, dt, x_build, r_build, radius)
@@ -200,13 +203,15 @@ def kick_drift(x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build, r
 
 @njit(cache=True, error_model="numpy", parallel=True)
 def _kick_2(v, om, force, torque, mass, inertia, dt):
-    for i in prange(v.shape[0]):
+    for k_ in prange(v.shape[0]):
+        i = np.uint32(k_)
         kick_particle(2, i, v, om, force, torque, mass, inertia, dt)
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
 def _kick_3(v, om, force, torque, mass, inertia, dt):
-    for i in prange(v.shape[0]):
+    for k_ in prange(v.shape[0]):
+        i = np.uint32(k_)
         kick_particle(3, i, v, om, force, torque, mass, inertia, dt)
 
 

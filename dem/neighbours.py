@@ -266,6 +266,12 @@ def brute_force_pairs(x, radius, skin):
     return np.concatenate(out).astype(np.int64)
 
 
+# Index type of the lists the force and gather kernels read: unsigned, so that Numba emits
+# no negative-index wraparound for the particles and slots they address (-10 % dense,
+# -20 % loose per particle-step on the peer scene, one thread); 2^32 slots are plenty.
+INDEX = np.uint32
+
+
 class NeighbourList:
     """Half Verlet list with skin; rebuilt when max travel > skin/2."""
 
@@ -274,29 +280,37 @@ class NeighbourList:
             raise ValueError(f"skin = {skin!r}; allowed: > 0")
         self.skin = float(skin)
         self.n_builds = 0
-        self.row = np.zeros(1, np.int64)
-        self.nbr = np.zeros(0, np.int64)
+        self.row = np.zeros(1, INDEX)
+        self.nbr = np.zeros(0, INDEX)
         self.first = np.zeros(0, np.int64)
-        self.tr_row = np.zeros(1, np.int64)
-        self.tr_slot = np.zeros(0, np.int64)
+        self.tr_row = np.zeros(1, INDEX)
+        self.tr_slot = np.zeros(0, INDEX)
         self.x_build = np.zeros((0, 0))
         self.r_build = np.zeros(0)
-        self.wrow = np.zeros(1, np.int64)
-        self.wnbr = np.zeros(0, np.int64)
+        self.wrow = np.zeros(1, INDEX)
+        self.wnbr = np.zeros(0, INDEX)
         self.wp_build = np.zeros((0, 0))
 
     def build(self, x, radius, wall_point=None, wall_normal=None):
         n, dim = x.shape
         if wall_point is None:
             wall_point = wall_normal = np.zeros((0, dim))
-        self.wrow, self.wnbr = wall_candidates(x, radius, wall_point, wall_normal, self.skin)
+        wrow, wnbr = wall_candidates(x, radius, wall_point, wall_normal, self.skin)
         self.wp_build = wall_point.copy()
-        self.row, self.nbr = build_pairs(x, radius, self.skin)
-        self.first = np.repeat(np.arange(n, dtype=np.int64), np.diff(self.row))
-        self.tr_row, self.tr_slot = transpose(n, self.row, self.nbr)
+        self.set_pairs(*build_pairs(x, radius, self.skin), wrow, wnbr)
         self.x_build = x.copy()
         self.r_build = radius.copy()
         self.n_builds += 1
+
+    def set_pairs(self, row, nbr, wrow, wnbr):
+        """Install the CSR rows of the pairs (row, nbr) and wall candidates (wrow, wnbr)
+        with INDEX entries, and derive the pairs' first particles and the transpose."""
+        n = row.shape[0] - 1
+        self.row, self.nbr, self.wrow, self.wnbr = (np.asarray(a).astype(INDEX)
+                                                    for a in (row, nbr, wrow, wnbr))
+        self.first = np.repeat(np.arange(n, dtype=np.int64), np.diff(self.row))
+        self.tr_row, self.tr_slot = (a.astype(INDEX) for a in transpose(n, self.row,
+                                                                        self.nbr))
 
     def needs_rebuild(self, x, radius, wall_point=None) -> bool:
         """Some particle or wall travelled more than skin/2 since the build."""
