@@ -8,6 +8,7 @@ Phases (one thread; the kernels are the engine's own, dem/engine.py):
              peers' nve/sphere tracks none, and no output of this engine reads it)
   contacts   contact_laws.particle_contact_forces: every row of the half list + walls
   gather     integrator.gather_kicks without kicks: sum of the second-particle shares
+             (the incoming flags restored after each call, as the force pass sets them)
   +kick      gather and second half kick
   +drift     gather, second half kick, next first half kick, drift, travel
   rebuild    one neighbour-list build + history transfer, per particle (not per step)
@@ -51,11 +52,13 @@ def _loop_contacts(K, x, v, om, radius, mass, gravity, has_g, prm, friction, dt,
 
 
 @njit(cache=True)
-def _loop_gather(K, integrate, drift, tr_row, tr_slot, state, fj, tqj, x, v, om, phi, quat,
-                 force, torque, mass, inertia, dt, xb, rb, radius, cmax):
+def _loop_gather(K, integrate, drift, tr_row, tr_slot, incoming, state, fj, tqj, x, v, om, phi,
+                 quat, force, torque, mass, inertia, dt, xb, rb, radius, cmax):
+    flags = incoming.copy()  # as the force pass leaves them (the gather clears them)
     for _ in range(K):
-        gather_kicks(integrate, drift, tr_row, tr_slot, state, fj, tqj, x, v, om, phi, quat,
-                     force, torque, mass, inertia, dt, xb, rb, radius, cmax)
+        gather_kicks(integrate, drift, tr_row, tr_slot, incoming, state, fj, tqj, x, v, om,
+                     phi, quat, force, torque, mass, inertia, dt, xb, rb, radius, cmax)
+        incoming[:] = flags
 
 
 @njit(cache=True, parallel=True)
@@ -97,7 +100,7 @@ def phases(scene: str, N: int) -> dict:
     dt_probe = 1e-12  # kicks and drifts that leave the scene where it is
     for name, integ, drift in (("gather", False, False), ("+kick", True, False),
                                ("+drift", True, True)):
-        g_args = (integ, drift, nl[2], nl[3], h[0], h[4], h[5], x, v, om, phi, quat,
+        g_args = (integ, drift, nl[2], nl[3], nl[6], h[0], h[4], h[5], x, v, om, phi, quat,
                   sim.force, sim.torque, mass, inertia, dt_probe, B[0], B[1], radius, B[2])
         out[name] = cpu(lambda a=g_args: _loop_gather(K, *a)) * 1e6 / (K * N)
     s1 = make_sim(scene, N, DATA)

@@ -47,7 +47,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit, prange
 
-from .integrator import CHUNK
+from .integrator import CHUNK, flat
 
 # LLVM fast-math flags of the contact pass only: fused multiply-adds, reciprocals,
 # reassociation, approximate functions, no signed zeros; NaN and inf keep their IEEE
@@ -209,12 +209,13 @@ def chunk_contact_forces(DIM, c, x, v, om, radius, mass, gravity, has_gravity, p
     component. The arrays are unpacked once per chunk: unpacking the tuples per particle
     made the kernel 4x slower."""
     E_n, E_t, D_n, mu0, mu, D_t, tsuji, c_damp = prm
-    row, nbr, wrow, wnbr = nl[0], nl[1], nl[4], nl[5]
+    row, nbr, wrow, wnbr, incoming = nl[0], nl[1], nl[4], nl[5], nl[6]
     state, xi, diss, fdp, fj, tqj = hist
     wp, wn, wv, wfr = walls
     wstate, wxi, wdiss, wfdp, wf = whist
     damping = D_n > 0.0 or tsuji
-    n = x.shape[0]
+    R = 1 if DIM == 2 else 3
+    n = radius.shape[0]
     for w in range(chunk_wf.shape[1]):
         for d in range(DIM):
             chunk_wf[c, w, d] = 0.0
@@ -236,25 +237,25 @@ def chunk_contact_forces(DIM, c, x, v, om, radius, mass, gravity, has_gravity, p
             fy = mi * gravity[1]
             if DIM == 3:
                 fz = mi * gravity[2]
-        xi0 = x[i, 0]
-        xi1 = x[i, 1]
-        xi2 = x[i, 2] if DIM == 3 else 0.0
-        vi0 = v[i, 0]
-        vi1 = v[i, 1]
-        vi2 = v[i, 2] if DIM == 3 else 0.0
-        wi0 = om[i, 0]
-        wi1 = om[i, 1] if DIM == 3 else 0.0
-        wi2 = om[i, 2] if DIM == 3 else 0.0
+        xi0 = x[DIM * i]
+        xi1 = x[DIM * i + 1]
+        xi2 = x[DIM * i + 2] if DIM == 3 else 0.0
+        vi0 = v[DIM * i]
+        vi1 = v[DIM * i + 1]
+        vi2 = v[DIM * i + 2] if DIM == 3 else 0.0
+        wi0 = om[R * i]
+        wi1 = om[R * i + 1] if DIM == 3 else 0.0
+        wi2 = om[R * i + 2] if DIM == 3 else 0.0
         # --- particle pairs (i, j), j > i, in this row of the half list
         for s in range(row[i], row[i + 1]):
             j = nbr[s]
             rj = radius[j]
-            dx = xi0 - x[j, 0]
-            dy = xi1 - x[j, 1]
+            dx = xi0 - x[DIM * j]
+            dy = xi1 - x[DIM * j + 1]
             d2 = dx * dx + dy * dy
             dz = 0.0
             if DIM == 3:
-                dz = xi2 - x[j, 2]
+                dz = xi2 - x[DIM * j + 2]
                 d2 += dz * dz
             rsum = ri + rj
             if d2 >= rsum * rsum:
@@ -265,7 +266,7 @@ def chunk_contact_forces(DIM, c, x, v, om, radius, mass, gravity, has_gravity, p
                         fdp[s] = 0.0
                     if friction:
                         for k in range(DIM):
-                            xi[s, k] = 0.0
+                            xi[DIM * s + k] = 0.0
                 continue
             dist = math.sqrt(d2)
             inv = 1.0 / dist
@@ -278,17 +279,17 @@ def chunk_contact_forces(DIM, c, x, v, om, radius, mass, gravity, has_gravity, p
             rstar = ri * rj / rsum
             # relative velocity of the contact point, v_rel = dv - (ai w_i + aj w_j) x n
             if DIM == 3:
-                W0 = ai * wi0 + aj * om[j, 0]
-                W1 = ai * wi1 + aj * om[j, 1]
-                W2 = ai * wi2 + aj * om[j, 2]
-                vr0 = vi0 - v[j, 0] - (W1 * nz - W2 * ny)
-                vr1 = vi1 - v[j, 1] - (W2 * nx - W0 * nz)
-                vr2 = vi2 - v[j, 2] - (W0 * ny - W1 * nx)
+                W0 = ai * wi0 + aj * om[R * j]
+                W1 = ai * wi1 + aj * om[R * j + 1]
+                W2 = ai * wi2 + aj * om[R * j + 2]
+                vr0 = vi0 - v[DIM * j] - (W1 * nz - W2 * ny)
+                vr1 = vi1 - v[DIM * j + 1] - (W2 * nx - W0 * nz)
+                vr2 = vi2 - v[DIM * j + 2] - (W0 * ny - W1 * nx)
                 vn = vr0 * nx + vr1 * ny + vr2 * nz
             else:
-                W2 = ai * wi0 + aj * om[j, 0]
-                vr0 = vi0 - v[j, 0] + W2 * ny
-                vr1 = vi1 - v[j, 1] - W2 * nx
+                W2 = ai * wi0 + aj * om[R * j]
+                vr0 = vi0 - v[DIM * j] + W2 * ny
+                vr1 = vi1 - v[DIM * j + 1] - W2 * nx
                 vr2 = 0.0
                 vn = vr0 * nx + vr1 * ny
             if tsuji:
@@ -309,43 +310,44 @@ def chunk_contact_forces(DIM, c, x, v, om, radius, mass, gravity, has_gravity, p
             ft2 = 0.0
             st = 1
             if friction:
-                x2 = xi[s, 2] if DIM == 3 else 0.0
+                x2 = xi[DIM * s + 2] if DIM == 3 else 0.0
                 x0, x1, x2, ft0, ft1, ft2, st, wk, wd = tangential_spring_force(
-                    xi[s, 0], xi[s, 1], x2, nx, ny, nz, vr0 - vn * nx, vr1 - vn * ny,
+                    xi[DIM * s], xi[DIM * s + 1], x2, nx, ny, nz, vr0 - vn * nx, vr1 - vn * ny,
                     vr2 - vn * nz, f_n, E_t, g_t, mu0, mu, dt, update, state[s])
                 if update:
-                    xi[s, 0] = x0
-                    xi[s, 1] = x1
+                    xi[DIM * s] = x0
+                    xi[DIM * s + 1] = x1
                     if DIM == 3:
-                        xi[s, 2] = x2
+                        xi[DIM * s + 2] = x2
                     if wk != 0.0:
                         diss[s] += wk
                         wfric += wk
                     wdamp += wd
             state[s] = st
+            incoming[j] = 1  # other threads may write the same 1 (benign)
             f0 = f_n * nx + ft0
             f1 = f_n * ny + ft1
             fx += f0
             fy += f1
-            fj[s, 0] = -f0
-            fj[s, 1] = -f1
+            fj[DIM * s] = -f0
+            fj[DIM * s + 1] = -f1
             if DIM == 3:
                 f2 = f_n * nz + ft2
                 fz += f2
-                fj[s, 2] = -f2
+                fj[DIM * s + 2] = -f2
                 c0 = ny * ft2 - nz * ft1  # n x f_t; l_i = -ai n, l_j = +aj n
                 c1 = nz * ft0 - nx * ft2
                 c2 = nx * ft1 - ny * ft0
                 tx -= ai * c0
                 ty -= ai * c1
                 tz -= ai * c2
-                tqj[s, 0] = -aj * c0
-                tqj[s, 1] = -aj * c1
-                tqj[s, 2] = -aj * c2
+                tqj[R * s] = -aj * c0
+                tqj[R * s + 1] = -aj * c1
+                tqj[R * s + 2] = -aj * c2
             else:
                 c2 = nx * ft1 - ny * ft0
                 tx -= ai * c2
-                tqj[s, 0] = -aj * c2
+                tqj[R * s] = -aj * c2
         # --- walls: infinite radius (r* = r_i, m* = m_i), contact point at the foot of the centre
         for q in range(wrow[i], wrow[i + 1]):
             w = wnbr[q]
@@ -424,25 +426,29 @@ def chunk_contact_forces(DIM, c, x, v, om, radius, mass, gravity, has_gravity, p
                 tz -= h * (nx * ft1 - ny * ft0)
             else:
                 tx -= h * (nx * ft1 - ny * ft0)
-        force[i, 0] = fx
-        force[i, 1] = fy
-        torque[i, 0] = tx
+        force[DIM * i] = fx
+        force[DIM * i + 1] = fy
+        torque[R * i] = tx
         if DIM == 3:
-            force[i, 2] = fz
-            torque[i, 1] = ty
-            torque[i, 2] = tz
+            force[DIM * i + 2] = fz
+            torque[R * i + 1] = ty
+            torque[R * i + 2] = tz
         if update:
-            work[i, 0] += wfric
-            work[i, 1] += wdamp
+            work[2 * i] += wfric
+            work[2 * i + 1] += wdamp
 
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _contact_forces_all(DIM, x, v, om, radius, mass, gravity, has_gravity, prm, friction, dt,
                         update, nl, hist, walls, whist, force, torque, work, chunk_wf):
-    """Threaded pass: every particle's own row; second-particle shares stay in the slots."""
+    """Threaded pass: every particle's own row; second-particle shares stay in the slots.
+    The (N, D) arrays are passed on as flat views (integrator.flat)."""
+    state, xi, diss, fdp, fj, tqj = hist
+    flat_hist = (state, flat(xi), diss, fdp, flat(fj), flat(tqj))
+    xf, vf, omf, ff, tf, wkf = flat(x), flat(v), flat(om), flat(force), flat(torque), flat(work)
     for c in prange(chunk_wf.shape[0]):
-        chunk_contact_forces(DIM, c, x, v, om, radius, mass, gravity, has_gravity, prm,
-                             friction, dt, update, nl, hist, walls, whist, force, torque, work,
+        chunk_contact_forces(DIM, c, xf, vf, omf, radius, mass, gravity, has_gravity, prm,
+                             friction, dt, update, nl, flat_hist, walls, whist, ff, tf, wkf,
                              chunk_wf)
 
 

@@ -117,7 +117,7 @@ def forces_and_kicks(integrate, drift, P, F, prm, friction, gravity, has_gravity
     x_build, r_build, chunk_max, chunk_wf = B
     particle_contact_forces(x, v, om, radius, mass, gravity, has_gravity, prm, friction, dt,
                             update, nl, hist, walls, whist, force, torque, work, chunk_wf)
-    gather_kicks(integrate, drift, nl[2], nl[3], hist[0], hist[4], hist[5], x, v, om, phi,
+    gather_kicks(integrate, drift, nl[2], nl[3], nl[6], hist[0], hist[4], hist[5], x, v, om, phi,
                  quat, force, torque, mass, inertia, dt, x_build, r_build, radius, chunk_max)
     acc[1] += wall_reactions(chunk_wf, walls[2], dt, wall_force)
 

@@ -111,10 +111,13 @@ def finish_particle(DIM, integrate, drift, i, x, v, om, phi, quat, force, torque
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _gather_one(DIM, j, tr_row, tr_slot, state, fj, tqj, force, torque):
+def _gather_one(DIM, j, tr_row, tr_slot, incoming, state, fj, tqj, force, torque):
     """Add the shares of the slots where j is the second particle: first their sum in slot
     order (increasing first particle), then onto j's own row sum. The serial pass's
     scatter (engine.py) performs exactly these operations, so both give the same bits."""
+    if incoming[j] == 0:  # no open contact has j as its second particle
+        return
+    incoming[j] = 0
     f0 = 0.0
     f1 = 0.0
     f2 = 0.0
@@ -141,6 +144,14 @@ def _gather_one(DIM, j, tr_row, tr_slot, state, fj, tqj, force, torque):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def flat(a):
+    """The C-contiguous array a as a 1-d view: element (i, d) of an (N, D) array at D i + d.
+    Numba addresses a 2-d element with a multiplication by the run-time row length (held
+    on the stack in the large force kernel); with a literal D it is an address shift."""
+    return a.reshape(a.size)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def _kick_drift_all(DIM, x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build,
                     r_build, radius, chunk_max):
     n = x.shape[0]
@@ -156,8 +167,8 @@ def _kick_drift_all(DIM, x, v, om, phi, quat, force, torque, mass, inertia, dt, 
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _gather_kicks_all(DIM, integrate, drift, tr_row, tr_slot, state, fj, tqj, x, v, om, phi,
-                      quat, force, torque, mass, inertia, dt, x_build, r_build, radius,
+def _gather_kicks_all(DIM, integrate, drift, tr_row, tr_slot, incoming, state, fj, tqj, x, v,
+                      om, phi, quat, force, torque, mass, inertia, dt, x_build, r_build, radius,
                       chunk_max):
     """Threaded gather; with integrate the second half kick, with drift also the next
     step's first half kick and drift (chunk_max as in kick_drift)."""
@@ -166,7 +177,7 @@ def _gather_kicks_all(DIM, integrate, drift, tr_row, tr_slot, state, fj, tqj, x,
         m = 0.0
         for k_ in range(c * CHUNK, min(n, (c + 1) * CHUNK)):
             j = np.uint32(k_)  # unsigned: no negative-index wraparound
-            _gather_one(DIM, j, tr_row, tr_slot, state, fj, tqj, force, torque)
+            _gather_one(DIM, j, tr_row, tr_slot, incoming, state, fj, tqj, force, torque)
             t2 = finish_particle(DIM, integrate, drift, j, x, v, om, phi, quat, force, torque,
                                  mass, inertia, dt, x_build, r_build, radius)
             if t2 > m:
@@ -225,29 +236,31 @@ def kick(v, om, force, torque, mass, inertia, dt):
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
-def _gather_kicks_2(integrate, drift, tr_row, tr_slot, state, fj, tqj, x, v, om, phi, quat,
-                    force, torque, mass, inertia, dt, x_build, r_build, radius, chunk_max):
-    _gather_kicks_all(2, integrate, drift, tr_row, tr_slot, state, fj, tqj, x, v, om, phi,
-                      quat, force, torque, mass, inertia, dt, x_build, r_build, radius,
-                      chunk_max)
+def _gather_kicks_2(integrate, drift, tr_row, tr_slot, incoming, state, fj, tqj, x, v, om,
+                    phi, quat, force, torque, mass, inertia, dt, x_build, r_build, radius,
+                    chunk_max):
+    _gather_kicks_all(2, integrate, drift, tr_row, tr_slot, incoming, state, fj, tqj, x, v,
+                      om, phi, quat, force, torque, mass, inertia, dt, x_build, r_build,
+                      radius, chunk_max)
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
-def _gather_kicks_3(integrate, drift, tr_row, tr_slot, state, fj, tqj, x, v, om, phi, quat,
-                    force, torque, mass, inertia, dt, x_build, r_build, radius, chunk_max):
-    _gather_kicks_all(3, integrate, drift, tr_row, tr_slot, state, fj, tqj, x, v, om, phi,
-                      quat, force, torque, mass, inertia, dt, x_build, r_build, radius,
-                      chunk_max)
+def _gather_kicks_3(integrate, drift, tr_row, tr_slot, incoming, state, fj, tqj, x, v, om,
+                    phi, quat, force, torque, mass, inertia, dt, x_build, r_build, radius,
+                    chunk_max):
+    _gather_kicks_all(3, integrate, drift, tr_row, tr_slot, incoming, state, fj, tqj, x, v,
+                      om, phi, quat, force, torque, mass, inertia, dt, x_build, r_build,
+                      radius, chunk_max)
 
 
 @njit(cache=True, error_model="numpy")
-def gather_kicks(integrate, drift, tr_row, tr_slot, state, fj, tqj, x, v, om, phi, quat,
-                 force, torque, mass, inertia, dt, x_build, r_build, radius, chunk_max):
+def gather_kicks(integrate, drift, tr_row, tr_slot, incoming, state, fj, tqj, x, v, om, phi,
+                 quat, force, torque, mass, inertia, dt, x_build, r_build, radius, chunk_max):
     """Threaded end of a step: gather the slots' second-particle shares; integrate: second
     half kick; drift: also the next step's first half kick and drift, in the same order of
     operations as the separate kernels."""
-    a = (integrate, drift, tr_row, tr_slot, state, fj, tqj, x, v, om, phi, quat, force,
-         torque, mass, inertia, dt, x_build, r_build, radius, chunk_max)
+    a = (integrate, drift, tr_row, tr_slot, incoming, state, fj, tqj, x, v, om, phi, quat,
+         force, torque, mass, inertia, dt, x_build, r_build, radius, chunk_max)
     if x.shape[1] == 3:
         _gather_kicks_3(*a)
     else:

@@ -285,6 +285,7 @@ class NeighbourList:
         self.first = np.zeros(0, np.int64)
         self.tr_row = np.zeros(1, INDEX)
         self.tr_slot = np.zeros(0, INDEX)
+        self.incoming = np.zeros(0, np.uint8)
         self.x_build = np.zeros((0, 0))
         self.r_build = np.zeros(0)
         self.wrow = np.zeros(1, INDEX)
@@ -311,6 +312,7 @@ class NeighbourList:
         self.first = np.repeat(np.arange(n, dtype=np.int64), np.diff(self.row))
         self.tr_row, self.tr_slot = (a.astype(INDEX) for a in transpose(n, self.row,
                                                                         self.nbr))
+        self.incoming = np.ones(n, np.uint8)
 
     def needs_rebuild(self, x, radius, wall_point=None) -> bool:
         """Some particle or wall travelled more than skin/2 since the build."""
@@ -324,4 +326,8 @@ class NeighbourList:
 
     @property
     def kernel_view(self):
-        return (self.row, self.nbr, self.tr_row, self.tr_slot, self.wrow, self.wnbr)
+        """incoming[j] = 1: j may be the second particle of an open contact. The force
+        pass sets it, the gather clears it after use (1 is always safe: the gather then
+        tests the slots; in a loose packing most particles have none to test)."""
+        return (self.row, self.nbr, self.tr_row, self.tr_slot, self.wrow, self.wnbr,
+                self.incoming)
