@@ -96,6 +96,7 @@ def phases(scene: str, N: int) -> dict:
     nl, h = sim._nl.kernel_view, sim._hist
     c_args = (x, v, om, radius, mass, g, has_g, prm, friction, dt, nl, h, sim._walls_view(),
               sim._whist, sim.force, sim.torque, sim._work, sim._cwf)
+    nl[6][:] = 0  # the incoming flags as the force pass sets them (a build sets them all)
     out["contacts"] = cpu(lambda: _loop_contacts(K, *c_args)) * 1e6 / (K * N)
     dt_probe = 1e-12  # kicks and drifts that leave the scene where it is
     for name, integ, drift in (("gather", False, False), ("+kick", True, False),
