@@ -113,8 +113,8 @@ def finish_particle(DIM, integrate, drift, i, x, v, om, phi, quat, force, torque
 @njit(cache=True, error_model="numpy", inline="always")
 def _gather_one(DIM, j, tr_row, tr_slot, incoming, state, fj, tqj, force, torque):
     """Add the shares of the slots where j is the second particle: first their sum in slot
-    order (increasing first particle), then onto j's own row sum. The serial pass's
-    scatter (engine.py) performs exactly these operations, so both give the same bits."""
+    order (increasing first particle), then onto j's own row sum; nothing to add unless
+    the force pass flagged j (NeighbourList.kernel_view), and the flag is cleared."""
     if incoming[j] == 0:  # no open contact has j as its second particle
         return
     incoming[j] = 0
