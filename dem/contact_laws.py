@@ -47,7 +47,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit, prange
 
-from .integrator import CHUNK, flat
+from .integrator import CHUNK
 
 # LLVM fast-math flags of the contact pass only: fused multiply-adds, reciprocals,
 # reassociation, approximate functions, no signed zeros; NaN and inf keep their IEEE
@@ -439,10 +439,18 @@ def chunk_contact_forces(DIM, c, x, v, om, radius, mass, gravity, has_gravity, p
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def flat(a):
+    """The C-contiguous array a as a 1-d view: element (i, d) of an (N, D) array at D i + d.
+    Numba addresses a 2-d element with a multiplication by the run-time row length (held
+    on the stack in this large kernel); with a literal D it is an address shift."""
+    return a.reshape(a.size)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def _contact_forces_all(DIM, x, v, om, radius, mass, gravity, has_gravity, prm, friction, dt,
                         update, nl, hist, walls, whist, force, torque, work, chunk_wf):
     """Threaded pass: every particle's own row; second-particle shares stay in the slots.
-    The (N, D) arrays are passed on as flat views (integrator.flat)."""
+    The (N, D) arrays are passed on as flat views (flat())."""
     state, xi, diss, fdp, fj, tqj = hist
     flat_hist = (state, flat(xi), diss, fdp, flat(fj), flat(tqj))
     xf, vf, omf, ff, tf, wkf = flat(x), flat(v), flat(om), flat(force), flat(torque), flat(work)

@@ -144,14 +144,6 @@ def _gather_one(DIM, j, tr_row, tr_slot, incoming, state, fj, tqj, force, torque
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def flat(a):
-    """The C-contiguous array a as a 1-d view: element (i, d) of an (N, D) array at D i + d.
-    Numba addresses a 2-d element with a multiplication by the run-time row length (held
-    on the stack in the large force kernel); with a literal D it is an address shift."""
-    return a.reshape(a.size)
-
-
-@njit(cache=True, error_model="numpy", inline="always")
 def _kick_drift_all(DIM, x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build,
                     r_build, radius, chunk_max):
     n = x.shape[0]

@@ -307,7 +307,7 @@ class NeighbourList:
         """Install the CSR rows of the pairs (row, nbr) and wall candidates (wrow, wnbr)
         with INDEX entries, and derive the pairs' first particles and the transpose."""
         n = row.shape[0] - 1
-        self.row, self.nbr, self.wrow, self.wnbr = (np.asarray(a).astype(INDEX)
+        self.row, self.nbr, self.wrow, self.wnbr = (np.asarray(a, INDEX)
                                                     for a in (row, nbr, wrow, wnbr))
         self.first = np.repeat(np.arange(n, dtype=np.int64), np.diff(self.row))
         self.tr_row, self.tr_slot = (a.astype(INDEX) for a in transpose(n, self.row,
