@@ -22,7 +22,7 @@ End states compared: Z_pp, Z_all (same definition as common/count_contacts.py) a
 translational kinetic energy at the last step (the peers' thermo `ke` is translational
 only), as ratios to lammps-linear; the project's rotational KE is shown too.
 
-Threads: the engine runs a step on one thread below dem.engine.SERIAL_BELOW particles even
+Threads: the engine runs a step on one thread below dem.engine.serial_below() particles even
 when 2 threads are asked for (parallel start-up costs more than it saves there); the
 "kernels" column says how many threads ran.
 

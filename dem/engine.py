@@ -4,9 +4,9 @@ API contract: /work/team/dem_engine_api.md (dem-core implements, dem-biaxial use
 renames. Additions beyond the contract: `Simulation.invalidate()` (after changing positions
 or radii by hand), `Simulation.neighbour_builds`, `Simulation.dim`,
 `Simulation.max_overlap_ratio()`, `time_step_limits()` (the three limits before safety),
-energies()["potential_gravity"] (with gravity), `SERIAL_BELOW`. Documentation of the law,
-the time-step rule (the explicit dashpot limit is 2 m/(lambda D_n), lambda = 6 / 8 for
-dense 2-d / 3-d packings) and the measured numbers: docs/dem_engine.md.
+energies()["potential_gravity"] (with gravity), `SERIAL_BELOW`, `serial_below()`.
+Documentation of the law, the time-step rule (the explicit dashpot limit is 2 m/(lambda D_n),
+lambda = 6 / 8 for dense 2-d / 3-d packings) and the measured numbers: docs/dem_engine.md.
 
 A step (velocity Verlet, integrator.py): half kick + drift, walls move by velocity*dt, the
 neighbour list is rebuilt if some particle travelled more than skin/2, contact forces (plus
@@ -37,6 +37,7 @@ from .contact_laws import (
     wall_reactions,
 )
 from .integrator import (
+    CHUNK,
     gather_kicks,
     kick,
     kick_drift,
@@ -54,8 +55,11 @@ NU_RAYLEIGH = 0.3
 # analysis). The explicit dashpot is stable for dt < 2 m / (lambda D_n): the "2 m/D_n" of a
 # single contact is NOT sufficient in a dense packing.
 DASHPOT_LAMBDA = {2: 6.0, 3: 8.0}
-# Below this many particles a step uses the serial kernels (parallel start-up dominates).
-SERIAL_BELOW = 4000
+# Below this many particles a step runs on one thread, where a second thread gains nothing
+# or loses: two chunks (integrator.CHUNK) with OpenMP's spinning workers (a region starts in
+# ~2 us on two threads), 4000 with TBB's or the workqueue's (10-400 us, 28 us).
+# None: by the threading layer numba runs (serial_below()); an int overrides.
+SERIAL_BELOW: int | None = None
 # state_dict names of the slot and wall history arrays (contact_laws.empty_history order)
 HIST_KEYS = ("state", "xi", "diss", "fdp", "fj", "tqj")
 WHIST_KEYS = ("state", "xi", "diss", "fdp", "f")
@@ -67,6 +71,14 @@ class DivergenceError(RuntimeError):
     def __init__(self, step: int, particle: int, cause: str):
         self.step, self.particle, self.cause = int(step), int(particle), cause
         super().__init__(f"DEM diverged at step {step}, particle {particle}: {cause}")
+
+
+def serial_below() -> int:
+    """Particle count below which a step runs on one thread (SERIAL_BELOW)."""
+    if SERIAL_BELOW is not None:
+        return SERIAL_BELOW
+    numba.get_num_threads()  # launches numba's threading layer, if not yet
+    return 2 * CHUNK if numba.threading_layer() == "omp" else 4000
 
 
 def time_step_limits(particles: Particles, params: ContactParams,
@@ -241,9 +253,9 @@ class Simulation:
                          B, self.walls.force, self._acc)
 
     def threads(self) -> int:
-        """Threads a step runs on: one below SERIAL_BELOW particles (a parallel region's
+        """Threads a step runs on: one below serial_below() particles (a parallel region's
         start-up costs more than it saves there), else numba's current setting."""
-        return 1 if self.particles.n < SERIAL_BELOW else numba.get_num_threads()
+        return 1 if self.particles.n < serial_below() else numba.get_num_threads()
 
     def _initial_forces(self):
         acc1 = self._acc[1]

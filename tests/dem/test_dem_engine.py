@@ -2,6 +2,10 @@
 divergence diagnosis, walls and hooks."""
 
 import math
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 import numba
 import numpy as np
@@ -11,6 +15,8 @@ from dem.contact_laws import ContactParams
 from dem.engine import DivergenceError, Simulation, stable_time_step, time_step_limits
 from dem.particles import Particles
 from dem.walls import Walls
+
+ROOT = Path(__file__).resolve().parents[2]
 
 RHO = 2.65e-9
 
@@ -305,3 +311,31 @@ def test_scene_needs_only_what_it_uses():
     assert sim.force.shape == (16, 2) and sim.torque.shape == (16, 1)
     assert p.quat is None
     assert "potential_gravity" not in sim.energies()
+
+
+def _threading_probe(**env):
+    """serial_below() and the threading layer in a fresh process (the layer is chosen once
+    per process, at the first parallel region)."""
+    code = ("import dem.engine as e, numba; n = e.serial_below(); "
+            "print(n, numba.threading_layer())")
+    env = {k: v for k, v in os.environ.items() if not k.startswith("NUMBA_THREADING")} | env
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, check=True,
+                         capture_output=True, text=True).stdout.split()
+    return int(out[0]), out[1]
+
+
+def test_threading_layer_openmp_first_user_choice_wins():
+    """`import dem` puts OpenMP first (idle workers spin: ~2 us per region on two threads,
+    so two chunks are worth two threads); a user's NUMBA_THREADING_LAYER wins, and with
+    another layer a step stays on one thread below 4000 particles."""
+    from dem.integrator import CHUNK
+
+    try:
+        import numba.np.ufunc.omppool  # noqa: F401
+        omp = True
+    except ImportError:  # no libgomp on this machine: numba's own order applies
+        omp = False
+    n, layer = _threading_probe()
+    assert (layer == "omp") == omp
+    assert n == (2 * CHUNK if omp else 4000)
+    assert _threading_probe(NUMBA_THREADING_LAYER="workqueue") == (4000, "workqueue")
