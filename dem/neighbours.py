@@ -126,10 +126,20 @@ def _canonical_rows(n, own_first, own_j):
             a, b = (o, j) if o < j else (j, o)
             nbr[fill[a]] = b
             fill[a] += 1
-    # sort each row by j (cheap, short rows): a canonical list independent of the cell grid
+    # sort each row by j: a canonical list independent of the cell grid. Insertion sort for
+    # the short rows of a packing (numpy's sort costs ~0.25 us per call, half a build);
+    # long rows (a large grain among small ones) by numpy's
     for i in range(n):
-        seg = nbr[row[i]:row[i + 1]]
-        seg.sort()
+        if row[i + 1] - row[i] > 16:
+            nbr[row[i]:row[i + 1]].sort()
+            continue
+        for a in range(row[i] + 1, row[i + 1]):
+            j = nbr[a]
+            b = a - 1
+            while b >= row[i] and nbr[b] > j:
+                nbr[b + 1] = nbr[b]
+                b -= 1
+            nbr[b + 1] = j
     return row, nbr
 
 
