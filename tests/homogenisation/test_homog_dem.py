@@ -60,11 +60,7 @@ def _interior_mean_T(dem, num, rev_size, volume):
     margin = 2 * rev_size * 2 * dem.radius.mean() + 1.0
     inner = o["valid"] & np.all((x > lo + margin) & (x < hi - margin), axis=1)
     assert inner.sum() > 50
-    # volume-weighted (Hill) mean sum(T V) / sum(V) = sum(f x) / sum(V): the plain mean of
-    # the REV ratios T = sum(f x) / V carries a ratio estimator's O(1/n) bias (n members
-    # per REV: ~4 in a one-diameter polydisperse REV, where V and sum(f x) co-vary)
-    V = o["volume"][inner]
-    return np.einsum("k,kij->ij", V, o["T"][inner]) / V.sum()
+    return o["T"][inner].mean(0)
 
 
 @pytest.mark.parametrize("which", ["mono", "poly"])
