@@ -34,6 +34,10 @@ def _gmsh():
 
     if not gmsh.isInitialized():
         gmsh.initialize(["-noenv"])
+    # options are global to the gmsh session: the sizes of an earlier mesh (rectangle_mesh
+    # sets Mesh.MeshSizeMin/Max) would bound the next one; a hole mesh made after a biaxial
+    # one came out the same for every h_hole
+    gmsh.option.restoreDefaults()
     gmsh.option.setNumber("General.Terminal", 0)
     gmsh.model.add("m")
     return gmsh

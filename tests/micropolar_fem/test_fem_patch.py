@@ -97,3 +97,16 @@ def test_uniaxial_traction_patch_through_group_convention(uniaxial_msh):
     assert np.allclose(st.solver.strain()[:, 1], -LAM / (LAM + 2 * MU) * e11, rtol=1e-9)
     _, phi = ufl.split(st.solver.w)
     assert abs(fem.assemble_scalar(fem.form(phi**2 * ufl.dx))) < 1e-24
+
+
+def test_mesh_sizes_do_not_leak_from_one_mesh_to_the_next():
+    """gmsh options are global to its session: a hole mesh made after a coarse rectangle
+    must be the mesh it is when made alone (the rectangle's size bounds once capped it)."""
+    def cells(data):
+        return data.mesh.topology.index_map(2).size_global
+
+    alone = cells(meshes.plate_with_hole_mesh(1.0, 8.0, 0.1, 2.0))
+    meshes.rectangle_mesh(3.0, 2.0, 1.5, MPI.COMM_WORLD)
+    after = cells(meshes.plate_with_hole_mesh(1.0, 8.0, 0.1, 2.0))
+    finer = cells(meshes.plate_with_hole_mesh(1.0, 8.0, 0.05, 2.0))
+    assert after == alone and finer > 2 * alone
