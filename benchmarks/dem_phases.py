@@ -53,11 +53,11 @@ def _loop_contacts(K, x, v, om, radius, mass, gravity, has_g, prm, friction, dt,
 
 @njit(cache=True)
 def _loop_gather(K, integrate, drift, tr_row, tr_slot, incoming, state, fj, tqj, x, v, om, phi,
-                 quat, force, torque, mass, inertia, dt, xb, rb, radius, cmax):
+                 quat, force, torque, hm, hi, dt, xb, rb, radius, cmax):
     flags = incoming.copy()  # as the force pass leaves them (the gather clears them)
     for _ in range(K):
         gather_kicks(integrate, drift, tr_row, tr_slot, incoming, state, fj, tqj, x, v, om,
-                     phi, quat, force, torque, mass, inertia, dt, xb, rb, radius, cmax)
+                     phi, quat, force, torque, hm, hi, dt, xb, rb, radius, cmax)
         incoming[:] = flags
 
 
@@ -99,10 +99,11 @@ def phases(scene: str, N: int) -> dict:
     nl[6][:] = 0  # the incoming flags as the force pass sets them (a build sets them all)
     out["contacts"] = cpu(lambda: _loop_contacts(K, *c_args)) * 1e6 / (K * N)
     dt_probe = 1e-12  # kicks and drifts that leave the scene where it is
+    hm, hi = 0.5 * dt_probe / mass, 0.5 * dt_probe / inertia
     for name, integ, drift in (("gather", False, False), ("+kick", True, False),
                                ("+drift", True, True)):
         g_args = (integ, drift, nl[2], nl[3], nl[6], h[0], h[4], h[5], x, v, om, phi, quat,
-                  sim.force, sim.torque, mass, inertia, dt_probe, B[0], B[1], radius, B[2])
+                  sim.force, sim.torque, hm, hi, dt_probe, B[0], B[1], radius, B[2])
         out[name] = cpu(lambda a=g_args: _loop_gather(K, *a)) * 1e6 / (K * N)
     s1 = make_sim(scene, N, DATA)
     s1.step(1)

@@ -199,6 +199,17 @@ def tangential_spring_force(x0, x1, x2, nx, ny, nz, vt0, vt1, vt2, f_n, E_t, g_t
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def particle_velocity(DIM, i, v, om):
+    """v_i and omega_i from the flat arrays (2-d: omega about e3 as the first component).
+    Read per contact, not per particle: most particles of a loose packing have no contact,
+    and the six values held across the pair loop were spilled to the stack (3 % of a loose
+    step, measured)."""
+    R = 1 if DIM == 2 else 3
+    return (v[DIM * i], v[DIM * i + 1], v[DIM * i + 2] if DIM == 3 else 0.0,
+            om[R * i], om[R * i + 1] if DIM == 3 else 0.0, om[R * i + 2] if DIM == 3 else 0.0)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def chunk_contact_forces(DIM, c, x, v, om, radius, mass, gravity, has_gravity, prm, friction,
                          dt, update, nl, hist, walls, whist, force, torque, work, chunk_wf):
     """Forces and moments of the particles i of chunk c from their own slots (pairs
@@ -240,12 +251,6 @@ def chunk_contact_forces(DIM, c, x, v, om, radius, mass, gravity, has_gravity, p
         xi0 = x[DIM * i]
         xi1 = x[DIM * i + 1]
         xi2 = x[DIM * i + 2] if DIM == 3 else 0.0
-        vi0 = v[DIM * i]
-        vi1 = v[DIM * i + 1]
-        vi2 = v[DIM * i + 2] if DIM == 3 else 0.0
-        wi0 = om[R * i]
-        wi1 = om[R * i + 1] if DIM == 3 else 0.0
-        wi2 = om[R * i + 2] if DIM == 3 else 0.0
         # --- particle pairs (i, j), j > i, in this row of the half list
         for s in range(row[i], row[i + 1]):
             j = nbr[s]
@@ -268,6 +273,7 @@ def chunk_contact_forces(DIM, c, x, v, om, radius, mass, gravity, has_gravity, p
                         for k in range(DIM):
                             xi[DIM * s + k] = 0.0
                 continue
+            vi0, vi1, vi2, wi0, wi1, wi2 = particle_velocity(DIM, i, v, om)
             dist = math.sqrt(d2)
             inv = 1.0 / dist
             nx = dx * inv
@@ -365,6 +371,7 @@ def chunk_contact_forces(DIM, c, x, v, om, radius, mass, gravity, has_gravity, p
                         for k in range(DIM):
                             wxi[i, w, k] = 0.0
                 continue
+            vi0, vi1, vi2, wi0, wi1, wi2 = particle_velocity(DIM, i, v, om)
             nx = wn[w, 0]
             ny = wn[w, 1]
             nz = wn[w, 2] if DIM == 3 else 0.0

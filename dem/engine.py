@@ -126,11 +126,11 @@ def forces_and_kicks(integrate, drift, P, F, prm, friction, gravity, has_gravity
     drift. Two passes over memory: the rows, then the gather with the kicks."""
     x, v, om, phi, quat, mass, inertia, radius = P
     force, torque, work = F
-    x_build, r_build, chunk_max, chunk_wf = B
+    x_build, r_build, chunk_max, chunk_wf, hm, hi = B
     particle_contact_forces(x, v, om, radius, mass, gravity, has_gravity, prm, friction, dt,
                             update, nl, hist, walls, whist, force, torque, work, chunk_wf)
     gather_kicks(integrate, drift, nl[2], nl[3], nl[6], hist[0], hist[4], hist[5], x, v, om, phi,
-                 quat, force, torque, mass, inertia, dt, x_build, r_build, radius, chunk_max)
+                 quat, force, torque, hm, hi, dt, x_build, r_build, radius, chunk_max)
     acc[1] += wall_reactions(chunk_wf, walls[2], dt, wall_force)
 
 
@@ -142,9 +142,9 @@ def advance(nsteps, P, F, prm, friction, gravity, has_gravity, dt, nl, hist, wal
     complete."""
     x, v, om, phi, quat, mass, inertia, radius = P
     force, torque = F[0], F[1]
-    x_build, r_build, chunk_max = B[0], B[1], B[2]
+    x_build, r_build, chunk_max, hm, hi = B[0], B[1], B[2], B[4], B[5]
     lim2 = half_skin * half_skin
-    kick_drift(x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build, r_build,
+    kick_drift(x, v, om, phi, quat, force, torque, mass, inertia, hm, hi, dt, x_build, r_build,
                radius, chunk_max)
     for k in range(nsteps):
         move_walls(walls[0], walls[2], dt)
@@ -226,16 +226,20 @@ class Simulation:
 
     # ------------------------------------------------------------------ stepping
     def _kernel_args(self):
-        """The array tuples of the kernels: particles P, forces F, build/chunk state B."""
+        """The array tuples of the kernels: particles P, forces F, build/chunk state and
+        kick factors B."""
         p = self.particles
         quat = p.quat if p.quat is not None else np.zeros((0, 4))
         shape = (n_chunks(p.n), self.walls.n, self.dim)
         if getattr(self, "_cwf", None) is None or self._cwf.shape != shape:
             self._cwf = np.zeros(shape)
             self._cmax = np.zeros(shape[0])
+        if getattr(self, "_hm", None) is None or self._hm.shape != (p.n,):
+            # the half-step kick factors dt/2m, dt/2I; kick_drift refreshes them every step
+            self._hm, self._hi = 0.5 * self.dt / p.mass, 0.5 * self.dt / p.inertia
         P = (p.x, p.v, p.omega, p.phi, quat, p.mass, p.inertia, p.radius)
         F = (self.force, self.torque, self._work)
-        B = (self._nl.x_build, self._nl.r_build, self._cmax, self._cwf)
+        B = (self._nl.x_build, self._nl.r_build, self._cmax, self._cwf, self._hm, self._hi)
         return P, F, B
 
     def _walls_view(self):
@@ -281,7 +285,7 @@ class Simulation:
             self._forces(update=True)
             for hook in self.hooks:
                 hook(self)
-            kick(p.v, p.omega, self.force, self.torque, p.mass, p.inertia, self.dt)
+            kick(p.v, p.omega, self.force, self.torque, self._hm, self._hi)
         else:
             self._forces(update=True, integrate=True)
         self._acc[0] += self.dt
@@ -306,7 +310,7 @@ class Simulation:
             half_skin = 0.5 * self._nl.skin
             if self.hooks:
                 p = self.particles
-                kick_drift(*P[:5], self.force, self.torque, p.mass, p.inertia, self.dt,
+                kick_drift(*P[:5], self.force, self.torque, p.mass, p.inertia, *B[4:], self.dt,
                            self._nl.x_build, self._nl.r_build, p.radius, self._cmax)
                 move_walls(self.walls.point, self.walls.velocity, self.dt)
                 if (self._cmax.max() > half_skin * half_skin

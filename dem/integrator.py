@@ -6,6 +6,9 @@ rotation vector DESIGN.md §3 asks for), and in 3-d advance the orientation quat
 q <- exp(omega dt/2) q where Particles.quat is tracked (visualisation only; a quarter of a
 loose packing's step); then new forces, then the second half kick.
 The dashpot acts on the half-step velocities, as in LAMMPS/LIGGGHTS nve/sphere.
+The first half kick of a step (kick_drift) stores the kick factors hm = dt/2m and
+hi = dt/2I of every particle, and the step's other kicks use them: two divisions per
+particle and step fewer, the same bits (a step uses the masses it started with).
 2-d: D = 2 translational and one rotational component (about e3); no 3-d work.
 
 Loops run over fixed chunks of CHUNK particles so that every reduction (largest travel
@@ -59,21 +62,20 @@ def _rotate_quaternion(q, i, w0, w1, w2, dt):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def kick_drift_particle(DIM, i, x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build,
-                    r_build, radius):
+def kick_drift_particle(DIM, i, x, v, om, phi, quat, force, torque, hm, hi, dt, x_build,
+                        r_build, radius):
     """Half kick + drift of particle i; returns its squared travel since the last build
     (radius growth added). DIM is a literal (2 or 3): the small loops unroll."""
     dim = DIM
     rdim = 1 if DIM == 2 else 3
-    h = 0.5 * dt
-    a = h / mass[i]
+    a = hm[i]
     d2 = 0.0
     for d in range(dim):
         v[i, d] += a * force[i, d]
         x[i, d] += dt * v[i, d]
         e = x[i, d] - x_build[i, d]
         d2 += e * e
-    b = h / inertia[i]
+    b = hi[i]
     for d in range(rdim):
         om[i, d] += b * torque[i, d]
         phi[i, d] += dt * om[i, d]
@@ -87,26 +89,25 @@ def kick_drift_particle(DIM, i, x, v, om, phi, quat, force, torque, mass, inerti
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def kick_particle(DIM, i, v, om, force, torque, mass, inertia, dt):
-    h = 0.5 * dt
-    a = h / mass[i]
+def kick_particle(DIM, i, v, om, force, torque, hm, hi):
+    a = hm[i]
     for d in range(DIM):
         v[i, d] += a * force[i, d]
-    b = h / inertia[i]
+    b = hi[i]
     for d in range(1 if DIM == 2 else 3):
         om[i, d] += b * torque[i, d]
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def finish_particle(DIM, integrate, drift, i, x, v, om, phi, quat, force, torque, mass,
-                    inertia, dt, x_build, r_build, radius):
+def finish_particle(DIM, integrate, drift, i, x, v, om, phi, quat, force, torque, hm, hi, dt,
+                    x_build, r_build, radius):
     """Once particle i's force is complete: its second half kick (integrate) and the next
     step's first half kick and drift (drift). Returns its squared travel (0 without)."""
     if integrate:
-        kick_particle(DIM, i, v, om, force, torque, mass, inertia, dt)
+        kick_particle(DIM, i, v, om, force, torque, hm, hi)
         if drift:
-            return kick_drift_particle(DIM, i, x, v, om, phi, quat, force, torque, mass,
-                                       inertia, dt, x_build, r_build, radius)
+            return kick_drift_particle(DIM, i, x, v, om, phi, quat, force, torque, hm, hi, dt,
+                                       x_build, r_build, radius)
     return 0.0
 
 
@@ -144,14 +145,17 @@ def _gather_one(DIM, j, tr_row, tr_slot, incoming, state, fj, tqj, force, torque
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _kick_drift_all(DIM, x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build,
+def _kick_drift_all(DIM, x, v, om, phi, quat, force, torque, mass, inertia, hm, hi, dt, x_build,
                     r_build, radius, chunk_max):
     n = x.shape[0]
+    h = 0.5 * dt
     for c in prange(chunk_max.shape[0]):
         m = 0.0
         for k_ in range(c * CHUNK, min(n, (c + 1) * CHUNK)):
             i = np.uint32(k_)  # unsigned: no negative-index wraparound
-            t2 = kick_drift_particle(DIM, i, x, v, om, phi, quat, force, torque, mass, inertia, dt,
+            hm[i] = h / mass[i]
+            hi[i] = h / inertia[i]
+            t2 = kick_drift_particle(DIM, i, x, v, om, phi, quat, force, torque, hm, hi, dt,
                                  x_build, r_build, radius)
             if t2 > m:
                 m = t2
@@ -160,7 +164,7 @@ def _kick_drift_all(DIM, x, v, om, phi, quat, force, torque, mass, inertia, dt, 
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _gather_kicks_all(DIM, integrate, drift, tr_row, tr_slot, incoming, state, fj, tqj, x, v,
-                      om, phi, quat, force, torque, mass, inertia, dt, x_build, r_build, radius,
+                      om, phi, quat, force, torque, hm, hi, dt, x_build, r_build, radius,
                       chunk_max):
     """Threaded gather; with integrate the second half kick, with drift also the next
     step's first half kick and drift (chunk_max as in kick_drift)."""
@@ -171,7 +175,7 @@ def _gather_kicks_all(DIM, integrate, drift, tr_row, tr_slot, incoming, state, f
             j = np.uint32(k_)  # unsigned: no negative-index wraparound
             _gather_one(DIM, j, tr_row, tr_slot, incoming, state, fj, tqj, force, torque)
             t2 = finish_particle(DIM, integrate, drift, j, x, v, om, phi, quat, force, torque,
-                                 mass, inertia, dt, x_build, r_build, radius)
+                                 hm, hi, dt, x_build, r_build, radius)
             if t2 > m:
                 m = t2
         if drift:
@@ -179,24 +183,25 @@ def _gather_kicks_all(DIM, integrate, drift, tr_row, tr_slot, incoming, state, f
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
-def _kick_drift_2(x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build, r_build,
+def _kick_drift_2(x, v, om, phi, quat, force, torque, mass, inertia, hm, hi, dt, x_build, r_build,
                   radius, chunk_max):
-    _kick_drift_all(2, x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build,
+    _kick_drift_all(2, x, v, om, phi, quat, force, torque, mass, inertia, hm, hi, dt, x_build,
                     r_build, radius, chunk_max)
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
-def _kick_drift_3(x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build, r_build,
+def _kick_drift_3(x, v, om, phi, quat, force, torque, mass, inertia, hm, hi, dt, x_build, r_build,
                   radius, chunk_max):
-    _kick_drift_all(3, x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build,
+    _kick_drift_all(3, x, v, om, phi, quat, force, torque, mass, inertia, hm, hi, dt, x_build,
                     r_build, radius, chunk_max)
 
 
 @njit(cache=True, error_model="numpy")
-def kick_drift(x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build, r_build,
+def kick_drift(x, v, om, phi, quat, force, torque, mass, inertia, hm, hi, dt, x_build, r_build,
                radius, chunk_max):
-    """First half kick and drift; chunk_max[c] = largest squared travel in chunk c."""
-    a = (x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build, r_build, radius,
+    """First half kick and drift; stores hm = dt/2m, hi = dt/2I for the step's second half
+    kick; chunk_max[c] = largest squared travel in chunk c."""
+    a = (x, v, om, phi, quat, force, torque, mass, inertia, hm, hi, dt, x_build, r_build, radius,
          chunk_max)
     if x.shape[1] == 3:
         _kick_drift_3(*a)
@@ -205,54 +210,54 @@ def kick_drift(x, v, om, phi, quat, force, torque, mass, inertia, dt, x_build, r
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
-def _kick_2(v, om, force, torque, mass, inertia, dt):
+def _kick_2(v, om, force, torque, hm, hi):
     for k_ in prange(v.shape[0]):
         i = np.uint32(k_)
-        kick_particle(2, i, v, om, force, torque, mass, inertia, dt)
+        kick_particle(2, i, v, om, force, torque, hm, hi)
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
-def _kick_3(v, om, force, torque, mass, inertia, dt):
+def _kick_3(v, om, force, torque, hm, hi):
     for k_ in prange(v.shape[0]):
         i = np.uint32(k_)
-        kick_particle(3, i, v, om, force, torque, mass, inertia, dt)
+        kick_particle(3, i, v, om, force, torque, hm, hi)
 
 
 @njit(cache=True, error_model="numpy")
-def kick(v, om, force, torque, mass, inertia, dt):
-    """Second half kick with the new forces."""
+def kick(v, om, force, torque, hm, hi):
+    """Second half kick with the new forces (hm, hi of the step's kick_drift)."""
     if v.shape[1] == 3:
-        _kick_3(v, om, force, torque, mass, inertia, dt)
+        _kick_3(v, om, force, torque, hm, hi)
     else:
-        _kick_2(v, om, force, torque, mass, inertia, dt)
+        _kick_2(v, om, force, torque, hm, hi)
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
 def _gather_kicks_2(integrate, drift, tr_row, tr_slot, incoming, state, fj, tqj, x, v, om,
-                    phi, quat, force, torque, mass, inertia, dt, x_build, r_build, radius,
+                    phi, quat, force, torque, hm, hi, dt, x_build, r_build, radius,
                     chunk_max):
     _gather_kicks_all(2, integrate, drift, tr_row, tr_slot, incoming, state, fj, tqj, x, v,
-                      om, phi, quat, force, torque, mass, inertia, dt, x_build, r_build,
+                      om, phi, quat, force, torque, hm, hi, dt, x_build, r_build,
                       radius, chunk_max)
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
 def _gather_kicks_3(integrate, drift, tr_row, tr_slot, incoming, state, fj, tqj, x, v, om,
-                    phi, quat, force, torque, mass, inertia, dt, x_build, r_build, radius,
+                    phi, quat, force, torque, hm, hi, dt, x_build, r_build, radius,
                     chunk_max):
     _gather_kicks_all(3, integrate, drift, tr_row, tr_slot, incoming, state, fj, tqj, x, v,
-                      om, phi, quat, force, torque, mass, inertia, dt, x_build, r_build,
+                      om, phi, quat, force, torque, hm, hi, dt, x_build, r_build,
                       radius, chunk_max)
 
 
 @njit(cache=True, error_model="numpy")
 def gather_kicks(integrate, drift, tr_row, tr_slot, incoming, state, fj, tqj, x, v, om, phi,
-                 quat, force, torque, mass, inertia, dt, x_build, r_build, radius, chunk_max):
+                 quat, force, torque, hm, hi, dt, x_build, r_build, radius, chunk_max):
     """Threaded end of a step: gather the slots' second-particle shares; integrate: second
     half kick; drift: also the next step's first half kick and drift, in the same order of
     operations as the separate kernels."""
     a = (integrate, drift, tr_row, tr_slot, incoming, state, fj, tqj, x, v, om, phi, quat,
-         force, torque, mass, inertia, dt, x_build, r_build, radius, chunk_max)
+         force, torque, hm, hi, dt, x_build, r_build, radius, chunk_max)
     if x.shape[1] == 3:
         _gather_kicks_3(*a)
     else:
