@@ -28,7 +28,10 @@ when 2 threads are asked for (parallel start-up costs more than it saves there);
 
 usage (one command; about 25 min for 3 repeats on the quiet 2-core machine):
   python benchmarks/dem_peers.py [--repeats 3] [--sizes 1000 8000 64000]
-      [--laws paper restitution] [--threads 1 2] [--no-peers]
+      [--laws paper restitution] [--threads 1 2] [--no-peers] [--scenes dense loose]
+      [--name dem_peers]
+"paired (median)": the median over repeats of LIGGGHTS/this within a repeat (the two runs
+are adjacent in time, so a change of the host's speed between repeats cancels).
 """
 
 
@@ -203,6 +206,7 @@ def main(argv=None):
                     choices=["paper", "restitution"])
     ap.add_argument("--no-peers", action="store_true")
     ap.add_argument("--data", default="/tmp/dem-peers-data")
+    ap.add_argument("--name", default="dem_peers", help="results file name")
     args = ap.parse_args(argv)
     data_dir = Path(args.data)
     work = data_dir.parent / (data_dir.name + "-run")
@@ -246,10 +250,10 @@ def main(argv=None):
                 if (peer, scene, N) in peers:
                     results.append(dict(peers[(peer, scene, N)], code=peer, scene=scene, N=N,
                                         threads=1, kernels="-"))
-    write_tables(results)
+    write_tables(results, args.name)
 
 
-def write_tables(results):
+def write_tables(results, name="dem_peers"):
     """Speed-up vs LIGGGHTS and end-state ratios vs lammps-linear, JSON + markdown."""
     lig = {(r["scene"], r["N"]): r for r in results if r["code"] == "liggghts"}
     lin = {(r["scene"], r["N"]): r for r in results if r["code"] == "lammps-linear"}
@@ -257,22 +261,29 @@ def write_tables(results):
     for r in results:
         ref = lig.get((r["scene"], r["N"]))
         r["speedup_vs_liggghts"] = ref["us_min"] / r["us_min"] if ref else math.nan
+        # each repeat's peer run and project run are adjacent in time: their ratio, median
+        # over the repeats, is less exposed to the host's speed changing between repeats
+        same_reps = ref is not None and len(ref["us_all"]) == len(r["us_all"])
+        pairs = ([a / b for a, b in zip(ref["us_all"], r["us_all"], strict=True)]
+                 if same_reps else [])
+        r["paired_vs_liggghts"] = float(np.median(pairs)) if pairs else math.nan
         e = lin.get((r["scene"], r["N"]))
         for k in ("Z_pp", "Z_all", "ke_J"):
             r[f"{k}_ratio"] = r[k] / e[k] if e and e[k] else math.nan
         rows.append([r["scene"], r["N"], r["code"], r["kernels"], f"{r['us_min']:.4f}",
                      f"{r['us_median']:.4f}", f"{r['speedup_vs_liggghts']:.2f}",
+                     f"{r['paired_vs_liggghts']:.2f}",
                      f"{r['Z_pp']:.3f}", f"{r['Z_all']:.3f}", f"{r['ke_J']:.4g}",
                      f"{r['ke_rot_J']:.3g}" if "ke_rot_J" in r else "-",
                      f"{r['Z_pp_ratio']:.3f} / {r['Z_all_ratio']:.3f} / {r['ke_J_ratio']:.3g}"])
-    write_results("dem_peers", {"results": results, "steps": STEPS, "dt": DT,
+    write_results(name, {"results": results, "steps": STEPS, "dt": DT,
                                 "project_constants": {"E_n": E_STAR, "E_t": E_T,
                                                       "D_n_paper": gamma_n_at(2e-3),
                                                       "mu": MU, "restitution": 0.5},
                                 "differences": __doc__.split("What differs")[1]
                                 .split("End states")[0].strip()},
                   ["scene", "N", "code", "kernels", "µs/particle-step min", "median",
-                   "LIGGGHTS/this (min)", "Z_pp", "Z_all", "KE transl. end (J)",
+                   "LIGGGHTS/this (min)", "paired (median)", "Z_pp", "Z_all", "KE transl. end (J)",
                    "KE rot. (J)", "Z_pp / Z_all / KE transl. vs lammps-linear"], rows)
 
 
