@@ -22,12 +22,12 @@ from __future__ import annotations
 import argparse
 import filecmp
 import importlib
+import io
 import json
 import shutil
 import subprocess
 import sys
 import tarfile
-import tempfile
 import time
 from pathlib import Path
 
@@ -37,7 +37,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from benchmarks.dem_common import sample_load, write_results  # noqa: E402
-from benchmarks.dem_peers import DT, STEPS, law_params, read_scene  # noqa: E402
+from benchmarks.dem_peers import DT, STEPS, box_planes, law_params, read_scene  # noqa: E402
 
 DATA = Path("/tmp/dem-peers-data")
 
@@ -55,19 +55,20 @@ def sync_package(src_dem: Path, dest: Path) -> None:
             d.unlink()
 
 
-def source_of(ref: str) -> Path:
-    """A directory holding dem/: REF itself, or REF's dem/ extracted from git."""
+def source_of(ref: str, work: Path) -> Path:
+    """A directory holding dem/: REF itself, or REF's dem/ extracted from git into
+    work/src-ref (replaced on every run)."""
     p = Path(ref)
     if (p / "dem").is_dir():
         return p
-    tmp = Path(tempfile.mkdtemp(prefix="dem-ab-"))
+    src = work / "src-ref"
+    shutil.rmtree(src, ignore_errors=True)
+    src.mkdir(parents=True)
     tar = subprocess.run(["git", "-C", str(ROOT), "archive", ref, "dem"], check=True,
                          capture_output=True).stdout
-    tf = tmp / "ref.tar"
-    tf.write_bytes(tar)
-    with tarfile.open(tf) as t:
-        t.extractall(tmp, filter="data")
-    return tmp
+    with tarfile.open(fileobj=io.BytesIO(tar)) as t:
+        t.extractall(src, filter="data")
+    return src
 
 
 def make_sim(pkg: str, scene: str, n: int, law: str):
@@ -80,15 +81,9 @@ def make_sim(pkg: str, scene: str, n: int, law: str):
     x, r, rho, v, w = read_scene(base.with_suffix(".data"))
     L = json.loads(base.with_suffix(".json").read_text())["L"] * 1e3
     p = par.Particles.spheres(x, r, rho, v=v, omega=w, orientation=False)
-    pts, nrm = [], []
-    for d in range(3):
-        e = np.zeros(3)
-        e[d] = 1.0
-        pts += [np.zeros(3), np.full(3, L)]
-        nrm += [e, -e]
     lp = law_params(law)
     prm = cl.ContactParams(**{k: getattr(lp, k) for k in lp.__dataclass_fields__})
-    sim = eng.Simulation(p, wal.Walls.planes(pts, nrm), prm, dt=DT,
+    sim = eng.Simulation(p, wal.Walls.planes(*box_planes(L)), prm, dt=DT,
                          gravity=[0.0, 0.0, -9810.0], skin=0.1)
     sim.step(1)
     return sim
@@ -111,7 +106,7 @@ def main(argv=None) -> int:
               "benchmarks/dem_peers.py once (it writes the scene files)", file=sys.stderr)
         return 2
     work = Path(a.work)
-    sync_package(source_of(a.ref) / "dem", work / "dem_ref")
+    sync_package(source_of(a.ref, work) / "dem", work / "dem_ref")
     sync_package(Path(a.new) / "dem", work / "dem_new")
     sys.path.insert(0, str(work))
     import numba

@@ -98,6 +98,17 @@ def law_params(law: str) -> ContactParams:
     return ContactParams(E_n=E_STAR, E_t=E_T, D_n=gamma_n_at(2e-3), mu0=MU, mu=MU)
 
 
+def box_planes(L: float):
+    """The six walls of the cube [0, L]^3: points and inward normals."""
+    pts, nrm = [], []
+    for d in range(3):
+        e = np.zeros(3)
+        e[d] = 1.0
+        pts += [np.zeros(3), np.full(3, L)]
+        nrm += [e, -e]
+    return pts, nrm
+
+
 def make_sim(scene: str, N: int, data_dir: Path, law: str = "paper",
              orientation: bool = False) -> Simulation:
     """The scene as a Simulation. No orientation quaternion by default: the peers'
@@ -106,14 +117,8 @@ def make_sim(scene: str, N: int, data_dir: Path, law: str = "paper",
     x, r, rho, v, w = read_scene(base.with_suffix(".data"))
     L = json.loads(base.with_suffix(".json").read_text())["L"] * 1e3
     p = Particles.spheres(x, r, rho, v=v, omega=w, orientation=orientation)
-    pts, nrm = [], []
-    for d in range(3):
-        e = np.zeros(3)
-        e[d] = 1.0
-        pts += [np.zeros(3), np.full(3, L)]
-        nrm += [e, -e]
     prm = law_params(law)
-    sim = Simulation(p, Walls.planes(pts, nrm), prm, dt=DT, gravity=[0.0, 0.0, -9810.0],
+    sim = Simulation(p, Walls.planes(*box_planes(L)), prm, dt=DT, gravity=[0.0, 0.0, -9810.0],
                      skin=0.1)
     sim.box_L = L
     return sim
