@@ -227,7 +227,10 @@ def main(argv=None):
     if csv_path.exists():
         csv_path.unlink()
     for law in args.laws:  # compile outside the timing (the peers' start-up is excluded too)
-        make_sim("dense", 1000, data_dir, law).step(10)
+        sim = make_sim(args.scenes[0], 1000, data_dir, law)
+        sim.step(10)
+        sim.invalidate()  # the list rebuild and its history transfer too
+        sim.step(10)
     proj = {}
     for rep in range(1, args.repeats + 1):
         for scene in args.scenes:

@@ -99,7 +99,8 @@ def phases(scene: str, N: int) -> dict:
     nl[6][:] = 0  # the incoming flags as the force pass sets them (a build sets them all)
     out["contacts"] = cpu(lambda: _loop_contacts(K, *c_args)) * 1e6 / (K * N)
     dt_probe = 1e-12  # kicks and drifts that leave the scene where it is
-    hm, hi = 0.5 * dt_probe / mass, 0.5 * dt_probe / inertia
+    hm = np.repeat(0.5 * dt_probe / mass, v.shape[1]).reshape(v.shape)  # per component
+    hi = np.repeat(0.5 * dt_probe / inertia, om.shape[1]).reshape(om.shape)
     for name, integ, drift in (("gather", False, False), ("+kick", True, False),
                                ("+drift", True, True)):
         g_args = (integ, drift, nl[2], nl[3], nl[6], h[0], h[4], h[5], x, v, om, phi, quat,

@@ -47,7 +47,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit, prange
 
-from .integrator import CHUNK
+from .integrator import CHUNK, flat
 
 # LLVM fast-math flags of the contact pass only: fused multiply-adds, reciprocals,
 # reassociation, approximate functions, no signed zeros; NaN and inf keep their IEEE
@@ -443,14 +443,6 @@ def chunk_contact_forces(DIM, c, x, v, om, radius, mass, gravity, has_gravity, p
         if update:
             work[2 * i] += wfric
             work[2 * i + 1] += wdamp
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def flat(a):
-    """The C-contiguous array a as a 1-d view: element (i, d) of an (N, D) array at D i + d.
-    Numba addresses a 2-d element with a multiplication by the run-time row length (held
-    on the stack in this large kernel); with a literal D it is an address shift."""
-    return a.reshape(a.size)
 
 
 @njit(cache=True, error_model="numpy", inline="always")

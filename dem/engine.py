@@ -60,6 +60,7 @@ DASHPOT_LAMBDA = {2: 6.0, 3: 8.0}
 # ~2 us on two threads), 4000 with TBB's or the workqueue's (10-400 us, 28 us).
 # None: by the threading layer numba runs (serial_below()); an int overrides.
 SERIAL_BELOW: int | None = None
+_NO_GROWTH = np.zeros(0)  # r_build of the kernels when no radius grew since the build
 # state_dict names of the slot and wall history arrays (contact_laws.empty_history order)
 HIST_KEYS = ("state", "xi", "diss", "fdp", "fj", "tqj")
 WHIST_KEYS = ("state", "xi", "diss", "fdp", "f")
@@ -234,12 +235,17 @@ class Simulation:
         if getattr(self, "_cwf", None) is None or self._cwf.shape != shape:
             self._cwf = np.zeros(shape)
             self._cmax = np.zeros(shape[0])
-        if getattr(self, "_hm", None) is None or self._hm.shape != (p.n,):
-            # the half-step kick factors dt/2m, dt/2I; kick_drift refreshes them every step
-            self._hm, self._hi = 0.5 * self.dt / p.mass, 0.5 * self.dt / p.inertia
+        if getattr(self, "_hm", None) is None or self._hm.shape != p.v.shape:
+            # the half-step kick factors dt/2m, dt/2I per component (the kicks are loops over
+            # flat elements); kick_drift refreshes them every step
+            self._hm = np.repeat(0.5 * self.dt / p.mass, p.v.shape[1]).reshape(p.v.shape)
+            self._hi = np.repeat(0.5 * self.dt / p.inertia,
+                                 p.omega.shape[1]).reshape(p.omega.shape)
         P = (p.x, p.v, p.omega, p.phi, quat, p.mass, p.inertia, p.radius)
         F = (self.force, self.torque, self._work)
-        B = (self._nl.x_build, self._nl.r_build, self._cmax, self._cwf, self._hm, self._hi)
+        # the build radii only where some radius grew since (kick_drift_particle)
+        r_build = self._nl.r_build if np.any(p.radius > self._nl.r_build) else _NO_GROWTH
+        B = (self._nl.x_build, r_build, self._cmax, self._cwf, self._hm, self._hi)
         return P, F, B
 
     def _walls_view(self):
@@ -311,7 +317,7 @@ class Simulation:
             if self.hooks:
                 p = self.particles
                 kick_drift(*P[:5], self.force, self.torque, p.mass, p.inertia, *B[4:], self.dt,
-                           self._nl.x_build, self._nl.r_build, p.radius, self._cmax)
+                           self._nl.x_build, B[1], p.radius, self._cmax)
                 move_walls(self.walls.point, self.walls.velocity, self.dt)
                 if (self._cmax.max() > half_skin * half_skin
                         or wall_travel2(self.walls.point, self._nl.wp_build)

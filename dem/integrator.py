@@ -62,53 +62,72 @@ def _rotate_quaternion(q, i, w0, w1, w2, dt):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def kick_drift_particle(DIM, i, x, v, om, phi, quat, force, torque, hm, hi, dt, x_build,
-                        r_build, radius):
-    """Half kick + drift of particle i; returns its squared travel since the last build
-    (radius growth added). DIM is a literal (2 or 3): the small loops unroll."""
-    dim = DIM
-    rdim = 1 if DIM == 2 else 3
-    a = hm[i]
-    d2 = 0.0
-    for d in range(dim):
-        v[i, d] += a * force[i, d]
-        x[i, d] += dt * v[i, d]
-        e = x[i, d] - x_build[i, d]
-        d2 += e * e
-    b = hi[i]
-    for d in range(rdim):
-        om[i, d] += b * torque[i, d]
-        phi[i, d] += dt * om[i, d]
-    if rdim == 3 and quat.shape[0] > 0:  # the orientation is tracked (Particles.quat)
-        _rotate_quaternion(quat, i, om[i, 0], om[i, 1], om[i, 2], dt)
-    g = radius[i] - r_build[i]
-    if g > 0.0:
-        t = math.sqrt(d2) + g
-        return t * t
-    return d2
+def flat(a):
+    """The C-contiguous array a as a 1-d view: element (i, d) of an (N, D) array at D i + d.
+    Numba addresses a 2-d element with a multiplication by the run-time row length (held
+    on the stack in a large kernel); with a literal D it is an address shift, and a loop
+    over a range of flat elements is one that LLVM vectorises."""
+    return a.reshape(a.size)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def kick_particle(DIM, i, v, om, force, torque, hm, hi):
-    a = hm[i]
-    for d in range(DIM):
-        v[i, d] += a * force[i, d]
-    b = hi[i]
-    for d in range(1 if DIM == 2 else 3):
-        om[i, d] += b * torque[i, d]
+def kick_range(v, a, f, lo, hi):
+    """Half kick v += a f of the flat elements lo..hi-1 (a: the kick factor per element).
+    Unsigned loop index: no negative-index wraparound, so the loop vectorises."""
+    for k in range(np.uint64(lo), np.uint64(hi)):
+        v[k] += a[k] * f[k]
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def finish_particle(DIM, integrate, drift, i, x, v, om, phi, quat, force, torque, hm, hi, dt,
-                    x_build, r_build, radius):
-    """Once particle i's force is complete: its second half kick (integrate) and the next
-    step's first half kick and drift (drift). Returns its squared travel (0 without)."""
-    if integrate:
-        kick_particle(DIM, i, v, om, force, torque, hm, hi)
-        if drift:
-            return kick_drift_particle(DIM, i, x, v, om, phi, quat, force, torque, hm, hi, dt,
-                                       x_build, r_build, radius)
-    return 0.0
+def kick_drift_range(v, x, a, f, dt, lo, hi):
+    """Half kick, then drift x += dt v, of the flat elements lo..hi-1 (also omega, phi)."""
+    for k in range(np.uint64(lo), np.uint64(hi)):
+        vk = v[k] + a[k] * f[k]
+        v[k] = vk
+        x[k] += dt * vk
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def travel_max(DIM, lo, hi, x, om, quat, x_build, r_build, radius, dt):
+    """Largest squared travel since the last build (radius growth added) of particles
+    lo..hi-1 after their drift (flat x, om, x_build); advances the orientation quaternion
+    where it is tracked. r_build is empty when no radius grew since the build: the
+    growth test, which LLVM compiles into a square root for every particle, is skipped."""
+    m = 0.0
+    for k_ in range(lo, hi):
+        i = np.uint32(k_)  # unsigned: no negative-index wraparound
+        d2 = 0.0
+        for d in range(DIM):
+            e = x[DIM * i + d] - x_build[DIM * i + d]
+            d2 += e * e
+        if DIM == 3 and quat.shape[0] > 0:  # the orientation is tracked (Particles.quat)
+            _rotate_quaternion(quat, i, om[3 * i], om[3 * i + 1], om[3 * i + 2], dt)
+        if r_build.shape[0] > 0:
+            g = radius[i] - r_build[i]
+            if g > 0.0:
+                t = math.sqrt(d2) + g
+                d2 = t * t
+        if d2 > m:
+            m = d2
+    return m
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def chunk_kicks(DIM, lo, hi, second, drift, x, v, om, phi, quat, force, torque, hm, hi_, dt,
+                x_build, r_build, radius):
+    """Particles lo..hi-1 (flat views): with second, the second half kick of a step; with
+    drift, the next step's first half kick and drift. Returns their largest squared travel
+    (0 without drift). Loops over flat elements: vectorised, and element by element the
+    same operations as one particle at a time (the same bits)."""
+    R = 1 if DIM == 2 else 3
+    if second:
+        kick_range(v, hm, force, DIM * lo, DIM * hi)
+        kick_range(om, hi_, torque, R * lo, R * hi)
+    if not drift:
+        return 0.0
+    kick_drift_range(v, x, hm, force, dt, DIM * lo, DIM * hi)
+    kick_drift_range(om, phi, hi_, torque, dt, R * lo, R * hi)
+    return travel_max(DIM, lo, hi, x, om, quat, x_build, r_build, radius, dt)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -149,17 +168,21 @@ def _kick_drift_all(DIM, x, v, om, phi, quat, force, torque, mass, inertia, hm, 
                     r_build, radius, chunk_max):
     n = x.shape[0]
     h = 0.5 * dt
+    R = 1 if DIM == 2 else 3
+    xf, vf, omf, phif, ff, tf = flat(x), flat(v), flat(om), flat(phi), flat(force), flat(torque)
+    hmf, hif, xbf = flat(hm), flat(hi), flat(x_build)
     for c in prange(chunk_max.shape[0]):
-        m = 0.0
-        for k_ in range(c * CHUNK, min(n, (c + 1) * CHUNK)):
-            i = np.uint32(k_)  # unsigned: no negative-index wraparound
-            hm[i] = h / mass[i]
-            hi[i] = h / inertia[i]
-            t2 = kick_drift_particle(DIM, i, x, v, om, phi, quat, force, torque, hm, hi, dt,
-                                 x_build, r_build, radius)
-            if t2 > m:
-                m = t2
-        chunk_max[c] = m
+        lo, up = c * CHUNK, min(n, (c + 1) * CHUNK)
+        for k_ in range(lo, up):
+            i = np.uint32(k_)
+            a = h / mass[i]
+            b = h / inertia[i]
+            for d in range(DIM):
+                hm[i, d] = a
+            for d in range(R):
+                hi[i, d] = b
+        chunk_max[c] = chunk_kicks(DIM, lo, up, False, True, xf, vf, omf, phif, quat, ff, tf,
+                                   hmf, hif, dt, xbf, r_build, radius)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -169,17 +192,18 @@ def _gather_kicks_all(DIM, integrate, drift, tr_row, tr_slot, incoming, state, f
     """Threaded gather; with integrate the second half kick, with drift also the next
     step's first half kick and drift (chunk_max as in kick_drift)."""
     n = x.shape[0]
+    xf, vf, omf, phif, ff, tf = flat(x), flat(v), flat(om), flat(phi), flat(force), flat(torque)
+    hmf, hif, xbf = flat(hm), flat(hi), flat(x_build)
     for c in prange(chunk_max.shape[0]):
-        m = 0.0
-        for k_ in range(c * CHUNK, min(n, (c + 1) * CHUNK)):
+        lo, up = c * CHUNK, min(n, (c + 1) * CHUNK)
+        for k_ in range(lo, up):
             j = np.uint32(k_)  # unsigned: no negative-index wraparound
             _gather_one(DIM, j, tr_row, tr_slot, incoming, state, fj, tqj, force, torque)
-            t2 = finish_particle(DIM, integrate, drift, j, x, v, om, phi, quat, force, torque,
-                                 hm, hi, dt, x_build, r_build, radius)
-            if t2 > m:
-                m = t2
-        if drift:
-            chunk_max[c] = m
+        if integrate:
+            m = chunk_kicks(DIM, lo, up, True, drift, xf, vf, omf, phif, quat, ff, tf, hmf,
+                            hif, dt, xbf, r_build, radius)
+            if drift:
+                chunk_max[c] = m
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
@@ -209,27 +233,12 @@ def kick_drift(x, v, om, phi, quat, force, torque, mass, inertia, hm, hi, dt, x_
         _kick_drift_2(*a)
 
 
-@njit(cache=True, error_model="numpy", parallel=True)
-def _kick_2(v, om, force, torque, hm, hi):
-    for k_ in prange(v.shape[0]):
-        i = np.uint32(k_)
-        kick_particle(2, i, v, om, force, torque, hm, hi)
-
-
-@njit(cache=True, error_model="numpy", parallel=True)
-def _kick_3(v, om, force, torque, hm, hi):
-    for k_ in prange(v.shape[0]):
-        i = np.uint32(k_)
-        kick_particle(3, i, v, om, force, torque, hm, hi)
-
-
 @njit(cache=True, error_model="numpy")
 def kick(v, om, force, torque, hm, hi):
-    """Second half kick with the new forces (hm, hi of the step's kick_drift)."""
-    if v.shape[1] == 3:
-        _kick_3(v, om, force, torque, hm, hi)
-    else:
-        _kick_2(v, om, force, torque, hm, hi)
+    """Second half kick with the new forces (hm, hi of the step's kick_drift); on one
+    thread (it runs only in steps with hooks, which are Python-bound anyway)."""
+    kick_range(flat(v), flat(hm), flat(force), 0, v.size)
+    kick_range(flat(om), flat(hi), flat(torque), 0, om.size)
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
