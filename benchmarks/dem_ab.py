@@ -86,6 +86,8 @@ def make_sim(pkg: str, scene: str, n: int, law: str):
     sim = eng.Simulation(p, wal.Walls.planes(*box_planes(L)), prm, dt=DT,
                          gravity=[0.0, 0.0, -9810.0], skin=0.1)
     sim.step(1)
+    sim.invalidate()  # a list rebuild before the timing: its kernels load or compile here
+    sim.step(1)
     return sim
 
 
