@@ -7,14 +7,18 @@ q <- exp(omega dt/2) q where Particles.quat is tracked (visualisation only; a qu
 loose packing's step); then new forces, then the second half kick.
 The dashpot acts on the half-step velocities, as in LAMMPS/LIGGGHTS nve/sphere.
 The first half kick of a step (kick_drift) stores the kick factors hm = dt/2m and
-hi = dt/2I of every particle, and the step's other kicks use them: two divisions per
-particle and step fewer, the same bits (a step uses the masses it started with).
+hi = dt/2I of every particle, once per component ((N, D) and (N, R) arrays), and the
+step's other kicks use them: two divisions per particle and step fewer, the same bits (a
+step uses the masses it started with).
 2-d: D = 2 translational and one rotational component (about e3); no 3-d work.
 
 Loops run over fixed chunks of CHUNK particles so that every reduction (largest travel
 since the last neighbour build, wall reactions) has an order independent of the number
 of threads. The gather kernel collects the second-particle shares of the contact forces
-(contact_laws.py) and applies the kicks in the same pass over memory.
+(contact_laws.py) of a chunk, then kicks and drifts that chunk while it is in cache. The
+kicks and the drift are loops over the chunk's flat elements (v += a f, x += dt v for
+every component at once), which LLVM vectorises; element by element they are the same
+operations as a loop over particles, so the bits are those of the scalar code.
 There is one (parallel) build of each kernel; the engine runs it on one thread for small
 scenes. A non-parallel build of the same loops compiled 1.5-3x slower with numba 0.68
 (measured on the peer scene), so it was removed.
@@ -71,30 +75,30 @@ def flat(a):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def kick_range(v, a, f, lo, hi):
-    """Half kick v += a f of the flat elements lo..hi-1 (a: the kick factor per element).
+def kick_range(v, a, f, lo, up):
+    """Half kick v += a f of the flat elements lo..up-1 (a: the kick factor per element).
     Unsigned loop index: no negative-index wraparound, so the loop vectorises."""
-    for k in range(np.uint64(lo), np.uint64(hi)):
+    for k in range(np.uint64(lo), np.uint64(up)):
         v[k] += a[k] * f[k]
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def kick_drift_range(v, x, a, f, dt, lo, hi):
-    """Half kick, then drift x += dt v, of the flat elements lo..hi-1 (also omega, phi)."""
-    for k in range(np.uint64(lo), np.uint64(hi)):
+def kick_drift_range(v, x, a, f, dt, lo, up):
+    """Half kick, then drift x += dt v, of the flat elements lo..up-1 (also omega, phi)."""
+    for k in range(np.uint64(lo), np.uint64(up)):
         vk = v[k] + a[k] * f[k]
         v[k] = vk
         x[k] += dt * vk
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def travel_max(DIM, lo, hi, x, om, quat, x_build, r_build, radius, dt):
+def travel_max(DIM, lo, up, x, om, quat, x_build, r_build, radius, dt):
     """Largest squared travel since the last build (radius growth added) of particles
-    lo..hi-1 after their drift (flat x, om, x_build); advances the orientation quaternion
+    lo..up-1 after their drift (flat x, om, x_build); advances the orientation quaternion
     where it is tracked. r_build is empty when no radius grew since the build: the
     growth test, which LLVM compiles into a square root for every particle, is skipped."""
     m = 0.0
-    for k_ in range(lo, hi):
+    for k_ in range(lo, up):
         i = np.uint32(k_)  # unsigned: no negative-index wraparound
         d2 = 0.0
         for d in range(DIM):
@@ -113,21 +117,21 @@ def travel_max(DIM, lo, hi, x, om, quat, x_build, r_build, radius, dt):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def chunk_kicks(DIM, lo, hi, second, drift, x, v, om, phi, quat, force, torque, hm, hi_, dt,
+def chunk_kicks(DIM, lo, up, second, drift, x, v, om, phi, quat, force, torque, hm, hi, dt,
                 x_build, r_build, radius):
-    """Particles lo..hi-1 (flat views): with second, the second half kick of a step; with
+    """Particles lo..up-1 (flat views): with second, the second half kick of a step; with
     drift, the next step's first half kick and drift. Returns their largest squared travel
     (0 without drift). Loops over flat elements: vectorised, and element by element the
     same operations as one particle at a time (the same bits)."""
     R = 1 if DIM == 2 else 3
     if second:
-        kick_range(v, hm, force, DIM * lo, DIM * hi)
-        kick_range(om, hi_, torque, R * lo, R * hi)
+        kick_range(v, hm, force, DIM * lo, DIM * up)
+        kick_range(om, hi, torque, R * lo, R * up)
     if not drift:
         return 0.0
-    kick_drift_range(v, x, hm, force, dt, DIM * lo, DIM * hi)
-    kick_drift_range(om, phi, hi_, torque, dt, R * lo, R * hi)
-    return travel_max(DIM, lo, hi, x, om, quat, x_build, r_build, radius, dt)
+    kick_drift_range(v, x, hm, force, dt, DIM * lo, DIM * up)
+    kick_drift_range(om, phi, hi, torque, dt, R * lo, R * up)
+    return travel_max(DIM, lo, up, x, om, quat, x_build, r_build, radius, dt)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
