@@ -243,7 +243,7 @@ class Simulation:
                                  p.omega.shape[1]).reshape(p.omega.shape)
         P = (p.x, p.v, p.omega, p.phi, quat, p.mass, p.inertia, p.radius)
         F = (self.force, self.torque, self._work)
-        # the build radii only where some radius grew since (kick_drift_particle)
+        # the build radii only where some radius grew since (integrator.travel_max)
         r_build = self._nl.r_build if np.any(p.radius > self._nl.r_build) else _NO_GROWTH
         B = (self._nl.x_build, r_build, self._cmax, self._cwf, self._hm, self._hi)
         return P, F, B

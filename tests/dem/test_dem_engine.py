@@ -281,6 +281,30 @@ def test_hook_force_and_gravity_free_flight():
     np.testing.assert_allclose(p.x[0], 0.5 * a * sim.t**2, rtol=1e-9)
 
 
+@pytest.mark.parametrize("where", ["hook", "between_calls"])
+def test_radius_growth_without_invalidate_rebuilds_the_list(where):
+    """Two grains at rest 0.15 mm apart (skin 0.1: not in the list). Growing one by 0.2 mm
+    without invalidate(), in a hook or between step() calls, must count as travel, rebuild
+    the list and give the contact: the right grain is pushed away (+x)."""
+    p = Particles.spheres([[0.0, 0.0, 0.0], [2.15, 0.0, 0.0]], 1.0, RHO)
+    sim = Simulation(p, None, ContactParams(D_n=0.0), dt=1e-7, skin=0.1)
+    assert sim._nl.nbr.size == 0 and sim.neighbour_builds == 1
+
+    def grow(s):
+        s.particles.radius[0] += 0.001
+
+    if where == "hook":
+        sim.hooks.append(grow)
+        sim.step(200)
+    else:
+        for _ in range(200):
+            grow(sim)
+            sim.step(1)
+    assert p.radius[0] >= 1.2 - 1e-9  # (the hook also runs at the set-up evaluation)
+    assert sim.neighbour_builds >= 2
+    assert p.v[1, 0] > 0.0 and p.v[0, 0] < 0.0
+
+
 def test_orientation_quaternion_of_a_free_spin_is_the_closed_form():
     """A free sphere spinning at constant omega: q(t) = (cos(|w|t/2), sin(|w|t/2) w/|w|),
     unit length to round-off; without orientation=True no quaternion is kept or updated."""
