@@ -90,7 +90,7 @@ def phases(scene: str, N: int) -> dict:
     out["+orient"] = cpu(lambda: so.step(STEPS[scene] - 1)) * 1e6 / (N * (STEPS[scene] - 1))
     out["rebuild"] = cpu(lambda: [sim._rebuild() for _ in range(3)]) * 1e6 / (3 * N)
     K = max(10, int(1e6 / N))
-    P, F, B = sim._kernel_args()
+    P, F, B = sim._kernel_args(drift=True)  # as the fused step's
     x, v, om, phi, quat, mass, inertia, radius = P
     prm, friction, g, has_g, dt = sim._law_args()
     nl, h = sim._nl.kernel_view, sim._hist

@@ -226,9 +226,10 @@ class Simulation:
         self._forces_valid = False
 
     # ------------------------------------------------------------------ stepping
-    def _kernel_args(self):
+    def _kernel_args(self, drift: bool = False):
         """The array tuples of the kernels: particles P, forces F, build/chunk state and
-        kick factors B."""
+        kick factors B. drift: the arguments of a step that drifts, whose travel must count
+        radius growth (otherwise no build radii are passed, and none are compared)."""
         p = self.particles
         quat = p.quat if p.quat is not None else np.zeros((0, 4))
         shape = (n_chunks(p.n), self.walls.n, self.dim)
@@ -244,7 +245,8 @@ class Simulation:
         P = (p.x, p.v, p.omega, p.phi, quat, p.mass, p.inertia, p.radius)
         F = (self.force, self.torque, self._work)
         # the build radii only where some radius grew since (integrator.travel_max)
-        r_build = self._nl.r_build if np.any(p.radius > self._nl.r_build) else _NO_GROWTH
+        grown = drift and np.any(p.radius > self._nl.r_build)
+        r_build = self._nl.r_build if grown else _NO_GROWTH
         B = (self._nl.x_build, r_build, self._cmax, self._cwf, self._hm, self._hi)
         return P, F, B
 
@@ -312,7 +314,7 @@ class Simulation:
             self._initial_forces()
         done = 0
         while done < n:
-            P, F, B = self._kernel_args()
+            P, F, B = self._kernel_args(drift=True)
             half_skin = 0.5 * self._nl.skin
             if self.hooks:
                 p = self.particles
