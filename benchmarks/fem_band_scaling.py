@@ -72,7 +72,7 @@ def run_case(l: float, h: float, trigger: float, tmp: Path, n_steps: int = 20) -
     try:  # the workflow's own detector, for reference (this script only; the module never)
         import h5py
 
-        from comparison.band import detect_bands
+        from common.band import detect_bands
         with h5py.File(out / "fem.h5") as f:
             shape = tuple(int(v) for v in f.attrs["grid_shape"])
             xs = f["points"][:, 0].reshape(shape)[0]
@@ -119,7 +119,7 @@ def write_tables(res: dict) -> None:
          "Widths: half-maximum width normal to the band at the quadrature points "
          "(`band.normal_band_width`), of the plastic strain gained since the peak and of "
          "over the last 1 % of axial strain and of the accumulated plastic strain at the end; "
-         "detector: comparison.band on the fem.h5 grid (0.5 mm) of the accumulated plastic "
+         "detector: common.band on the fem.h5 grid (0.5 mm) of the accumulated plastic "
          "strain.", "",
          "| l mm | h mm | trigger mm | dofs | wall s | its/step (max) | peak N/mm² at % | "
          "end | FWHM since peak mm (/l) | active (last 1 %) | total | incl. deg | "

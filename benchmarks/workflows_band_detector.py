@@ -1,4 +1,4 @@
-"""Accuracy and cost of the shear-band detector (comparison.band) on synthetic Gaussian bands.
+"""Accuracy and cost of the shear-band detector (common.band) on synthetic Gaussian bands.
 
 Grid h = 0.5 mm over 40 x 80 mm (the FEM sampling grid of the quick run). Three tables:
 - single bands at several angles and widths, noise-free and with 5 % i.i.d. noise;
@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from comparison.band import detect_bands
+from common.band import detect_bands
 
 H = 0.5
 XS = np.arange(0.0, 40.0 + 1e-9, H)

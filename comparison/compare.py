@@ -33,9 +33,17 @@ import numpy as np
 
 from common.h5meta import atomic_h5, atomic_write_text
 
-from .band import Band, BandPattern, NoBandError, detect_bands, mirror_band
+from common.band import Band, BandPattern, NoBandError, detect_bands, mirror_band
 from .cuts import Cut, cut_point, make_cut, normal_half_length, parse_cut, symmetric_normal_cut
-from .fields import DEFAULT_QUANTITIES, QUANTITIES, ModelState, indicator, read_fem, read_homog
+from .fields import (
+    DEFAULT_QUANTITIES,
+    QUANTITIES,
+    ModelState,
+    as_homogenised,
+    indicator,
+    read_fem,
+    read_homog,
+)
 from .metrics import agreement
 from .sampling import (
     DeformedGridSampler,
@@ -127,28 +135,57 @@ def find_band(state: ModelState, name: str, spacing=None, seed=0, n_boot=200,
     return (pat.dominant if pat is not None else None), why
 
 
+# The indicator both models' bands are detected and measured on (widths, angles): one
+# quantity of both, the in-plane shear strain (fields.QUANTITIES), seen through one window.
+MATCHED_INDICATOR = "shear_strain"
+WINDOWS = ("rev", "none")
+
+
+def matched_states(homog_h5, fem_out, *, dem_frame=None, fem_step=None, kernel_length=None,
+                   couple_source: str = "Mbar", configuration: str = "current",
+                   window: str = "rev"):
+    """(dem, fem, fem_points, offset): one homog.h5 frame and the fem.h5 step at its axial
+    strain, in one configuration and frame of reference. `window="rev"` gives the FEM as
+    the homogeniser sees it (fields.as_homogenised: REV disc average at the DEM's REV
+    centres); `fem_points` is the FEM on its own points (the specimen box, maps)."""
+    if configuration not in ("current", "reference"):
+        raise KeyError(f"configuration {configuration!r}; allowed: current, reference")
+    if window not in WINDOWS:
+        raise KeyError(f"window {window!r}; allowed: {', '.join(WINDOWS)}")
+    dem = read_homog(homog_h5, dem_frame, kernel_length=kernel_length,
+                     couple_source=couple_source)
+    if fem_step is None and np.isfinite(dem.axial_strain):
+        fem_step = ("strain", dem.axial_strain)
+    fem_ref = read_fem(fem_out, fem_step)
+    fem_pts = deformed(fem_ref) if configuration == "current" else fem_ref
+    dem, offset = align_on(dem, fem_pts)
+    fem = as_homogenised(fem_ref, dem, configuration) if window == "rev" else fem_pts
+    return dem, fem, fem_pts, offset
+
+
+def band_width(state: ModelState, seed: int = 0) -> tuple[Band | None, str | None]:
+    """The dominant band of the matched indicator (its FWHM is the band width that the
+    calibration matches and the verdict scores)."""
+    return find_band(state, MATCHED_INDICATOR, seed=seed)
+
+
 def compare(homog_h5, fem_out, *, cut: str = "horizontal", dem_frame=None, fem_step=None,
-            dem_indicator: str = "rotation", fem_indicator: str = "plastic_strain",
+            dem_indicator: str = MATCHED_INDICATOR, fem_indicator: str = MATCHED_INDICATOR,
             quantities=DEFAULT_QUANTITIES, n_points: int = 201, kernel_length=None,
             couple_source: str = "Mbar", seed: int = 0, out=None, plot: bool = True,
-            own_band_cuts: bool = True, configuration: str = "current") -> dict:
+            own_band_cuts: bool = True, configuration: str = "current",
+            window: str = "rev") -> dict:
     """Run the comparison; with `out`, writes metrics.json, profiles.h5 and cmp_fig6.png
     (and cmp_fig6_normal.png for the cuts normal to each model's own band)."""
     cut_spec = parse_cut(cut) if isinstance(cut, str) else cut
     for q in quantities:
         if q not in QUANTITIES:
             raise KeyError(f"quantity {q!r}; allowed: {', '.join(QUANTITIES)}")
-    dem = read_homog(homog_h5, dem_frame, kernel_length=kernel_length,
-                     couple_source=couple_source)
-    if fem_step is None and np.isfinite(dem.axial_strain):
-        fem_step = ("strain", dem.axial_strain)
-    if configuration not in ("current", "reference"):
-        raise KeyError(f"configuration {configuration!r}; allowed: current, reference")
-    fem = read_fem(fem_out, fem_step)
-    if configuration == "current":
-        fem = deformed(fem)
-    box = specimen_box(fem)
-    dem, offset = align_on(dem, fem)
+    dem, fem, fem_pts, offset = matched_states(
+        homog_h5, fem_out, dem_frame=dem_frame, fem_step=fem_step,
+        kernel_length=kernel_length, couple_source=couple_source,
+        configuration=configuration, window=window)
+    box = specimen_box(fem_pts)
 
     pat_dem, why_dem = find_bands(dem, dem_indicator, seed=seed)
     pat_fem, why_fem = find_bands(fem, fem_indicator, seed=seed)
@@ -176,7 +213,7 @@ def compare(homog_h5, fem_out, *, cut: str = "horizontal", dem_frame=None, fem_s
                 "pattern": pat_dem.to_json() if pat_dem else None},
         "fem": {"file": str(fem.meta["file"]), "state": fem.label,
                 "axial_strain": fem.axial_strain, "indicator": fem_indicator,
-                "configuration": configuration,
+                "configuration": configuration, "window": window,
                 "band": band_fem.to_json() if band_fem else None, "band_error": why_fem,
                 "pattern": pat_fem.to_json() if pat_fem else None},
         "specimen_box": [list(box[0]), list(box[1])],
@@ -311,7 +348,3 @@ def _jsonable(obj):
     if isinstance(obj, np.ndarray):
         return _jsonable(obj.tolist())
     return obj
-
-
-def cut_for(spec: str, box, band: Band | None, n: int = 201) -> Cut:
-    return make_cut(parse_cut(spec), box, band, n)

@@ -298,3 +298,61 @@ def _read_homog_grid(gg: h5py.Group, couple_source: str):
     if "phi" in fields:
         fields["phi"] = _as2(fields["phi"], P)
     return pts, fields
+
+
+def disc_average_grid(state: ModelState, radius: float) -> dict[str, np.ndarray]:
+    """Every field of a grid state averaged over a disc of `radius` (mm) around each node,
+    normalised over the nodes that carry a value (the specimen's edge is not a zero)."""
+    from scipy.ndimage import convolve
+
+    if state.grid is None:
+        raise ValueError("disc_average_grid needs a state on a regular grid (fem.h5)")
+    xs, ys, order = state.grid
+    hx, hy = float(np.diff(xs).mean()), float(np.diff(ys).mean())
+    rx, ry = int(radius // hx), int(radius // hy)
+    yy, xx = np.mgrid[-ry:ry + 1, -rx:rx + 1]
+    disc = ((xx * hx) ** 2 + (yy * hy) ** 2 <= radius**2 * (1 + 1e-9)).astype(float)
+    out = {}
+    for name, v in state.fields.items():
+        a = np.asarray(v, float)[order]
+        flat = a.reshape(a.shape[0], a.shape[1], -1)
+        res = np.empty_like(flat)
+        for c in range(flat.shape[2]):
+            comp = flat[:, :, c]
+            ok = np.isfinite(comp)
+            num = convolve(np.where(ok, comp, 0.0), disc, mode="constant")
+            den = convolve(ok.astype(float), disc, mode="constant")
+            res[:, :, c] = np.where(ok, num / np.where(den > 0, den, 1.0), np.nan)
+        back = np.empty((len(state.points),) + a.shape[2:])
+        back[order.ravel()] = res.reshape((-1,) + a.shape[2:])
+        out[name] = back
+    return out
+
+
+def as_homogenised(fem: ModelState, dem: ModelState, configuration: str = "current"
+                   ) -> ModelState:
+    """The continuum as the homogeniser sees it: every field of the FEM state (on its
+    reference grid, as read from fem.h5) averaged over the REV disc (radius = the homog.h5
+    REV radius) and sampled at the DEM's REV centres, in the current configuration
+    x = X + u(X) by default; with the DEM's own kernel sampler. From here on both models
+    pass the same smoothing, sampling and detector (docs/design.md §7)."""
+    from .sampling import DeformedGridSampler
+
+    radius = float(dem.meta.get("rev_radius", np.nan))
+    if not (np.isfinite(radius) and radius > 0):
+        raise ValueError("the DEM state has no rev_radius (homog.h5 attribute)")
+    avg = disc_average_grid(fem, radius)
+    sampler = fem.sampler
+    if configuration == "current":
+        sampler = DeformedGridSampler(fem.sampler, fem.fields["u"])
+    fields = {k: sampler(v, dem.points) for k, v in avg.items()}
+    inside = np.all(np.isfinite(fields["eps"].reshape(len(dem.points), -1)), axis=1)
+    pts = dem.points[inside]
+    fields = {k: v[inside] for k, v in fields.items()}
+    meta = {k: v for k, v in fem.meta.items() if k != "_cache"}
+    meta.update(window="REV disc", rev_radius=radius, deformed=configuration == "current",
+                kernel_length=dem.meta.get("kernel_length"))
+    length = (dem.sampler.length if isinstance(dem.sampler, KernelSampler)
+              else dem.meta.get("kernel_length") or radius / 2)
+    ks = KernelSampler(pts, length)
+    return ModelState("fem", pts, fields, ks, ks.spacing, fem.axial_strain, fem.label, meta)

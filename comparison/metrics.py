@@ -12,6 +12,7 @@ f̂_fem), over the points where both are finite:
 - `l2`: root-mean-square distance √(mean (f̂_dem − f̂_fem)²) (0 identical, √2 ≈ 1.41 for
   opposite unit peaks; comparable across quantities because of the normalisation);
 - `peak_sign_agrees`: the signs of f − b at the peaks agree;
+- `amplitude_ratio` = A(dem)/A(fem), the band's magnitude against the continuum's;
 - `lag`: the shift of f̂_dem against f̂_fem (mm) that maximises their cross-correlation
   (parabola-refined); for two-lobed profiles (curvature, couple stress across a band) it is
   the robust offset where `peak_offset` may jump between lobes;
@@ -26,7 +27,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .band import fwhm
+from common.band import fwhm
 
 
 def normalise(f: np.ndarray) -> tuple[np.ndarray, float, float]:
@@ -94,7 +95,8 @@ def agreement(s: np.ndarray, dem: np.ndarray, fem: np.ndarray,
     dn, db, da = normalise(dem)
     fn, fb, fa = normalise(fem)
     out = {"n_points": int(ok.sum()), "dem_background": db, "dem_amplitude": da,
-           "fem_background": fb, "fem_amplitude": fa}
+           "fem_background": fb, "fem_amplitude": fa,
+           "amplitude_ratio": da / fa if fa > 0 else None}
     if da == 0 or fa == 0:
         out.update(peak_offset=None, width_ratio=None, correlation=None,
                    l2=float(np.sqrt(np.mean((dn - fn) ** 2))), peak_sign_agrees=None)

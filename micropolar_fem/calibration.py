@@ -163,8 +163,8 @@ def _running_median(x, k):
 def fit_ehlers_to_curves(axial_strain, stress_ratio, volumetric_strain, p: float, *,
                          kind: str = "biaxial", lateral_strain=None,
                          base: EhlersParams | None = None, internal_length: float | None = None,
-                         n_steps: int = 150, fit_softening: bool = True
-                         ) -> tuple[EhlersParams, dict]:
+                         n_steps: int = 150, fit_softening: bool = True,
+                         targets: dict | None = None) -> tuple[EhlersParams, dict]:
     """Ehlers parameters reproducing the DEM's stiffness, peak friction and dilatancy angles.
 
     See the module docstring. The friction and dilatancy parameters are solved so that the
@@ -187,6 +187,9 @@ def fit_ehlers_to_curves(axial_strain, stress_ratio, volumetric_strain, p: float
     if not (np.all(np.isfinite(e1)) and np.all(np.isfinite(R)) and np.all(np.isfinite(ev))):
         raise ValueError("the curves contain non-finite values")
     tg = curve_targets(e1, R, ev, kind, lateral_strain)
+    if targets:   # a calibration point other than the curve's peak (e.g. the band onset)
+        tg.update({k: float(v) for k, v in targets.items() if k in tg})
+        tg["i_peak"] = int(min(np.searchsorted(e1, tg["peak_strain"]), len(e1) - 1))
     # elastic: the first 30 % of the rise of the deviatoric stress q = p (R - 1)
     q = p * (R - 1.0)
     ipk = tg["i_peak"]
@@ -256,6 +259,8 @@ def _fit_level(level: str, ctx: dict):
     xi_h = 0.0 if plastic else base.xi_h
     xi_s = 0.0 if plastic else base.xi_s
     fit_res = level == "softening" and xi_s > 0 and tg["phi_end"] < tg["phi"] - 0.5
+    if level == "softening" and tg["phi_end"] >= tg["phi"] - 0.5:
+        rr = 1.0   # no softening after the peak in the curve: beta_res = beta (plastic flow)
     fit_peak = level == "softening" and xi_h > 0
     ab = (base.alpha, base.gamma, base.m)
     lo_phi, hi_phi = FIT_BOUNDS["phi_deg"]
@@ -287,7 +292,7 @@ def _fit_level(level: str, ctx: dict):
             b, psi2, rr, xi_h = (0.5 * (g + t) for g, t in zip(good, trial, strict=True))
             continue
         good, good_prm = trial, prm
-        m_pk = float(res["axial_strain"][int(np.argmax(res["stress_ratio"]))])
+        m_pk = _peak_strain(res["axial_strain"], res["stress_ratio"])
         m_end = float(np.interp(ctx["e_end"], res["axial_strain"],
                                 res["mobilised_friction_deg"]))
         hist.append(dict(beta=b, psi2=psi2, beta_res=rr * b, xi_h=xi_h,
@@ -315,6 +320,14 @@ def _fit_level(level: str, ctx: dict):
             f = max(tg["peak_strain"] - ctx["e_el"], 1e-6) / (m_pk - ctx["e_el"])
             xi_h = clip(xi_h * clip(f, 0.2, 5.0), xh_lo, xh_hi)
     return good_prm, hist, False
+
+
+def _peak_strain(e1, R, fraction: float = 0.995) -> float:
+    """Strain where R first reaches `fraction` of its maximum (the peak of a softening
+    curve; where a hardening-to-plastic curve saturates)."""
+    R = np.asarray(R, float)
+    lo = R[0]
+    return float(e1[int(np.argmax(R >= lo + fraction * (R.max() - lo)))])
 
 
 def _tan_ratio(target_deg, model_deg):

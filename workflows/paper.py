@@ -1,23 +1,26 @@
-"""The `paper` workflow: every stage of Bidier & Ehlers, from packings to Fig. 6.
+"""The `paper` workflow: every stage of Bidier & Ehlers, from packings to Fig. 6, and a
+verdict on where the micropolar continuum reproduces the granular assembly.
 
-Stages (OUT/<stage>/, cached by config hash, see stages.py):
+Stages (OUT/<stage>/, cached by config hash, see stages.py); RUN is mono2d and poly2d:
 
-| stage        | what                                                   | tool                      |
-|--------------|--------------------------------------------------------|---------------------------|
-| dem_mono2d   | 2-d monodisperse biaxial test (Fig. 1)                 | `python -m dem run`       |
-| dem_poly2d   | 2-d polydisperse (inflation) biaxial test (Figs. 2, 3) | `python -m dem run`       |
-| dem_mono3d   | 3-d monodisperse plane-strain check                    | `python -m dem run`       |
-| homog_mono2d | homogenised fields of the last 2-d mono frame (Fig. 5) | `python -m homogenisation`|
-| homog_poly2d | the same for the polydisperse run                      | `python -m homogenisation`|
-| calibrate    | FEM material from the DEM curves, l from its band      | calibrate.py              |
-| fem          | micropolar biaxial test with that material             | `python -m micropolar_fem`|
-| compare      | bands, cuts, agreement metrics, Fig. 6                 | `comparison.compare`      |
-| report       | figures + tables -> OUT/report.html                    | report.py                 |
+| stage            | what                                                    | tool                      |
+|------------------|---------------------------------------------------------|---------------------------|
+| dem_RUN          | 2-d mono (Fig. 1) / poly (Figs. 2, 3) biaxial test      | `python -m dem run`       |
+| dem_mono3d       | 3-d monodisperse plane-strain check                     | `python -m dem run`       |
+| locate_RUN       | band onset, collapse, the compared frame                | calibration.locate        |
+| homog_RUN        | homogenised compared frame, REV 1 d (Fig. 5)            | `python -m homogenisation`|
+| homog3_RUN       | the same at the moduli REV (3 d)                        | `python -m homogenisation`|
+| calibrate_RUN    | material at onset, μc and B, l by FEM reruns            | calibration.calibrate     |
+| compare_RUN      | bands, cuts, agreement metrics (Fig. 6)                 | comparison.compare        |
+| revstudy_mono2d  | moduli and correlations against the REV size (1-5 d)    | calibration.rev_study     |
+| verdict          | verdict.json at the output root                         | verdict.py                |
+| report           | figures + tables -> OUT/report.html                     | report.py                 |
 
-Every tool runs as a subprocess of the venv's Python (its own memory, its own CLI
-validation); a DEM stage that finds its checkpoint from an interrupted run resumes it.
-Sizes: `quick` (the scenes' [quick] tables, minutes on 2 cores), `full` (the paper's sizes),
-`tiny` (seconds; for the end-to-end test).
+Every tool runs as a subprocess of the venv's Python or in-process through its API; a DEM
+stage that finds its checkpoint from an interrupted run resumes it, a calibration reuses its
+finished FEM runs. Sizes: `quick` (the scenes' [quick] tables, minutes on 2 cores), `full`
+(the paper's sizes; its calibration starts from the quick result when OUT/../paper-quick
+holds one), `tiny` (seconds; for the end-to-end test).
 """
 
 from __future__ import annotations
@@ -31,9 +34,9 @@ from pathlib import Path
 
 from common.config import deep_merge
 
-from .calibrate import CALIBRATION_DEFAULTS, validate_calibration
+from common.tomlw import dumps as toml_dumps
+
 from .stages import IN_PROCESS, Stage, StageContext
-from .tomlw import dumps as toml_dumps
 
 ROOT = Path(__file__).resolve().parent.parent
 DEM_SCENES = ROOT / "dem" / "scenes"
@@ -53,28 +56,34 @@ DEM_TINY = {
                         "loading": {"final_strain": 0.005},
                         "output": {"n_frames": 2, "progress": False}},
 }
-FEM_SIZE = {
-    "tiny": {"geometry": {"h": 2.5}, "loading": {"n_steps": 6},
-             "output": {"every": 2, "grid_spacing": 1.0}},
-    "quick": {"output": {"grid_spacing": 0.5}},
-    "full": {"loading": {"n_steps": 80},
-             "output": {"every": 4, "grid_spacing": 0.5}},
+# The calibration's options per size (calibration.DEFAULTS merged under them): the FEM's
+# steps and sampling grid, the loop's iteration cap, the element size floor.
+CALIBRATE_SIZE = {
+    "tiny": {"internal_length": {"max_iter": 2},
+             "mesh": {"min_h": 2.0, "max_h": 2.5},
+             "fem": {"n_steps": 6, "grid_spacing": 1.0}},
+    "quick": {"internal_length": {"max_iter": 4},
+              "fem": {"n_steps": 20, "grid_spacing": 0.5}},
+    "full": {"internal_length": {"max_iter": 3},
+             "fem": {"n_steps": 40, "grid_spacing": 0.5, "ranks": os.cpu_count() or 1}},
 }
+RUNS = {"mono2d": "biaxial-2d-mono", "poly2d": "biaxial-2d-poly"}
 # The sources whose code computes each stage's files (cache key, stages.source_hash); the
 # workflow's own glue (this module) is not part of them, so editing a report caption does
 # not rerun an hour of DEM.
 CODE = {
     "dem": ("dem", "common"),
-    "homog": ("homogenisation", "workflows/calibrate.py", "common"),  # + reference frame rule
-    "calibrate": ("workflows/calibrate.py", "micropolar_fem", "comparison", "common"),
-    "fem": ("micropolar_fem", "common"),
+    "locate": ("calibration", "homogenisation", "common"),
+    "homog": ("homogenisation", "common"),
+    "calibrate": ("calibration", "micropolar_fem", "comparison", "homogenisation", "common"),
     "compare": ("comparison", "common"),
-    "report": ("workflows/report.py", "workflows/figures.py", "workflows/calibrate.py",
+    "revstudy": ("calibration", "comparison", "homogenisation", "common"),
+    "verdict": ("workflows/verdict.py", "comparison", "common"),
+    "report": ("workflows/report.py", "workflows/figures.py", "workflows/verdict.py",
                "comparison", "dem/plot.py", "homogenisation/plot.py", "micropolar_fem/plot.py",
                "common"),
 }
-HOMOG = {size: {"rev_size": 1.0, "frames": "last", "reference": "consolidated"}
-         for size in SIZES}
+HOMOG_REV = {"homog": 1.0, "homog3": 3.0}     # REV sizes in mean diameters (paper: one)
 
 
 def dem_scene(name: str, size: str, overrides: dict | None = None) -> dict:
@@ -170,60 +179,92 @@ def _dem_status(path: Path) -> str | None:
         return str(f.attrs.get("status", "complete"))
 
 
+def stage_locate(ctx: StageContext) -> dict:
+    """Band onset, collapse and the compared frame (calibration.locate)."""
+    from calibration import locate
+    src = ctx.input_file(ctx.config["dem"], "dem_h5")
+    with IN_PROCESS:
+        loc = locate(src, ctx.config.get("calibration", {}))
+    (ctx.dir / "located.json").write_text(json.dumps(loc, indent=1, default=float))
+    return {"files": {"located": "located.json"},
+            **{k: v for k, v in loc.items() if k != "concentration"}}
+
+
 def stage_homog(ctx: StageContext) -> dict:
-    """u, φ (hence ε, κ) measured from the consolidated frame (reference "consolidated": the
-    first frame whose stage is "shearing"; frame 0 is the as-packed state)."""
+    """The compared frame homogenised at `rev_size` diameters; u, φ (hence ε, κ) measured
+    from the consolidated frame (the first frame whose stage is "shearing"; frame 0 is the
+    as-packed state)."""
+    from common.demh5 import consolidated_frame
     c = ctx.config
     src = ctx.input_file(c["dem"], "dem_h5")
-    ref = str(c.get("reference", "consolidated"))
-    if ref == "consolidated":
-        from .calibrate import consolidated_frame
-        with IN_PROCESS:
-            ref = str(consolidated_frame(src))
+    frame = int(ctx.inputs[c["locate"]]["summary"]["compared_frame"])
+    with IN_PROCESS:
+        ref = str(consolidated_frame(src))
     run_tool(ctx, ["homogenisation", "run", str(src), "--rev-size", str(c["rev_size"]),
-                   "--frames", str(c["frames"]), "--reference", ref,
+                   "--frames", str(frame), "--reference", ref,
                    "--out", str(ctx.dir / "homog.h5"), "--quiet"])
-    return {"files": {"homog_h5": "homog.h5"}, "reference": ref}
+    return {"files": {"homog_h5": "homog.h5"}, "reference": ref, "frame": frame}
 
 
 def stage_calibrate(ctx: StageContext) -> dict:
-    """The FEM config from the 2-d mono DEM: material from its curves, internal length from
-    its homogenised band's width (calibrate.py)."""
-    from .calibrate import calibrate_fem
-    dem_h5 = ctx.input_file("dem_mono2d", "dem_h5")
-    homog_h5 = ctx.input_file("homog_mono2d", "homog_h5")
-    with IN_PROCESS:
-        fem_cfg, report = calibrate_fem(dem_h5, ctx.config, homog_h5)
-    (ctx.dir / "fem.toml").write_text(toml_dumps(fem_cfg))
-    (ctx.dir / "calibration.json").write_text(json.dumps(report, indent=1, default=float))
-    return {"files": {"fem_toml": "fem.toml", "calibration": "calibration.json"},
-            "calibration": report}
-
-
-def stage_fem(ctx: StageContext) -> dict:
-    cfg_path = ctx.input_file("calibrate", "fem_toml")
-    args = ["micropolar_fem", "run", "biaxial", "--config", str(cfg_path), "--out",
-            str(ctx.dir), "--quiet"]
-    if ctx.config.get("quick"):
-        args.insert(3, "--quick")
-    # exit 3: the FEM stopped (Newton failure after cutbacks) and kept the steps so far
-    code = run_tool(ctx, args, ok_codes=(0, 3))
-    if not (ctx.dir / "fem.h5").is_file():
-        raise RuntimeError(f"micropolar_fem exited with {code} and wrote no fem.h5")
-    return {"files": {"fem_h5": "fem.h5"}, "completed": code == 0}
+    """The FEM calibrated on one DEM run (calibration.calibrate): its FEM runs are the
+    stage's fem_NN/ directories, the chosen one is `fem_h5`."""
+    from calibration import calibrate
+    run = ctx.config["run"]
+    dem_h5 = ctx.input_file(f"dem_{run}", "dem_h5")
+    located = json.loads(ctx.input_file(f"locate_{run}", "located").read_text())
+    report = calibrate(dem_h5, ctx.input_file(f"homog_{run}", "homog_h5"),
+                       ctx.input_file(f"homog3_{run}", "homog_h5"), ctx.dir,
+                       ctx.config["calibration"], located=located, log=ctx.log,
+                       lock=IN_PROCESS)   # held for the HDF5 work, not the FEM runs
+    return {"files": {"calibration": "calibration.json",
+                      "fem_h5": f"{report['fem_dir']}/fem.h5",
+                      "fem_toml": f"{report['fem_dir']}/fem.toml"},
+            "calibration": {k: report[k] for k in (
+                "onset_axial_strain", "compared_strain", "phi_deg", "psi_deg", "E", "nu",
+                "fem_dir")},
+            "internal_length": {k: report["internal_length"][k] for k in (
+                "l", "width_ratio", "converged", "stop")}}
 
 
 def stage_compare(ctx: StageContext) -> dict:
     from comparison import compare
-    homog = ctx.input_file("homog_mono2d", "homog_h5")
-    fem = ctx.input_file("fem", "fem_h5")
+    run = ctx.config["run"]
+    homog = ctx.input_file(f"homog_{run}", "homog_h5")
+    fem = ctx.input_file(f"calibrate_{run}", "fem_h5").parent
+    opts = {k: v for k, v in ctx.config.items() if k != "run"}
     with IN_PROCESS:
-        res = compare(homog, fem, out=ctx.dir, **ctx.config)
+        res = compare(homog, fem, out=ctx.dir, **opts)
     files = {"metrics": "metrics.json", "figure": "cmp_fig6.png", "profiles": "profiles.h5"}
     if "figure_normal" in res:
         files["figure_normal"] = "cmp_fig6_normal.png"
     return {"files": files, "band_agreement": res["band_agreement"],
             "patterns": {m: (res[m]["pattern"] or {}).get("kind") for m in ("dem", "fem")}}
+
+
+def stage_revstudy(ctx: StageContext) -> dict:
+    """Fitted moduli and profile correlations against the REV size (calibration.rev_study)."""
+    from calibration.rev_study import rev_study
+    run = ctx.config["run"]
+    dem_h5 = ctx.input_file(f"dem_{run}", "dem_h5")
+    frame = int(ctx.inputs[f"homog_{run}"]["summary"]["frame"])
+    ref = int(ctx.inputs[f"homog_{run}"]["summary"]["reference"])
+    fem = ctx.input_file(f"calibrate_{run}", "fem_h5").parent
+    cal = json.loads(ctx.input_file(f"calibrate_{run}", "calibration").read_text())
+    with IN_PROCESS:
+        res = rev_study(dem_h5, frame, ref, fem, ctx.dir, sizes=ctx.config["sizes"],
+                        mu=float(cal["material"]["mu"]))
+    return {"files": {"study": "rev_study.json", "figure": "rev_study.png"},
+            "sizes": res["sizes"]}
+
+
+def stage_verdict(ctx: StageContext) -> dict:
+    from .verdict import write_verdict
+    with IN_PROCESS:
+        v = write_verdict(ctx.workflow_out, ctx.inputs)
+    (ctx.dir / "verdict.json").write_text(json.dumps(v, indent=1))
+    return {"files": {"verdict": "verdict.json"},
+            "figures": {f["figure"]: f["verdict"] for f in v["figures"]}}
 
 
 def stage_report(ctx: StageContext) -> dict:
@@ -236,14 +277,31 @@ def stage_report(ctx: StageContext) -> dict:
 # ---------------------------------------------------------------- the workflow
 
 
-def paper_stages(size: str = "quick", overrides: dict | None = None) -> list[Stage]:
+def calibration_config(size: str, out_root: Path | None = None, run: str = "mono2d") -> dict:
+    """calibration options of one size; the full size starts its internal-length loop from
+    the quick result of the same run when OUT/../paper-quick has one."""
+    from calibration import DEFAULTS
+    cfg = deep_merge(DEFAULTS, CALIBRATE_SIZE[size])
+    if size == "full" and out_root is not None:
+        quick = Path(out_root).parent / "paper-quick" / f"calibrate_{run}" / "calibration.json"
+        if quick.is_file():
+            try:
+                cfg["internal_length"]["l0"] = float(
+                    json.loads(quick.read_text())["internal_length"]["l"])
+            except (KeyError, ValueError, TypeError):
+                pass
+    return cfg
+
+
+def paper_stages(size: str = "quick", overrides: dict | None = None,
+                 out: Path | None = None) -> list[Stage]:
     """The stage list; `overrides` maps a stage name to a config update (or, with key
-    'fn', a replacement stage function - the tests' stand-ins)."""
+    'fn', a replacement stage function - the tests' stand-ins); `out` (the output root)
+    lets the full size start from the quick calibration."""
     if size not in SIZES:
         from common.config import ConfigError
         raise ConfigError("size", size, ", ".join(SIZES))
     ov = overrides or {}
-    fem_over = FEM_SIZE[size]
     stages = [
         Stage("dem_mono2d", stage_dem, {"scene": dem_scene("biaxial-2d-mono", size)},
               doc="2-d monodisperse biaxial test (Fig. 1)", code=CODE["dem"]),
@@ -251,26 +309,37 @@ def paper_stages(size: str = "quick", overrides: dict | None = None) -> list[Sta
               doc="2-d polydisperse biaxial test (Figs. 2, 3)", code=CODE["dem"]),
         Stage("dem_mono3d", stage_dem, {"scene": dem_scene("biaxial-3d-mono", size)},
               doc="3-d monodisperse plane-strain check", code=CODE["dem"]),
-        Stage("homog_mono2d", stage_homog, {"dem": "dem_mono2d", **HOMOG[size]},
-              deps=("dem_mono2d",), doc="homogenised 2-d mono fields (Fig. 5)",
-              code=CODE["homog"]),
-        Stage("homog_poly2d", stage_homog, {"dem": "dem_poly2d", **HOMOG[size]},
-              deps=("dem_poly2d",), doc="homogenised 2-d poly fields", code=CODE["homog"]),
-        Stage("calibrate", stage_calibrate,
-              {**CALIBRATION_DEFAULTS, "fem": fem_over, "quick": size != "full"},
-              deps=("dem_mono2d", "homog_mono2d"),
-              doc="Ehlers parameters from the DEM curves, l from its band width",
-              code=CODE["calibrate"]),
-        Stage("fem", stage_fem, {"quick": size != "full"}, deps=("calibrate",),
-              doc="micropolar FEM biaxial test", code=CODE["fem"]),
-        Stage("compare", stage_compare, {"cut": "horizontal", "seed": 0},
-              deps=("homog_mono2d", "fem"), doc="bands, cut, metrics (Fig. 6)",
-              code=CODE["compare"]),
-        Stage("report", stage_report, {"size": size},
-              deps=("dem_mono2d", "dem_poly2d", "dem_mono3d", "homog_mono2d",
-                    "homog_poly2d", "calibrate", "fem", "compare"),
-              doc="report.html", code=CODE["report"]),
     ]
+    for run in RUNS:
+        cal = calibration_config(size, out, run)
+        stages += [
+            Stage(f"locate_{run}", stage_locate, {"dem": f"dem_{run}", "calibration": {
+                k: cal[k] for k in ("onset", "collapse")}}, deps=(f"dem_{run}",),
+                  doc="band onset, collapse, compared frame", code=CODE["locate"]),
+            *(Stage(f"{kind}_{run}", stage_homog,
+                    {"dem": f"dem_{run}", "locate": f"locate_{run}", "rev_size": rev},
+                    deps=(f"dem_{run}", f"locate_{run}"),
+                    doc=f"homogenised compared frame, REV {rev:g} d", code=CODE["homog"])
+              for kind, rev in HOMOG_REV.items()),
+            Stage(f"calibrate_{run}", stage_calibrate, {"run": run, "calibration": cal},
+                  deps=(f"dem_{run}", f"locate_{run}", f"homog_{run}", f"homog3_{run}"),
+                  doc="material at onset, mu_c and B, l by FEM reruns",
+                  code=CODE["calibrate"]),
+            Stage(f"compare_{run}", stage_compare, {"run": run, "cut": "horizontal", "seed": 0},
+                  deps=(f"homog_{run}", f"calibrate_{run}"),
+                  doc="bands, cuts, metrics (Fig. 6)", code=CODE["compare"]),
+        ]
+    stages += [
+        Stage("revstudy_mono2d", stage_revstudy, {"run": "mono2d", "sizes": [1, 2, 3, 4, 5]},
+              deps=("dem_mono2d", "homog_mono2d", "calibrate_mono2d"),
+              doc="moduli and correlations against the REV size", code=CODE["revstudy"]),
+        Stage("verdict", stage_verdict, {"size": size},
+              deps=tuple(s.name for s in stages) + ("revstudy_mono2d",),
+              doc="verdict.json", code=CODE["verdict"]),
+    ]
+    stages.append(Stage("report", stage_report, {"size": size},
+                        deps=tuple(s.name for s in stages),
+                        doc="report.html", code=CODE["report"]))
     unknown = sorted(set(ov) - {st.name for st in stages})
     if unknown:
         from common.config import ConfigError
@@ -284,7 +353,10 @@ def paper_stages(size: str = "quick", overrides: dict | None = None) -> list[Sta
         if "fn" in o:
             st.fn = o.pop("fn")
         st.config = deep_merge(st.config, o, st.name + ".")
-    validate_calibration(next(s for s in stages if s.name == "calibrate").config)
+    from calibration import validate
+    for st in stages:
+        if st.name.startswith("calibrate_"):
+            st.config["calibration"] = validate(st.config["calibration"])
     return stages
 
 

@@ -20,7 +20,7 @@ import math
 import numpy as np
 import pytest
 
-from comparison.band import NoBandError, detect_band, fwhm
+from common.band import NoBandError, detect_band, fwhm
 
 H_GRID = 0.5
 XS = np.arange(0.0, 40.0 + 1e-9, H_GRID)
@@ -159,7 +159,7 @@ def _match(pattern, truths):
     ((58.0, 3.0, (18.0, 36.0), 1.0), (124.0, 5.0, (23.0, 46.0), 0.5)),   # off-centre X
 ])
 def test_conjugate_pair_recovered_within_resolution(combine, b1, b2):
-    from comparison.band import detect_bands
+    from common.band import detect_bands
 
     f, normals = _x_field(b1, b2, combine)
     p = detect_bands(XS, YS, f, n_boot=20)
@@ -183,7 +183,7 @@ def test_conjugate_pair_recovered_within_resolution(combine, b1, b2):
 
 def test_wide_overlapping_pair():
     """The quick FEM's regime: bands 20 % of the specimen width, their arms overlapping."""
-    from comparison.band import detect_bands
+    from common.band import detect_bands
 
     b1, b2 = (55.0, 8.0, (20.0, 40.0), 1.0), (125.0, 8.0, (20.0, 40.0), 1.0)
     for combine in ("max", "sum"):
@@ -199,7 +199,7 @@ def test_wide_overlapping_pair():
 
 @pytest.mark.parametrize("seed", [0, 1])
 def test_noisy_pair_within_bootstrap_uncertainty(seed):
-    from comparison.band import detect_bands
+    from common.band import detect_bands
 
     b1, b2 = (60.0, 4.0, (20.0, 40.0), 1.0), (120.0, 4.0, (20.0, 40.0), 0.8)
     f, normals = _x_field(b1, b2, "sum", noise=0.05, seed=seed)
@@ -218,7 +218,7 @@ def test_noisy_pair_within_bootstrap_uncertainty(seed):
 def test_single_noisy_band_is_not_called_a_pair(angle, width):
     """5 % noise: the residual after removing the band has no line rising 0.3 of the band's
     amplitude above its background (noise maxima over a scan window stay below ~0.15)."""
-    from comparison.band import detect_bands
+    from common.band import detect_bands
 
     f, n = gaussian_band(angle, width, noise=0.05, seed=7)
     p = detect_bands(XS, YS, f, n_boot=20)
@@ -228,7 +228,7 @@ def test_single_noisy_band_is_not_called_a_pair(angle, width):
 
 
 def test_second_band_below_threshold_is_reported_single():
-    from comparison.band import detect_bands
+    from common.band import detect_bands
 
     f, _ = _x_field((60.0, 4.0, (20.0, 40.0), 1.0), (120.0, 4.0, (20.0, 40.0), 0.15), "max")
     p = detect_bands(XS, YS, f, n_boot=0)

@@ -137,7 +137,7 @@ def test_dem_stage_resumes_its_checkpoint_only_for_the_same_scene(tmp_path, monk
 
     import workflows.paper as paper
     from workflows.stages import StageContext
-    from workflows.tomlw import dumps
+    from common.tomlw import dumps
 
     calls = []
 

@@ -1,0 +1,398 @@
+"""Calibration of the micropolar FEM on one DEM biaxial test, as an inverse problem.
+
+Steps (each documented in its module):
+
+1. `locate` (onset.py): the band onset from the incremental strain concentration, the
+   collapse from the deviator, and the compared frame (the last before the collapse);
+2. `calibrate`:
+   - material (material.py): E, ν from the initial slope; φ, ψ at onset; softening from the
+     curve after onset;
+   - Cosserat moduli (moduli.py) from the homogenised compared frame at an REV of
+     `moduli.rev_size` ≥ 3 diameters: μc from the skew stress against φ − ω, B from M̄
+     against κ in the band; a fit that is not significant falls back to its default;
+   - internal length (inverse.py): FEM reruns until the FEM's band is as wide as the DEM's,
+     both measured by `comparison.band_width` at the compared strain. Rule "inverse"
+     (default); "fixed" (l = `internal_length.l0`, one FEM run); "grain_diameter"
+     (l = `internal_length.factor` × the mean diameter, one FEM run).
+
+Every FEM run lives in OUT/fem_NN/ with its fem.toml; a run whose fem.toml is unchanged and
+whose fem.h5 is complete is reused, so an interrupted calibration resumes where it stopped.
+The FEM of the chosen l is the calibrated result (`fem_dir`). Units mm, N, s.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+import numpy as np
+
+from common.config import ConfigError, check_choice, check_number, deep_merge
+from common.h5meta import atomic_write_text
+
+from .inverse import solve_internal_length
+from .moduli import band_mask, fit_cosserat_moduli
+from .onset import band_onset, collapse_strain, compared_frame, strain_concentration
+
+RULES = ("inverse", "fixed", "grain_diameter")
+TOP_PLATENS = ("dem", "rough", "smooth")
+DEFAULTS = {
+    "onset": {"rev_size": 1.0, "persist": 2, "min_rise": 1.5},
+    "collapse": {"drop": 0.3, "window": 0.005},
+    "dilatancy_window": 0.01,
+    "moduli": {"rev_size": 3.0, "alpha": 0.01},
+    # l0 = 0: automatic (l from the fitted couple modulus if significant, else
+    # w_DEM / width_per_length, the FEM's measured band width per l on this specimen)
+    "internal_length": {"rule": "inverse", "l0": 0.0, "width_per_length": 12.0,
+                        "factor": 1.0, "tol": 0.05, "max_iter": 4, "exponent": 0.46,
+                        "min": 0.02, "max": 5.0},
+    "mesh": {"h_per_length": 2.0, "min_h": 0.5, "max_h": 1.0},
+    "fem": {"n_steps": 20, "grid_spacing": 0.5, "ranks": 1, "top_platen": "dem",
+            "trigger_fraction": 0.2},
+    "overrides": {},
+}
+
+
+def validate(cfg: dict) -> dict:
+    """Defaults merged and every field checked (ConfigError names it) before any work."""
+    c = deep_merge(DEFAULTS, cfg or {}, "calibration.")
+    w = {"calibration": c}
+    check_number(w, "calibration.onset.rev_size", lo=0.5, hi=10)
+    check_number(w, "calibration.onset.persist", lo=1, hi=10, integer=True)
+    check_number(w, "calibration.onset.min_rise", lo=1, hi=100)
+    check_number(w, "calibration.collapse.drop", lo=0, hi=1, lo_open=True, hi_open=True)
+    check_number(w, "calibration.collapse.window", lo=0, hi=1, lo_open=True)
+    check_number(w, "calibration.dilatancy_window", lo=0, hi=0.2, lo_open=True)
+    check_number(w, "calibration.moduli.rev_size", lo=0.5, hi=20)
+    check_number(w, "calibration.moduli.alpha", lo=0, hi=0.5, lo_open=True)
+    check_choice(w, "calibration.internal_length.rule", RULES)
+    check_number(w, "calibration.internal_length.l0", lo=0, hi=1e3)
+    for k in ("width_per_length", "factor", "exponent", "min", "max"):
+        check_number(w, f"calibration.internal_length.{k}", lo=0, hi=1e3, lo_open=True)
+    check_number(w, "calibration.internal_length.tol", lo=0, hi=1, lo_open=True)
+    check_number(w, "calibration.internal_length.max_iter", lo=1, hi=20, integer=True)
+    if c["internal_length"]["min"] >= c["internal_length"]["max"]:
+        raise ConfigError("calibration.internal_length.min", c["internal_length"]["min"],
+                          f"< internal_length.max = {c['internal_length']['max']}")
+    if c["internal_length"]["rule"] == "fixed" and not c["internal_length"]["l0"] > 0:
+        raise ConfigError("calibration.internal_length.l0", c["internal_length"]["l0"],
+                          "> 0 (mm) with rule 'fixed'")
+    for k in ("h_per_length", "min_h", "max_h"):
+        check_number(w, f"calibration.mesh.{k}", lo=0, hi=1e3, lo_open=True)
+    check_number(w, "calibration.fem.n_steps", lo=2, hi=10000, integer=True)
+    check_number(w, "calibration.fem.grid_spacing", lo=0, hi=100, lo_open=True)
+    check_number(w, "calibration.fem.ranks", lo=1, hi=4096, integer=True)
+    check_choice(w, "calibration.fem.top_platen", TOP_PLATENS)
+    check_number(w, "calibration.fem.trigger_fraction", lo=0, hi=1, lo_open=True)
+    if not isinstance(c["overrides"], dict):
+        raise ConfigError("calibration.overrides", c["overrides"], "a table of FEM sections")
+    return c
+
+
+# ---------------------------------------------------------------- 1. where to calibrate
+
+
+def locate(dem_h5, cfg: dict | None = None) -> dict:
+    """Onset, collapse and the compared frame of one DEM run (onset.py)."""
+    from common.demh5 import frame_strains, shearing_curves
+
+    c = validate(cfg or {})
+    curves = shearing_curves(dem_h5)
+    collapse = collapse_strain(curves, c["collapse"]["drop"], c["collapse"]["window"])
+    conc = strain_concentration(dem_h5, c["onset"]["rev_size"])
+    on = band_onset(conc["strain"], conc["concentration"], end_strain=collapse,
+                    persist=c["onset"]["persist"], min_rise=c["onset"]["min_rise"])
+    strains = frame_strains(dem_h5)
+    frame = compared_frame(strains, collapse, on.strain)
+    out = {"onset": on.to_json(), "collapse_strain": collapse, "compared_frame": frame,
+           "compared_strain": strains[frame],
+           "concentration": {k: v.tolist() for k, v in conc.items()}}
+    if on.strain is None:   # no localisation: calibrate at the peak of the stress ratio
+        e = curves["axial_strain"]
+        keep = e <= strains[frame]
+        R = curves["axial_stress"][keep] / curves["lateral_stress"][keep]
+        out["calibration_strain"] = float(e[keep][int(np.argmax(R))])
+        out["calibration_point"] = "peak stress ratio (no band onset detected)"
+    else:
+        out["calibration_strain"] = on.strain
+        out["calibration_point"] = "band onset"
+    return out
+
+
+# ---------------------------------------------------------------- 2. the FEM
+
+
+def fem_config(dem_h5, located: dict, material: dict, ell: float, c: dict) -> dict:
+    """The FEM biaxial config of the DEM specimen: W × H of the consolidated frame, p, the
+    DEM's platen friction, the axial strain of the compared frame, element size h_per_length
+    × l within [min_h, max_h], the trigger (weak corner square) `trigger_fraction` of the
+    width."""
+    from common.demh5 import run_config, specimen_extent
+
+    geo = specimen_extent(dem_h5)
+    platen = c["fem"]["top_platen"]
+    if platen == "dem":
+        platen = str(run_config(dem_h5).get("specimen", {}).get("platens", "rough"))
+    m = c["mesh"]
+    h = min(max(m["h_per_length"] * ell, m["min_h"]), m["max_h"],
+            min(geo["width"], geo["height"]) / 4)
+    fem = {"geometry": {"width": round(geo["width"], 6), "height": round(geo["height"], 6),
+                        "h": round(h, 6)},
+           "material": {**material, "l": float(ell), "p0": geo["pressure"]},
+           "trigger": {"size": round(c["fem"]["trigger_fraction"] * geo["width"], 6)},
+           "bc": {"top_platen": platen},
+           "loading": {"axial_strain": float(max(located["compared_strain"], 0.002)),
+                       "n_steps": int(c["fem"]["n_steps"])},
+           "output": {"grid_spacing": float(c["fem"]["grid_spacing"]), "every": 1}}
+    return deep_merge(fem, c["overrides"], "calibration.overrides.") if c["overrides"] else fem
+
+
+class CorePool:
+    """Cores handed to concurrent FEM runs of one process (the workflow runs the mono and
+    poly calibrations in threads): a run takes min(ranks, cores) of them and waits until
+    they are free, so MPI ranks never oversubscribe the machine (MPICH's ranks spin while
+    they wait)."""
+
+    def __init__(self, cores: int):
+        self.cores, self.free = cores, cores
+        self.cond = threading.Condition()
+
+    @contextlib.contextmanager
+    def take(self, n: int):
+        n = max(1, min(n, self.cores))
+        with self.cond:
+            self.cond.wait_for(lambda: self.free >= n)
+            self.free -= n
+        try:
+            yield n
+        finally:
+            with self.cond:
+                self.free += n
+                self.cond.notify_all()
+
+
+CORES = CorePool(os.cpu_count() or 1)
+
+
+def run_fem(config: dict, out: Path, ranks: int = 1, log=print) -> Path:
+    """`python -m micropolar_fem run biaxial --config out/fem.toml --out out` (under the
+    venv's mpirun with `ranks` > 1); a run with the same config and a complete fem.h5 is
+    reused. Returns out; RuntimeError with the log's tail if the FEM failed to start."""
+    from common.tomlw import dumps
+
+    ranks = min(ranks, CORES.cores)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    text = dumps(config)
+    cfg_path = out / "fem.toml"
+    if cfg_path.is_file() and cfg_path.read_text() == text and _fem_complete(out / "fem.h5"):
+        log(f"[calibration] reusing {out.name} (same config, complete fem.h5)")
+        return out
+    atomic_write_text(cfg_path, text)
+    cmd = [sys.executable, "-m", "micropolar_fem", "run", "biaxial", "--config",
+           str(cfg_path), "--out", str(out), "--quiet"]
+    env = dict(os.environ)
+    if ranks > 1:
+        cmd = [str(Path(sys.executable).parent / "mpirun"), "-n", str(ranks)] + cmd
+        env["NUMBA_NUM_THREADS"] = "1"
+    with CORES.take(ranks), (out / "log.txt").open("a") as fh:
+        fh.write("$ " + " ".join(cmd) + "\n")
+        fh.flush()
+        p = subprocess.run(cmd, stdout=fh, stderr=subprocess.STDOUT, env=env)
+    if p.returncode not in (0, 3) or not (out / "fem.h5").is_file():
+        tail = "".join((out / "log.txt").read_text().splitlines(keepends=True)[-12:])
+        raise RuntimeError(f"micropolar_fem exited with {p.returncode} in {out}:\n{tail}")
+    return out
+
+
+def _fem_complete(path: Path) -> bool:
+    import h5py
+    if not path.is_file():
+        return False
+    try:
+        with h5py.File(path, "r") as f:
+            return str(f.attrs.get("status", "complete")) == "complete" and "steps" in f
+    except OSError:
+        return False
+
+
+def fem_band(homog_h5, fem_dir, frame: int | None = None):
+    """(DEM band, FEM band, FEM state) of the matched indicator at the DEM frame's strain."""
+    from comparison.compare import band_width, matched_states
+
+    dem, fem, _, _ = matched_states(homog_h5, fem_dir, dem_frame=frame)
+    bd, _ = band_width(dem)
+    bf, _ = band_width(fem)
+    return bd, bf, fem
+
+
+# ---------------------------------------------------------------- 3. the calibration
+
+
+def calibrate(dem_h5, homog_h5, homog_moduli_h5, out, cfg: dict | None = None,
+              located: dict | None = None, log=print, lock=None) -> dict:
+    """Run the calibration (module docstring) into `out`; returns the report (also written
+    to out/calibration.json), whose `fem_dir` holds the calibrated FEM run. `lock` (a
+    context manager) is held around the in-process HDF5 work, not during the FEM runs."""
+    lock = lock if lock is not None else threading.Lock()
+    with lock:
+        return _calibrate(dem_h5, homog_h5, homog_moduli_h5, out, cfg, located, log, lock)
+
+
+def _calibrate(dem_h5, homog_h5, homog_moduli_h5, out, cfg, located, log, lock) -> dict:
+    from common.demh5 import shearing_curves, specimen_extent
+    from comparison.fields import read_homog
+    from micropolar_fem.config import DEFAULTS as FEM_DEFAULTS
+    from micropolar_fem.config import material_names
+    from micropolar_fem.ehlers import EhlersParams
+
+    from .material import fit_at_onset
+
+    c = validate(cfg or {})
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    located = located or locate(dem_h5, c)
+    frame = int(located["compared_frame"])
+    curves = shearing_curves(dem_h5)
+    geo = specimen_extent(dem_h5)
+
+    # the DEM's band at the compared frame (matched indicator; the FEM is matched to it)
+    from comparison.compare import band_width
+    dem_state = read_homog(homog_h5, frame)
+    band_dem, no_band = band_width(dem_state)
+
+    # material at onset (l is set below; the material fit does not depend on it)
+    base = EhlersParams(**{k: v for k, v in FEM_DEFAULTS["material"].items() if k != "model"})
+    prm, fit = fit_at_onset(curves, located["calibration_strain"], located["compared_strain"],
+                            geo["pressure"], base.l, base, c["dilatancy_window"])
+    mat = {k: v for k, v in prm.as_dict().items() if k in material_names()}
+
+    # Cosserat moduli at the larger REV
+    rev = _rev_fields(homog_moduli_h5, frame)
+    bands = read_band_pattern(homog_moduli_h5, frame)
+    moduli = fit_cosserat_moduli(rev, prm.mu, alpha=c["moduli"]["alpha"],
+                                 in_band=band_mask(rev["x"], bands) if bands else None)
+    mat["mu_c"] = float(moduli["mu_c"]["value"])
+
+    # internal length
+    il = dict(c["internal_length"])
+    if band_dem is None and il["rule"] == "inverse":   # nothing to match: the default length
+        il["rule"] = "grain_diameter"
+        il["fallback"] = f"the DEM shows no band at frame {frame} ({no_band})"
+    target = band_dem.width if band_dem is not None else float("nan")
+    if il["rule"] == "fixed":
+        l0, l0_rule = float(il["l0"]), "given (rule fixed)"
+    elif il["rule"] == "grain_diameter":
+        l0, l0_rule = il["factor"] * geo["mean_diameter"], "factor x mean grain diameter"
+    elif il["l0"] > 0 and il["rule"] == "inverse":
+        l0, l0_rule = float(il["l0"]), "given start"
+    elif moduli["l_from_B"] is not None:
+        l0, l0_rule = float(moduli["l_from_B"]), "sqrt(B / 4 mu) of the fitted couple modulus"
+    else:
+        l0, l0_rule = target / il["width_per_length"], "w_DEM / width_per_length"
+    l0 = float(min(max(l0, il["min"]), il["max"]))
+    runs: dict[float, dict] = {}
+
+    def width_of(ell: float) -> float:
+        k = len(runs) + 1
+        fem_cfg = fem_config(dem_h5, located, mat, ell, c)
+        lock.release()   # held by the caller: free while the FEM runs
+        try:
+            d = run_fem(fem_cfg, out / f"fem_{k:02d}", c["fem"]["ranks"], log)
+        finally:
+            lock.acquire()
+        bd, bf, _ = fem_band(homog_h5, d, frame)
+        runs[ell] = {"dir": d.name, "band": None if bf is None else _band_summary(bf)}
+        return float(bf.width) if bf is not None else float("nan")
+
+    if il["rule"] == "inverse":
+        loop = solve_internal_length(target, width_of, l0, tol=il["tol"],
+                                     max_iter=il["max_iter"], exponent=il["exponent"],
+                                     bounds=(il["min"], il["max"]), log=log)
+    else:
+        w = width_of(l0)
+        ratio = target / w if w > 0 and np.isfinite(target) else None
+        loop = {"l": l0, "width": w, "width_ratio": ratio, "converged": None,
+                "stop": f"rule {il['rule']}: one FEM run",
+                "iterations": [{"l": l0, "width": w, "width_ratio": ratio}]}
+    for it in loop["iterations"]:
+        it.update(runs.get(it["l"], {}))
+    ell = float(loop["l"])
+    mat["l"] = ell
+    fem_dir = out / runs[ell]["dir"]
+    report = {
+        "format_version": "calibration-1",
+        "dem_h5": str(dem_h5), "homog_h5": str(homog_h5),
+        "homog_moduli_h5": str(homog_moduli_h5),
+        "located": {k: v for k, v in located.items() if k != "concentration"},
+        "onset_axial_strain": located["onset"]["strain"],
+        "calibration_strain": located["calibration_strain"],
+        "calibration_point": located["calibration_point"],
+        "compared_frame": frame, "compared_strain": located["compared_strain"],
+        "collapse_strain": located["collapse_strain"],
+        "E": fit["E"], "nu": fit["nu"],
+        "phi_deg": fit["phi_fit_deg"], "psi_deg": fit["psi_fit_deg"],
+        "phi_target_deg": fit["targets"]["phi"], "psi_target_deg": fit["targets"]["psi"],
+        "phi_end_target_deg": fit["targets"]["phi_end"],
+        "softening": ("beta_res fitted to the friction at the compared strain"
+                      if fit.get("fitted_softening") else
+                      "none after onset (beta_res = beta): the DEM curve does not soften"
+                      if math.isclose(prm.beta_res, prm.beta) else
+                      "the FEM default's softening shape (the fit fell back)"),
+        "fit_level": fit["level"], "fit_converged": fit["converged"],
+        "mu_c": moduli["mu_c"], "couple_modulus": moduli["couple_modulus"],
+        "l_from_couple_modulus": moduli["l_from_B"],
+        "c_m": {"value": prm.c_m, "source": "default",
+                "why": "couple stress kept elastic in the yield function (c_m = 0)"},
+        "internal_length": {"rule": il["rule"], "fallback": il.get("fallback"), "l0": l0,
+                            "l0_rule": l0_rule, **loop},
+        "dem_band": None if band_dem is None else _band_summary(band_dem),
+        "fem_band": runs[ell]["band"],
+        "fem_dir": fem_dir.name,
+        "fem_h": fem_config(dem_h5, located, mat, ell, c)["geometry"]["h"],
+        "material": mat,
+        "specimen": geo,
+    }
+    atomic_write_text(out / "calibration.json", json.dumps(_jsonable(report), indent=1))
+    return report
+
+
+def _band_summary(b) -> dict:
+    return {"angle_deg": b.angle_deg, "inclination_deg": b.inclination_deg, "width": b.width,
+            "sigma_width": b.sigma_width, "centre": list(b.centre)}
+
+
+def _rev_fields(homog_h5, frame: int) -> dict:
+    import h5py
+    with h5py.File(homog_h5, "r") as f:
+        g = next(f["frames"][k] for k in f["frames"] if int(k) == int(frame))
+        return {k: g[k][()] for k in ("x", "T", "eps", "Mbar", "kappa", "valid") if k in g}
+
+
+def read_band_pattern(homog_h5, frame: int):
+    """The bands of the matched indicator in one homog.h5 frame (list, may be empty)."""
+    from comparison.compare import MATCHED_INDICATOR, find_bands
+    from comparison.fields import read_homog
+
+    pat, _ = find_bands(read_homog(homog_h5, frame), MATCHED_INDICATOR)
+    return [] if pat is None else list(pat.bands)
+
+
+def _jsonable(obj):
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if isinstance(obj, Path):
+        return str(obj)
+    return obj

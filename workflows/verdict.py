@@ -1,0 +1,231 @@
+"""verdict.json: where, and how well, the micropolar continuum reproduces the assembly.
+
+Written at the workflow's output root from the stages' files (docs/workflows.md has the
+schema). Per run (mono2d, poly2d): the band angles of DEM and FEM and the band-width ratio
+DEM/FEM (the matched indicator, comparison.MATCHED_INDICATOR), and per compared quantity
+the correlation r of the normalised profiles, the amplitude ratio DEM/FEM, the width ratio
+and the centre offset, along the cut normal to each model's own band (`profiles`) and along
+the paper's horizontal cut (`profiles_horizontal`). The calibration: its iterations, μc,
+B, the onset strain and the calibrated angles. The paper's figures, each judged by one
+documented rule (`FIGURE_RULES`): agree | partly | disagree, the metric and why. `targets`
+lists the quantitative goals with their values and whether each is met.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from common.h5meta import atomic_write_text
+
+QUANTITIES = ("eps11", "eps22", "eps12", "phi", "kappa1", "kappa2", "skew_stress", "m1", "m2")
+# the quantitative goals of the comparison (mono: the band-normal profiles)
+TARGETS = {"r_min": 0.9, "r_quantities": ("eps11", "eps22", "phi", "kappa2"),
+           "width_ratio": (0.85, 1.15), "poly_angle_deg": 5.0,
+           "amplitude_ratio": (0.67, 1.5), "amplitude_quantities": ("eps11", "eps22", "eps12",
+                                                                    "phi")}
+FIGURE_RULES = {
+    "Fig. 1": "mono DEM band angle within 3° of the paper's 60° (agree), within 7° (partly)",
+    "Fig. 2": "inflation widens the size distribution: coefficient of variation after > "
+              "before (agree), equal within 5 % (partly)",
+    "Fig. 3": "poly DEM band angle within 5° of 45° and frictional dissipation concentrated "
+              "in the band (> 2x outside): both (agree), one (partly)",
+    "Fig. 5": "homogenised |skew stress| and |couple stress| concentrated in the band "
+              "(mean > 1.5x outside): both (agree), one (partly)",
+    "Fig. 6": "mono band-normal r >= 0.9 for eps11, eps22, phi, kappa2, width ratio in "
+              "0.85-1.15 and amplitude ratios of the strains and phi in 0.67-1.5: all "
+              "(agree), at least half (partly)",
+}
+
+
+def _file(inputs, stage, key):
+    rec = inputs.get(stage)
+    if not rec:
+        return None
+    p = Path(rec["dir"]) / rec["summary"]["files"][key]
+    return p if p.exists() else None
+
+
+def _json(path):
+    return json.loads(Path(path).read_text()) if path is not None else None
+
+
+def _clean(v):
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return v
+
+
+def profile_metrics(quantities: dict) -> dict:
+    return {q: {"r": _clean(m.get("correlation")), "amplitude_ratio": _clean(
+        m.get("amplitude_ratio")), "width_ratio": _clean(m.get("width_ratio")),
+        "centre_offset": _clean(m.get("peak_offset"))}
+            for q, m in quantities.items() if q in QUANTITIES}
+
+
+def run_verdict(metrics: dict | None, cal: dict | None) -> dict:
+    """The per-run block of verdict.json."""
+    out = {"angle_dem_deg": None, "angle_fem_deg": None, "width_ratio": None,
+           "profiles": {}, "profiles_horizontal": {}}
+    if metrics:
+        nrm = metrics.get("normal") or {}
+        ba = nrm.get("band_agreement") or metrics.get("band_agreement") or {}
+        out.update(angle_dem_deg=_clean(ba.get("angle_dem_deg")),
+                   angle_fem_deg=_clean(ba.get("angle_fem_deg")),
+                   width_ratio=_clean(ba.get("width_ratio")),
+                   fem_mirrored=nrm.get("fem_mirrored"),
+                   axial_strain_dem=metrics["dem"]["axial_strain"],
+                   axial_strain_fem=metrics["fem"]["axial_strain"],
+                   profiles=profile_metrics(nrm.get("quantities") or {}),
+                   profiles_horizontal=profile_metrics(metrics.get("quantities") or {}))
+    if cal:
+        out["calibration"] = calibration_block(cal)
+    return out
+
+
+def calibration_block(cal: dict) -> dict:
+    il = cal["internal_length"]
+    return {"iterations": [{"l": i["l"], "width_ratio": i["width_ratio"]}
+                           for i in il["iterations"]],
+            "internal_length": il["l"], "converged": il["converged"], "stop": il["stop"],
+            "mu_c": cal["mu_c"]["value"], "mu_c_source": cal["mu_c"]["source"],
+            "couple_modulus": cal["couple_modulus"]["value"]
+            if cal["couple_modulus"]["source"] == "fit" else None,
+            "couple_modulus_fit": cal["couple_modulus"].get("fit_value"),
+            "couple_modulus_r": cal["couple_modulus"].get("r"),
+            "onset_axial_strain": cal["onset_axial_strain"],
+            "compared_axial_strain": cal["compared_strain"],
+            "phi_deg": cal["phi_deg"], "psi_deg": cal["psi_deg"]}
+
+
+def targets(runs: dict) -> list[dict]:
+    """Each quantitative goal: name, value, allowed, met (None: not measurable)."""
+    rows = []
+    mono, poly = runs.get("mono2d", {}), runs.get("poly2d", {})
+    for q in TARGETS["r_quantities"]:
+        r = (mono.get("profiles", {}).get(q) or {}).get("r")
+        rows.append({"name": f"mono band-normal r({q})", "value": r,
+                     "allowed": f">= {TARGETS['r_min']}",
+                     "met": None if r is None else r >= TARGETS["r_min"]})
+    lo, hi = TARGETS["width_ratio"]
+    for name, run in (("mono", mono), ("poly", poly)):
+        w = run.get("width_ratio")
+        rows.append({"name": f"{name} band width ratio DEM/FEM", "value": w,
+                     "allowed": f"{lo}-{hi}", "met": None if w is None else lo <= w <= hi})
+    a, b = poly.get("angle_dem_deg"), poly.get("angle_fem_deg")
+    d = None if a is None or b is None else abs(a - b)
+    rows.append({"name": "poly band angle |DEM - FEM| [deg]", "value": d,
+                 "allowed": f"<= {TARGETS['poly_angle_deg']}",
+                 "met": None if d is None else d <= TARGETS["poly_angle_deg"]})
+    lo, hi = TARGETS["amplitude_ratio"]
+    for q in TARGETS["amplitude_quantities"]:
+        v = (mono.get("profiles", {}).get(q) or {}).get("amplitude_ratio")
+        rows.append({"name": f"mono amplitude ratio DEM/FEM {q}", "value": v,
+                     "allowed": f"{lo}-{hi}", "met": None if v is None else lo <= v <= hi})
+    return rows
+
+
+def _grade(score: float) -> str:
+    return "agree" if score >= 1.0 else "partly" if score >= 0.5 else "disagree"
+
+
+def band_concentration(homog_h5, frame=None) -> dict:
+    """Mean |skew stress|, |couple stress| and dissipation density inside the band (within
+    one FWHM of a detected band's centre line) over the mean outside."""
+    from calibration.api import read_band_pattern
+    from calibration.moduli import band_mask
+    from comparison.fields import read_homog
+
+    st = read_homog(homog_h5, frame)
+    frame = st.meta["frame"]
+    bands = read_band_pattern(homog_h5, frame)
+    if not bands:
+        return {}
+    m = band_mask(st.points - 0.0, bands)
+    T, M = st.fields["T"], st.fields["M"]
+    vals = {"skew_stress": np.abs(0.5 * (T[:, 0, 1] - T[:, 1, 0])),
+            "couple_stress": np.linalg.norm(M.reshape(len(M), -1), axis=1)}
+    if "dissipation" in st.fields:
+        vals["dissipation"] = np.abs(st.fields["dissipation"])
+    out = {}
+    for k, v in vals.items():
+        inside, outside = np.nanmean(v[m]), np.nanmean(v[~m])
+        out[k] = float(inside / outside) if outside > 0 else None
+    return out
+
+
+def figure_verdicts(inputs: dict, runs: dict) -> list[dict]:
+    import h5py
+
+    figs = []
+    a = runs.get("mono2d", {}).get("angle_dem_deg")
+    if a is None:
+        figs.append({"figure": "Fig. 1", "verdict": "disagree", "metric": "no DEM band",
+                     "why": "the homogenised mono DEM shows no band at the compared frame"})
+    else:
+        d = abs(a - 60.0)
+        figs.append({"figure": "Fig. 1", "verdict": "agree" if d <= 3 else "partly" if d <= 7
+                     else "disagree", "metric": f"mono band angle {a:.1f}° (paper 60°)",
+                     "why": "a hexagonal lattice slips along its 60° rows" if d <= 3 else
+                     f"{d:.1f}° from the lattice's 60° rows"})
+    poly = _file(inputs, "dem_poly2d", "dem_h5")
+    try:
+        with h5py.File(poly, "r") as f:
+            d0, d1 = f["history/packing_d_drawn"][()], f["history/packing_d_final"][()]
+        cv0, cv1 = float(d0.std() / d0.mean()), float(d1.std() / d1.mean())
+        v = "agree" if cv1 > 1.05 * cv0 else "partly" if cv1 >= 0.95 * cv0 else "disagree"
+        figs.append({"figure": "Fig. 2", "verdict": v,
+                     "metric": f"CV of diameters {cv0:.3f} before, {cv1:.3f} after inflation",
+                     "why": "poorly connected grains grow more, widening the distribution"
+                     if v == "agree" else "inflation did not widen the distribution"})
+    except (OSError, KeyError, TypeError) as err:
+        figs.append({"figure": "Fig. 2", "verdict": "disagree", "metric": "n/a",
+                     "why": f"no size distributions in dem.h5 ({err})"})
+    pa = runs.get("poly2d", {}).get("angle_dem_deg")
+    conc = band_concentration(_file(inputs, "homog_poly2d", "homog_h5")) if _file(
+        inputs, "homog_poly2d", "homog_h5") else {}
+    ok_angle = pa is not None and abs(pa - 45.0) <= 5.0
+    ok_diss = (conc.get("dissipation") or 0) > 2.0
+    figs.append({"figure": "Fig. 3", "verdict": _grade((ok_angle + ok_diss) / 2),
+                 "metric": (f"poly band angle {pa:.1f}° (paper → 45°)" if pa is not None
+                            else "no poly band") + (
+                     f", dissipation in band {conc['dissipation']:.2f}x outside"
+                     if conc.get("dissipation") else ""),
+                 "why": "; ".join(filter(None, (
+                     "angle near 45°" if ok_angle else "angle not within 5° of 45°",
+                     "dissipation concentrates in the band" if ok_diss else
+                     "dissipation not concentrated (> 2x) in the band")))})
+    h = _file(inputs, "homog_mono2d", "homog_h5")
+    conc = band_concentration(h) if h else {}
+    ok = [(conc.get(k) or 0) > 1.5 for k in ("skew_stress", "couple_stress")]
+    figs.append({"figure": "Fig. 5", "verdict": _grade(sum(ok) / 2),
+                 "metric": ", ".join(f"{k.replace('_', ' ')} in band {conc[k]:.2f}x outside"
+                                     for k in ("skew_stress", "couple_stress") if conc.get(k))
+                 or "no band",
+                 "why": "skew and couple stresses concentrate in the shear band" if all(ok)
+                 else "not every micropolar quantity concentrates in the band (> 1.5x)"})
+    tg = [t for t in targets(runs) if t["name"].startswith("mono")]
+    met = [t["met"] for t in tg if t["met"] is not None]
+    score = (sum(met) / len(tg)) if tg else 0.0
+    failed = [t["name"] for t in tg if t["met"] is False]
+    figs.append({"figure": "Fig. 6", "verdict": _grade(score),
+                 "metric": f"{sum(met)} of {len(tg)} mono targets met",
+                 "why": "every target met" if not failed else "not met: " + ", ".join(failed)})
+    return figs
+
+
+def write_verdict(out: Path, inputs: dict) -> dict:
+    """Build verdict.json from the stage records and write it to OUT/verdict.json."""
+    runs = {}
+    for run in ("mono2d", "poly2d"):
+        runs[run] = run_verdict(_json(_file(inputs, f"compare_{run}", "metrics")),
+                                _json(_file(inputs, f"calibrate_{run}", "calibration")))
+    cal = runs["mono2d"].get("calibration", {})
+    v = {"format_version": "verdict-1", "runs": runs, "calibration": cal,
+         "targets": targets(runs), "figures": figure_verdicts(inputs, runs),
+         "rules": FIGURE_RULES}
+    atomic_write_text(Path(out) / "verdict.json", json.dumps(v, indent=1))
+    return v
