@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from common.config import ConfigError, check_choice, check_number, deep_merge
-from common.h5meta import atomic_write_text
+from common.h5meta import atomic_write_text, jsonable
 
 from .inverse import solve_internal_length
 from .moduli import band_mask, fit_cosserat_moduli
@@ -359,7 +359,7 @@ def _calibrate(dem_h5, homog_h5, homog_moduli_h5, out, cfg, located, log, lock) 
         "material": mat,
         "specimen": geo,
     }
-    atomic_write_text(out / "calibration.json", json.dumps(_jsonable(report), indent=1))
+    atomic_write_text(out / "calibration.json", json.dumps(jsonable(report), indent=1))
     return report
 
 
@@ -382,17 +382,3 @@ def read_band_pattern(homog_h5, frame: int):
 
     pat, _ = find_bands(read_homog(homog_h5, frame), MATCHED_INDICATOR)
     return [] if pat is None else list(pat.bands)
-
-
-def _jsonable(obj):
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    if isinstance(obj, Path):
-        return str(obj)
-    return obj

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from common.h5meta import atomic_write_text
+from common.h5meta import atomic_write_text, jsonable
 
 from .moduli import band_mask, fit_cosserat_moduli
 
@@ -31,7 +31,7 @@ def rev_study(dem_h5, frame: int, reference: int, fem_dir, out, sizes=(1, 2, 3, 
     from comparison import compare
     from homogenisation import run as homogenise
 
-    from .api import _jsonable, _rev_fields, read_band_pattern
+    from .api import _rev_fields, read_band_pattern
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -58,7 +58,7 @@ def rev_study(dem_h5, frame: int, reference: int, fem_dir, out, sizes=(1, 2, 3, 
         rows.append(row)
     result = {"frame": frame, "reference": reference, "mu": mu, "rows": rows,
               "sizes": [float(d) for d in sizes]}
-    atomic_write_text(out / "rev_study.json", json.dumps(_jsonable(result), indent=1))
+    atomic_write_text(out / "rev_study.json", json.dumps(jsonable(result), indent=1))
     plot_rev_study(result, out / "rev_study.png")
     return result
 

@@ -568,3 +568,31 @@ def _detect_rows(xs, ys, ind, min_prominence, scan_range, n_boot, seed, seed_lin
                 _acute(inc), float(width), sig_inc, sig_c, sig_w,
                 (float(y_used.min()), float(y_used.max())), int(rows_in.size), float(amp),
                 float(bgv), [float(o) for o in off], [float(v) for v in val])
+
+
+def particle_band(x: np.ndarray, values: np.ndarray, length: float, *, n_boot: int = 100,
+                  seed: int = 0) -> BandPattern | None:
+    """The band pattern of a per-particle indicator (e.g. |rotation|): the values minus their
+    median, averaged onto a grid of spacing length/2 by a normalised Gaussian of standard
+    deviation `length` (cut at 3 length), then `detect_bands`; None without a band."""
+    from scipy.spatial import cKDTree
+
+    x = np.asarray(x, float)[:, :2]
+    v = np.abs(np.asarray(values, float) - np.median(values))
+    lo, hi = x.min(0) + length, x.max(0) - length
+    xs = np.arange(lo[0], hi[0] + 1e-9, 0.5 * length)
+    ys = np.arange(lo[1], hi[1] + 1e-9, 0.5 * length)
+    X, Y = np.meshgrid(xs, ys)
+    nodes = np.column_stack([X.ravel(), Y.ravel()])
+    tree = cKDTree(x)
+    num = np.zeros(len(nodes))
+    den = np.zeros(len(nodes))
+    for k, near in enumerate(tree.query_ball_point(nodes, 3.0 * length)):
+        if near:
+            w = np.exp(-0.5 * np.sum((x[near] - nodes[k]) ** 2, axis=1) / length**2)
+            num[k], den[k] = w @ v[near], w.sum()
+    grid = np.where(den > 1e-3, num / np.where(den > 0, den, 1.0), np.nan).reshape(X.shape)
+    try:
+        return detect_bands(xs, ys, grid, n_boot=n_boot, seed=seed)
+    except (NoBandError, np.linalg.LinAlgError, ValueError):
+        return None

@@ -79,3 +79,27 @@ def atomic_h5(path: str | Path, format_version: str, config: Any = None,
 def atomic_write_text(path: str | Path, text: str) -> None:
     with atomic_path(path) as tmp:
         tmp.write_text(text)
+
+
+def jsonable(obj):
+    """A result dict made JSON-safe: numpy scalars and arrays to Python, non-finite floats
+    to None (JSON has no NaN), paths to strings, keys starting with "_" (in-memory
+    companions such as sampled profiles) dropped."""
+    import math
+    from pathlib import PurePath
+
+    import numpy as np
+
+    if isinstance(obj, dict):
+        return {str(k): jsonable(v) for k, v in obj.items() if not str(k).startswith("_")}
+    if isinstance(obj, list | tuple):
+        return [jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return jsonable(obj.tolist())
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if isinstance(obj, PurePath):
+        return str(obj)
+    return obj

@@ -6,6 +6,7 @@ Public API: `compare`, `detect_band`, `Band`, `read_homog`, `read_fem`, `agreeme
 """
 
 from common.band import Band, NoBandError, detect_band, fwhm
+
 from .compare import compare
 from .cuts import horizontal_cut, line_cut, normal_cut, parse_cut
 from .fields import DEFAULT_QUANTITIES, QUANTITIES, read_fem, read_homog

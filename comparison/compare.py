@@ -31,10 +31,18 @@ from pathlib import Path
 
 import numpy as np
 
-from common.h5meta import atomic_h5, atomic_write_text
-
 from common.band import Band, BandPattern, NoBandError, detect_bands, mirror_band
-from .cuts import Cut, cut_point, make_cut, normal_half_length, parse_cut, symmetric_normal_cut
+from common.h5meta import atomic_h5, atomic_write_text, jsonable
+
+from .cuts import (
+    Cut,
+    band_lines,
+    cut_point,
+    make_cut,
+    normal_half_length,
+    parse_cut,
+    symmetric_normal_cut,
+)
 from .fields import (
     DEFAULT_QUANTITIES,
     QUANTITIES,
@@ -174,9 +182,11 @@ def compare(homog_h5, fem_out, *, cut: str = "horizontal", dem_frame=None, fem_s
             quantities=DEFAULT_QUANTITIES, n_points: int = 201, kernel_length=None,
             couple_source: str = "Mbar", seed: int = 0, out=None, plot: bool = True,
             own_band_cuts: bool = True, configuration: str = "current",
-            window: str = "rev") -> dict:
+            window: str = "rev", edge_margin: float | None = None) -> dict:
     """Run the comparison; with `out`, writes metrics.json, profiles.h5 and cmp_fig6.png
-    (and cmp_fig6_normal.png for the cuts normal to each model's own band)."""
+    (and cmp_fig6_normal.png for the cuts normal to each model's own band). The cuts stay
+    `edge_margin` (default: the REV radius) inside the specimen: an REV centred closer to
+    the edge than its radius holds the membrane and is cut off by the boundary."""
     cut_spec = parse_cut(cut) if isinstance(cut, str) else cut
     for q in quantities:
         if q not in QUANTITIES:
@@ -186,6 +196,9 @@ def compare(homog_h5, fem_out, *, cut: str = "horizontal", dem_frame=None, fem_s
         kernel_length=kernel_length, couple_source=couple_source,
         configuration=configuration, window=window)
     box = specimen_box(fem_pts)
+    m = edge_margin if edge_margin is not None else float(dem.meta.get("rev_radius") or 0.0)
+    m = m if np.isfinite(m) else 0.0
+    box = ((box[0][0] + m, box[0][1] + m), (box[1][0] - m, box[1][1] - m))
 
     pat_dem, why_dem = find_bands(dem, dem_indicator, seed=seed)
     pat_fem, why_fem = find_bands(fem, fem_indicator, seed=seed)
@@ -216,7 +229,7 @@ def compare(homog_h5, fem_out, *, cut: str = "horizontal", dem_frame=None, fem_s
                 "configuration": configuration, "window": window,
                 "band": band_fem.to_json() if band_fem else None, "band_error": why_fem,
                 "pattern": pat_fem.to_json() if pat_fem else None},
-        "specimen_box": [list(box[0]), list(box[1])],
+        "cut_box": [list(box[0]), list(box[1])], "edge_margin": m,
         "cut": the_cut.to_json(),
         "band_agreement": band_agreement(band_dem, band_fem),
         "quantities": metrics,
@@ -226,7 +239,7 @@ def compare(homog_h5, fem_out, *, cut: str = "horizontal", dem_frame=None, fem_s
     if out is not None:
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
-        atomic_write_text(out / "metrics.json", json.dumps(_jsonable(result), indent=2))
+        atomic_write_text(out / "metrics.json", json.dumps(jsonable(result), indent=2))
         with atomic_h5(out / "profiles.h5", FORMAT_VERSION, config=result["cut"]) as h:
             h["s"] = s
             h["points"] = the_cut.points
@@ -282,15 +295,57 @@ def _smoothing_length(dem) -> float | None:
     return float(r) if r is not None and np.isfinite(r) and r > 0 else None
 
 
+def band_normal_profile(state: ModelState, q: str, band: Band, others, box, s: np.ndarray,
+                        mirror_x=None, n_lines: int = 15) -> np.ndarray:
+    """The mean profile of quantity q across `band` against the normal distance s: the
+    average over `n_lines` normal cuts spread along the band (cuts.band_lines), each point
+    kept only inside `box` and away from the other bands of the pattern (|d| > their FWHM,
+    so an X's conjugate does not enter) - the band-normal coordinates in which the width
+    is measured too."""
+    points, _, _, _ = band_lines(band, box, float(np.max(np.abs(s))), n_lines)
+    P = points(s)
+    flat = P.reshape(-1, 2)
+    (x0, y0), (x1, y1) = box
+    keep = (flat[:, 0] >= x0) & (flat[:, 0] <= x1) & (flat[:, 1] >= y0) & (flat[:, 1] <= y1)
+    for o in others:
+        keep &= np.abs((flat - np.asarray(o.centre)) @ o.normal) > o.width
+    v = np.full(len(flat), np.nan)
+    if keep.any():
+        v[keep] = (state.sample(q, flat[keep]) if mirror_x is None
+                   else state.sample_mirrored(q, flat[keep], mirror_x))
+    v = v.reshape(P.shape[:2])
+    count = np.isfinite(v).sum(axis=0)
+    with np.errstate(invalid="ignore"):
+        mean = np.nanmean(np.where(np.isfinite(v), v, np.nan), axis=0) if v.size else v
+    return np.where(count >= max(3, n_lines // 3), mean, np.nan)
+
+
+def _mean_pair(dem, fem, quantities, bd, others_d, bf, others_f, box, s, mirror_x):
+    profiles, metrics = {}, {}
+    for q in quantities:
+        try:
+            d = band_normal_profile(dem, q, bd, others_d, box, s)
+            # the cut box is symmetric about the specimen axis: also the mirrored FEM's box
+            f = band_normal_profile(fem, q, bf, others_f, box, s, mirror_x)
+        except KeyError as err:
+            metrics[q] = {"error": str(err)}
+            continue
+        profiles[q] = (d, f)
+        metrics[q] = agreement(s, d, f, smooth=_smoothing_length(dem))
+    return profiles, metrics
+
+
 def own_band_comparison(dem, fem, pat_dem: BandPattern, pat_fem: BandPattern | None, box,
                         quantities, n_points: int) -> dict:
-    """Each model along the normal through its own dominant band (module docstring, 6.); a
-    FEM without a band is sampled at the DEM cut's points."""
+    """Each model's mean profile across its own dominant band (module docstring, 6.;
+    band_normal_profile); a FEM without a band is sampled across the DEM band."""
     bd = pat_dem.dominant
     pd = cut_point(pat_dem, box)
+    others_d = pat_dem.bands[1:]
     if pat_fem is None:
-        cut = symmetric_normal_cut(bd, pd, box, n_points)
-        profiles, metrics = _sample_pair(dem, fem, quantities, cut, cut)
+        cut = symmetric_normal_cut(bd, pd, box, n_points, _half_length(bd, None, pd, box))
+        profiles, metrics = _mean_pair(dem, fem, quantities, bd, others_d, bd, others_d, box,
+                                       cut.s, None)
         return {"fem_mirrored": False, "fem_band_index": None, "fem_on_dem_cut": True,
                 "half_length": float(np.linalg.norm(cut.p1 - cut.origin)),
                 "cut_dem": cut.to_json(), "cut_fem": cut.to_json(), "band_agreement": None,
@@ -305,11 +360,13 @@ def own_band_comparison(dem, fem, pat_dem: BandPattern, pat_fem: BandPattern | N
     if mirrored:
         bf = mirror_band(bf, x_axis)
         pf = np.array([2 * x_axis - pf[0], pf[1]])
-    L = min(normal_half_length(bd, pd, box), normal_half_length(bf, pf, box))
+    L = min(_half_length(bd, bf, pd, box), normal_half_length(bf, pf, box))
     cut_d = symmetric_normal_cut(bd, pd, box, n_points, L)
     cut_f = symmetric_normal_cut(bf, pf, box, n_points, L)
-    profiles, metrics = _sample_pair(dem, fem, quantities, cut_d, cut_f,
-                                     x_axis if mirrored else None)
+    others_f = [mirror_band(o, x_axis) if mirrored else o
+                for j, o in enumerate(pat_fem.bands) if j != k]
+    profiles, metrics = _mean_pair(dem, fem, quantities, bd, others_d, bf, others_f, box,
+                                   cut_d.s, x_axis if mirrored else None)
     drawn = cut_f   # on the FEM's own map (unmirrored)
     if mirrored:
         p0, p1 = cut_f.p0.copy(), cut_f.p1.copy()
@@ -323,6 +380,13 @@ def own_band_comparison(dem, fem, pat_dem: BandPattern, pat_fem: BandPattern | N
             "_cut_fem_drawn": drawn}
 
 
+def _half_length(bd: Band, bf: Band | None, point, box) -> float:
+    """Half length of the band-normal profiles: three FWHM of the wider band (the band and
+    its far field), at most the room inside the box at `point`."""
+    w = max(bd.width, bf.width if bf is not None else 0.0)
+    return float(min(3.0 * w, normal_half_length(bd, point, box)))
+
+
 def band_agreement(bd: Band | None, bf: Band | None) -> dict | None:
     if bd is None or bf is None:
         return None
@@ -334,17 +398,3 @@ def band_agreement(bd: Band | None, bf: Band | None) -> dict | None:
         "width_ratio": bd.width / bf.width if bf.width > 0 else None,
         "centre_offset": float((np.asarray(bd.centre) - np.asarray(bf.centre)) @ dn),
     }
-
-
-def _jsonable(obj):
-    if isinstance(obj, dict):
-        return {k: _jsonable(v) for k, v in obj.items() if not k.startswith("_")}
-    if isinstance(obj, list | tuple):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, float) and not np.isfinite(obj):
-        return None
-    if isinstance(obj, np.ndarray):
-        return _jsonable(obj.tolist())
-    return obj

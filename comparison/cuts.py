@@ -173,3 +173,23 @@ def make_cut(spec: dict, box, band=None, n: int = 201, point=None) -> Cut:
             (point[1] if point is not None else None)
         return normal_cut(band, box, n, y)
     return line_cut(spec["p0"], spec["p1"], n, band)
+
+
+def band_lines(band, box, half_length: float, n_lines: int = 15, trim: float = 0.15):
+    """Points (n_lines, n, 2) of normal cuts spread along `band` for a mean profile across
+    it: n_lines positions over the band's centre line inside the box, its `trim` fraction
+    dropped at each end (the band meets the platens and membranes there); returns the
+    (points builder, direction along the band, normal, [t0, t1])."""
+    c = np.asarray(band.centre, float)
+    d = np.asarray(band.direction, float)
+    nrm = band.normal
+    if nrm[0] < 0:
+        nrm = -nrm
+    p0, p1 = _segment_in_box(c, d, box)
+    t0, t1 = float((p0 - c) @ d), float((p1 - c) @ d)
+    t0, t1 = t0 + trim * (t1 - t0), t1 - trim * (t1 - t0)
+    ts = np.linspace(t0, t1, n_lines)
+
+    def points(s: np.ndarray) -> np.ndarray:
+        return c[None, None, :] + ts[:, None, None] * d + np.asarray(s)[None, :, None] * nrm
+    return points, d, nrm, (t0, t1)

@@ -101,8 +101,12 @@ def cmd_info(a) -> int:
             from dem.plot import band_inclination
 
             b = band_inclination(path)
-            print(f"  shear band (rotations, last frame): {b['current']:.1f}° from e1 "
-                  f"(on the consolidated positions {b['reference']:.1f}°)")
+            if b["current"] is None:
+                print("  shear band (rotations, last frame): none detected")
+            else:
+                print(f"  shear band (rotations, last frame): {b['current']:.1f}° from e1, "
+                      f"FWHM {b['width']:.3g} mm, {b['pattern']} (on the consolidated "
+                      f"positions {b['reference'] if b['reference'] is None else round(b['reference'], 1)}°)")
         for key in ("consolidation", "membrane_events"):
             if key in at:
                 print(f"  {key}: {at[key]}")

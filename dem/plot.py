@@ -15,11 +15,23 @@ import numpy as np  # noqa: E402
 from matplotlib.collections import PatchCollection  # noqa: E402
 from matplotlib.patches import Circle  # noqa: E402
 
+from common.demh5 import consolidated_frame, frame_names  # noqa: E402
+
 FIELDS = ("rotation", "dissipation", "displacement", "velocity", "group")
 
 
 def _frames(f) -> list[str]:
-    return sorted(f["frames"], key=int)
+    return frame_names(f)
+
+
+def consolidated_index(f) -> int:
+    """Position in frame order of the consolidated frame (common.demh5; 0 if the run never
+    reached shearing)."""
+    names = frame_names(f)
+    try:
+        return names.index(next(n for n in names if int(n) == consolidated_frame(f.filename)))
+    except ValueError:
+        return 0
 
 
 def particle_field(f, k: int, field: str, ref: int | None = None) -> tuple[np.ndarray, str]:
@@ -30,8 +42,7 @@ def particle_field(f, k: int, field: str, ref: int | None = None) -> tuple[np.nd
     n = f["particles/radius"].shape[0]
     if field == "rotation":
         if ref is None:
-            ref = next((q for q, nm in enumerate(names)
-                        if f["frames"][nm].attrs.get("stage", "") == "shearing"), 0)
+            ref = consolidated_index(f)
         phi = g["phi"][()] - f["frames"][names[ref]]["phi"][()]
         val = phi[:, 0] if phi.shape[1] == 1 else phi[:, 2]
         return val, "rotation about e3 [rad]"
@@ -135,40 +146,24 @@ def plot_size_distribution(path, out) -> Path:
     return Path(out)
 
 
-def shear_band_angle(x: np.ndarray, rotation: np.ndarray, d: float,
-                     quantile: float = 0.8) -> tuple[float, float]:
-    """Inclination (degrees from the horizontal e1 axis, in [0, 180)) of the dominant band of
-    large |rotation|: the direction along which the most rotating grains (top 1 - quantile)
-    line up, i.e. whose normal projection is most concentrated (a Hough transform with bins
-    of 2 d). Returns (angle, concentration = fraction of those grains in the best bin pair)."""
-    a = np.abs(rotation)
-    sel = a >= np.quantile(a, quantile)
-    p = x[sel, :2] - x[sel, :2].mean(axis=0)
-    best = (0.0, -1.0)
-    for theta in np.arange(0.0, 180.0, 0.5):
-        t = np.radians(theta)
-        s = -p[:, 0] * np.sin(t) + p[:, 1] * np.cos(t)   # distance normal to the line
-        hist, _ = np.histogram(s, bins=np.arange(s.min(), s.max() + 2 * d, 2 * d))
-        c = (np.convolve(hist, [1, 1], "valid").max() if len(hist) > 1 else hist.max())
-        c = c / sel.sum()
-        if c > best[1]:
-            best = (float(theta), float(c))
-    return best
-
-
 def band_inclination(path, frame: int = -1) -> dict:
-    """Band inclination (degrees from e1, folded to [0, 90]) of the rotation field of
-    `frame`, located on the current positions and on those at the end of consolidation."""
+    """The band of the rotation field of `frame` (|rotation since consolidation|, the
+    project's one detector, common.band.particle_band with a kernel of one mean diameter):
+    its angle to e1 on the current positions and on those at the end of consolidation (the
+    lattice's own directions), its FWHM, and the pattern (single or pair)."""
+    from common.band import particle_band
+
     with h5py.File(path, "r") as f:
         names = _frames(f)
         k = frame % len(names)
         rot, _ = particle_field(f, k, "rotation")
-        ref = next((q for q, nm in enumerate(names)
-                    if f["frames"][nm].attrs.get("stage", "") == "shearing"), 0)
+        ref = consolidated_index(f)
         d = float(2 * f["particles/radius"][()].mean())
         out = {}
         for key, q in (("current", k), ("reference", ref)):
-            theta, conc = shear_band_angle(f["frames"][names[q]]["x"][()], rot, d)
-            out[key] = min(theta, 180.0 - theta)
-            out[key + "_concentration"] = conc
+            pat = particle_band(f["frames"][names[q]]["x"][()], rot, d)
+            out[key] = None if pat is None else pat.dominant.angle_deg
+            if key == "current":
+                out["width"] = None if pat is None else pat.dominant.width
+                out["pattern"] = None if pat is None else pat.kind
     return out

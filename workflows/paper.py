@@ -33,7 +33,6 @@ import tomllib
 from pathlib import Path
 
 from common.config import deep_merge
-
 from common.tomlw import dumps as toml_dumps
 
 from .stages import IN_PROCESS, Stage, StageContext

@@ -191,7 +191,8 @@ def verdict_section(v: dict) -> list[str]:
 
 
 def run_section(run: str, v: dict, cal: dict | None) -> list[str]:
-    r = v["runs"].get(run) or {}
+    from .verdict import RUN_KEYS
+    r = v["runs"].get(RUN_KEYS[run]) or {}
     parts = [f"<h2>{'Monodisperse' if run == 'mono2d' else 'Polydisperse'} run: "
              "own-band metrics</h2>"]
     parts.append(_table([{
@@ -235,9 +236,9 @@ def calibration_tables(cal: dict) -> list[str]:
         {"parameter": "softening", "value": cal["softening"], "unit": "", "source":
          f"φ at the compared strain {cal['phi_end_target_deg']:.3g}°"},
         {"parameter": "μc", "value": mu["value"], "unit": "N/mm²",
-         "source": "fit (r = %.2f)" % mu["r"] if mu["source"] == "fit" else mu["why"]},
+         "source": f"fit (r = {mu['r']:.2f})" if mu["source"] == "fit" else mu["why"]},
         {"parameter": "couple modulus B", "value": B["value"] if B["source"] == "fit" else
-         None, "unit": "N", "source": "fit (r = %.2f)" % B["r"] if B["source"] == "fit" else
+         None, "unit": "N", "source": f"fit (r = {B['r']:.2f})" if B["source"] == "fit" else
          B["why"]},
         {"parameter": "c_m", "value": cal["c_m"]["value"], "unit": "-",
          "source": cal["c_m"]["why"]},

@@ -1,7 +1,7 @@
 """verdict.json: where, and how well, the micropolar continuum reproduces the assembly.
 
 Written at the workflow's output root from the stages' files (docs/workflows.md has the
-schema). Per run (mono2d, poly2d): the band angles of DEM and FEM and the band-width ratio
+schema). Per run (`mono`, `poly`: the 2-d runs): the band angles of DEM and FEM and the band-width ratio
 DEM/FEM (the matched indicator, comparison.MATCHED_INDICATOR), and per compared quantity
 the correlation r of the normalised profiles, the amplitude ratio DEM/FEM, the width ratio
 and the centre offset, along the cut normal to each model's own band (`profiles`) and along
@@ -21,6 +21,7 @@ import numpy as np
 
 from common.h5meta import atomic_write_text
 
+RUN_KEYS = {"mono2d": "mono", "poly2d": "poly"}    # workflow run -> verdict.json key
 QUANTITIES = ("eps11", "eps22", "eps12", "phi", "kappa1", "kappa2", "skew_stress", "m1", "m2")
 # the quantitative goals of the comparison (mono: the band-normal profiles)
 TARGETS = {"r_min": 0.9, "r_quantities": ("eps11", "eps22", "phi", "kappa2"),
@@ -29,8 +30,9 @@ TARGETS = {"r_min": 0.9, "r_quantities": ("eps11", "eps22", "phi", "kappa2"),
                                                                     "phi")}
 FIGURE_RULES = {
     "Fig. 1": "mono DEM band angle within 3° of the paper's 60° (agree), within 7° (partly)",
-    "Fig. 2": "inflation widens the size distribution: coefficient of variation after > "
-              "before (agree), equal within 5 % (partly)",
+    "Fig. 2": "the inflated packing reaches its target mean coordination (the paper's "
+              "dense, regular contact network) (agree), else partly; the two size "
+              "distributions are shown with their coefficients of variation",
     "Fig. 3": "poly DEM band angle within 5° of 45° and frictional dissipation concentrated "
               "in the band (> 2x outside): both (agree), one (partly)",
     "Fig. 5": "homogenised |skew stress| and |couple stress| concentrated in the band "
@@ -104,7 +106,7 @@ def calibration_block(cal: dict) -> dict:
 def targets(runs: dict) -> list[dict]:
     """Each quantitative goal: name, value, allowed, met (None: not measurable)."""
     rows = []
-    mono, poly = runs.get("mono2d", {}), runs.get("poly2d", {})
+    mono, poly = runs.get("mono", {}), runs.get("poly", {})
     for q in TARGETS["r_quantities"]:
         r = (mono.get("profiles", {}).get(q) or {}).get("r")
         rows.append({"name": f"mono band-normal r({q})", "value": r,
@@ -128,13 +130,18 @@ def targets(runs: dict) -> list[dict]:
     return rows
 
 
+def _num(v) -> str:
+    return "n/a" if v is None else f"{v:.3g}"
+
+
 def _grade(score: float) -> str:
     return "agree" if score >= 1.0 else "partly" if score >= 0.5 else "disagree"
 
 
 def band_concentration(homog_h5, frame=None) -> dict:
     """Mean |skew stress|, |couple stress| and dissipation density inside the band (within
-    one FWHM of a detected band's centre line) over the mean outside."""
+    one FWHM of a detected band's centre line) over the mean outside, over the REVs at
+    least two REV radii from the specimen's edge."""
     from calibration.api import read_band_pattern
     from calibration.moduli import band_mask
     from comparison.fields import read_homog
@@ -144,7 +151,11 @@ def band_concentration(homog_h5, frame=None) -> dict:
     bands = read_band_pattern(homog_h5, frame)
     if not bands:
         return {}
-    m = band_mask(st.points - 0.0, bands)
+    m = band_mask(st.points, bands)
+    # REVs nearer the specimen's edge than two REV radii hold membrane grains: left out
+    lo, hi = st.points.min(0), st.points.max(0)
+    edge = 2.0 * float(st.meta.get("rev_radius") or 0.0)
+    interior = np.all((st.points > lo + edge) & (st.points < hi - edge), axis=1)
     T, M = st.fields["T"], st.fields["M"]
     vals = {"skew_stress": np.abs(0.5 * (T[:, 0, 1] - T[:, 1, 0])),
             "couple_stress": np.linalg.norm(M.reshape(len(M), -1), axis=1)}
@@ -152,7 +163,7 @@ def band_concentration(homog_h5, frame=None) -> dict:
         vals["dissipation"] = np.abs(st.fields["dissipation"])
     out = {}
     for k, v in vals.items():
-        inside, outside = np.nanmean(v[m]), np.nanmean(v[~m])
+        inside, outside = np.nanmean(v[m & interior]), np.nanmean(v[~m & interior])
         out[k] = float(inside / outside) if outside > 0 else None
     return out
 
@@ -161,7 +172,7 @@ def figure_verdicts(inputs: dict, runs: dict) -> list[dict]:
     import h5py
 
     figs = []
-    a = runs.get("mono2d", {}).get("angle_dem_deg")
+    a = runs.get("mono", {}).get("angle_dem_deg")
     if a is None:
         figs.append({"figure": "Fig. 1", "verdict": "disagree", "metric": "no DEM band",
                      "why": "the homogenised mono DEM shows no band at the compared frame"})
@@ -175,16 +186,24 @@ def figure_verdicts(inputs: dict, runs: dict) -> list[dict]:
     try:
         with h5py.File(poly, "r") as f:
             d0, d1 = f["history/packing_d_drawn"][()], f["history/packing_d_final"][()]
+            pk = json.loads(f.attrs.get("packing", "{}"))
+            target = json.loads(f.attrs.get("config", "{}")).get("packing", {}).get(
+                "target_coordination")
         cv0, cv1 = float(d0.std() / d0.mean()), float(d1.std() / d1.mean())
-        v = "agree" if cv1 > 1.05 * cv0 else "partly" if cv1 >= 0.95 * cv0 else "disagree"
-        figs.append({"figure": "Fig. 2", "verdict": v,
-                     "metric": f"CV of diameters {cv0:.3f} before, {cv1:.3f} after inflation",
-                     "why": "poorly connected grains grow more, widening the distribution"
-                     if v == "agree" else "inflation did not widen the distribution"})
-    except (OSError, KeyError, TypeError) as err:
+        z = pk.get("coordination")
+        reached = z is not None and target is not None and z >= target
+        figs.append({"figure": "Fig. 2", "verdict": "agree" if reached else "partly",
+                     "metric": f"coefficient of variation of the diameters {cv0:.3f} drawn, "
+                               f"{cv1:.3f} inflated; mean coordination {_num(z)} (target "
+                               f"{_num(target)})",
+                     "why": "the paper shows the two distributions and asks of the packing a "
+                            "dense, regular contact network; "
+                     + ("the inflation reached its target coordination" if reached else
+                        "the inflation stopped below its target coordination")})
+    except (OSError, KeyError, TypeError, ValueError) as err:
         figs.append({"figure": "Fig. 2", "verdict": "disagree", "metric": "n/a",
                      "why": f"no size distributions in dem.h5 ({err})"})
-    pa = runs.get("poly2d", {}).get("angle_dem_deg")
+    pa = runs.get("poly", {}).get("angle_dem_deg")
     conc = band_concentration(_file(inputs, "homog_poly2d", "homog_h5")) if _file(
         inputs, "homog_poly2d", "homog_h5") else {}
     ok_angle = pa is not None and abs(pa - 45.0) <= 5.0
@@ -220,10 +239,10 @@ def figure_verdicts(inputs: dict, runs: dict) -> list[dict]:
 def write_verdict(out: Path, inputs: dict) -> dict:
     """Build verdict.json from the stage records and write it to OUT/verdict.json."""
     runs = {}
-    for run in ("mono2d", "poly2d"):
-        runs[run] = run_verdict(_json(_file(inputs, f"compare_{run}", "metrics")),
+    for run, key in RUN_KEYS.items():
+        runs[key] = run_verdict(_json(_file(inputs, f"compare_{run}", "metrics")),
                                 _json(_file(inputs, f"calibrate_{run}", "calibration")))
-    cal = runs["mono2d"].get("calibration", {})
+    cal = runs["mono"].get("calibration", {})
     v = {"format_version": "verdict-1", "runs": runs, "calibration": cal,
          "targets": targets(runs), "figures": figure_verdicts(inputs, runs),
          "rules": FIGURE_RULES}

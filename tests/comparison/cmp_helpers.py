@@ -134,7 +134,7 @@ def rev_centres(W=40.0, H=80.0, d=1.0, jitter=0.1, seed=0):
 
 def write_homog_h5(path, centres=None, rev_size=1.0, strains=(0.01, 0.02, 0.03),
                    field_fn=None, invalid_every=0, with_grid_spacing=None, mean_diameter=1.0,
-                   with_dissipation=False, **band):
+                   with_dissipation=False, frame_numbers=None, **band):
     """homog.h5 per DESIGN.md §4: one row per REV at `centres`; `Mbar` holds the couple
     stress (B κ), `M` a deliberately different stress moment; phi stored (R, 1);
     `rev_size` in mean diameters, attribute `rev_radius` = rev_size × mean_diameter (mm)."""
@@ -146,7 +146,8 @@ def write_homog_h5(path, centres=None, rev_size=1.0, strains=(0.01, 0.02, 0.03),
             f.attrs[k] = v
         f.attrs.update({"dim": 2, "rev_size": rev_size, "rev_radius": rev_size * mean_diameter,
                         "source": "synthetic dem.h5"})
-        for k, e in enumerate(strains, start=1):
+        numbers = frame_numbers or range(1, len(strains) + 1)
+        for k, e in zip(numbers, strains, strict=True):
             g = f.create_group(f"frames/{k:06d}")
             g.attrs.update({"t": float(k), "step": k, "axial_strain": e})
             fl = field_fn(c, e)

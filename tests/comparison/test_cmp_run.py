@@ -13,6 +13,9 @@ from cmp_helpers import band_fields, write_fem_h5, write_homog_h5
 from comparison import compare
 
 ROOT = Path(__file__).resolve().parents[2]
+# the detector and sampling on each model's raw fields (the FEM without the REV window);
+# the matched path (one indicator, one window) is tested at the end of the file
+RAW = {"dem_indicator": "rotation", "fem_indicator": "plastic_strain", "window": "none"}
 
 
 @pytest.fixture(scope="module")
@@ -28,7 +31,7 @@ def files(tmp_path_factory):
 def test_compare_recovers_both_bands_and_their_difference(files, tmp_path):
     # the synthetic REV centres are the undeformed points X: compared on the FEM's mesh points
     r = compare(files / "homog.h5", files, out=tmp_path, n_points=161,
-                configuration="reference")
+                configuration="reference", **RAW)
     bd, bf = r["dem"]["band"], r["fem"]["band"]
     # FEM on its own 0.5 mm grid: the grid tolerances of test_cmp_band
     assert bf["inclination_deg"] == pytest.approx(55.0, abs=0.05)
@@ -57,7 +60,7 @@ def test_same_field_in_both_models_agrees(tmp_path):
     kw = dict(angle_deg=60.0, centre=(20.0, 40.0), width=6.0)
     write_homog_h5(tmp_path / "homog.h5", **kw)
     write_fem_h5(tmp_path / "fem.h5", **kw)
-    r = compare(tmp_path / "homog.h5", tmp_path / "fem.h5", cut="normal", plot=False)
+    r = compare(tmp_path / "homog.h5", tmp_path / "fem.h5", cut="normal", plot=False, **RAW)
     for q in ("phi", "eps12", "skew_stress", "m1"):
         m = r["quantities"][q]
         assert m["correlation"] > 0.99, q
@@ -95,8 +98,8 @@ def test_dissipation_indicator_finds_the_dem_band(tmp_path):
     write_fem_h5(tmp_path / "fem.h5", angle_deg=55.0, centre=(21.0, 40.0), width=5.0)
     band, err = find_band(read_homog(tmp_path / "homog.h5"), "dissipation", n_boot=50)
     assert err is None and band.angle_deg == pytest.approx(60.0, abs=0.5)
-    res = compare(tmp_path / "homog.h5", tmp_path / "fem.h5", dem_indicator="dissipation",
-                  plot=False)
+    res = compare(tmp_path / "homog.h5", tmp_path / "fem.h5", plot=False,
+                  **{**RAW, "dem_indicator": "dissipation"})
     assert res["band_agreement"]["angle_difference_deg"] == pytest.approx(5.0, abs=0.5)
     write_homog_h5(tmp_path / "plain.h5", angle_deg=60.0, centre=(20.0, 40.0), width=4.0)
     band, err = find_band(read_homog(tmp_path / "plain.h5"), "dissipation")
@@ -172,7 +175,7 @@ def test_own_band_cuts_mirror_the_fem_that_chose_the_other_conjugate(tmp_path):
     write_homog_h5(tmp_path / "homog.h5", angle_deg=120.0, centre=(W - 18.0, 40.0), width=5.0,
                    Gamma=-0.05, Phi=-0.02)
     write_fem_h5(tmp_path / "fem.h5", angle_deg=60.0, centre=(18.0, 40.0), width=5.0)
-    r = compare(tmp_path / "homog.h5", tmp_path / "fem.h5", plot=False)
+    r = compare(tmp_path / "homog.h5", tmp_path / "fem.h5", plot=False, **RAW)
     nrm = r["normal"]
     assert nrm["fem_mirrored"] is True
     assert nrm["band_agreement"]["angle_difference_deg"] == pytest.approx(0.0, abs=0.3)
@@ -199,7 +202,7 @@ def test_compare_reports_an_x_pair_and_cuts_its_dominant_arm(tmp_path):
     write_homog_h5(tmp_path / "homog.h5", field_fn=lambda p, e: _x_fields(p, e, x_pair),
                    strains=(0.05,))
     write_fem_h5(tmp_path / "fem.h5", angle_deg=60.0, centre=(20.0, 40.0), width=5.0)
-    r = compare(tmp_path / "homog.h5", tmp_path / "fem.h5", plot=False)
+    r = compare(tmp_path / "homog.h5", tmp_path / "fem.h5", plot=False, **RAW)
     pat = r["dem"]["pattern"]
     assert pat["kind"] == "pair" and r["fem"]["pattern"]["kind"] == "single"
     incs = [b["inclination_deg"] for b in pat["bands"]]
@@ -229,9 +232,10 @@ def test_fem_is_compared_in_the_dem_current_configuration(tmp_path):
     x = X + ref["u"]
     write_homog_h5(tmp_path / "homog.h5", centres=x, field_fn=lambda c, e: ref, strains=(0.1,))
     write_fem_h5(tmp_path / "fem.h5", strains=(0.1,), field_fn=lambda p, e: band_fields(p, **band))
-    cur = compare(tmp_path / "homog.h5", tmp_path / "fem.h5", plot=False, own_band_cuts=False)
+    cur = compare(tmp_path / "homog.h5", tmp_path / "fem.h5", plot=False, own_band_cuts=False,
+                  **RAW)
     old = compare(tmp_path / "homog.h5", tmp_path / "fem.h5", plot=False, own_band_cuts=False,
-                  configuration="reference")
+                  configuration="reference", **RAW)
     assert cur["band_agreement"]["angle_difference_deg"] == pytest.approx(0.0, abs=0.3)
     assert abs(cur["band_agreement"]["centre_offset"]) < 0.15
     for q in ("phi", "eps12", "kappa1"):
@@ -247,9 +251,55 @@ def test_fem_is_compared_in_the_dem_current_configuration(tmp_path):
 def test_fem_without_band_is_sampled_on_the_dem_band_normal(tmp_path):
     write_homog_h5(tmp_path / "homog.h5", angle_deg=60.0, centre=(20.0, 40.0), width=4.0)
     write_fem_h5(tmp_path / "fem.h5", angle_deg=60.0, centre=(20.0, 40.0), width=4.0, P=0.0)
-    r = compare(tmp_path / "homog.h5", tmp_path / "fem.h5", plot=False)
+    r = compare(tmp_path / "homog.h5", tmp_path / "fem.h5", plot=False, **RAW)
     assert r["fem"]["band"] is None and r["fem"]["band_error"]
     nrm = r["normal"]
     assert nrm["fem_on_dem_cut"] and nrm["cut_fem"] == nrm["cut_dem"]
     # the same band in the other fields: the profiles along the DEM band's normal agree
     assert nrm["quantities"]["phi"]["correlation"] > 0.97
+
+
+def test_rev_window_widens_the_fem_band_by_the_disc_and_the_kernel(files):
+    """The FEM seen through the homogeniser's window (default): a Gaussian band of FWHM w
+    averaged over a disc of radius R (variance R²/4 across the band) and sampled by the
+    DEM's MLS kernel (ℓ = R/2) has FWHM √(w² + 8 ln 2 (R²/4 + ℓ²)); R = 1 mm here."""
+    r = compare(files / "homog.h5", files, plot=False, own_band_cuts=False,
+                configuration="reference", fem_indicator="plastic_strain",
+                dem_indicator="rotation")
+    R, ell = 1.0, 0.5
+    expected = math.sqrt(5.0**2 + 8 * math.log(2) * (R**2 / 4 + ell**2))
+    assert r["fem"]["window"] == "rev"
+    assert r["fem"]["band"]["width"] == pytest.approx(expected, rel=0.02)
+    assert r["fem"]["band"]["inclination_deg"] == pytest.approx(55.0, abs=0.3)
+
+
+def test_a_continuum_homogenised_is_matched_by_itself(tmp_path):
+    """The DEM side made from the FEM's own fields as the homogeniser sees them
+    (fields.as_homogenised at the REV centres): the matched comparison finds the same band
+    (width ratio 1, angle difference 0) and correlations of 1 - the window is applied to the
+    continuum once, the same way the REV averaging smooths the assembly."""
+    from cmp_helpers import rev_centres
+
+    from comparison.fields import as_homogenised, read_fem
+
+    write_fem_h5(tmp_path / "fem.h5", angle_deg=58.0, centre=(20.0, 40.0), width=4.0,
+                 strains=(0.05,))
+    fem = read_fem(tmp_path / "fem.h5")
+    c = rev_centres()
+
+    class Rev:   # the minimal DEM state as_homogenised reads
+        points, meta = c, {"rev_radius": 1.0, "kernel_length": 0.5}
+        sampler = None
+    seen = as_homogenised(fem, Rev, configuration="reference")
+    keep = np.isin(c, seen.points).all(axis=1)
+    fl = {k: v for k, v in seen.fields.items()}
+    write_homog_h5(tmp_path / "homog.h5", centres=c[keep], strains=(0.05,),
+                   field_fn=lambda p, e: {**fl, "M": fl["M"], "eps_p_eq": fl["eps_p_eq"]})
+    r = compare(tmp_path / "homog.h5", tmp_path / "fem.h5", plot=False,
+                configuration="reference")
+    ba = r["normal"]["band_agreement"]
+    assert ba["width_ratio"] == pytest.approx(1.0, abs=0.02)
+    assert ba["angle_difference_deg"] == pytest.approx(0.0, abs=0.2)
+    for q in ("eps12", "phi", "kappa1", "skew_stress"):
+        assert r["normal"]["quantities"][q]["correlation"] > 0.99, q
+        assert r["normal"]["quantities"][q]["amplitude_ratio"] == pytest.approx(1.0, abs=0.03)

@@ -136,8 +136,8 @@ def test_dem_stage_resumes_its_checkpoint_only_for_the_same_scene(tmp_path, monk
     from wf_helpers import write_dem_h5
 
     import workflows.paper as paper
-    from workflows.stages import StageContext
     from common.tomlw import dumps
+    from workflows.stages import StageContext
 
     calls = []
 

@@ -18,7 +18,7 @@ import pytest
 from common.h5meta import standard_attrs
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "comparison"))
-from cmp_helpers import write_fem_h5, write_homog_h5  # noqa: E402
+from cmp_helpers import rev_centres, write_fem_h5, write_homog_h5  # noqa: E402
 
 
 def dem_curves(n=60, e_max=0.08, p=20.0, phi_deg=30.0, psi_deg=8.0):
@@ -99,23 +99,39 @@ def standin_dem(ctx):
 
 
 def standin_homog(ctx):
-    centres = None
-    write_homog_h5(ctx.dir / "homog.h5", centres=centres, angle_deg=60.0,
-                   centre=(20.0, 40.0), width=4.0, strains=(0.08,))
-    return {"files": {"homog_h5": "homog.h5"}}
+    """The compared frame of the stand-in DEM: REV centres of a 20 x 40 mm specimen with a
+    60° band of FWHM 4 mm (cmp_helpers.band_fields), at the REV size of the stage."""
+    frame = int(ctx.inputs[ctx.config["locate"]]["summary"]["compared_frame"])
+    write_homog_h5(ctx.dir / "homog.h5", centres=rev_centres(W=20.0, H=40.0), angle_deg=60.0,
+                   centre=(10.0, 20.0), width=4.0, strains=(0.08,),
+                   rev_size=float(ctx.config["rev_size"]), frame_numbers=(frame,))
+    return {"files": {"homog_h5": "homog.h5"}, "frame": frame, "reference": "1"}
 
 
-def standin_fem(ctx):
-    cfg = (ctx.input_dir("calibrate") / "fem.toml").read_text()
-    (ctx.dir / "used_config.toml").write_text(cfg)
-    write_fem_h5(ctx.dir / "fem.h5", angle_deg=55.0, centre=(21.0, 40.0), width=5.0,
-                 spacing=1.0, strains=(0.04, 0.08))
-    return {"files": {"fem_h5": "fem.h5"}}
+# The stand-in FEM's band width against its internal length: the measured law of the
+# DEM-sized specimen (docs/verification.md), w = 13.8 l^0.46 mm
+def standin_width(ell):
+    return 13.8 * ell**0.46
+
+
+def standin_run_fem(config, out, ranks=1, log=print):
+    """A FEM run of `config` replaced by synthetic fields: a 55° band whose FWHM follows
+    standin_width(l), so the calibration's loop has a known solution."""
+    from common.tomlw import dumps
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "fem.toml").write_text(dumps(config))
+    ell = float(config["material"]["l"])
+    write_fem_h5(out / "fem.h5", W=20.0, H=40.0, angle_deg=55.0, centre=(10.5, 20.0),
+                 width=standin_width(ell), spacing=1.0,
+                 strains=(0.04, float(config["loading"]["axial_strain"])))
+    return out
 
 
 STANDINS = {"dem_mono2d": {"fn": standin_dem}, "dem_poly2d": {"fn": standin_dem},
-            "dem_mono3d": {"fn": standin_dem}, "homog_mono2d": {"fn": standin_homog},
-            "homog_poly2d": {"fn": standin_homog}, "fem": {"fn": standin_fem}}
+            "dem_mono3d": {"fn": standin_dem},
+            **{f"{k}_{r}": {"fn": standin_homog} for k in ("homog", "homog3")
+               for r in ("mono2d", "poly2d")}}
 
 
 @contextmanager
