@@ -9,7 +9,10 @@ from __future__ import annotations
 
 import copy
 import math
+import re
 from pathlib import Path
+
+import numpy as np
 
 from common.config import ConfigError, check_choice, check_number, deep_merge, load_toml
 
@@ -48,7 +51,10 @@ DEFAULTS: dict = {
     "problem": "biaxial",
     "seed": 0,  # no random choice in the FEM; kept for the workflow's config hash
     # the DEM's biaxial-2d-mono scene: 40 x 92 grains of d = 1 mm, hexagonal packing
-    "geometry": {"width": 40.5, "height": 79.7, "h": 1.0, "structured": False},
+    # max_elements: the refusal limit of the mesh's estimated triangle count (raise it to
+    # mesh a finer one anyway)
+    "geometry": {"width": 40.5, "height": 79.7, "h": 1.0, "structured": False,
+                 "max_elements": 500_000},
     "mesh": {"file": ""},
     "material": {"model": "ehlers", **_material_defaults()},
     "trigger": {"size": 8.0, "factor": 0.6},
@@ -61,7 +67,13 @@ DEFAULTS: dict = {
     "solver": {"quadrature_degree": 2, "linear_solver": "mumps"},
     "output": {"every": 1, "grid_spacing": 1.0, "fields": True, "format": "xdmf",
                "checkpoint_every": 5},
+    # named probes, each {point = [x, y]} or {line = [[x0, y0], [x1, y1]], n = 51}
+    "probes": {},
 }
+MAX_SAMPLING_POINTS = 2_000_000  # the fem.h5 grid
+MAX_PROBE_POINTS = 100_000  # all probes together
+PROBE_NAME = re.compile(r"^[A-Za-z0-9_-]+$")
+LINE_POINTS = 51  # default n of a line probe
 
 QUICK = {"geometry": {"h": 2.0}, "loading": {"axial_strain": 0.06, "n_steps": 20},
          "output": {"every": 2}}
@@ -76,7 +88,11 @@ def build_config(user: dict | None = None, quick: bool = False) -> dict:
     if quick:
         cfg = deep_merge(cfg, QUICK)
     if user:
+        user = dict(user)
+        probes = user.pop("probes", None)  # user-named keys: not merged against DEFAULTS
         cfg = deep_merge(cfg, user)
+        if probes is not None:
+            cfg["probes"] = copy.deepcopy(probes)
     validate(cfg)
     return cfg
 
@@ -114,6 +130,14 @@ def validate(cfg: dict) -> None:
     w, H = cfg["geometry"]["width"], cfg["geometry"]["height"]
     if problem == "biaxial" and h > min(w, H) / 4:
         raise ConfigError("geometry.h", h, f"(0, {min(w, H) / 4}] (at least 4 elements across)")
+    limit = check_number(cfg, "geometry.max_elements", lo=1, integer=True)
+    if problem == "biaxial":
+        n_est = estimated_triangles(w, H, h, cfg["geometry"]["structured"])
+        if n_est > limit:
+            raise ConfigError("geometry.h", h, f"a size giving at most geometry.max_elements "
+                              f"= {limit} triangles (this h gives about {n_est:.3g} on the "
+                              f"{w:g} x {H:g} mm specimen; raise geometry.max_elements to "
+                              "mesh it anyway)")
     if problem == "mesh":
         f = cfg["mesh"]["file"]
         if not isinstance(f, str) or not f or not Path(f).is_file():
@@ -163,11 +187,94 @@ def validate(cfg: dict) -> None:
     check_number(cfg, "solver.quadrature_degree", lo=2, hi=6, integer=True)
     check_choice(cfg, "solver.linear_solver", ("mumps", "petsc"))
     check_number(cfg, "output.every", lo=1, integer=True)
-    check_number(cfg, "output.grid_spacing", lo=0, lo_open=True)
+    sp = check_number(cfg, "output.grid_spacing", lo=0, lo_open=True)
+    if problem == "biaxial":
+        check_sampling_grid((w, H), sp)
     if not isinstance(cfg["output"]["fields"], bool):
         raise ConfigError("output.fields", cfg["output"]["fields"], "true or false")
     check_choice(cfg, "output.format", ("xdmf", "vtx", "both"))
     check_number(cfg, "output.checkpoint_every", lo=0, integer=True)  # 0: none
+    probes = probe_points(cfg)
+    if problem == "biaxial":  # the specimen is known: every probe point must lie on it
+        for name, spec in probes.items():
+            p = spec["points"]
+            if not np.all((p >= -1e-12) & (p <= np.array([w, H]) + 1e-12)):
+                key = f"probes.{name}.{spec['kind']}"
+                raise ConfigError(key, cfg["probes"][name][spec["kind"]],
+                                  f"points on the specimen [0, {w:g}] x [0, {H:g}] mm")
+
+
+def estimated_triangles(width: float, height: float, h: float, structured: bool) -> float:
+    """Triangles of `mesh.rectangle_mesh` (W x H, size h), estimated before meshing: 2 per
+    h x h square when structured; otherwise equilateral triangles of side h (area
+    sqrt(3)/4 h^2) plus 0.7 per boundary edge, which gmsh's Frontal-Delaunay meshes of
+    these rectangles follow within 1 % at h = 1-4 mm (measured)."""
+    if structured:
+        return 2.0 * max(1, round(width / h)) * max(1, round(height / h))
+    return 4.0 / math.sqrt(3.0) * width * height / h**2 + 0.7 * 2 * (width + height) / h
+
+
+def check_sampling_grid(extent, spacing: float) -> None:
+    """The fem.h5 grid over a box of `extent` (width, height) at `spacing` stays below
+    MAX_SAMPLING_POINTS."""
+    n = np.prod(np.asarray(extent, dtype=float) / spacing)
+    if n > MAX_SAMPLING_POINTS:
+        least = np.sqrt(np.prod(extent) / MAX_SAMPLING_POINTS)
+        raise ConfigError("output.grid_spacing", spacing,
+                          f">= {least:.3g} (at most {MAX_SAMPLING_POINTS:.0e} sampling points)")
+
+
+def _xy(field: str, v) -> np.ndarray:
+    if (not isinstance(v, list) or len(v) != 2
+            or any(isinstance(c, bool) or not isinstance(c, int | float) or not math.isfinite(c)
+                   for c in v)):
+        raise ConfigError(field, v, "a point [x, y] of two numbers (mm)")
+    return np.array(v, dtype=float)
+
+
+def probe_points(cfg: dict) -> dict[str, dict]:
+    """The validated probes {name: {"kind": "point" | "line", "points": (n, 2)}}: a point
+    probe is one point, a line probe n equidistant points from start to end (both
+    included)."""
+    probes = cfg["probes"]
+    if not isinstance(probes, dict):
+        raise ConfigError("probes", probes, "a table of named probes, e.g. [probes.edge] "
+                          "with point = [x, y] or line = [[x0, y0], [x1, y1]]")
+    out, total = {}, 0
+    for name, spec in probes.items():
+        field = f"probes.{name}"
+        if not PROBE_NAME.match(name):
+            raise ConfigError(field, spec, "a probe name of letters, digits, _ and -")
+        if not isinstance(spec, dict):
+            raise ConfigError(field, spec, "a table with point = [x, y] or line = "
+                              "[[x0, y0], [x1, y1]] (and n)")
+        for key in spec:
+            if key not in ("point", "line", "n"):
+                raise ConfigError(f"{field}.{key}", spec[key], "one of line, n, point")
+        kinds = [k for k in ("point", "line") if k in spec]
+        if len(kinds) != 1:
+            raise ConfigError(field, spec, "exactly one of point = [x, y] or line = "
+                              "[[x0, y0], [x1, y1]]")
+        if kinds == ["point"]:
+            if "n" in spec:
+                raise ConfigError(f"{field}.n", spec["n"], "no n for a point probe (only "
+                                  "with line)")
+            pts = _xy(f"{field}.point", spec["point"])[None, :]
+        else:
+            ends = spec["line"]
+            if not isinstance(ends, list) or len(ends) != 2:
+                raise ConfigError(f"{field}.line", ends, "[[x0, y0], [x1, y1]] (mm)")
+            a, b = (_xy(f"{field}.line[{k}]", e) for k, e in enumerate(ends))
+            n = spec.get("n", LINE_POINTS)
+            if isinstance(n, bool) or not isinstance(n, int) or not 2 <= n <= MAX_PROBE_POINTS:
+                raise ConfigError(f"{field}.n", n, f"an integer in [2, {MAX_PROBE_POINTS}]")
+            pts = a + np.linspace(0.0, 1.0, n)[:, None] * (b - a)
+        total += len(pts)
+        if total > MAX_PROBE_POINTS:
+            raise ConfigError(field, spec, f"probes of at most {MAX_PROBE_POINTS} points "
+                              "together")
+        out[name] = {"kind": kinds[0], "points": pts}
+    return out
 
 
 def ehlers_params(cfg: dict, weak: bool = False):

@@ -90,11 +90,14 @@ def rectangle_mesh(width: float, height: float, h: float, comm=MPI.COMM_WORLD,
 
 
 def plate_with_hole_mesh(a: float, R: float, h_hole: float, h_far: float, grading: float = 1.0,
-                         comm=MPI.COMM_WORLD):
+                         comm=MPI.COMM_WORLD, order: int = 1,
+                         msh_file: str | Path | None = None):
     """Quarter plate [0, R]^2 minus the disc r < a, graded from h_hole at the hole to h_far.
 
     Groups: `symmetry_x` (x = 0), `symmetry_y` (y = 0), `traction` (x = R, loaded),
     `free` (y = R and the hole). Mesh size h(r) = h_hole (1 + grading (r - a)/a), capped.
+    `order` 2 gives curved (6-node) triangles on the hole; `msh_file` also writes the gmsh
+    mesh there (input for `python -m micropolar_fem run --mesh`).
     """
     gmsh = _gmsh()
     if comm.rank == 0:
@@ -133,11 +136,19 @@ def plate_with_hole_mesh(a: float, R: float, h_hole: float, h_far: float, gradin
         gmsh.option.setNumber("Mesh.MeshSizeFromCurvature", 0)
         gmsh.option.setNumber("Mesh.Algorithm", 6)
         gmsh.model.mesh.generate(2)
+        if order > 1:
+            gmsh.model.mesh.setOrder(order)
+        if msh_file is not None:
+            gmsh.write(str(msh_file))
     return _to_dolfinx(gmsh, comm)
 
 
+MAX_ORDER = 2  # XDMF output and the P2 displacement take geometry up to second order
+
+
 def msh_physical_names(path: str | Path) -> dict[str, tuple[int, int]]:
-    """Physical groups of a .msh file {name: (dim, tag)}, read without building a mesh."""
+    """Physical groups of a .msh file {name: (dim, tag)}, read without building a mesh; a
+    mesh whose 2-d elements are of an order above MAX_ORDER is refused."""
     path = Path(path)
     if not path.is_file():
         raise ConfigError("mesh", str(path), "an existing gmsh .msh file")
@@ -150,12 +161,17 @@ def msh_physical_names(path: str | Path) -> dict[str, tuple[int, int]]:
     try:
         gmsh.open(str(path))
         out = {gmsh.model.getPhysicalName(d, t): (d, t) for d, t in gmsh.model.getPhysicalGroups()}
+        order = max((gmsh.model.mesh.getElementProperties(t)[2]
+                     for t in gmsh.model.mesh.getElementTypes(2)), default=1)
         gmsh.model.remove()
     except Exception as err:  # gmsh raises bare Exceptions on unreadable files
         raise ConfigError("mesh", str(path), f"a readable gmsh .msh file ({err})") from err
     finally:
         if init:
             gmsh.finalize()
+    if order > MAX_ORDER:
+        raise ConfigError("mesh", str(path), f"a mesh of order 1 or {MAX_ORDER} (its triangles "
+                          f"have order {order})")
     return out
 
 

@@ -1,13 +1,16 @@
-"""Fields for ParaView (XDMF and/or VTX) and the fem.h5 samples read by `comparison`
-(fem_h5_contract.md).
+"""Fields for ParaView (XDMF and/or VTX), the fem.h5 samples read by `comparison` and the
+probes (fem_h5_contract.md).
 
-Quadrature-point quantities (T, M, eps, kappa, accumulated plastic strain, yield state) are
-written as cell averages (DG0); u and phi are written as P1 (the vertex values of the P2 / P1
-solution). `output.format = "vtx"` or `"both"` adds ADIOS2 (BP4) folders ParaView opens with
-its ADIOS2VTXReader: `STEM.bp` holds the same fields as the XDMF file (a VTX writer takes
-functions of one element family and degree only; P1 point data and DG0 cell data mix), and
-`STEM_p2.bp` the displacement at its full degree (P2 geometry and field, exact). The samples
-for fem.h5 take u from the P2 function itself.
+Quadrature-point quantities (T, M, eps, kappa, accumulated plastic strain, plastic
+dissipation, yield state) are written as cell averages (DG0); u and phi as Lagrange
+functions of the mesh's geometry degree (P1 on a straight-sided mesh: the vertex values of
+the P2 / P1 solution; P2 on a second-order mesh, where u is written exactly and phi, P1,
+also), because XDMF takes point data only at the degree of the geometry.
+`output.format = "vtx"` or `"both"` adds ADIOS2 (BP4) folders ParaView opens with its
+ADIOS2VTXReader: `STEM.bp` holds the same fields as the XDMF file (a VTX writer takes point
+functions of one element family and degree only, plus DG0 cell data), and `STEM_p2.bp` the
+displacement at its full degree (P2 geometry and field, exact). The fem.h5 samples and the
+probes take u and phi from the solution itself (`PointSampler`).
 """
 
 from __future__ import annotations
@@ -17,34 +20,53 @@ from pathlib import Path
 
 import numpy as np
 from dolfinx import fem, geometry, io
+from mpi4py import MPI
 
 from common.h5meta import atomic_h5
+from micropolar_fem.return_map import H_EQ, H_WP
 
-FORMAT_VERSION = "1"
+# "1.1": adds /steps/*/dissipation and /probes to "1" (readers of "1" read it unchanged)
+FORMAT_VERSION = "1.1"
 FORMATS = {"xdmf": ("xdmf",), "vtx": ("vtx",), "both": ("xdmf", "vtx")}
+# fields at the points (shape per point); "yield_state" only by the cell-mean rule
+FIELD_SHAPES = {"u": (2,), "phi": (), "T": (2, 2), "M": (2,), "eps": (2, 2), "kappa": (2,),
+                "eps_p_eq": (), "dissipation": (), "yield_state": ()}
+PROBE_FIELDS = tuple(k for k in FIELD_SHAPES if k != "yield_state")
+
+
+def quadrature_fields(solver) -> dict[str, np.ndarray]:
+    """The output fields at the quadrature points, (n_q, components): tensors row-major
+    [[X11, X12], [X21, X22]]. `dissipation` is the plastic dissipation per unit volume
+    accumulated over the load path, the history slot of the plastic work (return_map:
+    sum of sig : de_p over the reduced components, couple stress on plastic curvature
+    included; N/mm^2 = mJ/mm^3)."""
+    sig, e, hist = solver.stress(), solver.strain(), solver.hist_new
+    return {"T": sig[:, [0, 2, 3, 1]], "M": sig[:, 4:6], "eps": e[:, [0, 2, 3, 1]],
+            "kappa": e[:, 4:6], "eps_p_eq": hist[:, H_EQ:H_EQ + 1],
+            "dissipation": hist[:, H_WP:H_WP + 1],
+            "yield_state": (solver.status > 0).astype(float)[:, None]}
 
 
 class FieldOutput:
-    """DG0/P1 output functions of a solver (plus u in P2) and their field files.
+    """DG0 and point output functions of a solver and their field files.
 
-    `stem` is the path without suffix (None: no files, the functions are still updated for
-    the samples); `fmt` one of FORMATS.
+    `stem` is the path without suffix (None: no files); `fmt` one of FORMATS.
     """
 
     def __init__(self, solver, stem: Path | None, fmt: str = "xdmf"):
         self.s = solver
         msh = solver.msh
-        (V2, u_map), (S1, phi_map) = solver.W.sub(0).collapse(), solver.W.sub(1).collapse()
-        self._maps = [np.asarray(m, dtype=np.int64).reshape(-1) for m in (u_map, phi_map)]
-        self.u_p2 = fem.Function(V2, name="u")
-        self.phi = fem.Function(S1, name="phi")  # the P1 rotation itself
-        self.V1 = fem.functionspace(msh, ("Lagrange", 1, (2,)))
-        self.u = fem.Function(self.V1, name="u")
+        self.u_p2, phi = solver.displacement_and_rotation()
+        self.degree = msh.geometry.cmaps[0].degree
+        self.u = fem.Function(fem.functionspace(msh, ("Lagrange", self.degree, (2,))),
+                              name="u")
+        self.phi = phi if self.degree == 1 else fem.Function(
+            fem.functionspace(msh, ("Lagrange", self.degree)), name="phi")
         self.dg = {}
         # 3 x 3 tensors: ParaView reads a 2 x 2 one as the first four of nine components
         # (T22 shown as "YX"); the zz entry is 0, the plane-strain sigma33 is not written
         for name, shape in (("T", (3, 3)), ("M", (2,)), ("eps", (3, 3)), ("kappa", (2,)),
-                            ("eps_p_eq", ()), ("yield_state", ())):
+                            ("eps_p_eq", ()), ("dissipation", ()), ("yield_state", ())):
             V = fem.functionspace(msh, ("DG", 0, shape))
             self.dg[name] = fem.Function(V, name=name)
         self.writers = []  # objects with write(t) and close()
@@ -62,14 +84,13 @@ class FieldOutput:
 
     def update(self) -> None:
         s = self.s
-        for f, dofs in zip((self.u_p2, self.phi), self._maps, strict=True):
-            f.x.array[:] = s.w.x.array[dofs]  # local dofs, ghosts included: no scatter
-        self.u.interpolate(self.u_p2)
-        sig, eps = s.cell_average(s.stress()), s.cell_average(s.strain())
-        vals = {"T": _tensor3(sig), "M": sig[:, 4:], "eps": _tensor3(eps),
-                "kappa": eps[:, 4:],
-                "eps_p_eq": s.cell_average(s.hist_new[:, 7]),
-                "yield_state": s.cell_average((s.status > 0).astype(float))}
+        u_p2, phi = s.displacement_and_rotation()
+        self.u.interpolate(u_p2)
+        if self.phi is not phi:
+            self.phi.interpolate(phi)
+        vals = {k: s.cell_average(v) for k, v in quadrature_fields(s).items()}
+        for k in ("T", "eps"):
+            vals[k] = _tensor3(vals[k])
         for name, f in self.dg.items():
             bs = f.function_space.dofmap.bs
             dofs = f.function_space.dofmap.list[:, 0]
@@ -87,9 +108,9 @@ class FieldOutput:
 
 
 def _tensor3(v: np.ndarray) -> np.ndarray:
-    """Contract order (11, 22, 12, 21) -> row-major 3 x 3 with a zero third row and column."""
+    """Row-major in-plane components (n, 4) -> (n, 3, 3) with a zero third row and column."""
     t = np.zeros((len(v), 3, 3))
-    t[:, 0, 0], t[:, 1, 1], t[:, 0, 1], t[:, 1, 0] = v[:, 0], v[:, 1], v[:, 2], v[:, 3]
+    t[:, :2, :2] = v.reshape(-1, 2, 2)
     return t
 
 
@@ -110,78 +131,128 @@ class _XDMFSeries:
 
 
 class PointSampler:
-    """Values of the output functions at fixed points, gathered on rank 0 (point order).
+    """Values of the solution at fixed points, gathered on rank 0 in point order.
 
-    A point on a cell edge lies in several cells: cell fields are averaged over all of them
-    (found on any rank), so the samples do not depend on the partition or the cell order.
+    u and phi: `Function.eval` of the P2 / P1 solution in the cell holding the point (exact).
+    Quadrature-point fields by `rule`:
+    - "cell_mean": the mean of the cell's quadrature-point values (the fem.h5 grid, the
+      same numbers as the DG0 field files);
+    - "linear" (probes): the linear polynomial in the cell's reference coordinates through
+      (least squares over) its quadrature-point values, evaluated at the point. It is exact
+      wherever the field is linear in the cell, as the strain of the P2 / P1 solution and
+      the elastic stress are on straight-sided cells (on curved cells of a second-order
+      mesh it is within the discretisation error). No yield state by this rule.
+    A point on a cell edge or vertex lies in several cells, on one rank or several: its
+    values are averaged over all of them, so the samples do not depend on the partition or
+    the cell order. A point in no cell gets NaN (`found` is False there, on rank 0).
     """
 
-    SHAPES = {"u": (2,), "phi": (), "T": (2, 2), "M": (2,), "eps": (2, 2), "kappa": (2,),
-              "eps_p_eq": (), "yield_state": ()}
-
-    def __init__(self, out: FieldOutput, points: np.ndarray):
-        msh = out.s.msh
-        self.out, self.comm = out, msh.comm
-        n_owned = msh.topology.index_map(2).size_local
+    def __init__(self, solver, points: np.ndarray, rule: str = "cell_mean"):
+        if rule not in ("cell_mean", "linear"):
+            raise ValueError(f"rule {rule!r}; allowed: 'cell_mean', 'linear'")
+        msh = solver.msh
+        self.s, self.comm = solver, msh.comm
+        self.names = [k for k in FIELD_SHAPES if rule == "cell_mean" or k != "yield_state"]
+        self.idx, self.cells, X = _cells_at(msh, points)
         pts3 = np.zeros((len(points), 3))
         pts3[:, :2] = points
-        tree = geometry.bb_tree(msh, 2)
-        cand = geometry.compute_collisions_points(tree, pts3)
-        hits = geometry.compute_colliding_cells(msh, cand, pts3)
-        idx, cells = [], []
-        for i in range(len(points)):
-            c = hits.links(i)
-            for cc in c[c < n_owned]:
-                idx.append(i)
-                cells.append(cc)
-        self.idx = np.array(idx, dtype=np.int64)
-        self.cells = np.array(cells, dtype=np.int32)
         self.pts3 = pts3[self.idx]
+        self.qp = solver.Qs.dofmap.list[self.cells]  # (hits, n_qp) quadrature points
+        n_qp = self.qp.shape[1]
+        if rule == "cell_mean":
+            self.weights = np.full(self.qp.shape, 1.0 / n_qp)
+        else:
+            Xq = solver.Qs.element.interpolation_points
+            fit = np.linalg.pinv(np.column_stack([np.ones(len(Xq)), Xq]))  # (3, n_qp)
+            # value(X) = sum_q w_q v_q of the linear least-squares fit c0 + c.X of the
+            # values v_q at the reference quadrature points Xq
+            self.weights = np.column_stack([np.ones(len(X)), X]) @ fit
         self.n = len(points)
         all_idx = self.comm.gather(self.idx, root=0)
+        self.found = None
         if self.comm.rank == 0:
             self.all_idx = np.concatenate(all_idx)
             self.count = np.bincount(self.all_idx, minlength=self.n).astype(float)
+            self.found = self.count > 0
 
     def sample(self) -> dict[str, np.ndarray] | None:
-        o = self.out
-        local = {"u": (o.u_p2.eval(self.pts3, self.cells) if len(self.cells)
-                       else np.zeros((0, 2))),
-                 "phi": (o.phi.eval(self.pts3, self.cells)[:, 0] if len(self.cells)
-                         else np.zeros(0))}
-        for name, f in o.dg.items():
-            bs = f.function_space.dofmap.bs
-            dofs = f.function_space.dofmap.list[self.cells, 0]
-            local[name] = f.x.array.reshape(-1, bs)[dofs]
-            if bs == 9:  # the in-plane block of a 3 x 3 output tensor
-                local[name] = local[name].reshape(-1, 3, 3)[:, :2, :2]
+        """{field: (n_points, *FIELD_SHAPES[field])} on rank 0, None on the other ranks."""
+        u, phi = self.s.displacement_and_rotation()
+        n = len(self.cells)  # eval squeezes a single point's values: reshaped
+        local = {"u": u.eval(self.pts3, self.cells).reshape(n, 2) if n else np.zeros((0, 2)),
+                 "phi": phi.eval(self.pts3, self.cells).reshape(n) if n else np.zeros(0)}
+        for name, v in quadrature_fields(self.s).items():
+            if name in self.names:
+                local[name] = np.einsum("hq,hqk->hk", self.weights, v[self.qp])
         gathered = {k: self.comm.gather(v, root=0) for k, v in local.items()}
         if self.comm.rank != 0:
             return None
         res = {}
         with np.errstate(invalid="ignore"):
             for k, parts in gathered.items():
-                shape = self.SHAPES[k]
                 cat = np.concatenate([p.reshape(len(p), -1) for p in parts])
                 acc = np.zeros((self.n, cat.shape[1]))
                 np.add.at(acc, self.all_idx, cat)
                 acc /= self.count[:, None]  # points outside the mesh: NaN
-                res[k] = acc.reshape((self.n,) + shape)
-        res["yield_state"] = np.where(np.isnan(res["yield_state"]), 0,
-                                      res["yield_state"] >= 0.5).astype(np.int8)
+                res[k] = acc.reshape((self.n,) + FIELD_SHAPES[k])
+        if "yield_state" in res:
+            res["yield_state"] = np.where(np.isnan(res["yield_state"]), 0,
+                                          res["yield_state"] >= 0.5).astype(np.int8)
         return res
+
+
+def _cells_at(msh, points: np.ndarray, rel_tol: float = 1e-9):
+    """(point index, owned cell, reference coordinates of the point in the cell) of every
+    owned cell that holds a point, up to rel_tol x the mesh size: the tolerance takes the
+    round-off of gmsh's vertex coordinates (a hole's vertex meant at x = 0 lies at 1e-14 and
+    would miss the cells on one side of it). On a curved (second-order) mesh a cell holds
+    the point when its pull-back lies in the reference cell."""
+    n_owned = msh.topology.index_map(2).size_local
+    x, dofmap, cmap = msh.geometry.x, msh.geometry.dofmaps[0], msh.geometry.cmaps[0]
+    extent = float(np.ptp(x[:, :2], axis=0).max()) if len(x) else 0.0
+    tol = rel_tol * msh.comm.allreduce(extent, op=MPI.MAX)
+    pts3 = np.zeros((len(points), 3))
+    pts3[:, :2] = points
+    cand = geometry.compute_collisions_points(geometry.bb_tree(msh, 2, padding=tol), pts3)
+    idx = np.repeat(np.arange(len(points)), np.diff(cand.offsets))
+    cells = cand.array
+    owned = cells < n_owned
+    idx, cells = idx[owned].astype(np.int64), cells[owned].astype(np.int32)
+    if len(cells) and cmap.degree == 1:  # straight-sided: the distance to the triangle
+        near = geometry.squared_distance(msh, 2, cells, pts3[idx]) <= tol**2
+        idx, cells = idx[near], cells[near]
+    X = np.array([cmap.pull_back(pts3[i][None, :], x[dofmap[c]])[0, :2]
+                  for i, c in zip(idx, cells, strict=True)]).reshape(-1, 2)
+    if cmap.degree > 1:
+        eps = rel_tol * 10
+        bound = X.sum(axis=1) if msh.basix_cell().name == "triangle" else X.max(axis=1)
+        inside = (X >= -eps).all(axis=1) & (bound <= 1 + eps)
+        idx, cells, X = idx[inside], cells[inside], X[inside]
+    return idx, cells, X
+
+
+def probe_key(name: str, field: str) -> str:
+    """Key of a probe's values in a snapshot's field dict (flat, as the checkpoint stores
+    snapshots); write_fem_h5 moves them to /probes/NAME/FIELD."""
+    return f"probe:{name}:{field}"
 
 
 def write_fem_h5(path: Path, cfg: dict, attrs: dict, points: np.ndarray, spacing: float,
                  curve: dict[str, list], snapshots: list[tuple[dict, dict]],
-                 diagnosis: dict | None = None, complete: bool | None = None) -> None:
+                 diagnosis: dict | None = None, complete: bool | None = None,
+                 probes: dict[str, dict] | None = None) -> None:
     """fem.h5 per fem_h5_contract.md (rank 0 only; atomic). `complete` defaults to "no
-    diagnosis"; a checkpoint or a stopped run writes False."""
+    diagnosis"; a checkpoint or a stopped run writes False. `probes`: {name: {"kind",
+    "points"}} (config.probe_points); their values are the `probe_key` entries of the
+    snapshots."""
     extra = dict(attrs)
     extra["grid_shape"] = np.asarray(extra.get("grid_shape", (0, 0)), dtype=np.int64)
     extra["complete"] = diagnosis is None if complete is None else complete
     if diagnosis is not None:
         extra["diagnosis"] = json.dumps(diagnosis, default=str)
+    # gzip saves ~30 % on these fields at 5x the write time: only for the final file, not
+    # for the rewrites at every checkpoint
+    packing = {"compression": "gzip", "compression_opts": 4} if extra["complete"] else {}
     with atomic_h5(path, FORMAT_VERSION, config=cfg, **extra) as f:
         g = f.create_group("load_curve")
         for k, v in curve.items():
@@ -194,4 +265,25 @@ def write_fem_h5(path: Path, cfg: dict, attrs: dict, points: np.ndarray, spacing
             for k, v in meta.items():
                 sg.attrs[k] = v
             for k, v in fields.items():
-                sg.create_dataset(k, data=v, compression="gzip", compression_opts=4)
+                if not k.startswith("probe:"):
+                    sg.create_dataset(k, data=v, **packing)
+        if probes:
+            _write_probes(f.create_group("probes"), probes, snapshots)
+
+
+def _write_probes(group, probes: dict[str, dict], snapshots) -> None:
+    """/probes/NAME: `points` (n, 2), attr `kind`, the output steps (`step`,
+    `load_factor`, `axial_strain` where the load curve has it) and per field an array
+    (steps, n, *shape)."""
+    for name, spec in probes.items():
+        g = group.create_group(name)
+        g.attrs["kind"] = spec["kind"]
+        g["points"] = spec["points"]
+        n = len(spec["points"])
+        for key in ("step", "load_factor", "axial_strain"):
+            if all(key in meta for meta, _ in snapshots):
+                g[key] = np.array([meta[key] for meta, _ in snapshots])
+        for field in PROBE_FIELDS:
+            vals = [fields[probe_key(name, field)] for _, fields in snapshots]
+            g[field] = (np.stack(vals) if vals
+                        else np.zeros((0, n) + FIELD_SHAPES[field]))

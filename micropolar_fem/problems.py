@@ -19,6 +19,7 @@ from petsc4py import PETSc
 from common.config import ConfigError
 from micropolar_fem import elastic
 from micropolar_fem import mesh as meshes
+from micropolar_fem.config import check_sampling_grid
 from micropolar_fem.material import Material
 from micropolar_fem.solver import CosseratSolver
 
@@ -180,9 +181,7 @@ def mesh_setup(cfg: dict, comm=MPI.COMM_WORLD) -> Setup:
     lo = comm.allreduce(x[:, :2].min(axis=0), op=MPI.MIN)
     hi = comm.allreduce(x[:, :2].max(axis=0), op=MPI.MAX)
     sp = cfg["output"]["grid_spacing"]
-    if np.prod((hi - lo) / sp) > 2e6:
-        raise ConfigError("output.grid_spacing", sp, f">= {np.sqrt(np.prod(hi - lo) / 2e6):.3g}"
-                          " (at most 2e6 sampling points)")
+    check_sampling_grid(hi - lo, sp)
     xs, ys = np.arange(lo[0] + sp / 2, hi[0], sp), np.arange(lo[1] + sp / 2, hi[1], sp)
     X, Y = np.meshgrid(xs, ys)
     pts = np.column_stack([X.ravel(), Y.ravel()])

@@ -19,6 +19,7 @@ accepted steps with a checkpoint (a job that must end before its time limit), an
 from __future__ import annotations
 
 import json
+import shutil
 import sys
 import time
 from dataclasses import dataclass, field
@@ -27,10 +28,12 @@ from pathlib import Path
 import numpy as np
 from mpi4py import MPI
 
+from common.config import ConfigError
 from common.h5meta import atomic_write_text
 from common.progress import Progress
 from micropolar_fem import checkpoint, problems
-from micropolar_fem.output import FieldOutput, PointSampler, write_fem_h5
+from micropolar_fem.config import probe_points
+from micropolar_fem.output import PROBE_FIELDS, FieldOutput, PointSampler, probe_key, write_fem_h5
 
 
 @dataclass
@@ -66,20 +69,85 @@ def run(cfg: dict, out_dir: str | Path | None, comm=MPI.COMM_WORLD, verbose: boo
     ckpt = checkpoint.latest(out, comm) if resume and out is not None else None
     if ckpt is not None:
         checkpoint.check(ckpt, cfg, comm)  # another config or rank count: refused before work
-    elif out is not None:
-        # a fresh run: no checkpoint to resume from later, no field segments of an old run
-        checkpoint.remove(out, comm, (checkpoint.DIRNAME, "fields-from-*"))
+    setup = setup or build_setup(cfg, comm)
+    s = setup.solver
+    sampler = PointSampler(s, setup.points) if out is not None else None
+    probes = probe_points(cfg) if out is not None else {}
+    probe_sampler = _probe_sampler(s, probes, comm) if probes else None
+    if out is not None and ckpt is None:
+        # a fresh run: no checkpoint to resume from later, nothing of an older run's results
+        checkpoint.remove(out, comm, (checkpoint.DIRNAME, "fields-from-*", *RESULT_FILES))
     if out is not None and comm.rank == 0:
         out.mkdir(parents=True, exist_ok=True)
-    setup = setup or build_setup(cfg, comm)
     checkpoint.rearm_stop_handler()
-    s = setup.solver
     res = RunResult(setup=setup, n_dofs=s.W.dofmap.index_map.size_global)
     write_fields = out is not None and cfg["output"]["fields"]
     resumed = checkpoint.restore(ckpt, comm, s) if ckpt is not None else None
     stem = "fields" if resumed is None else f"fields-from-{resumed.step:06d}"
-    fo = FieldOutput(s, out / stem if write_fields else None, cfg["output"]["format"])
-    sampler = PointSampler(fo, setup.points) if out is not None else None
+    fo = None
+    try:
+        fo = FieldOutput(s, out / stem if write_fields else None, cfg["output"]["format"])
+        _load_path(cfg, out, comm, verbose, setup, res, resumed, fo, sampler, probes,
+                   probe_sampler, max_steps, on_step, ckpt)
+    except BaseException:
+        # an error (not a Newton failure, which is diagnosed) or an interrupt: the field
+        # files of this run hold no result unless a checkpoint of it can continue them
+        if fo is not None:
+            fo.close()
+        if out is not None and comm.rank == 0:  # not collective: the other ranks may be
+            _remove_unresumable_fields(out, stem)  # anywhere (or gone) on an error
+        raise
+    res.wall_s = time.perf_counter() - t_start
+    return res
+
+
+# a run's result files (a fresh run in a used folder removes those of the older run first)
+RESULT_FILES = ("fem.h5", "load_curve.csv", "diagnosis.json", "fields.xdmf", "fields.h5",
+                "fields.bp", "fields_p2.bp")
+
+
+def _remove_unresumable_fields(out: Path, stem: str) -> None:
+    if any((out / checkpoint.DIRNAME).glob("step-*/state.h5")):
+        return
+    for name in (f"{stem}.xdmf", f"{stem}.h5", f"{stem}.bp", f"{stem}_p2.bp"):
+        path = out / name
+        if path.is_dir():
+            shutil.rmtree(path, ignore_errors=True)
+        else:
+            path.unlink(missing_ok=True)
+
+
+def _probe_sampler(solver, probes: dict[str, dict], comm) -> PointSampler:
+    """One sampler for all probe points (rule "linear"); a probe with no point in the mesh
+    is refused (ConfigError on every rank), a line's points outside it get NaN."""
+    pts = np.concatenate([p["points"] for p in probes.values()])
+    ps = PointSampler(solver, pts, rule="linear")
+    bad = None
+    if comm.rank == 0:
+        k = 0
+        for name, p in probes.items():
+            n = len(p["points"])
+            if not ps.found[k:k + n].any():
+                bad = (name, p["kind"], p["points"].tolist())
+                break
+            k += n
+    bad = comm.bcast(bad, root=0)
+    if bad is not None:
+        name, kind, pts = bad
+        x = solver.msh.geometry.x
+        lo = comm.allreduce(x[:, :2].min(axis=0), op=MPI.MIN)
+        hi = comm.allreduce(x[:, :2].max(axis=0), op=MPI.MAX)
+        value = pts[0] if kind == "point" else [pts[0], pts[-1]]
+        raise ConfigError(f"probes.{name}.{kind}", value, "a point inside the mesh (its "
+                          f"bounding box is [{lo[0]:g}, {hi[0]:g}] x [{lo[1]:g}, {hi[1]:g}] mm)"
+                          if kind == "point" else "a line with points inside the mesh")
+    return ps
+
+
+def _load_path(cfg, out, comm, verbose, setup, res, resumed, fo, sampler, probes,
+               probe_sampler, max_steps, on_step, ckpt) -> None:
+    """The steps from the initial state (or the checkpoint's) to the end of the load."""
+    s = setup.solver
     snapshots = []
     ld, nw = cfg["loading"], cfg["newton"]
     dt0 = 1.0 / ld["n_steps"]
@@ -102,11 +170,19 @@ def run(cfg: dict, out_dir: str | Path | None, comm=MPI.COMM_WORLD, verbose: boo
         return row
 
     def snapshot(row):
-        fo.update()
-        fo.write(t)
+        if fo.writers:
+            fo.update()
+            fo.write(t)
         if sampler is not None:
             fields = sampler.sample()
+            at_probes = probe_sampler.sample() if probe_sampler is not None else None
             if comm.rank == 0:
+                k = 0
+                for name, p in probes.items():
+                    n = len(p["points"])
+                    fields.update({probe_key(name, f): at_probes[f][k:k + n]
+                                   for f in PROBE_FIELDS})
+                    k += n
                 meta = {"step": step, "load_factor": t}
                 meta.update({k: v for k, v in row.items() if k == "axial_strain"})
                 snapshots.append((meta, fields))
@@ -118,7 +194,7 @@ def run(cfg: dict, out_dir: str | Path | None, comm=MPI.COMM_WORLD, verbose: boo
             attrs = dict(setup.attrs)
             attrs.update(n_dofs=res.n_dofs, mpi_ranks=comm.size)
             write_fem_h5(out / "fem.h5", cfg, attrs, setup.points, setup.spacing, curve,
-                         snapshots, res.diagnosis, complete=complete)
+                         snapshots, res.diagnosis, complete=complete, probes=probes)
             write_load_curve_csv(out / "load_curve.csv", curve)
 
     if resumed is not None:  # the converged state of the checkpoint's step
@@ -193,9 +269,7 @@ def run(cfg: dict, out_dir: str | Path | None, comm=MPI.COMM_WORLD, verbose: boo
         write_results(complete=res.completed)
         if res.completed:
             checkpoint.remove(out, comm)
-    res.wall_s = time.perf_counter() - t_start
     prog.update(t, force=True, step=step)
-    return res
 
 
 def _attempt(t_target: float, r) -> dict:

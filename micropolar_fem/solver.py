@@ -227,13 +227,17 @@ class CosseratSolver:
         """
         res = NewtonResult(False, 0)
         x = self.w.x.petsc_vec
+        state = None  # (failures, r_free, r_all) of the current w, if the line search has it
         for it in range(max_it + 1):
-            n_fail = self.update_material()
+            if state is None:
+                n_fail = self.update_material()
+                r_free, r_all = self._assemble_residual() if not n_fail else (0.0, 0.0)
+            else:
+                n_fail, r_free, r_all = state
             if n_fail:
                 res.reason = f"return mapping failed at {n_fail} quadrature points"
                 res.failed_points = self._gather_failed()
                 return res
-            r_free, r_all = self._assemble_residual()
             res.residuals.append(r_free)
             if not np.isfinite(r_free):
                 res.reason = "residual is not finite"
@@ -263,27 +267,32 @@ class CosseratSolver:
             self.dw.x.scatter_forward()
             self.w.x.array[:] -= self.dw.x.array
             self.w.x.scatter_forward()
-            if it > 0 and line_search:
-                self._line_search(r_free, res)
+            state = self._line_search(r_free, res) if it > 0 and line_search else None
         res.iterations = max_it
         res.reason = f"no convergence in {max_it} iterations"
         return res
 
-    def _line_search(self, r_prev: float, res: NewtonResult, n_max: int = 5) -> None:
-        """w was updated by -dw; backtrack to w + (1 - alpha) dw while the residual grows."""
-        self.update_material()
-        r_new, _ = self._assemble_residual()
+    def _line_search(self, r_prev: float, res: NewtonResult, n_max: int = 5):
+        """w was updated by -dw; backtrack to w + (1 - alpha) dw while the residual grows.
+
+        Returns (failed points, r_free, r_all) at the final w, which the material state and
+        the assembled residual then belong to (the next iteration starts from them instead of
+        repeating the same evaluation), or None where the last material call failed."""
+        n_fail = self.update_material()
+        r_new, r_all = self._assemble_residual()  # failed points included: they fail Newton
         alpha = 1.0
         for _ in range(n_max):
             if np.isfinite(r_new) and r_new < r_prev:
-                return
+                return n_fail, r_new, r_all
             alpha *= 0.5
             self.w.x.array[:] += alpha * self.dw.x.array
             self.w.x.scatter_forward()
-            if self.update_material():
+            n_fail = self.update_material()
+            if n_fail:
                 continue
-            r_new, _ = self._assemble_residual()
+            r_new, r_all = self._assemble_residual()
         res.line_search_failures += 1
+        return None if n_fail else (n_fail, r_new, r_all)
 
     def _gather_failed(self) -> np.ndarray:
         pts = self.qpoints[self.status < 0]
@@ -291,11 +300,19 @@ class CosseratSolver:
         return np.concatenate(allpts) if allpts else np.zeros((0, 2))
 
     # ---------------------------------------------------------------- post-processing
-    def split(self):
-        """Collapsed copies (u in P2, phi in P1)."""
-        u = self.w.sub(0).collapse()
-        phi = self.w.sub(1).collapse()
-        return u, phi
+    def displacement_and_rotation(self):
+        """u (P2) and phi (P1) as functions of their own spaces, copied from w: the output
+        files and `Function.eval` (which does not take the mixed element) use them. The same
+        two functions on every call, updated in place (local dofs, ghosts included)."""
+        if getattr(self, "_split", None) is None:
+            self._split = []
+            for i, name in ((0, "u"), (1, "phi")):
+                V, dofs = self.W.sub(i).collapse()
+                self._split.append((fem.Function(V, name=name),
+                                    np.asarray(dofs, dtype=np.int64).reshape(-1)))
+        for f, dofs in self._split:
+            f.x.array[:] = self.w.x.array[dofs]
+        return self._split[0][0], self._split[1][0]
 
     def cell_average(self, values: np.ndarray) -> np.ndarray:
         """Mean of quadrature-point values per local cell (owned + ghost), cell order."""

@@ -18,7 +18,8 @@ from mpi4py import MPI
 from micropolar_fem import closed_forms, elastic
 from micropolar_fem.material import Material
 from micropolar_fem.mesh import plate_with_hole_mesh
-from micropolar_fem.solver import CosseratSolver, generalised_strain
+from micropolar_fem.output import PointSampler
+from micropolar_fem.solver import CosseratSolver
 
 
 def elastic_material(mu: float, nu: float, N: float, l: float) -> Material:
@@ -29,30 +30,12 @@ def elastic_material(mu: float, nu: float, N: float, l: float) -> Material:
                     elastic.HISTORY_SIZE, name="elastic")
 
 
-def stress_at_vertex(solver: CosseratSolver, point, component: int) -> float:
-    """Stress component (contract order) at a mesh vertex: mean over the incident cells of
-    the cell-wise FE stress evaluated exactly at the vertex (elastic: s = C e(u, phi))."""
-    msh = solver.msh
-    C = elastic.elastic_tangent(solver.material.params)
-    u, phi = ufl.split(solver.w)
-    e = generalised_strain(u, phi)
-    s_c = sum(C[component, j] * e[j] for j in range(6))
-    x = msh.geometry.x
-    hit = np.flatnonzero(np.hypot(x[:, 0] - point[0], x[:, 1] - point[1]) < 1e-10)
-    vals = []
-    if len(hit):
-        msh.topology.create_connectivity(0, 2)
-        node = hit[0]
-        # geometry node -> vertex: P1 geometry, the vertex of the node in each cell
-        cells = np.flatnonzero((msh.geometry.dofmaps[0] == node).any(axis=1))
-        cells = cells[cells < msh.topology.index_map(2).size_local]
-        ref = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
-        for c in cells:
-            k = int(np.flatnonzero(msh.geometry.dofmaps[0][c] == node)[0])
-            ex = fem.Expression(s_c, ref[k:k + 1])
-            vals.append(float(ex.eval(msh, np.array([c], dtype=np.int32)).ravel()[0]))
-    allvals = [v for part in msh.comm.allgather(vals) for v in part]
-    return float(np.mean(allvals))
+def stress_at_point(solver: CosseratSolver, point) -> np.ndarray:
+    """The stress T (2 x 2) at a point, as a probe reads it (`output.PointSampler`, rule
+    "linear": exact for the elastic P2/P1 solution on straight-sided cells; on a vertex or
+    edge the mean over the cells that hold it); the same array on every rank."""
+    vals = PointSampler(solver, np.asarray([point], dtype=float), rule="linear").sample()
+    return solver.comm.bcast(vals["T"][0] if vals is not None else None, root=0)
 
 
 def hole_problem(a: float = 1.0, l: float = 1.0, N: float = 0.9, nu: float = 0.3,
@@ -80,7 +63,7 @@ def hole_problem(a: float = 1.0, l: float = 1.0, N: float = 0.9, nu: float = 0.3
     t1 = time.perf_counter()
     r = s.newton()
     t_solve = time.perf_counter() - t1
-    scf = stress_at_vertex(s, (0.0, a), 0) / S
+    scf = stress_at_point(s, (0.0, a))[0, 0] / S
     exact = closed_forms.hole_scf(a, l, N, nu)
     return {"scf": scf, "exact": exact, "rel_error": scf / exact - 1.0,
             "dofs": s.W.dofmap.index_map.size_global,
@@ -144,4 +127,4 @@ def shear_layer_problem(n: int, H: float = 1.0, U: float = 0.01, mu: float = 100
             "err_G": G_fem / tau_G - 1.0, "converged": r.converged}
 
 
-__all__ = ["hole_problem", "shear_layer_problem", "elastic_material", "stress_at_vertex"]
+__all__ = ["hole_problem", "shear_layer_problem", "elastic_material", "stress_at_point"]

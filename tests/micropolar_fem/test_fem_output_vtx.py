@@ -19,7 +19,7 @@ import pytest
 from micropolar_fem.config import build_config
 from micropolar_fem.run import run
 
-CELL_FIELDS = {"T", "M", "eps", "kappa", "eps_p_eq", "yield_state"}
+CELL_FIELDS = {"T", "M", "eps", "kappa", "eps_p_eq", "dissipation", "yield_state"}
 H = 79.7  # default specimen height (mm)
 
 
