@@ -40,16 +40,18 @@ def stress_at_point(solver: CosseratSolver, point) -> np.ndarray:
 
 def hole_problem(a: float = 1.0, l: float = 1.0, N: float = 0.9, nu: float = 0.3,
                  mu: float = 1000.0, h_hole: float = 0.1, R: float = 60.0,
-                 grading: float = 0.5, h_far: float = 6.0, comm=MPI.COMM_WORLD) -> dict:
+                 grading: float = 0.5, h_far: float = 6.0, comm=MPI.COMM_WORLD,
+                 order: int = 1) -> dict:
     """SCF = T11(0, a) / S of a quarter model (symmetry: u1 = phi = 0 on x = 0, u2 = phi = 0
-    on y = 0) of the plate [0, R]^2 with a hole of radius a, traction S e1 on x = R.
+    on y = 0) of the plate [0, R]^2 with a hole of radius a, traction S e1 on x = R;
+    `order` 2: a second-order (curved) mesh.
 
     R = 60 a: the finite plate shifts the SCF by O((a/R)^2); measured, the error levels off
     at +0.04 % (+0.036 to +0.048 % at h = 0.025 a, benchmarks/results/fem_hole_scf.md), far
     below the 0.5 % target.
     """
     t0 = time.perf_counter()
-    data = plate_with_hole_mesh(a, R, h_hole, h_far, grading, comm)
+    data = plate_with_hole_mesh(a, R, h_hole, h_far, grading, comm, order=order)
     msh, ft, pg = data.mesh, data.facet_tags, data.physical_groups
     s = CosseratSolver(msh, elastic_material(mu, nu, N, l), ft)
     sx, sy = ft.find(pg["symmetry_x"].tag), ft.find(pg["symmetry_y"].tag)
