@@ -1,19 +1,29 @@
-"""Biaxial runs: the quick run's wall time (serial and 2 ranks), Newton iterations per step,
-and the shear-band width against mesh size and wall time for l > 0 and l -> 0.
+"""Biaxial runs: the quick and full run's wall and CPU time on 1 and 2 MPI ranks (with an
+interleaved A/B against another version of the code), Newton iterations per step, and the
+shear-band width against mesh size and wall time for l > 0 and l -> 0.
 
-    .venv/bin/python benchmarks/fem_biaxial.py [--quick-only] [--sizes 2 1.333 1]
-Writes benchmarks/results/fem_biaxial.json and .md. Each run goes through the CLI
-(`python -m micropolar_fem run ...`) as a user would start it.
+    .venv/bin/python benchmarks/fem_biaxial.py --speed-only [--ref REV] [--repeat 3] [--full]
+    .venv/bin/python benchmarks/fem_biaxial.py [--sizes 2 1.333 1]      (band studies too)
+Writes benchmarks/results/fem_biaxial.json and .md (a speed-only run replaces the speed
+rows and keeps the stored band rows). Each speed run goes through the CLI as the workflow
+starts it (`[mpirun -n N] python -m micropolar_fem run biaxial [--quick] --out DIR`); CPU
+time is that of all its processes (the host is shared: wall times vary 2-3x within
+minutes, CPU times much less). With --ref, the tree of git revision REV (extracted into
+--work) runs the same cases alternately with this one, so both see the same host.
 """
 
 from __future__ import annotations
 
 import argparse
+import io
 import json
 import os
 import platform
+import resource
+import shutil
 import subprocess
 import sys
+import tarfile
 import tempfile
 import time
 from pathlib import Path
@@ -28,14 +38,21 @@ OUT = Path(__file__).resolve().parent / "results"
 MPIRUN = Path(sys.executable).parent / "mpirun"
 
 
-def cli_run(args: list[str], out: Path, ranks: int = 1) -> dict:
+def cli_run(args: list[str], out: Path, ranks: int = 1, tree: Path = ROOT) -> dict:
+    """One CLI run from the source tree `tree` (python -m imports the package of the
+    working directory)."""
     cmd = [sys.executable, "-m", "micropolar_fem", "run", *args, "--out", str(out), "--quiet"]
     if ranks > 1:
         cmd = [str(MPIRUN), "-n", str(ranks)] + cmd
+    env = dict(os.environ, NUMBA_NUM_THREADS="1", NUMBA_CACHE_DIR=str(tree / ".cache/numba"))
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t = time.perf_counter()
-    r = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True,
-                       env=dict(os.environ, NUMBA_NUM_THREADS="1"))
+    r = subprocess.run(cmd, cwd=tree, capture_output=True, text=True, env=env)
     wall = time.perf_counter() - t
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    if r.returncode != 0:
+        raise RuntimeError(f"{' '.join(cmd)} failed: {r.stderr[-2000:]}")
     with h5py.File(out / "fem.h5") as f:
         lc = {k: f["load_curve"][k][:] for k in f["load_curve"]}
         dofs = int(f.attrs["n_dofs"])
@@ -43,13 +60,72 @@ def cli_run(args: list[str], out: Path, ranks: int = 1) -> dict:
     sig = lc["axial_stress"]
     k = int(np.argmax(sig))
     its = lc["newton_iterations"][1:]
-    return {"wall_s": wall, "rc": r.returncode, "complete": complete, "dofs": dofs,
+    return {"wall_s": wall, "cpu_s": cpu, "rc": r.returncode, "complete": complete,
+            "dofs": dofs, "axial_stress": sig.tolist(),
             "steps": len(sig) - 1, "peak_stress": float(sig[k]),
             "peak_strain": float(lc["axial_strain"][k]), "end_stress": float(sig[-1]),
             "end_strain": float(lc["axial_strain"][-1]),
             "post_peak_drop": float(1 - sig[-1] / sig[k]),
             "newton_its_mean": float(np.mean(its)), "newton_its_max": int(np.max(its)),
             "newton_its_total": int(np.sum(its))}
+
+
+def ref_tree(rev: str, work: Path) -> Path:
+    """The source tree of git revision `rev` under work/REV (kept: its Numba cache too)."""
+    dest = work / rev
+    if not (dest / "micropolar_fem").is_dir():
+        tar = subprocess.run(["git", "-C", str(ROOT), "archive", rev], check=True,
+                             capture_output=True).stdout
+        dest.mkdir(parents=True, exist_ok=True)
+        with tarfile.open(fileobj=io.BytesIO(tar)) as t:
+            t.extractall(dest, filter="data")
+    return dest
+
+
+CASES = {"quick": ["biaxial", "--quick"], "full": ["biaxial"]}
+
+
+def speed_runs(args) -> dict:
+    """{"speed": rows}: per case, version and rank count the wall and CPU times of
+    args.repeat runs (the full case: one, and the ref version on one rank only), after a
+    warm-up run per version and rank count (Numba and FFCx caches), alternating the
+    versions within each repeat and swapping their order every repeat."""
+    work = Path(args.work or tempfile.mkdtemp(prefix="fem-speed-"))
+    trees = {"new": ROOT}
+    if args.ref:
+        trees["ref"] = ref_tree(args.ref, work)
+    cases = ["quick"] + (["full"] if args.full else [])
+    rows = []
+    for case in cases:
+        repeat = args.repeat if case == "quick" else 1
+        for ranks in args.ranks:
+            versions = [v for v in trees if case == "quick" or v == "new" or ranks == 1]
+            runs = {v: [] for v in versions}
+            for v in versions if case == "quick" else []:  # warm-up
+                cli_run(CASES[case], work / f"warm-{v}", ranks, trees[v])
+            for k in range(repeat):
+                order = versions if k % 2 == 0 else versions[::-1]
+                for v in order:
+                    out = work / f"{case}-{v}-{ranks}-{k}"
+                    runs[v].append(cli_run(CASES[case], out, ranks, trees[v]))
+                    shutil.rmtree(out, ignore_errors=True)
+                    print(case, v, ranks, runs[v][-1]["wall_s"], runs[v][-1]["cpu_s"],
+                          flush=True)
+            for v, rr in runs.items():
+                r0 = rr[0]
+                row = {k: r0[k] for k in ("dofs", "steps", "complete", "newton_its_total",
+                                          "newton_its_mean", "newton_its_max", "peak_stress",
+                                          "peak_strain", "end_stress", "post_peak_drop")}
+                row.update(case=case, version=v, ranks=ranks,
+                           revision=args.ref if v == "ref" else "working tree",
+                           wall_s=[r["wall_s"] for r in rr], cpu_s=[r["cpu_s"] for r in rr],
+                           same_curve=bool(np.allclose(r0["axial_stress"],
+                                                       runs["new"][0]["axial_stress"],
+                                                       rtol=1e-9, atol=0)))
+                rows.append(row)
+    if not args.work:
+        shutil.rmtree(work, ignore_errors=True)
+    return {"speed": rows}
 
 
 def band_row(h: float, l: float, tmp: Path, eta: float | None = None,
@@ -84,7 +160,15 @@ def band_row(h: float, l: float, tmp: Path, eta: float | None = None,
 
 def main(argv=None):
     ap = argparse.ArgumentParser()
-    ap.add_argument("--quick-only", action="store_true")
+    ap.add_argument("--speed-only", action="store_true",
+                    help="only the run times (merged into the stored JSON)")
+    ap.add_argument("--ref", default=None,
+                    help="git revision timed alternately with this tree (before/after)")
+    ap.add_argument("--work", default=None, help="folder for the --ref tree (default: temp)")
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--full", action="store_true", help="also the full-size run")
+    ap.add_argument("--ranks", type=int, nargs="+", default=[1, 2])
+    ap.add_argument("--note", default="2 shared cores, other jobs running: noisy")
     ap.add_argument("--sizes", type=float, nargs="+", default=[2.0, 1.5, 1.0])
     ap.add_argument("--lengths", type=float, nargs="+", default=[1.0, 0.05])
     ap.add_argument("--etas", type=float, nargs="*", default=[0.0, 0.05],
@@ -110,24 +194,27 @@ def main(argv=None):
                     (OUT / "fem_biaxial.json").write_text(json.dumps(res, indent=1))
         write_tables(res)
         return
-    res = {"meta": {"machine": platform.node(),
-                    "note": "2 shared cores (five engineers, load average 5-9 during these runs): noisy"}, "quick": [], "band": [], "band_qp": [], "eta": []}
+    if args.speed_only:
+        res = json.loads((OUT / "fem_biaxial.json").read_text())
+        res.pop("quick", None)  # the former speed table
+        res.update(speed_runs(args))
+        res["meta"]["speed_note"] = args.note
+        (OUT / "fem_biaxial.json").write_text(json.dumps(res, indent=1))
+        write_tables(res)
+        return
+    res = {"meta": {"machine": platform.node(), "note": args.note, "speed_note": args.note},
+           "band": [], "band_qp": [], "eta": []}
+    res.update(speed_runs(args))
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
-        for ranks in (1, 2):
-            row = cli_run(["biaxial", "--quick"], tmp / f"q{ranks}", ranks)
-            row["ranks"] = ranks
-            res["quick"].append(row)
-            print(row, flush=True)
-        if not args.quick_only:
-            for l in args.lengths:
-                for h in args.sizes:
-                    res["band_qp"].append(band_row(h, l, tmp))
-                    print(res["band_qp"][-1], flush=True)
-            for l in args.lengths:
-                for eta in args.etas:
-                    res["eta"].append(band_row(2.0, l, tmp, eta))
-                    print(res["eta"][-1], flush=True)
+        for l in args.lengths:
+            for h in args.sizes:
+                res["band_qp"].append(band_row(h, l, tmp))
+                print(res["band_qp"][-1], flush=True)
+        for l in args.lengths:
+            for eta in args.etas:
+                res["eta"].append(band_row(2.0, l, tmp, eta))
+                print(res["eta"][-1], flush=True)
     OUT.mkdir(exist_ok=True)
     (OUT / "fem_biaxial.json").write_text(json.dumps(res, indent=1))
     write_tables(res)
@@ -142,15 +229,33 @@ def _w(r, key):
 
 
 def write_tables(res: dict) -> None:
-    L = ["# Biaxial runs", "", res["meta"]["note"] + ".", "",
-         "## Quick run (`python -m micropolar_fem run biaxial --quick`)", "",
-         "| ranks | dofs | steps | wall s | Newton its/step mean | max | peak N/mm² at strain "
-         "| end stress (drop) |", "|---|---|---|---|---|---|---|---|"]
-    for r in res["quick"]:
-        L.append(f"| {r['ranks']} | {r['dofs']} | {r['steps']} | {r['wall_s']:.1f} | "
-                 f"{r['newton_its_mean']:.1f} | {r['newton_its_max']} | {r['peak_stress']:.2f}"
-                 f" at {r['peak_strain']:.4f} | {r['end_stress']:.2f} "
-                 f"({100 * r['post_peak_drop']:.1f} %) |")
+    L = ["# Biaxial runs", "", res["meta"]["note"] + ".", ""]
+    if res.get("speed"):
+        L += ["## Run time (`[mpirun -n N] python -m micropolar_fem run biaxial [--quick]`)", "",
+              res["meta"].get("speed_note", "") + ". Min and median over the repeats; CPU "
+              "time of all processes of the run; s per Newton iteration per dof = CPU time / "
+              "(iterations x dofs), everything included (start-up, set-up, outputs, "
+              "checkpoints).", "",
+              "| case | version | ranks | dofs | steps | Newton its (mean/step) | wall s min "
+              "| median | CPU s min | median | CPU µs / it / dof | same curve |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+        for r in res["speed"]:
+            w, c = np.array(r["wall_s"]), np.array(r["cpu_s"])
+            per = 1e6 * c.min() / (r["newton_its_total"] * r["dofs"])
+            L.append(f"| {r['case']} | {r['revision']} | {r['ranks']} | {r['dofs']} | "
+                     f"{r['steps']} | {r['newton_its_total']} ({r['newton_its_mean']:.1f}) | "
+                     f"{w.min():.1f} | {np.median(w):.1f} | {c.min():.1f} | "
+                     f"{np.median(c):.1f} | {per:.1f} | {r['same_curve']} |")
+        ref = {(r["case"], r["ranks"]): r for r in res["speed"] if r["version"] == "ref"}
+        if ref:
+            L += ["", "| case | ranks | new / ref CPU (median) | new / ref wall (median) |",
+                  "|---|---|---|---|"]
+            for r in res["speed"]:
+                q = ref.get((r["case"], r["ranks"]))
+                if r["version"] == "new" and q:
+                    L.append(f"| {r['case']} | {r['ranks']} | "
+                             f"{np.median(r['cpu_s']) / np.median(q['cpu_s']):.3f} | "
+                             f"{np.median(r['wall_s']) / np.median(q['wall_s']):.3f} |")
     if res["band"]:
         L += ["", "## Band width against mesh size: fem.h5 grid measure (session 2 runs)", "",
               "Half-maximum width along x of the plastic strain gained after the peak (since "

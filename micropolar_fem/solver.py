@@ -199,10 +199,10 @@ class CosseratSolver:
         with self.b.localForm() as loc:  # ghosts were added to their owners: clear them so
             loc.array[self.n_owned:] = 0.0  # the lifting's reverse scatter adds only its own
         r = self.b.array_r[: self.n_owned]
-        free2 = float(np.dot(r[self.free], r[self.free]))
-        all2 = float(np.dot(r, r))
-        free2, all2 = self.comm.allreduce(free2), self.comm.allreduce(all2)
-        return np.sqrt(free2), np.sqrt(all2)
+        sq = np.array([np.dot(r[self.free], r[self.free]), np.dot(r, r)])
+        if self.comm.size > 1:  # one reduction for both: a sync point fewer per evaluation
+            sq = self.comm.allreduce(sq)
+        return float(np.sqrt(sq[0])), float(np.sqrt(sq[1]))
 
     def reaction(self, group: str) -> dict[str, float]:
         """Sum of the internal force over the Dirichlet dofs of a group, per component.
