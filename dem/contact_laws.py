@@ -9,8 +9,9 @@ Per contact between particles i and j (a wall has infinite radius, r* = r_i):
             to mu f_n (return mapping, (5)) and xi reset to -f_t/E_t. A sliding contact
             keeps the cap mu f_n while its trial force exceeds it and sticks again below
             it (static mu0 >= kinetic mu, no stick-slip chatter). DESIGN.md §3.
-Contact point of a pair: the middle of the overlap, x_i - (r_i - delta/2) n; of a wall
-contact: the foot point of the centre on the wall. Moments l_c x f_c. At wall w the
+Contact point: the middle of the overlap, x_i - (r_i - delta/2) n, for pairs and walls (a
+wall is the limit r_j -> inf of a pair, whose lever r_i - delta/2 this is; LAMMPS's
+wall/gran uses r_i). Moments l_c x f_c. At wall w the
 friction coefficients are walls.friction[w] x (mu0, mu); a factor 0 (smooth wall) skips the
 tangential law there (no force, no history, no tangential dashpot).
 
@@ -354,7 +355,7 @@ def chunk_contact_forces(DIM, c, x, v, om, radius, mass, gravity, has_gravity, p
                 c2 = nx * ft1 - ny * ft0
                 tx -= ai * c2
                 tqj[R * s] = -aj * c2
-        # --- walls: infinite radius (r* = r_i, m* = m_i), contact point at the foot of the centre
+        # --- walls: a sphere of infinite radius (r* = r_i, m* = m_i, lever r_i - delta/2)
         for q in range(wrow[i], wrow[i + 1]):
             w = wnbr[q]
             h = (xi0 - wp[w, 0]) * wn[w, 0] + (xi1 - wp[w, 1]) * wn[w, 1]
@@ -375,14 +376,19 @@ def chunk_contact_forces(DIM, c, x, v, om, radius, mass, gravity, has_gravity, p
             nx = wn[w, 0]
             ny = wn[w, 1]
             nz = wn[w, 2] if DIM == 3 else 0.0
+            ai = ri - 0.5 * delta  # the middle of the overlap: a pair's lever as r_j -> inf
             if DIM == 3:
-                vr0 = vi0 - wv[w, 0] - h * (wi1 * nz - wi2 * ny)
-                vr1 = vi1 - wv[w, 1] - h * (wi2 * nx - wi0 * nz)
-                vr2 = vi2 - wv[w, 2] - h * (wi0 * ny - wi1 * nx)
+                W0 = ai * wi0
+                W1 = ai * wi1
+                W2 = ai * wi2
+                vr0 = vi0 - wv[w, 0] - (W1 * nz - W2 * ny)
+                vr1 = vi1 - wv[w, 1] - (W2 * nx - W0 * nz)
+                vr2 = vi2 - wv[w, 2] - (W0 * ny - W1 * nx)
                 vn = vr0 * nx + vr1 * ny + vr2 * nz
             else:
-                vr0 = vi0 - wv[w, 0] + h * wi0 * ny
-                vr1 = vi1 - wv[w, 1] - h * wi0 * nx
+                W2 = ai * wi0
+                vr0 = vi0 - wv[w, 0] + W2 * ny
+                vr1 = vi1 - wv[w, 1] - W2 * nx
                 vr2 = 0.0
                 vn = vr0 * nx + vr1 * ny
             if tsuji:
@@ -428,11 +434,15 @@ def chunk_contact_forces(DIM, c, x, v, om, radius, mass, gravity, has_gravity, p
                 fz += f2
                 wf[i, w, 2] = f2
                 chunk_wf[c, w, 2] += f2
-                tx -= h * (ny * ft2 - nz * ft1)
-                ty -= h * (nz * ft0 - nx * ft2)
-                tz -= h * (nx * ft1 - ny * ft0)
+                c0 = ny * ft2 - nz * ft1  # n x f_t; l_i = -ai n
+                c1 = nz * ft0 - nx * ft2
+                c2 = nx * ft1 - ny * ft0
+                tx -= ai * c0
+                ty -= ai * c1
+                tz -= ai * c2
             else:
-                tx -= h * (nx * ft1 - ny * ft0)
+                c2 = nx * ft1 - ny * ft0
+                tx -= ai * c2
         force[DIM * i] = fx
         force[DIM * i + 1] = fy
         torque[R * i] = tx

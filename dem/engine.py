@@ -354,7 +354,8 @@ class Simulation:
         wstate, _, wdiss, _, wf = self._whist
         iw, w = np.nonzero(wstate)
         h = np.einsum("kd,kd->k", p.x[iw] - self.walls.point[w], self.walls.normal[w])
-        point_w = p.x[iw] - h[:, None] * self.walls.normal[w]
+        # the wall's contact point: the middle of the overlap as well, lever r - delta/2
+        point_w = p.x[iw] - (0.5 * (p.radius[iw] + h))[:, None] * self.walls.normal[w]
         return {
             "pair": np.concatenate([np.stack([i, j], axis=1),
                                     np.stack([iw, -(w + 1)], axis=1)]).astype(np.int64),

@@ -216,6 +216,92 @@ def test_sliding_sphere_reaches_rolling_at_five_sevenths(dim):
     assert abs(spin) == pytest.approx(v_roll, rel=0.01)
 
 
+def oblique_wall_impact(lever, E_t, mu0, mu, vx, vz):
+    """Reference for a sphere hitting a plane obliquely, no spin, the law of
+    contact_laws.py in continuous time: Hertz normal force (no dashpot), tangential spring
+    xi' = v_t while sticking (E_t |xi| <= mu0 f_n), f_t = -mu f_n sign(xi) while sliding,
+    back to sticking when the trial force would fall below the cap (E_t s v_t < mu f_n').
+    lever(delta) is the contact point's distance from the centre. With W = spin about the
+    axis n x e_t: v_t = v_x + a W, I W' = a f_t. Integrated with DOP853 (rtol 1e-12) from
+    event to event (switches and separation located exactly). Returns (v_n, v_t, W) after
+    the impact and the sequence of phases."""
+    from scipy.integrate import solve_ivp
+
+    m = _mass()
+    inertia = 0.4 * m * R**2
+
+    def f_n(delta):
+        return (4.0 / 3.0) * E_STAR * math.sqrt(R) * max(delta, 0.0) ** 1.5
+
+    y = np.array([R, vz, vx, 0.0, 0.0])  # centre height, v_n, v_t of the centre, W, xi
+    t, sliding, s = 0.0, True, math.copysign(1.0, vx)  # f_n = 0 at the first touch: slip
+    phases = []
+    while True:
+        def rhs(t, y, sliding=sliding, s=s):
+            a, fn = lever(R - y[0]), f_n(R - y[0])
+            ft = -s * mu * fn if sliding else -E_t * y[4]
+            return [y[1], fn / m, ft / m, a * ft / inertia, 0.0 if sliding else y[2] + a * y[3]]
+
+        def separation(t, y):
+            return y[0] - R
+
+        def slips(t, y):
+            return E_t * abs(y[4]) - mu0 * f_n(R - y[0])
+
+        def sticks(t, y, s=s):
+            d = R - y[0]
+            fn_rate = 2.0 * E_STAR * math.sqrt(R * max(d, 0.0)) * -y[1]
+            return E_t * s * (y[2] + lever(d) * y[3]) - mu * fn_rate
+
+        separation.terminal, separation.direction = True, 1
+        slips.terminal, slips.direction = True, 1
+        sticks.terminal, sticks.direction = True, -1
+        events = [separation, sticks if sliding else slips]
+        sol = solve_ivp(rhs, (t, t + 1e-3), y, method="DOP853", rtol=1e-12,
+                        atol=1e-15 * abs(vz), events=events, first_step=1e-12)
+        k = next(k for k, e in enumerate(sol.t_events) if len(e))
+        t, y = sol.t_events[k][0], sol.y_events[k][0].copy()
+        phases.append("slip" if sliding else "stick")
+        if k == 0:
+            return y[1:4], phases
+        if sliding:   # the spring keeps the capped force
+            y[4] = s * mu * f_n(R - y[0]) / E_t
+        else:
+            s = math.copysign(1.0, y[4])
+        sliding = not sliding
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_oblique_wall_impact_matches_the_reference_with_lever_r_minus_half_delta(dim):
+    """An oblique impact on a wall (slip, stick, then slip again), against the continuous
+    law integrated to 1e-12: with the lever r - delta/2 (the pair's, as r_j -> inf) the
+    rebound velocity and spin agree to 2e-4 at 1000 steps per contact (the stick-slip
+    switches make the error O(dt): 3e-4 at 300, 7e-5 at 1000, 3e-5 at 3000 steps, measured).
+    The levers r - delta and r (LAMMPS's wall/gran) move them by 1.3e-3 to 1.9e-3."""
+    E_t, mu0, mu, vx, vz = 2000.0, 0.5, 0.4, 1000.0, -1000.0
+    half, phases = oblique_wall_impact(lambda d: R - 0.5 * d, E_t, mu0, mu, vx, vz)
+    assert phases == ["slip", "stick", "slip"]
+    dmax, t_c = hertz_closed_form(_mass(), R, v=-vz)
+    prm = ContactParams(E_n=E_STAR, E_t=E_t, D_n=0.0, mu0=mu0, mu=mu)
+    x = np.zeros((1, dim))
+    x[0, -1] = R + 1e-4
+    v = np.zeros((1, dim))
+    v[0, 0], v[0, -1] = vx, vz
+    normal = np.zeros(dim)
+    normal[-1] = 1.0
+    p = Particles.spheres(x, R, RHO, v=v)
+    sim = Simulation(p, Walls.planes([np.zeros(dim)], [normal]), prm, dt=t_c / 1000,
+                     dt_check=False)
+    sim.step(int(1.1e-4 / (-vz * sim.dt)) + 1050)  # approach, contact and separation
+    assert p.x[0, -1] > R
+    spin = -p.omega[0, 1] if dim == 3 else p.omega[0, 0]  # W of the reference
+    got = np.array([p.v[0, -1], p.v[0, 0], spin])
+    assert np.abs(got - half).max() < 2e-4 * np.abs(half).max()
+    for other in (lambda d: R - d, lambda d: R):  # distinguishable at this accuracy
+        ref, _ = oblique_wall_impact(other, E_t, mu0, mu, vx, vz)
+        assert np.abs(ref - half)[1:].min() > 1e-3 * np.abs(half[1:]).min()
+
+
 # --- optional damping terms (off by default; SCENE.md's LIGGGHTS law for comparisons)
 
 def _restitution_impact(wall, v, dt=1e-7):
@@ -259,8 +345,8 @@ def test_restitution_model_gives_tsuji_restitution_at_any_speed(wall):
 
 def test_tangential_dashpot_is_a_damped_oscillator():
     """A sphere resting on a wall under gravity, sticking (mu huge), launched tangentially:
-    the contact-point slip obeys m_eff xi'' = -E_t xi - D_t xi' with
-    1/m_eff = 1/m + h^2/I (rotation couples in), so the period and the ratio of successive
+    the contact-point slip obeys m_eff xi'' = -E_t xi - D_t xi' with 1/m_eff = 1/m + a^2/I,
+    a = R - delta/2 the lever (rotation couples in), so the period and the ratio of successive
     peaks are those of the damped oscillator (dt = 1/1700 period: O(dt) dashpot lag 0.4 %);
     energy is conserved with the dashpot work."""
     g, E_n, E_t, zeta, v0, dt = 9810.0, 1e4, 1e2, 0.1, 1.0, 2e-8
@@ -268,7 +354,8 @@ def test_tangential_dashpot_is_a_damped_oscillator():
     inertia = 0.4 * m * R**2
     delta0 = (3.0 * m * g / (4.0 * E_n * math.sqrt(R))) ** (2.0 / 3.0)
     h = R - delta0
-    m_eff = 1.0 / (1.0 / m + h * h / inertia)
+    a = R - 0.5 * delta0  # lever arm of the wall contact
+    m_eff = 1.0 / (1.0 / m + a * a / inertia)
     D_t = 2.0 * zeta * math.sqrt(E_t * m_eff)
     prm = ContactParams(E_n=E_n, E_t=E_t, D_n=0.0, mu0=1e3, mu=1e3, D_t=D_t)
     p = Particles.spheres([[0.0, 0.0, h]], R, RHO, v=[[v0, 0.0, 0.0]])

@@ -262,7 +262,10 @@ def test_wall_reaction_and_moving_platen():
     assert walls.point[1, 1] == pytest.approx(10.0 - 50.0 * sim.t, rel=1e-12)
     c = sim.contacts()
     assert c["pair"].tolist() == [[0, -1]] and c["kind"].tolist() == [1]
-    assert c["point"][0] == pytest.approx([0.0, 0.0], abs=1e-12)  # foot point on the wall
+    # the middle of the overlap, as for a pair (lever r - delta/2)
+    delta = 1.0 - p.x[0, 1]
+    assert delta > 0.5 * delta0
+    assert c["point"][0] == pytest.approx([0.0, -0.5 * delta], abs=1e-12)
 
 
 def test_hook_force_and_gravity_free_flight():
