@@ -1,4 +1,5 @@
-"""Shared helpers of the dem_* benchmarks: timing statistics, JSON + markdown output."""
+"""Shared helpers of the dem_* benchmarks: timing statistics, JSON + markdown output.
+Importing it sets the engine's threading-layer order, as `python -m dem` does."""
 
 from __future__ import annotations
 
@@ -8,6 +9,10 @@ import platform
 import statistics
 import time
 from pathlib import Path
+
+import dem
+
+dem.prefer_openmp()
 
 RESULTS = Path(__file__).resolve().parent / "results"
 

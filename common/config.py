@@ -97,9 +97,13 @@ def config_hash(*parts: Any) -> str:
 
 
 def cli_main(main: Callable[[list[str] | None], int | None]) -> Callable[[list[str] | None], int]:
-    """Wrap a CLI entry point: ConfigError -> message on stderr and exit status 2."""
+    """Wrap a CLI entry point: ConfigError -> one line on stderr and exit status 2. A tool
+    started by a workflow (common.lifeline.spawn) also ends when the workflow dies."""
 
     def wrapped(argv: list[str] | None = None) -> int:
+        from common.lifeline import watch_parent
+
+        watch_parent()
         try:
             return int(main(argv) or 0)
         except ConfigError as err:

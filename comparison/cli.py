@@ -75,14 +75,10 @@ def _validate(a) -> dict:
 
 def _check_stored(field: str, path, group: str, value) -> None:
     """`value` (None: default) must be a number stored under /`group` of `path`."""
-    import h5py
+    from common.h5meta import input_h5
 
-    try:
-        with h5py.File(path, "r") as f:
-            nums = sorted(int(k) for k in f[group]) if group in f else []
-    except (OSError, ValueError) as err:
-        raise ConfigError(field.split("_")[0] + "_file", str(path),
-                          f"a readable HDF5 file with /{group} ({err})") from err
+    with input_h5(path, field.split("_")[0] + "_file", f"HDF5 file with /{group}") as f:
+        nums = sorted(int(k) for k in f[group]) if group in f else []
     if not nums:
         raise ConfigError(field, value, f"a file with stored /{group} ({path} has none)")
     if value is not None and value not in nums:
@@ -93,17 +89,21 @@ def _check_stored(field: str, path, group: str, value) -> None:
 
 @cli_main
 def main(argv: list[str] | None = None) -> int:
+    from common.outdir import check_writable, hold
+
     a = _parser().parse_args(argv)
     checked = _validate(a)
     from .compare import compare
 
     out = Path(a.out) if a.out else Path(a.homog_h5).resolve().parent / "comparison"
-    res = compare(a.homog_h5, a.fem_out, cut=checked["cut"], dem_frame=a.dem_frame,
-                  fem_step=a.fem_step, dem_indicator=a.dem_indicator,
-                  fem_indicator=a.fem_indicator, quantities=checked["quantities"],
-                  n_points=a.n_points, kernel_length=a.kernel_length,
-                  couple_source=a.couple_stress, seed=a.seed, out=out,
-                  configuration=a.configuration)
+    check_writable(out, "--out")
+    with hold(out):
+        res = compare(a.homog_h5, a.fem_out, cut=checked["cut"], dem_frame=a.dem_frame,
+                      fem_step=a.fem_step, dem_indicator=a.dem_indicator,
+                      fem_indicator=a.fem_indicator, quantities=checked["quantities"],
+                      n_points=a.n_points, kernel_length=a.kernel_length,
+                      couple_source=a.couple_stress, seed=a.seed, out=out,
+                      configuration=a.configuration)
     summary = {k: res[k] for k in ("band_agreement",)}
     for side in ("dem", "fem"):
         b = res[side]["band"]

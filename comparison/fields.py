@@ -20,6 +20,7 @@ import h5py
 import numpy as np
 
 from common.config import ConfigError
+from common.h5meta import input_h5
 
 from .sampling import GridSampler, KernelSampler, ScatteredLinearSampler, regular_grid_axes
 
@@ -192,7 +193,7 @@ def read_fem(path: str | Path, step=None, order: int = 1) -> ModelState:
     path = Path(path)
     if path.is_dir():
         path = path / "fem.h5"
-    with h5py.File(path, "r") as f:
+    with input_h5(path, "fem_out", "fem.h5") as f:
         check_format(f, path, "fem")
         pts = f["points"][()][:, :2].astype(float)
         names = _frame_names(f["steps"])
@@ -227,7 +228,7 @@ def read_homog(path: str | Path, frame=None, kernel_length: float | None = None,
     path = Path(path)
     if couple_source not in ("Mbar", "M"):
         raise ValueError(f"couple_source {couple_source!r}; allowed: 'Mbar', 'M'")
-    with h5py.File(path, "r") as f:
+    with input_h5(path, "homog_h5", "homog.h5") as f:
         check_format(f, path, "homog")
         names = _frame_names(f["frames"])
         if not names:

@@ -11,9 +11,14 @@ from common.numba_cache import drop_stale_cache
 
 drop_stale_cache(__file__)  # cached kernels inline code from sibling files
 
-# OpenMP first: GNU OpenMP's idle workers spin, so a parallel region starts in ~2 us on two
-# threads, where TBB's sleeping workers take 10-400 us to wake on these VMs (more than a whole
-# step at N = 1e3; docs/dem_engine.md "Threads"). Takes effect if no kernel has run yet in
-# this process; the NUMBA_THREADING_LAYER(_PRIORITY) variables of a user win.
-if not {"NUMBA_THREADING_LAYER", "NUMBA_THREADING_LAYER_PRIORITY"} & set(os.environ):
-    numba.config.THREADING_LAYER_PRIORITY = ["omp", "tbb", "workqueue"]
+
+def prefer_openmp() -> None:
+    """Put OpenMP first in numba's threading-layer order (entry points call this: the order
+    is global to the process, so importing `dem` leaves it alone).
+
+    GNU OpenMP's idle workers spin, so a parallel region starts in ~2 us on two threads,
+    where TBB's sleeping workers take 10-400 us to wake (more than a whole step at N = 1e3;
+    docs/dem_engine.md "Threads"). Takes effect if no parallel kernel has run yet in this
+    process; the NUMBA_THREADING_LAYER(_PRIORITY) variables of a user win."""
+    if not {"NUMBA_THREADING_LAYER", "NUMBA_THREADING_LAYER_PRIORITY"} & set(os.environ):
+        numba.config.THREADING_LAYER_PRIORITY = ["omp", "tbb", "workqueue"]

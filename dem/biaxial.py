@@ -35,20 +35,21 @@ from pathlib import Path
 import numpy as np
 
 from dem import membrane as mb
-from dem.config import public
+from dem.checkpoint import (
+    SNAPSHOT,
+    CheckpointClock,
+    Paused,
+    remove_checkpoint,
+    run_folder,
+    run_hash,
+    stop_requested,
+    write_checkpoint,
+)
+from dem.config import contact_params, public
 from dem.output import HISTORY_FIELDS, DemWriter
 from dem.packing import Packing, hexagonal_lattice, inflate, jitter_radii, stacked_lattice
 
 BOTTOM, TOP = 0, 1
-
-
-def contact_params(cfg: dict):
-    from dem.contact_laws import ContactParams
-
-    m = cfg["material"]
-    return ContactParams(E_n=float(m["E_n"]), E_t=float(m["E_t"]), D_n=float(m["D_n"]),
-                         mu0=float(m["mu0"]), mu=float(m["mu"]), D_t=float(m["D_t"]),
-                         damping=m["damping"], restitution=float(m["restitution"]))
 
 
 def mean_diameter(cfg: dict) -> float:
@@ -121,7 +122,10 @@ def estimate_steps(cfg: dict) -> dict:
 
 
 # --------------------------------------------------------------------------- stage 1: pack
-def build_packing(cfg: dict, rng: np.random.Generator, progress=None) -> Packing:
+def build_packing(cfg: dict, rng: np.random.Generator, progress=None, on_cycle=None,
+                  state: dict | None = None) -> Packing:
+    """on_cycle, state: an inflation's checkpoint hook and the state it continues from
+    (packing.inflate)."""
     pk = cfg["packing"]
     dim = cfg["dim"]
     if pk["kind"] == "hexagonal":
@@ -138,7 +142,7 @@ def build_packing(cfg: dict, rng: np.random.Generator, progress=None) -> Packing
                        balance_tol=pk["balance_tol"], params=contact_params(cfg),
                        density=scaled_density(cfg, d), pressure=cfg["loading"]["pressure"],
                        thickness=cfg["specimen"]["thickness"] or d, rng=rng,
-                       progress=progress)
+                       progress=progress, on_cycle=on_cycle, state=state)
     pack.radius = jitter_radii(pack.radius, pk["radius_jitter"], rng)
     return pack
 
@@ -230,9 +234,21 @@ class BiaxialTest:
         self.stage = "consolidation"
         self.frame_steps: list[int] = []
         self.walls_meta = None
+        self.hash = run_hash(cfg)
+        self.clock = CheckpointClock(cfg["output"])
 
     # ---- set-up
-    def setup(self) -> None:
+    def start(self, pack_state: dict | None = None) -> BiaxialTest:
+        """Stage 1 (pack, or continue a packing's checkpoint), the specimen, the first
+        record, frame and checkpoint: ready for `run()`."""
+        self.setup(pack_state)
+        self.open_writer()
+        self.record()
+        self.frame()
+        self.maybe_checkpoint(force=True)
+        return self
+
+    def setup(self, pack_state: dict | None = None) -> None:
         from common.progress import Progress
         from dem.engine import Simulation
         from dem.particles import Particles
@@ -242,8 +258,11 @@ class BiaxialTest:
         self.est = estimate_steps(cfg)
         rng = np.random.default_rng(cfg["seed"])
         t0 = time.perf_counter()
-        pack = build_packing(cfg, rng, Progress("pack", cfg["packing"]["max_cycles"],
-                                                enabled=self.show))
+        progress = Progress("pack", cfg["packing"]["max_cycles"], enabled=self.show)
+        if pack_state is not None:
+            progress.update(pack_state["cycle"])
+        pack = build_packing(cfg, rng, progress, on_cycle=self.packing_checkpoint,
+                             state=pack_state)
         self.pack_info = pack.info
         self.timings = {"pack_s": time.perf_counter() - t0}
         dim = cfg["dim"]
@@ -284,14 +303,15 @@ class BiaxialTest:
         self.sim = Simulation(parts, walls, contact_params(cfg), dt=dt,
                               thickness=h if dim == 2 else None)
         self.sim.hooks = [memb, self.servo]
-        self.t_start = time.perf_counter()
+        self.clock = CheckpointClock(cfg["output"])
 
     def open_writer(self, resume=None) -> None:
         p = self.sim.particles
         attrs = {"density_scaled": self.density, "density_material": self.cfg["material"]["density"],
                  "mass_scaling": bool(self.cfg["loading"]["mass_scaling"]),
                  "numerical_damping": "none (contact dashpot D_n only)",
-                 "dt": self.sim.dt, "pressure": self.spec.p, "scene": "biaxial"}
+                 "dt": self.sim.dt, "pressure": self.spec.p, "scene": "biaxial",
+                 "config_hash": self.hash}
         group = p.group
         self.writer = DemWriter(self.out / "dem.h5", config=public(self.cfg), dim=self.cfg["dim"],
                                 thickness=self.spec.h,
@@ -426,12 +446,73 @@ class BiaxialTest:
 
     # ---- checkpoint
     def maybe_checkpoint(self, force: bool = False) -> None:
-        from dem.checkpoint import CheckpointClock, save_checkpoint
-
-        if getattr(self, "clock", None) is None:
-            self.clock = CheckpointClock(self.cfg["output"])
+        """A checkpoint when due (CheckpointClock); then stop if a stop was requested."""
         if self.clock.due(self.sim.step_count, force):
-            save_checkpoint(self.out / "checkpoint.npz", self)
+            self.checkpoint()
+        if stop_requested() is not None:
+            raise Paused(stop_requested(), self.sim.step_count, self.out)
+
+    def checkpoint(self) -> Path:
+        sim, spec = self.sim, self.spec
+        arrays = {f"sim/{k}": np.asarray(v) for k, v in sim.state_dict().items()}
+        mem_meta, mem_arrays = spec.membrane.checkpoint()
+        arrays.update({f"mem/{k}": np.asarray(v) for k, v in mem_arrays.items()})
+        arrays.update({f"hist/{k}": np.asarray(v) for k, v in self.history.items()})
+        arrays.update(_pack_arrays(self.pack_info))
+        meta = {
+            "scene": "biaxial", "config": self.cfg, "config_hash": self.hash,
+            "stage": self.stage, "ref": spec.ref, "frame_steps": self.frame_steps,
+            "density": self.density, "est": self.est, "walls_meta": self.walls_meta,
+            "servo_active": self.servo.active, "servo": [self.servo.v_max, self.servo.gain],
+            "timings": self.timings, "consolidation": getattr(self, "consolidation", None),
+            "membrane": mem_meta,
+            "pack_info": {k: v for k, v in self.pack_info.items()
+                          if not isinstance(v, np.ndarray)},
+            "spec": {"dim": spec.dim, "p": spec.p, "h": spec.h},
+        }
+        return write_checkpoint(self.out, meta, arrays, self.writer)
+
+    def packing_checkpoint(self, step: int, state) -> None:
+        """packing.inflate's hook after each growth cycle: `state()` is the packing's."""
+        if self.clock.due(step):
+            st = state()
+            arrays = {f"sim/{k}": np.asarray(v) for k, v in st.pop("sim").items()}
+            arrays.update(_pack_arrays(st))
+            meta = {"scene": "biaxial", "config": self.cfg, "config_hash": self.hash,
+                    "stage": "packing",
+                    "packing": {k: v for k, v in st.items() if not isinstance(v, np.ndarray)}}
+            write_checkpoint(self.out, meta, arrays)
+        if stop_requested() is not None:
+            raise Paused(stop_requested(), step, self.out)
+
+    @classmethod
+    def from_checkpoint(cls, meta: dict, g: dict, out_dir, progress=None) -> BiaxialTest:
+        """The run of a checkpoint (load_checkpoint's meta and arrays), ready for `run()`."""
+        from dem.engine import Simulation
+
+        cfg = meta["config"]
+        test = cls(cfg, out_dir, progress)
+        if meta["stage"] == "packing":
+            return test.start(pack_state={"sim": g["sim"], **meta["packing"], **g["pack"]})
+        memb = mb.Membrane.restore(meta["membrane"], g["mem"])
+        s = meta["spec"]
+        test.spec = Specimen(s["dim"], s["p"], s["h"], memb, ref=meta["ref"])
+        test.servo = PlatenServo(test.spec, *meta["servo"])
+        test.servo.active = meta["servo_active"]
+        test.sim = Simulation.from_state_dict(g["sim"], contact_params(cfg),
+                                              hooks=(memb, test.servo))
+        test.stage = meta["stage"]
+        test.frame_steps = list(meta["frame_steps"])
+        test.density, test.est = meta["density"], meta["est"]
+        test.walls_meta, test.timings = meta["walls_meta"], meta["timings"]
+        if meta["consolidation"] is not None:
+            test.consolidation = meta["consolidation"]
+        test.pack_info = dict(meta["pack_info"])
+        test.pack_info.update(g["pack"])
+        test.history = {k: list(np.atleast_1d(v)) for k, v in g["hist"].items()}
+        test.clock = CheckpointClock(cfg["output"], test.sim.step_count)
+        test.open_writer(resume=(Path(out_dir) / SNAPSHOT, meta["n_frames"]))
+        return test
 
     def finish(self, status="complete") -> Path:
         mem = self.spec.membrane
@@ -449,7 +530,9 @@ class BiaxialTest:
         for key in ("d_drawn", "d_final"):
             if getattr(self, "pack_info", None) and key in self.pack_info:
                 hist[f"packing_{key}"] = self.pack_info[key]
-        return self.writer.close(hist, status=status, extra_attrs=extra)
+        path = self.writer.close(hist, status=status, extra_attrs=extra)
+        remove_checkpoint(self.out)     # a finished run is not resumed
+        return path
 
     def run(self) -> Path:
         """Stages 2 and 3 after setup() (or after a resume)."""
@@ -462,16 +545,18 @@ class BiaxialTest:
 
             if isinstance(err, DivergenceError | mb.MembraneError):
                 self.finish(status=f"diverged: {err}")
-            else:   # interrupted (Ctrl-C, kill): keep dem.h5.partial for `dem resume`
+            else:   # interrupted (a stop request, an error): the checkpoint stays
                 self.writer.abandon()
             raise
         return self.finish()
 
 
 def run_biaxial(cfg: dict, out_dir: str | Path, progress: bool | None = None) -> Path:
-    test = BiaxialTest(cfg, out_dir, progress)
-    test.setup()
-    test.open_writer()
-    test.record()
-    test.frame()
-    return test.run()
+    """The whole test in out_dir (locked for the run; an old checkpoint there is deleted)."""
+    with run_folder(out_dir, fresh=True):
+        return BiaxialTest(cfg, out_dir, progress).start().run()
+
+
+def _pack_arrays(info: dict) -> dict:
+    return {f"pack/{key}": np.asarray(info[key]) for key in ("d_drawn", "d_placed", "d_final")
+            if key in info}

@@ -1,6 +1,7 @@
 """`python -m dem run|info|plot|resume` (thin argparse layer over dem.biaxial, dem.scene_file,
-dem.checkpoint and dem.plot). Exit status: 0 done, 2 invalid input (nothing written),
-3 divergence or broken membrane (dem.h5 keeps the frames computed so far)."""
+dem.checkpoint and dem.plot). Exit status: 0 done, 2 invalid input (nothing written) or an
+output folder in use by another run, 3 divergence or broken membrane (dem.h5 keeps the
+frames computed so far), 4 stopped by SIGTERM/SIGINT after a checkpoint (resumable)."""
 
 from __future__ import annotations
 
@@ -21,6 +22,9 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--out", default=None, help="output directory (default results/dem/SCENE)")
     r.add_argument("--quick", action="store_true", help="the scene's small [quick] size")
     r.add_argument("--no-progress", action="store_true")
+    r.add_argument("--resume", action="store_true",
+                   help="continue the checkpoint in --out if there is one (refused if it "
+                        "belongs to another config)")
     i = sub.add_parser("info", help="summarise a dem.h5")
     i.add_argument("file")
     p = sub.add_parser("plot", help="PNG of a frame (particles coloured by a field) or curves")
@@ -36,29 +40,57 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def cmd_run(a) -> int:
+    from common.outdir import check_writable
+    from dem.checkpoint import CHECKPOINT, install_stop_handlers, run_hash
     from dem.config import load_config
 
     cfg = load_config(a.scene, quick=a.quick)          # validated: nothing written before
     out = Path(a.out) if a.out else Path("results/dem") / (Path(a.scene).stem
                                                            + ("-quick" if a.quick else ""))
+    check_writable(out, "--out")
     show = False if a.no_progress else None
     if cfg["scene"] == "file":
-        from dem.scene_file import read_particles, read_walls, run_scene
+        from dem.scene_file import SceneRun, run_scene
 
-        # read the files once up front so a bad file exits 2 before any output exists
-        read_particles(cfg["file"]["particles"], cfg["dim"], cfg["material"]["density"])
-        read_walls(cfg["file"]["walls"], cfg["dim"], cfg["file"]["particles"])
-        return _guard(lambda: run_scene(cfg, out, show))
-    from dem.biaxial import estimate_steps, run_biaxial
+        # the files are read and checked (overlaps, dt) before any output exists
+        scene = SceneRun(cfg, out, show).prepare()
+        start = lambda: run_scene(cfg, out, show, run=scene)  # noqa: E731
+    else:
+        from dem.biaxial import estimate_steps, run_biaxial
 
-    est = estimate_steps(cfg)                           # refuses infeasible runs up front
-    print(f"dem: {cfg.get('title') or a.scene}: dt = {est['dt']:.3g} s, density "
-          f"{est['density']:.3g} t/mm³, I = {est['inertia_number']:.2g}, "
-          f"~{est['n_shear_steps']} shearing steps -> {out}", file=sys.stderr)
-    return _guard(lambda: run_biaxial(cfg, out, show))
+        est = estimate_steps(cfg)                       # refuses infeasible runs up front
+        print(f"dem: {cfg.get('title') or a.scene}: dt = {est['dt']:.3g} s, density "
+              f"{est['density']:.3g} t/mm³, I = {est['inertia_number']:.2g}, "
+              f"~{est['n_shear_steps']} shearing steps -> {out}", file=sys.stderr)
+        start = lambda: run_biaxial(cfg, out, show)  # noqa: E731
+    install_stop_handlers()
+    if a.resume and (out / CHECKPOINT).is_file():
+        return _guard(lambda: resume_run(out, show, expect_hash=run_hash(cfg)))
+    return _guard(start)
+
+
+def resume_run(out_dir: str | Path, progress: bool | None = None,
+               expect_hash: str | None = None) -> Path:
+    """Continue the run of DIR/checkpoint.npz (a biaxial test or a file scene) to the end,
+    with DIR locked; refused (ConfigError) if the checkpoint's inputs changed or, with
+    expect_hash, if it belongs to another config (dem.checkpoint)."""
+    from dem.checkpoint import load_checkpoint, run_folder
+
+    with run_folder(out_dir, fresh=False):
+        meta, groups = load_checkpoint(out_dir, expect_hash)
+        if meta.get("scene") == "file":
+            from dem.scene_file import SceneRun
+
+            run = SceneRun.from_checkpoint(meta, groups, out_dir, progress)
+        else:
+            from dem.biaxial import BiaxialTest
+
+            run = BiaxialTest.from_checkpoint(meta, groups, out_dir, progress)
+        return run.run()
 
 
 def _guard(fn) -> int:
+    from dem.checkpoint import EXIT_PAUSED, Paused
     from dem.engine import DivergenceError
     from dem.membrane import MembraneError
 
@@ -67,92 +99,101 @@ def _guard(fn) -> int:
     except (DivergenceError, MembraneError) as err:
         print(f"error: run stopped: {err} (frames so far kept in dem.h5)", file=sys.stderr)
         return EXIT_DIVERGED
+    except Paused as err:
+        print(f"dem: {err}", file=sys.stderr)
+        return EXIT_PAUSED
     print(f"dem: wrote {path}", file=sys.stderr)
     return 0
 
 
 def cmd_info(a) -> int:
-    import h5py
     import numpy as np
 
+    from common.h5meta import input_h5
+
     path = Path(a.file)
-    if not path.is_file():
-        raise ConfigError("file", str(path), "an existing dem.h5")
-    with h5py.File(path, "r") as f:
+    with input_h5(path, "file", "dem.h5") as f:
         at = dict(f.attrs)
-        print(f"{path}: format {at.get('format_version')}, dim {at.get('dim')}, "
-              f"status {at.get('status')}, code {at.get('code_version')}")
-        n = f["particles/radius"].shape[0]
         r = f["particles/radius"][()]
-        print(f"  particles: {n}, radius {r.min():.4g}..{r.max():.4g} mm, "
-              f"membrane {int(np.sum(f['particles/group'][()] == 1))}")
-        print(f"  thickness h = {at.get('thickness'):.4g} mm, dt = {at.get('dt', float('nan')):.4g}"
-              f" s, density {at.get('density_scaled', float('nan')):.4g} t/mm³")
+        lines = [f"{path}: format {at.get('format_version')}, dim {at.get('dim')}, "
+                 f"status {at.get('status')}, code {at.get('code_version')}",
+                 f"  particles: {r.size}, radius {r.min():.4g}..{r.max():.4g} mm, "
+                 f"membrane {int(np.sum(f['particles/group'][()] == 1))}",
+                 f"  thickness h = {at.get('thickness', float('nan')):.4g} mm, dt = "
+                 f"{at.get('dt', float('nan')):.4g} s, density "
+                 f"{at.get('density_scaled', float('nan')):.4g} t/mm³"]
         names = sorted(f["frames"], key=int)
-        print(f"  frames: {len(names)}")
+        lines.append(f"  frames: {len(names)}")
         h = f["history"]
         if len(h["t"]) and np.isfinite(h["axial_strain"][()]).any():
             e, sa, sl = h["axial_strain"][()], h["axial_stress"][()], h["lateral_stress"][()]
             k = int(np.nanargmax(sa - sl))
-            print(f"  final axial strain {100 * e[-1]:.2f} %, peak deviator {sa[k] - sl[k]:.4g} "
-                  f"N/mm² at {100 * e[k]:.2f} %, max inertia number "
-                  f"{np.nanmax(h['inertia_number'][()]):.2g}")
+            lines.append(f"  final axial strain {100 * e[-1]:.2f} %, peak deviator "
+                         f"{sa[k] - sl[k]:.4g} N/mm² at {100 * e[k]:.2f} %, max inertia "
+                         f"number {np.nanmax(h['inertia_number'][()]):.2g}")
         if at.get("scene") == "biaxial" and len(names) > 2:
             from dem.plot import band_inclination
 
             b = band_inclination(path)
-            print(f"  shear band (rotations, last frame): {b['current']:.1f}° from e1 "
-                  f"(on the consolidated positions {b['reference']:.1f}°)")
-        for key in ("consolidation", "membrane_events"):
-            if key in at:
-                print(f"  {key}: {at[key]}")
+            lines.append(f"  shear band (rotations, last frame): {b['current']:.1f}° from e1 "
+                         f"(on the consolidated positions {b['reference']:.1f}°)")
+        lines += [f"  {key}: {at[key]}" for key in ("consolidation", "membrane_events")
+                  if key in at]
+    print("\n".join(lines))     # only once the whole file has read
     return 0
 
 
 def cmd_plot(a) -> int:
+    from common.h5meta import input_h5
+    from common.outdir import check_writable
     from dem import plot
 
     path = Path(a.file)
-    if not path.is_file():
-        raise ConfigError("file", str(path), "an existing dem.h5")
     if a.field not in plot.FIELDS + ("curves", "sizes"):
         raise ConfigError("--field", a.field, "one of " + ", ".join(plot.FIELDS + ("curves",
                                                                                    "sizes")))
-    import h5py
-
-    with h5py.File(path, "r") as f:
-        n = len(f["frames"]) if "frames" in f else 0
+    out = Path(a.out) if a.out else path.with_name(f"{path.stem}_{a.field}.png")
+    check_writable(out, "--out", is_file=True)
+    with input_h5(path, "file", "dem.h5") as f:
+        n = len(f["frames"])
+        f["particles/radius"].shape     # noqa: B018 - a dem.h5 has particles
     if not -n <= a.frame < n:
         raise ConfigError("--frame", a.frame, f"an integer in [{-n}, {n - 1}] ({n} frames)")
-    out = Path(a.out) if a.out else path.with_name(f"{path.stem}_{a.field}.png")
-    if a.field == "curves":
-        plot.plot_curves(path, out)
-    elif a.field == "sizes":
-        plot.plot_size_distribution(path, out)
-    else:
-        plot.plot_frame(path, out, frame=a.frame, field=a.field)
+    with input_h5(path, "file", "dem.h5"):  # a file that fails while plotting: exit 2
+        if a.field == "curves":
+            plot.plot_curves(path, out)
+        elif a.field == "sizes":
+            plot.plot_size_distribution(path, out)
+        else:
+            plot.plot_frame(path, out, frame=a.frame, field=a.field)
     print(f"dem: wrote {out}", file=sys.stderr)
     return 0
 
 
 def cmd_resume(a) -> int:
-    from dem.checkpoint import resume_test
+    from common.h5meta import input_h5
+    from common.outdir import check_writable
+    from dem.checkpoint import CHECKPOINT, install_stop_handlers
 
     d = Path(a.dir)
-    if not (d / "checkpoint.npz").is_file():
-        raise ConfigError("dir", str(d), "a run directory holding checkpoint.npz")
-    if (d / "dem.h5").is_file() and not (d / "dem.h5.partial").is_file():
-        import h5py
-
-        with h5py.File(d / "dem.h5", "r") as f:
+    if not d.is_dir():
+        raise ConfigError("dir", str(d), "a run directory")
+    if not (d / CHECKPOINT).is_file():
+        if not (d / "dem.h5").is_file():
+            raise ConfigError("dir", str(d), f"a run directory holding {CHECKPOINT}")
+        with input_h5(d / "dem.h5", "dir", "dem.h5") as f:
             status = str(f.attrs.get("status", "complete"))
         print(f"dem: {d} is finished ({status}); nothing to resume", file=sys.stderr)
         return 0 if status == "complete" else EXIT_DIVERGED
-    test = resume_test(d, False if a.no_progress else None)
-    return _guard(test.run)
+    check_writable(d, "dir")
+    install_stop_handlers()
+    return _guard(lambda: resume_run(d, False if a.no_progress else None))
 
 
 @cli_main
 def main(argv: list[str] | None = None) -> int:
+    import dem
+
     a = _parser().parse_args(argv)
+    dem.prefer_openmp()
     return {"run": cmd_run, "info": cmd_info, "plot": cmd_plot, "resume": cmd_resume}[a.cmd](a)

@@ -91,6 +91,8 @@ DEFAULTS: dict = {
         "gravity": [0.0, 0.0, 0.0],
         "n_frames": 20,
         "thickness": 0.0,        # 2-d out-of-plane h; 0 = mean diameter
+        "allow_overlap": 0.0,    # largest initial overlap of two grains, x the smaller
+                                 # radius (0: touching only; a duplicated grain overlaps by 2)
     },
 }
 
@@ -224,11 +226,22 @@ def _validate_file_scene(cfg: dict, dim: int) -> None:
     check_number(cfg, "file.dt", lo=0.0)
     check_number(cfg, "file.n_frames", lo=1, hi=100000, integer=True)
     check_number(cfg, "file.thickness", lo=0.0)
+    check_number(cfg, "file.allow_overlap", lo=0.0, hi=0.5)
     g = cfg["file"]["gravity"]
     if (not isinstance(g, list) or len(g) not in (dim, 3)
             or not all(isinstance(c, int | float) and not isinstance(c, bool) for c in g)):
         raise ConfigError("file.gravity", g, f"a list of {dim} numbers (mm/s²)")
     _validate_output(cfg)
+
+
+def contact_params(cfg: dict):
+    """The engine's ContactParams of the config's [material] (one law per run)."""
+    from dem.contact_laws import ContactParams
+
+    m = cfg["material"]
+    return ContactParams(E_n=float(m["E_n"]), E_t=float(m["E_t"]), D_n=float(m["D_n"]),
+                         mu0=float(m["mu0"]), mu=float(m["mu"]), D_t=float(m["D_t"]),
+                         damping=m["damping"], restitution=float(m["restitution"]))
 
 
 def public(cfg: dict) -> dict:

@@ -14,19 +14,29 @@ Layout (names are the contract):
   pressure rows, which are not planes).
 - /history: the time series named in HISTORY_FIELDS.
 
-The file grows as `dem.h5.partial` beside the target (frames flushed as they are written, so a
-checkpoint can truncate and continue it) and is renamed onto dem.h5 only when closed.
+The file grows under a temporary name unique to the process (`dem.h5.PID-TOKEN.partial`, so
+two runs never write one file) and is renamed onto dem.h5 only when closed and read back. A
+checkpoint copies it to `checkpoint.h5` (`snapshot`); a resume continues a copy of that
+snapshot, since a file open for writing that is killed mid-write need not open again.
 """
 
 from __future__ import annotations
 
 import os
+import shutil
 from pathlib import Path
 
 import h5py
 import numpy as np
 
-from common.h5meta import standard_attrs, write_attrs
+from common.h5meta import (
+    UnreadableOutput,
+    atomic_path,
+    partial_name,
+    read_back_h5,
+    standard_attrs,
+    write_attrs,
+)
 from common.xdmf import Field, Frame, write_point_cloud_xdmf
 
 FORMAT_VERSION = "dem-1.0"
@@ -46,15 +56,20 @@ class DemWriter:
     """Write dem.h5 incrementally; `close()` renames the partial file onto `path`."""
 
     def __init__(self, path, *, config, dim, thickness, particles: dict, walls: dict,
-                 attrs: dict | None = None, resume: tuple[int, int] | None = None):
+                 attrs: dict | None = None, resume: tuple[Path, int] | None = None):
         """particles: radius, mass, inertia, group, x0. walls: id, kind (names), name.
-        resume=(n_frames, n_wall_rows) reopens the partial file and drops later frames."""
+        resume=(snapshot, n_frames) continues a copy of a checkpoint's snapshot, dropping
+        its frames from n_frames on (written again by the resumed run)."""
         self.path = Path(path)
-        self.tmp = self.path.with_name(self.path.name + ".partial")
+        self.tmp = self.path.with_name(partial_name(self.path.name))
         self.dim = int(dim)
-        if resume is not None and self.tmp.exists():
+        self._snapped: tuple[Path, int] | None = None
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        if resume is not None:
+            snapshot, n_frames = Path(resume[0]), int(resume[1])
+            shutil.copyfile(snapshot, self.tmp)
             self.f = h5py.File(self.tmp, "a")
-            self.n_frames = int(resume[0])
+            self.n_frames = n_frames
             for name in list(self.f["frames"]):
                 if int(name) >= self.n_frames:
                     del self.f["frames"][name]
@@ -63,7 +78,6 @@ class DemWriter:
                     self.f["walls"][key].resize(self.n_frames, axis=0)
             self.f.flush()
             return
-        self.path.parent.mkdir(parents=True, exist_ok=True)
         self.f = h5py.File(self.tmp, "w")
         seed = int(config.get("seed", 0)) if isinstance(config, dict) else 0
         write_attrs(self.f, standard_attrs(FORMAT_VERSION, config, dim=self.dim,
@@ -89,6 +103,21 @@ class DemWriter:
                 w.create_dataset(key, shape=(0, 0, self.dim), dtype=float)
         self.n_frames = 0
         self.f.flush()
+
+    def snapshot(self, dest: str | Path) -> Path:
+        """Copy the file as it stands (closed, so the copy opens) to `dest`, atomically;
+        skipped when no frame came since the last snapshot to `dest`."""
+        dest = Path(dest)
+        if self._snapped == (dest, self.n_frames) and dest.is_file():
+            return dest
+        self.f.close()
+        try:
+            with atomic_path(dest) as tmp:
+                shutil.copyfile(self.tmp, tmp)
+        finally:
+            self.f = h5py.File(self.tmp, "a")
+        self._snapped = (dest, self.n_frames)
+        return dest
 
     def write_frame(self, *, t, step, axial_strain, stage, x, x0, phi, v, omega,
                     contacts: dict, wall_point, wall_normal, wall_force, group=None) -> int:
@@ -135,15 +164,25 @@ class DemWriter:
         for key, val in (extra_attrs or {}).items():
             self.f.attrs[key] = val
         self.f.close()
+        try:
+            read_back_h5(self.tmp)
+            with h5py.File(self.tmp, "r") as f:
+                if len(f["frames"]) != self.n_frames or f.attrs["status"] != status:
+                    raise UnreadableOutput(f"{self.tmp}: {len(f['frames'])} frames read "
+                                           f"back, {self.n_frames} written")
+        except BaseException:
+            self.tmp.unlink(missing_ok=True)
+            raise
         os.replace(self.tmp, self.path)
         write_xdmf(self.path)
         return self.path
 
     def abandon(self) -> None:
-        """Close without renaming (the partial file stays for a resume)."""
+        """Close and delete the partial file (an interrupted run continues from its last
+        checkpoint's snapshot, not from this file)."""
         if self.f.id.valid:
-            self.f.flush()
             self.f.close()
+        self.tmp.unlink(missing_ok=True)
 
 
 def write_xdmf(h5path: str | Path) -> Path:

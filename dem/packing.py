@@ -147,12 +147,17 @@ def box_walls_arrays(box: np.ndarray):
 def inflate(n: int, box: np.ndarray, d_min: float, d_max: float, target: float, *,
             rate: float, initial_scale: float, max_cycles: int, balance_tol: float,
             params, density: float, pressure: float, thickness: float | None,
-            rng: np.random.Generator, progress=None, max_relax_steps: int = 4000) -> Packing:
+            rng: np.random.Generator, progress=None, max_relax_steps: int = 4000,
+            on_cycle=None, state: dict | None = None) -> Packing:
     """Constructive inflation in the rigid box [0, box] (frictionless relaxation per cycle).
 
     Stops when the mean coordination (pairs) reaches `target` and the mean wall stress
     reaches the confining pressure, or after `max_cycles` (info says what was reached). Returns the packing with
     info['d_initial'] (drawn diameters) and info['d_final'].
+
+    on_cycle(step, state) is called after each growth cycle (a checkpoint may be taken
+    there); `state()` returns what `state=` needs to continue to the same bits: the
+    simulation's state_dict, the cycle, the drawn and placed diameters.
     """
     from dem.contact_laws import ContactParams
     from dem.engine import Simulation
@@ -160,27 +165,33 @@ def inflate(n: int, box: np.ndarray, d_min: float, d_max: float, target: float, 
     from dem.walls import Walls
 
     dim = box.size
-    d0 = draw_diameters(n, d_min, d_max, rng)
-    # shrink to a loose density so random placement succeeds, then scale by initial_scale
-    vol_box = float(np.prod(box))
-    solid = np.sum(np.pi / 4 * d0**2) if dim == 2 else np.sum(np.pi / 6 * d0**3)
-    dense = 0.80 if dim == 2 else 0.60
-    s_fill = (dense * vol_box / solid) ** (1.0 / dim)   # size that would just fill the box
-    radius = 0.5 * d0 * s_fill * initial_scale
-    x = random_placement(radius, box, rng)
-    pts, nrm = box_walls_arrays(box)
     frictionless = ContactParams(E_n=params.E_n, E_t=params.E_t, D_n=params.D_n, mu0=0.0,
                                  mu=0.0)
-    walls = Walls.planes(pts, nrm)
-    parts = Particles.spheres(x, radius, density)
-    sim = Simulation(parts, walls, frictionless, dt_check=True)
+    if state is None:
+        d0 = draw_diameters(n, d_min, d_max, rng)
+        # shrink to a loose density so random placement succeeds, then scale by
+        # initial_scale
+        vol_box = float(np.prod(box))
+        solid = np.sum(np.pi / 4 * d0**2) if dim == 2 else np.sum(np.pi / 6 * d0**3)
+        dense = 0.80 if dim == 2 else 0.60
+        s_fill = (dense * vol_box / solid) ** (1.0 / dim)   # size that would just fill the box
+        radius = 0.5 * d0 * s_fill * initial_scale
+        x = random_placement(radius, box, rng)
+        pts, nrm = box_walls_arrays(box)
+        walls = Walls.planes(pts, nrm)
+        parts = Particles.spheres(x, radius, density)
+        sim = Simulation(parts, walls, frictionless, dt_check=True)
+        first, mean_c, sigma = 1, 0.0, 0.0
+    else:
+        d0, radius = np.asarray(state["d_drawn"]), 0.5 * np.asarray(state["d_placed"])
+        sim = Simulation.from_state_dict(state["sim"], frictionless)
+        first, mean_c, sigma = state["cycle"] + 1, state["coordination"], state["wall_stress"]
     h = thickness
     d_mean = float(2 * radius.mean() / initial_scale)
     f_p = pressure * d_mean * (h if dim == 2 else d_mean)
     ratio_p = (3 * f_p / (4 * params.E_n * np.sqrt(0.25 * d_mean))) ** (2 / 3) / (0.5 * d_mean)
-    cycles = 0
-    mean_c, sigma = 0.0, 0.0
-    for cycles in range(1, max_cycles + 1):
+    cycles = first - 1
+    for cycles in range(first, max_cycles + 1):
         relax(sim, balance_tol, max_relax_steps)
         con = sim.contacts()
         c_i = particle_coordination(con["pair"], n)
@@ -207,6 +218,10 @@ def inflate(n: int, box: np.ndarray, d_min: float, d_max: float, target: float, 
             if sigma > pressure:   # ... while all shrink alike to hold the stress near p
                 r_new *= 1.0 - min(0.25 * ratio_p * (sigma / pressure - 1.0), 0.5 * ratio_p)
         set_radii(sim, r_new, density)
+        if on_cycle is not None:
+            on_cycle(sim.step_count, lambda c=cycles, m=mean_c, s=sigma: {
+                "sim": sim.state_dict(), "cycle": c, "coordination": m, "wall_stress": s,
+                "d_drawn": d0, "d_placed": 2 * radius})
     final = sim.particles
     info = {"kind": "inflation", "d_drawn": d0, "d_placed": 2 * radius,
             "d_final": 2 * final.radius.copy(),

@@ -8,8 +8,10 @@ Walls (optional), CSV: px, py, [pz], nx, ny, [nz], [vx, vy, [vz]], [kind] (0 fix
     the normal pointing into the domain; or an HDF5 group `walls` with point, normal,
     velocity, kind in the particles file.
 The contact law is the scene's [material] (one law per scene). The run lasts
-file.duration seconds at file.dt (0: the engine's stable step) with file.gravity, writes
-file.n_frames frames to dem.h5 and a history of energies and total momenta.
+file.duration seconds at file.dt (0: the engine's stable step; above the stability limit
+refused) with file.gravity, writes file.n_frames frames to dem.h5 and a history of energies
+and total momenta. Overlapping grains are refused, naming the pair, unless their overlap is
+at most file.allow_overlap times the smaller radius (default 0: touching only).
 """
 
 from __future__ import annotations
@@ -18,10 +20,23 @@ import csv
 import math
 from pathlib import Path
 
-import h5py
 import numpy as np
 
 from common.config import ConfigError
+from common.h5meta import input_h5
+from dem.checkpoint import (
+    SNAPSHOT,
+    CheckpointClock,
+    Paused,
+    remove_checkpoint,
+    run_folder,
+    run_hash,
+    stop_requested,
+    write_checkpoint,
+)
+from dem.config import contact_params, public
+
+TOUCH_TOL = 1e-9     # relative overlap below which two grains only touch (round-off)
 
 
 def _read_csv(path: Path) -> dict[str, np.ndarray]:
@@ -48,7 +63,9 @@ def read_particles(path: str | Path, dim: int, default_density: float) -> dict:
     if path.suffix.lower() == ".csv":
         cols = _read_csv(path)
     else:
-        with h5py.File(path, "r") as f:
+        import h5py
+
+        with input_h5(path, field, "particles HDF5 file") as f:
             cols = {k: f[k][()] for k in f if isinstance(f[k], h5py.Dataset)}
     n = None
     if "x" in cols and np.ndim(cols["x"]) == 2:
@@ -80,8 +97,10 @@ def read_particles(path: str | Path, dim: int, default_density: float) -> dict:
     else:
         om = np.column_stack([cols.get("omega_" + a, np.zeros(n)) for a in "xyz"])
     rho = np.asarray(cols.get("density", np.full(n, default_density)), float).reshape(n)
-    if np.any(rho <= 0):
-        raise ConfigError(f"{field}:density", float(rho.min()), "densities in (0, inf)")
+    bad = np.flatnonzero(~(np.isfinite(rho) & (rho > 0)))
+    if bad.size:
+        raise ConfigError(f"{path}:density", float(rho[bad[0]]),
+                          f"densities in (0, inf) (particle {bad[0]})")
     for name, arr in (("x", x), ("v", v), ("omega", om)):
         if not np.all(np.isfinite(arr)):
             raise ConfigError(f"{field}:{name}", "non-finite", "finite numbers")
@@ -107,7 +126,7 @@ def read_walls(path: str | Path | None, dim: int, particles_path: str | Path) ->
         point = np.zeros((0, dim))
         normal, vel, kind = point.copy(), point.copy(), np.zeros(0, np.uint8)
         if pp.suffix.lower() != ".csv":
-            with h5py.File(pp, "r") as f:
+            with input_h5(pp, "file.particles", "particles HDF5 file") as f:
                 if "walls" in f:
                     g = f["walls"]
                     point = np.asarray(g["point"][()], float).reshape(-1, dim)
@@ -122,25 +141,54 @@ def read_walls(path: str | Path | None, dim: int, particles_path: str | Path) ->
     return {"point": point, "normal": normal, "velocity": vel, "kind": kind}
 
 
+def check_overlaps(x: np.ndarray, radius: np.ndarray, allow: float, path) -> None:
+    """Refuse two grains that overlap by more than `allow` x the smaller radius (a
+    duplicated row overlaps by twice its radius), naming the first such pair."""
+    from scipy.spatial import cKDTree
+
+    if len(radius) < 2:
+        return
+    pairs = cKDTree(x).query_pairs(2.0 * float(radius.max()), output_type="ndarray")
+    if not len(pairs):
+        return
+    i, j = pairs[:, 0], pairs[:, 1]
+    delta = radius[i] + radius[j] - np.linalg.norm(x[i] - x[j], axis=1)
+    rel = delta / np.minimum(radius[i], radius[j])
+    worst = np.flatnonzero(rel > max(allow, TOUCH_TOL))
+    if worst.size:
+        k = worst[np.argmax(rel[worst])]
+        raise ConfigError("file.particles", str(path),
+                          f"grains that do not overlap: particles {i[k]} and {j[k]} overlap by "
+                          f"{delta[k]:.4g} mm ({rel[k]:.3g} x the smaller radius; "
+                          f"{worst.size} pairs beyond file.allow_overlap = {allow})")
+
+
 def load_scene(cfg: dict):
     """(Simulation, thickness) of a file scene; every input is validated first."""
-    from dem.biaxial import contact_params
-    from dem.engine import Simulation
+    from dem.engine import Simulation, stable_time_step
     from dem.particles import Particles
     from dem.walls import Walls
 
     dim = cfg["dim"]
     fc = cfg["file"]
     p = read_particles(fc["particles"], dim, cfg["material"]["density"])
+    check_overlaps(p["x"], p["radius"], fc["allow_overlap"], fc["particles"])
     w = read_walls(fc["walls"], dim, fc["particles"])
     g = np.asarray(fc["gravity"], float)[:dim]
     parts = Particles.spheres(p["x"], p["radius"], p["density"], v=p["v"], omega=p["omega"])
+    params = contact_params(cfg)
+    if fc["dt"]:
+        crit = stable_time_step(parts, params, safety=1.0)
+        if fc["dt"] > crit:
+            raise ConfigError("file.dt", fc["dt"], f"a step in (0, {crit:.4g}] s (the "
+                              "stability limit of these grains and [material]; 0 = "
+                              "loading.dt_safety x the limit)")
     walls = Walls.planes(w["point"], w["normal"], w["kind"]) if len(w["point"]) \
         else Walls.empty(dim)
     if len(w["point"]):
         walls.velocity[:] = w["velocity"]
     h = fc["thickness"] or float(2 * p["radius"].mean())
-    sim = Simulation(parts, walls, contact_params(cfg), dt=fc["dt"] or None,
+    sim = Simulation(parts, walls, params, dt=fc["dt"] or None,
                      dt_safety=cfg["loading"]["dt_safety"],
                      gravity=g if np.any(g != 0) else None,
                      thickness=h if dim == 2 else None)
@@ -170,10 +218,10 @@ class SceneRun:
     def __init__(self, cfg: dict, out_dir: str | Path, progress: bool | None = None):
         self.cfg, self.out = cfg, Path(out_dir)
         self.show = cfg["output"]["progress"] if progress is None else progress
+        self.hash = run_hash(cfg)
 
-    def start(self) -> SceneRun:
-        from dem.output import HISTORY_FIELDS
-
+    def prepare(self) -> SceneRun:
+        """Read and check every input (ConfigError) before anything is written."""
         self.sim, self.h = load_scene(self.cfg)
         fc = self.cfg["file"]
         self.n_steps = max(1, int(math.ceil(fc["duration"] / self.sim.dt)))
@@ -182,14 +230,22 @@ class SceneRun:
                               f"<= loading.max_steps x dt = "
                               f"{self.cfg['loading']['max_steps'] * self.sim.dt:.3g} s "
                               f"(dt = {self.sim.dt:.3g} s)")
+        return self
+
+    def start(self) -> SceneRun:
+        from dem.output import HISTORY_FIELDS
+
+        if not hasattr(self, "sim"):
+            self.prepare()
         self.hist = {k: [] for k in HISTORY_FIELDS + SCENE_HISTORY}
+        self.clock = CheckpointClock(self.cfg["output"])
         self.open_writer()
         self.record()
         self.frame()
+        self.checkpoint()
         return self
 
     def open_writer(self, resume=None) -> None:
-        from dem.config import public
         from dem.output import DemWriter
 
         p, nw = self.sim.particles, self.sim.walls.n
@@ -201,11 +257,11 @@ class SceneRun:
                                 walls={"id": [-(k + 1) for k in range(nw)],
                                        "kind": ["platen" if k == 1 else "wall"
                                                 for k in self.sim.walls.kind]},
-                                attrs={"scene": "file", "dt": self.sim.dt}, resume=resume)
+                                attrs={"scene": "file", "dt": self.sim.dt,
+                                       "config_hash": self.hash}, resume=resume)
 
     @classmethod
     def from_checkpoint(cls, meta: dict, groups: dict, out_dir, progress=None) -> SceneRun:
-        from dem.biaxial import contact_params
         from dem.engine import Simulation
 
         run = cls(meta["config"], out_dir, progress)
@@ -215,17 +271,16 @@ class SceneRun:
         for k, v in groups["hist"].items():   # rows of (momenta) vectors or scalars
             arr = np.asarray(v, dtype=float)
             run.hist[k] = list(arr) if arr.ndim == 2 else [float(a) for a in np.atleast_1d(arr)]
-        run.open_writer(resume=(meta["n_frames"], 0))
+        run.clock = CheckpointClock(run.cfg["output"], run.sim.step_count)
+        run.open_writer(resume=(Path(out_dir) / SNAPSHOT, meta["n_frames"]))
         return run
 
     def checkpoint(self) -> None:
-        from dem.checkpoint import write_checkpoint
-
         arrays = {f"sim/{k}": np.asarray(v) for k, v in self.sim.state_dict().items()}
         arrays.update({f"hist/{k}": np.asarray(v, dtype=float) for k, v in self.hist.items()})
-        meta = {"scene": "file", "config": self.cfg, "n_frames": self.writer.n_frames,
+        meta = {"scene": "file", "config": self.cfg, "config_hash": self.hash,
                 "thickness": self.h, "n_steps": self.n_steps}
-        write_checkpoint(self.out / "checkpoint.npz", meta, arrays)
+        write_checkpoint(self.out, meta, arrays, self.writer)
 
     def record(self) -> None:
         sim, hist = self.sim, self.hist
@@ -257,14 +312,13 @@ class SceneRun:
 
     def run(self) -> Path:
         from common.progress import Progress
-        from dem.checkpoint import CheckpointClock
         from dem.engine import DivergenceError
 
         sim, n_steps = self.sim, self.n_steps
         every = self.cfg["output"]["history_every"]
         frame_every = max(1, n_steps // self.cfg["file"]["n_frames"])
         prog = Progress("scene", n_steps, enabled=self.show)
-        clock = CheckpointClock(self.cfg["output"])
+        clock = self.clock
         try:
             while sim.step_count < n_steps:
                 n = min(every, n_steps - sim.step_count,
@@ -276,17 +330,28 @@ class SceneRun:
                     self.record()
                 if sim.step_count % frame_every == 0 or sim.step_count == n_steps:
                     self.frame()
-                if recorded and sim.step_count < n_steps and clock.due(sim.step_count):
-                    self.checkpoint()
+                if recorded and sim.step_count < n_steps:
+                    if clock.due(sim.step_count):
+                        self.checkpoint()
+                    if stop_requested() is not None:
+                        raise Paused(stop_requested(), sim.step_count, self.out)
                 prog.update(sim.step_count)
         except DivergenceError as err:
             self.writer.close(self.hist, status=f"diverged: {err}")
+            remove_checkpoint(self.out)
             raise
-        except BaseException:   # interrupted: keep dem.h5.partial for `dem resume`
+        except BaseException:   # interrupted: continued from the last checkpoint
             self.writer.abandon()
             raise
-        return self.writer.close(self.hist, status="complete")
+        path = self.writer.close(self.hist, status="complete")
+        remove_checkpoint(self.out)     # a finished run is not resumed
+        return path
 
 
-def run_scene(cfg: dict, out_dir: str | Path, progress: bool | None = None) -> Path:
-    return SceneRun(cfg, out_dir, progress).start().run()
+def run_scene(cfg: dict, out_dir: str | Path, progress: bool | None = None,
+              run: SceneRun | None = None) -> Path:
+    """The scene in out_dir (locked for the run; an old checkpoint there is deleted);
+    `run`: an already prepared SceneRun of cfg."""
+    run = run or SceneRun(cfg, out_dir, progress).prepare()
+    with run_folder(out_dir, fresh=True):
+        return run.start().run()

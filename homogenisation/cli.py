@@ -1,7 +1,9 @@
 """CLI: `python -m homogenisation run DEM_H5 ...`, `plot FILE ...`, `study DEM_H5 --frame N`.
 
-Every input is validated before any work; a bad one gets `invalid config: FIELD = VALUE;
-allowed: ...` and exit status 2 (common.config.cli_main).
+Every input is validated before any work; a bad one (an unreadable or corrupt file, an
+output path that cannot be written) gets `invalid config: FIELD = VALUE; allowed: ...` and
+exit status 2 (common.config.cli_main), with nothing written. The output file is locked for
+the run: a second run writing the same homog.h5 is refused (exit 2).
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ import re
 from pathlib import Path
 
 from common.config import ConfigError, cli_main
+from common.outdir import check_writable, hold
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -60,13 +63,15 @@ def _parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     if args.cmd == "run":
-        from .output import run
-        out = args.out or str(Path(args.dem_h5).with_name("homog.h5"))
-        ref = args.reference
-        path = run(args.dem_h5, out, rev_size=args.rev_size, frames=args.frames,
-                   centres=args.centres, grid=args.grid, reference=ref,
-                   volume=args.volume, grid_width=args.grid_width,
-                   progress=not args.quiet)
+        from .output import run, validate_run
+        out = Path(args.out or Path(args.dem_h5).with_name("homog.h5"))
+        check_writable(out, "--out", is_file=True)
+        kw = dict(rev_size=args.rev_size, frames=args.frames, centres=args.centres,
+                  grid=args.grid, reference=args.reference, volume=args.volume,
+                  grid_width=args.grid_width)
+        validate_run(args.dem_h5, **kw)
+        with hold(out, "--out", is_file=True):
+            path = run(args.dem_h5, out, progress=not args.quiet, **kw)
         print(path)
         return 0
     if args.cmd == "study":
@@ -75,15 +80,22 @@ def main(argv: list[str] | None = None) -> int:
             sizes = [float(t) for t in args.sizes.split(",")]
         except ValueError as err:
             raise ConfigError("--sizes", args.sizes, "comma-separated numbers >= 0.5") from err
+        prefix = Path(args.out or Path(args.dem_h5).with_name(f"rev_size_{args.frame:06d}"))
+        check_writable(prefix, "--out", is_file=True)
         rows = rev_size_study(args.dem_h5, args.frame, sizes, args.reference, args.volume)
-        prefix = args.out or str(Path(args.dem_h5).with_name(f"rev_size_{args.frame:06d}"))
-        for path in write_study(rows, prefix, f"{Path(args.dem_h5).name}, frame {args.frame}"):
+        with hold(prefix, "--out", is_file=True):
+            paths = write_study(rows, str(prefix), f"{Path(args.dem_h5).name}, frame "
+                                f"{args.frame}")
+        for path in paths:
             print(path)
         return 0
+    from .output import read_homog
     from .plot import plot_maps
     fields = [f for f in re.split(r",(?![^\[]*\])", args.field) if f]  # T[0,1] stays whole
     if not fields:
         raise ConfigError("--field", args.field, "one or more field names")
+    read_homog(args.homog_h5, args.frame)    # a bad file: exit 2 before any output
+    check_writable(args.out or Path(args.homog_h5).parent, "--out", is_file=bool(args.out))
     print(plot_maps(args.homog_h5, fields, frame=args.frame, out=args.out, grid=args.grid,
                     dpi=args.dpi))
     return 0

@@ -12,10 +12,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-import h5py
 import numpy as np
 
 from common.config import ConfigError
+from common.h5meta import input_h5
 
 KNOWN_MAJOR = ("1",)
 KIND_PARTICLE, KIND_WALL, KIND_MEMBRANE, KIND_PRESSURE = 0, 1, 2, 3
@@ -52,7 +52,7 @@ class DemFile:
         if number not in self.frame_numbers:
             raise ConfigError("frames", number, f"frames stored in {self.path}: "
                               f"{_ranges(self.frame_numbers)}")
-        with h5py.File(self.path, "r") as f:
+        with input_h5(self.path, "dem_h5", "dem.h5") as f:
             g = f["frames"][self._names[number]]
             for key in ("x", "phi", "pair", "force", "point", "kind"):
                 if key not in g:
@@ -94,13 +94,7 @@ def _ranges(nums: list[int]) -> str:
 def open_dem(path: str | Path) -> DemFile:
     """Open and validate a dem.h5; a wrong file gets a ConfigError naming what is wrong."""
     path = Path(path)
-    if not path.is_file():
-        raise ConfigError("dem_h5", str(path), "an existing dem.h5 file")
-    try:
-        f = h5py.File(path, "r")
-    except OSError as err:
-        raise ConfigError("dem_h5", str(path), f"an HDF5 file ({err})") from err
-    with f:
+    with input_h5(path, "dem_h5", "dem.h5 file") as f:
         fv = f.attrs.get("format_version")
         fv = fv.decode() if isinstance(fv, bytes) else (None if fv is None else str(fv))
         if fv is None or fv.removeprefix("dem-").split(".")[0] not in KNOWN_MAJOR:

@@ -8,7 +8,7 @@ import h5py
 import numpy as np
 
 from common.config import ConfigError
-from common.h5meta import atomic_h5
+from common.h5meta import atomic_h5, input_h5
 from common.progress import Progress
 from common.xdmf import Field, Frame, write_point_cloud_xdmf
 
@@ -128,9 +128,7 @@ def read_homog(path, frame=None) -> dict:
     """One frame (default: the last) of a homog.h5 as arrays, with 'frame', 'attrs' and,
     when stored, 'grid'."""
     path = Path(path)
-    if not path.is_file():
-        raise ConfigError("homog_h5", str(path), "an existing homog.h5")
-    with h5py.File(path, "r") as f:
+    with input_h5(path, "homog_h5", "homog.h5") as f:
         fv = str(f.attrs.get("format_version", ""))
         if fv.split(".")[0] != FORMAT_VERSION.split(".")[0] or "frames" not in f:
             raise ConfigError(f"{path}:format_version", fv, f"a homog.h5 of format "

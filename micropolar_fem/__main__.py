@@ -8,7 +8,9 @@ Checkpoints every output.checkpoint_every steps (RUN_DIR/checkpoint/); `resume R
 config stored in the checkpoint) or `run ... --resume` (the same config, refused if it
 differs) continues a killed or stopped run. --max-steps N stops after N accepted steps with a
 checkpoint, and so does SIGTERM (a batch system's notice before the kill). Exit status: 0 done,
-2 invalid input, 3 stopped with a diagnosis, 4 paused by --max-steps or SIGTERM (resumable).
+2 invalid input (an unreadable file, an output that cannot be written or that another run is
+writing; nothing written), 3 stopped with a diagnosis, 4 paused by --max-steps or SIGTERM
+(resumable). The output folder is locked for the run.
 
 Parallel: .venv/bin/mpirun -n 2 .venv/bin/python -m micropolar_fem run ... (NUMBA_NUM_THREADS=1).
 """
@@ -16,6 +18,7 @@ Parallel: .venv/bin/mpirun -n 2 .venv/bin/python -m micropolar_fem run ... (NUMB
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 from pathlib import Path
 
@@ -53,8 +56,14 @@ def _parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     if args.cmd == "plot":
+        from common.h5meta import check_input_h5
+        from common.outdir import check_writable
         from micropolar_fem.plot import plot_run
 
+        src = Path(args.source)
+        fem_h5 = src / "fem.h5" if src.is_dir() else src
+        check_input_h5(fem_h5, "source", "fem.h5", ("steps", "points", "load_curve"))
+        check_writable(args.out or fem_h5.parent, "--out")   # nothing created before
         for path in plot_run(args.source, args.out, args.step):
             print(path)
         return 0
@@ -71,6 +80,7 @@ def main(argv: list[str] | None = None) -> int:
         if folder is None:
             raise ConfigError("run_dir", args.run_dir, "a run directory with a checkpoint "
                               "(a completed run removes its checkpoint)")
+        _check_checkpoint(folder)
         cfg = build_config(checkpoint.stored_config(folder))
         return _solve(cfg, args.run_dir, args, resume=True)
     if args.mesh is not None:
@@ -91,17 +101,51 @@ def main(argv: list[str] | None = None) -> int:
     return _solve(cfg, args.out or default_out, args, resume=args.resume)
 
 
+def _check_checkpoint(folder: Path) -> None:
+    """Every file of a checkpoint folder reads back (exit 2 naming the file otherwise)."""
+    from common.h5meta import check_input_h5
+
+    check_input_h5(folder / "state.h5", "checkpoint", "FEM checkpoint file")
+    for f in sorted(folder.glob("rank-*.h5")):
+        check_input_h5(f, "checkpoint", "FEM checkpoint file")
+
+
+@contextlib.contextmanager
+def _locked_on_rank0(out: Path, comm):
+    """The output folder's lock, held by rank 0 for all ranks (refused on every rank)."""
+    from common.outdir import OutputBusy, hold
+
+    with contextlib.ExitStack() as stack:
+        holder = None
+        if comm.rank == 0:
+            try:
+                stack.enter_context(hold(out))
+            except OutputBusy as err:
+                holder = err.holder or "holder unknown"
+        holder = comm.bcast(holder, root=0)
+        if holder is not None:
+            raise OutputBusy("--out", out, holder)
+        yield
+
+
 def _solve(cfg: dict, out: str, args, resume: bool) -> int:
     import signal
 
     from mpi4py import MPI
 
+    from common.outdir import check_writable
+    from micropolar_fem import checkpoint
     from micropolar_fem.checkpoint import request_stop
     from micropolar_fem.run import run
 
-    signal.signal(signal.SIGTERM, request_stop)  # stop at the next step with a checkpoint
-    res = run(cfg, out, MPI.COMM_WORLD, verbose=not args.quiet, resume=resume,
-              max_steps=args.max_steps)
+    check_writable(out, "--out")
+    comm = MPI.COMM_WORLD
+    with _locked_on_rank0(Path(out), comm):
+        if resume and (folder := checkpoint.latest(Path(out), comm)) is not None:
+            _check_checkpoint(folder)
+        signal.signal(signal.SIGTERM, request_stop)  # stop at the next step with a checkpoint
+        res = run(cfg, out, comm, verbose=not args.quiet, resume=resume,
+                  max_steps=args.max_steps)
     state = "completed" if res.completed else "paused" if res.stopped else "STOPPED"
     if MPI.COMM_WORLD.rank == 0:
         print(f"{state}: {len(res.curve['step']) - 1} steps, {res.n_dofs} dofs, "

@@ -6,11 +6,13 @@
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 import tomllib
 from pathlib import Path
 
 from common.config import ConfigError, cli_main
+from common.outdir import check_writable
 
 from .paper import SIZES, WORKFLOWS
 from .stages import StageFailed, run_stages, status
@@ -44,6 +46,10 @@ def _parser() -> argparse.ArgumentParser:
     w.add_argument("--out", default=None)
     w.add_argument("-n", type=int, default=2, help="MPI workers (default 2)")
     return p
+
+
+def _interrupt(signum, _frame):
+    raise KeyboardInterrupt(signal.Signals(signum).name)
 
 
 def _add_set(p):
@@ -118,14 +124,22 @@ def main(argv: list[str] | None = None) -> int:
             w = f"{r['wall_s']:.1f} s" if r["wall_s"] is not None else ""
             print(f"{r['stage']:<13} {r['state']:<12} {r['key']}  {w}")
         return 0
+    if not 1 <= a.jobs <= 16:
+        raise ConfigError("--jobs", a.jobs, "an integer in [1, 16]")
+    check_writable(out, "--out")
+    # SIGTERM (a batch system, `kill`) ends the workflow as Ctrl-C does: the running tools
+    # are terminated first (they checkpoint), and a rerun continues
+    signal.signal(signal.SIGTERM, _interrupt)
     try:
-        if not 1 <= a.jobs <= 16:
-            raise ConfigError("--jobs", a.jobs, "an integer in [1, 16]")
         recs = run_stages(stages, out, force=a.force, jobs=a.jobs)
     except StageFailed as err:
         print(f"error: {err}\n(completed stages are cached; fix and rerun the same command)",
               file=sys.stderr)
         return 3
+    except KeyboardInterrupt:
+        print(f"workflow: interrupted; completed stages are cached, rerun the same command "
+              f"to continue ({out})", file=sys.stderr)
+        return 130
     total = sum(r["wall_s"] for r in recs.values())
     print(f"workflow {a.workflow} ({size}): {len(recs)} stages, {total:.0f} s of stage time; "
           f"report: {out / 'report.html'}")

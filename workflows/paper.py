@@ -29,7 +29,8 @@ import sys
 import tomllib
 from pathlib import Path
 
-from common.config import deep_merge
+from common.config import ConfigError, deep_merge
+from common.h5meta import atomic_write_text
 
 from .calibrate import CALIBRATION_DEFAULTS, validate_calibration
 from .stages import IN_PROCESS, Stage, StageContext
@@ -39,6 +40,7 @@ ROOT = Path(__file__).resolve().parent.parent
 DEM_SCENES = ROOT / "dem" / "scenes"
 
 SIZES = ("tiny", "quick", "full")
+EXIT_PAUSED = 4     # a tool stopped by SIGTERM after a checkpoint (dem, micropolar_fem)
 
 # DEM scene overrides per size (merged on the built-in scene; quick = the scene's [quick])
 DEM_TINY = {
@@ -102,7 +104,12 @@ def dem_scene(name: str, size: str, overrides: dict | None = None) -> dict:
 
 def run_tool(ctx: StageContext, args: list[str], log_name: str = "log.txt",
              ok_codes=(0,)) -> int:
-    """`python -m ...` in the repository root; output to the stage's log; raise on failure."""
+    """`python -m ...` in the repository root; output to the stage's log; raise on failure.
+    The tool runs in its own process group and ends with the workflow (common.lifeline);
+    a tool stopped by the workflow's own termination (exit 4 after a checkpoint, or a
+    signal) raises KeyboardInterrupt: the stage is interrupted, not failed."""
+    from common import lifeline
+
     env = dict(os.environ)
     env.setdefault("NUMBA_CACHE_DIR", str(ROOT / ".cache" / "numba"))
     env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
@@ -114,40 +121,46 @@ def run_tool(ctx: StageContext, args: list[str], log_name: str = "log.txt",
     with log.open("a") as fh:
         fh.write("$ " + " ".join(cmd) + "\n")
         fh.flush()
-        p = subprocess.run(cmd, cwd=ROOT, env=env, stdout=fh, stderr=subprocess.STDOUT)
-    if p.returncode not in ok_codes:
+        code = lifeline.wait(lifeline.spawn(cmd, cwd=ROOT, env=env, stdout=fh,
+                                            stderr=subprocess.STDOUT))
+    if code not in ok_codes and (code == EXIT_PAUSED or code < 0):
+        raise KeyboardInterrupt(f"`{' '.join(cmd[2:])}` stopped ({code})")
+    if code not in ok_codes:
         tail = "".join(log.read_text().splitlines(keepends=True)[-15:])
-        raise RuntimeError(f"`{' '.join(cmd[2:])}` exited with {p.returncode}; log "
+        raise RuntimeError(f"`{' '.join(cmd[2:])}` exited with {code}; log "
                            f"{log}:\n{tail}")
-    return p.returncode
+    return code
 
 
 # ---------------------------------------------------------------- stage functions
 
 
 def stage_dem(ctx: StageContext) -> dict:
-    """One DEM biaxial test; resumes from DIR/checkpoint.npz after an interruption. A run the
+    """One DEM biaxial test; continues its checkpoint after an interruption (`dem run
+    --resume`, when the checkpoint is of this scene: dem.checkpoint.run_hash). A run the
     DEM stopped with a diagnosis (exit 3: divergence, membrane failure; dem.h5 keeps the
     frames so far and says `status = "diverged: ..."`) is a result, not a crash: the stage
     records it (`completed: false`, `stopped`) and the report shows what there is; a rerun
     of the same scene keeps it (the DEM is deterministic, it would stop again)."""
+    from dem.checkpoint import checkpoint_hash, run_hash
+    from dem.config import load_config
+
     d = ctx.dir
+    scene_toml = d / "scene.toml"
     scene = toml_dumps(ctx.config["scene"])
-    same = (d / "scene.toml").is_file() and (d / "scene.toml").read_text() == scene
-    status = _dem_status(d / "dem.h5") if same else None
-    if status is not None and status.startswith("diverged"):
+    if not (scene_toml.is_file() and scene_toml.read_text() == scene):
+        atomic_write_text(scene_toml, scene)
+    want = run_hash(load_config(scene_toml))
+    status, made_by = _dem_status(d / "dem.h5")
+    if made_by == want and status is not None and status.startswith("diverged"):
         ctx.log(f"[workflow] {ctx.name}: keeping the stopped run of this scene ({status})")
-    elif same and (d / "checkpoint.npz").is_file() and not (d / "dem.h5").is_file():
-        run_tool(ctx, ["dem", "resume", str(d), "--no-progress"], ok_codes=(0, 3))
-    else:   # fresh (a checkpoint of another scene must not be resumed)
-        for old in ("checkpoint.npz", "dem.h5", "dem.h5.partial"):
-            (d / old).unlink(missing_ok=True)
-        (d / "scene.toml").write_text(scene)
-        run_tool(ctx, ["dem", "run", str(d / "scene.toml"), "--out", str(d), "--no-progress"],
-                 ok_codes=(0, 3))
-    status = _dem_status(d / "dem.h5")
-    if status is None:
-        raise RuntimeError(f"the DEM wrote no dem.h5 in {d}")
+    else:   # a checkpoint of another scene is not resumed: `dem run` starts afresh
+        resume = ["--resume"] if checkpoint_hash(d) == want else []
+        run_tool(ctx, ["dem", "run", str(scene_toml), "--out", str(d), "--no-progress",
+                       *resume], ok_codes=(0, 3))
+        status, made_by = _dem_status(d / "dem.h5")
+    if status is None or made_by != want:
+        raise RuntimeError(f"the DEM wrote no dem.h5 of this scene in {d}")
     from .figures import dem_summary
     with IN_PROCESS:
         try:
@@ -161,13 +174,17 @@ def stage_dem(ctx: StageContext) -> dict:
     return out
 
 
-def _dem_status(path: Path) -> str | None:
-    """dem.h5's `status` attribute ("complete", "diverged: ..."), None without the file."""
+def _dem_status(path: Path) -> tuple[str | None, str | None]:
+    """dem.h5's `status` ("complete", "diverged: ...") and `config_hash` attributes; Nones
+    without a readable file."""
     if not path.is_file():
-        return None
+        return None, None
     import h5py
-    with IN_PROCESS, h5py.File(path, "r") as f:
-        return str(f.attrs.get("status", "complete"))
+    try:
+        with IN_PROCESS, h5py.File(path, "r") as f:
+            return str(f.attrs.get("status", "complete")), f.attrs.get("config_hash")
+    except OSError:
+        return None, None
 
 
 def stage_homog(ctx: StageContext) -> dict:
@@ -284,8 +301,51 @@ def paper_stages(size: str = "quick", overrides: dict | None = None) -> list[Sta
         if "fn" in o:
             st.fn = o.pop("fn")
         st.config = deep_merge(st.config, o, st.name + ".")
-    validate_calibration(next(s for s in stages if s.name == "calibrate").config)
+    validate_stage_configs(stages)
     return stages
+
+
+def validate_stage_configs(stages: list[Stage]) -> None:
+    """Every stage's config checked before any stage runs (ConfigError names the stage
+    and the field): the DEM scenes, the homogenisation options, the calibration with its
+    FEM overrides, the comparison's cut."""
+    from comparison.cuts import parse_cut
+    from dem.config import validate as validate_scene
+    from micropolar_fem.config import build_config
+
+    for st in stages:
+        c = st.config
+        try:
+            if st.fn is stage_dem and "scene" in c:
+                validate_scene(c["scene"])
+            elif st.fn is stage_homog:
+                _validate_homog(c)
+            elif st.name == "calibrate":
+                validate_calibration(c)
+                build_config(c.get("fem") or None, quick=bool(c.get("quick")))
+            elif st.fn is stage_compare and "cut" in c:
+                parse_cut(str(c["cut"]))
+        except ConfigError as err:
+            field = err.field
+            if st.fn is stage_dem:
+                field = f"{st.name}.scene.{field}"
+            elif st.name == "calibrate" and not field.startswith("calibrate."):
+                field = f"calibrate.fem.{field}"
+            elif not field.startswith(st.name + "."):
+                field = f"{st.name}.{field}"
+            raise ConfigError(field, err.value, err.allowed) from err
+
+
+def _validate_homog(c: dict) -> None:
+    from common.config import check_choice, check_number
+
+    check_number(c, "rev_size", lo=0.5)
+    if "volume" in c:
+        check_choice(c, "volume", ["polygon", "tessellation"])
+    ref = c.get("reference", "consolidated")
+    if ref not in ("consolidated", "first", "previous", "x0") and not str(ref).isdigit():
+        raise ConfigError("reference", ref, "consolidated, first, previous, x0 or a frame")
+
 
 
 WORKFLOWS = {"paper": paper_stages}

@@ -15,6 +15,11 @@ downstream and nothing else.
 - `force`: the named stages run even if cached (their downstream stages then run too, since
   their input record is rewritten - keys are unchanged for deterministic stages, but a forced
   run of stage X also reruns the stages that read X's files, to keep them consistent).
+
+The workflow folder is locked for the run (common.outdir.hold: a second workflow on it is
+refused, exit 2). A stage starts only when no process of an earlier, killed workflow still
+holds its folder (its tools end with the workflow, common.lifeline, after a checkpoint).
+When the workflow is interrupted (Ctrl-C, SIGTERM) its running tools are terminated first.
 """
 
 from __future__ import annotations
@@ -30,11 +35,14 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from common import lifeline
 from common.config import config_hash
 from common.h5meta import atomic_write_text, code_version
+from common.outdir import held_locks, hold, wait_free
 
 RECORD = "stage.json"
 ROOT = Path(__file__).resolve().parent.parent
+EARLIER_RUN_WAIT_S = lifeline.GRACE_S + 30   # an orphaned tool's checkpoint and exit
 
 # In-process work of stages (reading/writing HDF5 through h5py) is serialised: HDF5 refused
 # concurrent opens from two threads of one process (file locking), measured here. Only the
@@ -156,7 +164,18 @@ def run_stages(stages: list[Stage], out: str | Path, force=(), jobs: int = 1,
     `jobs` > 1 runs stages whose inputs are ready concurrently (a thread per stage; the
     stages themselves are subprocesses), e.g. the three DEM runs of the paper workflow."""
     out = Path(out).resolve()     # the stage tools run with the repository as cwd
-    out.mkdir(parents=True, exist_ok=True)
+    with hold(out, "--out"):
+        return _run_stages(stages, out, force, jobs, log)
+
+
+def _stage_folder_free(sdir: Path, log) -> None:
+    """Wait for tools of an earlier (killed) workflow that still write the stage folder."""
+    if held_locks(sdir):
+        log(f"[workflow] {sdir.name}: waiting for an earlier run's process to release it")
+        wait_free(sdir, EARLIER_RUN_WAIT_S)
+
+
+def _run_stages(stages, out: Path, force, jobs, log) -> dict[str, dict]:
     log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
     names = [s.name for s in stages]
     for f in force:
@@ -190,6 +209,7 @@ def run_stages(stages: list[Stage], out: str | Path, force=(), jobs: int = 1,
             (sdir / RECORD).unlink()
         state = "resuming" if sdir.exists() and rec is None else "running"
         sdir.mkdir(parents=True, exist_ok=True)
+        _stage_folder_free(sdir, log)
         log(f"[workflow] {st.name}: {state} ({key})")
         ctx = StageContext(st.name, sdir, st.config, {d: records[d] for d in st.deps}, out, log,
                            jobs)
@@ -223,21 +243,26 @@ def run_stages(stages: list[Stage], out: str | Path, force=(), jobs: int = 1,
         running: dict = {}
         failure = None
         with ThreadPoolExecutor(max_workers=jobs) as pool:
-            while pending or running:
-                if failure is None:
-                    for n in list(pending):
-                        if len(running) < jobs and all(d in records for d in by_name[n].deps):
-                            pending.remove(n)
-                            running[pool.submit(execute, by_name[n])] = n
-                if not running:
-                    break
-                done, _ = wait(running, return_when=FIRST_COMPLETED)
-                for fut in done:
-                    n = running.pop(fut)
-                    try:
-                        records[n] = fut.result()
-                    except BaseException as err:  # noqa: BLE001 - re-raised after the others
-                        failure = failure or err
+            try:
+                while pending or running:
+                    if failure is None:
+                        for n in list(pending):
+                            if len(running) < jobs and all(d in records
+                                                           for d in by_name[n].deps):
+                                pending.remove(n)
+                                running[pool.submit(execute, by_name[n])] = n
+                    if not running:
+                        break
+                    done, _ = wait(running, return_when=FIRST_COMPLETED)
+                    for fut in done:
+                        n = running.pop(fut)
+                        try:
+                            records[n] = fut.result()
+                        except BaseException as err:  # noqa: BLE001 - re-raised below
+                            failure = failure or err
+            except BaseException:   # interrupted: end the tools before the pool waits
+                lifeline.terminate_all()
+                raise
         if failure is not None:
             raise failure
     return {n: records[n] for n in names if n in records}

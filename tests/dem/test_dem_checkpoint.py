@@ -6,8 +6,8 @@ import pytest
 from dem_helpers import small_biaxial_cfg
 
 from dem.biaxial import run_biaxial
-from dem.checkpoint import resume_test
-from dem.cli import main
+from dem.checkpoint import load_checkpoint
+from dem.cli import main, resume_run
 
 
 class Kill(Exception):
@@ -46,19 +46,15 @@ def test_resume_after_kill_is_bitwise_identical(tmp_path, kill_stage):
     assert kill_at < len(ref["history"]["t"]) * 100
 
     from dem.biaxial import BiaxialTest
-    test = BiaxialTest(cfg, tmp_path / "cut", progress=False)
-    test.setup()
+    test = BiaxialTest(cfg, tmp_path / "cut", progress=False).start()
     test.sim.hooks.append(_killer(kill_at))
-    test.open_writer()
-    test.record()
-    test.frame()
     with pytest.raises(Kill):
-        test.run()                   # interrupted: dem.h5.partial + checkpoint remain
+        test.run()                   # interrupted: the checkpoint remains, no partial file
     assert not (tmp_path / "cut" / "dem.h5").exists()
+    assert not list((tmp_path / "cut").glob("*.partial"))
+    assert load_checkpoint(tmp_path / "cut")[1]["sim"]["step_count"] < kill_at
     if kill_stage == "consolidation":   # the Python API
-        resumed = resume_test(tmp_path / "cut", progress=False)
-        assert resumed.sim.step_count < kill_at
-        path = resumed.run()
+        path = resume_run(tmp_path / "cut", progress=False)
     else:                               # the command line
         assert main(["resume", str(tmp_path / "cut"), "--no-progress"]) == 0
         path = tmp_path / "cut" / "dem.h5"
@@ -68,6 +64,7 @@ def test_resume_after_kill_is_bitwise_identical(tmp_path, kill_stage):
         assert np.array_equal(got[key], ref[key]), key
     for key, val in ref["history"].items():
         assert np.array_equal(got["history"][key], val), key
+    assert not (tmp_path / "cut" / "checkpoint.npz").exists()   # a finished run has none
 
 
 @pytest.mark.parametrize("dim", [2, 3])
@@ -75,7 +72,6 @@ def test_membrane_checkpoint_round_trip_keeps_every_attribute(tmp_path, dim):
     """A restored membrane equals the saved one attribute by attribute (incl. the 3-d wall
     bounds a later re-identification needs), through the JSON + npz of a real checkpoint."""
     from dem.biaxial import BiaxialTest
-    from dem.checkpoint import load_checkpoint, save_checkpoint
     from dem.membrane import Membrane
 
     over = {} if dim == 2 else {"dim": 3, "packing": {"kind": "fcc", "nx": 6, "ny": 10,
@@ -84,7 +80,7 @@ def test_membrane_checkpoint_round_trip_keeps_every_attribute(tmp_path, dim):
     test.setup()
     test.open_writer()
     mem = test.spec.membrane
-    meta, groups = load_checkpoint(save_checkpoint(tmp_path / "ck.npz", test))
+    meta, groups = load_checkpoint(test.checkpoint())
     back = Membrane.restore(meta["membrane"], groups["mem"])
     assert sorted(vars(back)) == sorted(vars(mem))
     for key, val in vars(mem).items():

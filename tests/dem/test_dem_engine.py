@@ -340,7 +340,7 @@ def test_scene_needs_only_what_it_uses():
 def _threading_probe(**env):
     """serial_below() and the threading layer in a fresh process (the layer is chosen once
     per process, at the first parallel region)."""
-    code = ("import dem.engine as e, numba; n = e.serial_below(); "
+    code = ("import dem, dem.engine as e, numba; dem.prefer_openmp(); n = e.serial_below(); "
             "print(n, numba.threading_layer())")
     env = {k: v for k, v in os.environ.items() if not k.startswith("NUMBA_THREADING")} | env
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, check=True,
@@ -349,9 +349,10 @@ def _threading_probe(**env):
 
 
 def test_threading_layer_openmp_first_user_choice_wins():
-    """`import dem` puts OpenMP first (idle workers spin: ~2 us per region on two threads,
-    so two chunks are worth two threads); a user's NUMBA_THREADING_LAYER wins, and with
-    another layer a step stays on one thread below 4000 particles."""
+    """The entry points (dem.prefer_openmp) put OpenMP first (idle workers spin: ~2 us per
+    region on two threads, so two chunks are worth two threads); a user's
+    NUMBA_THREADING_LAYER wins, and with another layer a step stays on one thread below
+    4000 particles. Importing dem leaves numba's order alone."""
     from dem.integrator import CHUNK
 
     try:
@@ -363,3 +364,9 @@ def test_threading_layer_openmp_first_user_choice_wins():
     assert (layer == "omp") == omp
     assert n == (2 * CHUNK if omp else 4000)
     assert _threading_probe(NUMBA_THREADING_LAYER="workqueue") == (4000, "workqueue")
+    code = ("import numba; before = list(numba.config.THREADING_LAYER_PRIORITY); import dem, "
+            "dem.engine, dem.biaxial, dem.scene_file; "
+            "print(before == numba.config.THREADING_LAYER_PRIORITY)")
+    env = {k: v for k, v in os.environ.items() if not k.startswith("NUMBA_THREADING")}
+    assert subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, check=True,
+                          capture_output=True, text=True).stdout.strip() == "True"

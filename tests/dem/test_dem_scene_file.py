@@ -136,7 +136,7 @@ def test_file_scene_resumes_after_a_kill_to_the_same_bits(tmp_path):
     """Killed mid-run and resumed with `dem resume`, a file scene ends bitwise equal to the
     uninterrupted run: last frame (x, v, phi, omega, contact forces), the whole history
     (momenta included) and the frame count."""
-    from dem.checkpoint import resume_test
+    from dem.checkpoint import load_checkpoint
     from dem.scene_file import SceneRun
 
     (tmp_path / "a").mkdir()
@@ -157,7 +157,7 @@ def test_file_scene_resumes_after_a_kill_to_the_same_bits(tmp_path):
         run.run()
     out = tmp_path / "b" / "out"
     assert not (out / "dem.h5").exists() and (out / "checkpoint.npz").is_file()
-    assert resume_test(out, progress=False).sim.step_count < n_steps // 2 + 37
+    assert load_checkpoint(out)[1]["sim"]["step_count"] < n_steps // 2 + 37
     assert main(["resume", str(out), "--no-progress"]) == 0
     with h5py.File(ref) as f, h5py.File(out / "dem.h5") as g:
         assert g.attrs["status"] == "complete"

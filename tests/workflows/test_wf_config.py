@@ -3,6 +3,7 @@ ConfigError naming the field before any stage runs), and concurrent subprocess s
 one Numba thread each."""
 
 import subprocess
+import sys
 
 import pytest
 
@@ -27,13 +28,15 @@ def test_stage_override_typo_is_rejected_naming_the_stage():
 
 @pytest.mark.parametrize("jobs,expect", [(2, "1"), (1, "inherited")])
 def test_concurrent_subprocess_stages_get_one_numba_thread(tmp_path, monkeypatch, jobs, expect):
+    from common import lifeline
+
     seen = {}
 
-    def fake_run(cmd, cwd, env, stdout, stderr):
+    def fake_spawn(cmd, env, **kw):
         seen.update(env)
-        return subprocess.CompletedProcess(cmd, 0)
+        return subprocess.Popen([sys.executable, "-c", ""])
 
-    monkeypatch.setattr(paper.subprocess, "run", fake_run)
+    monkeypatch.setattr(lifeline, "spawn", fake_spawn)
     monkeypatch.setenv("NUMBA_NUM_THREADS", "inherited")
     ctx = StageContext("x", tmp_path, {}, {}, tmp_path, log=lambda m: None, jobs=jobs)
     paper.run_tool(ctx, ["dem", "--help"])

@@ -131,36 +131,47 @@ def test_parallel_failure_is_raised_after_running_stages_finish(tmp_path):
 
 
 def test_dem_stage_resumes_its_checkpoint_only_for_the_same_scene(tmp_path, monkeypatch):
-    """An interrupted DEM stage continues from the DEM's checkpoint (`dem resume`); a stage
-    whose scene changed starts afresh and drops the old checkpoint."""
+    """An interrupted DEM stage continues the DEM's checkpoint (`dem run --resume`) only
+    when the checkpoint is of its scene (dem.checkpoint.run_hash); a stage whose scene
+    changed starts afresh (`dem run` then drops the old checkpoint), and a dem.h5 of another
+    scene is not taken for this stage's result."""
+    import h5py
+    import numpy as np
     from wf_helpers import write_dem_h5
 
     import workflows.paper as paper
+    from dem.checkpoint import run_hash
+    from dem.config import load_config
     from workflows.stages import StageContext
-    from workflows.tomlw import dumps
 
     calls = []
 
     def fake_tool(ctx, args, **kw):
-        calls.append(args[:2])
+        calls.append(args)
         write_dem_h5(ctx.dir / "dem.h5")
+        with h5py.File(ctx.dir / "dem.h5", "a") as f:
+            f.attrs["config_hash"] = run_hash(load_config(ctx.dir / "scene.toml"))
         return 0
 
     monkeypatch.setattr(paper, "run_tool", fake_tool)
     scene = paper.dem_scene("biaxial-2d-mono", "tiny")
     d = tmp_path / "dem_mono2d"
     d.mkdir()
-    (d / "scene.toml").write_text(dumps(scene))
-    (d / "checkpoint.npz").write_bytes(b"")
     ctx = StageContext("dem_mono2d", d, {"scene": scene}, {}, tmp_path, log=lambda m: None)
+    (d / "scene.toml").write_text(paper.toml_dumps(scene))
+    mine = run_hash(load_config(d / "scene.toml"))
+    np.savez(d / "checkpoint.npz", meta=np.array(json.dumps({"config_hash": mine})))
     paper.stage_dem(ctx)
-    assert calls[-1] == ["dem", "resume"]
+    assert calls[-1][:2] == ["dem", "run"] and calls[-1][-1] == "--resume"
     (d / "dem.h5").unlink()
     other = paper.dem_scene("biaxial-2d-mono", "tiny", {"loading": {"pressure": 10.0}})
     paper.stage_dem(StageContext("dem_mono2d", d, {"scene": other}, {}, tmp_path,
                                  log=lambda m: None))
-    assert calls[-1] == ["dem", "run"] and not (d / "checkpoint.npz").exists()
+    assert calls[-1][:2] == ["dem", "run"] and "--resume" not in calls[-1]
     assert "pressure = 10.0" in (d / "scene.toml").read_text()
+    monkeypatch.setattr(paper, "run_tool", lambda ctx, args, **kw: 0)   # writes nothing
+    with pytest.raises(RuntimeError, match="no dem.h5 of this scene"):
+        paper.stage_dem(ctx)        # the dem.h5 on disk is of the other scene
 
 
 def test_code_change_invalidates_the_stage_and_its_downstream_only(tmp_path):

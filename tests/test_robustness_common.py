@@ -1,0 +1,188 @@
+"""Data-integrity building blocks in common/: unique temporary names, read-back before a
+file is marked done, the output lock, write checks that write nothing, child processes that
+end with their parent, and the stale-kernel guard under NUMBA_CACHE_DIR."""
+
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from common.config import ConfigError
+from common.h5meta import UnreadableOutput, atomic_h5, atomic_path, check_input_h5, read_back_h5
+from common.outdir import OutputBusy, check_writable, held_locks, hold
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _python(code: str, **kw) -> subprocess.Popen:
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    return subprocess.Popen([sys.executable, "-c", textwrap.dedent(code)], cwd=ROOT, env=env,
+                            stdout=subprocess.PIPE, text=True, **kw)
+
+
+def _gone(pid: int, timeout: float) -> bool:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return True
+        try:   # a zombie child of this process counts as gone
+            if os.waitpid(pid, os.WNOHANG)[0] == pid:
+                return True
+        except ChildProcessError:
+            pass
+        time.sleep(0.05)
+    return False
+
+
+def test_two_writers_of_one_target_never_share_a_temporary_name(tmp_path):
+    target = tmp_path / "out.h5"
+    with atomic_path(target) as a, atomic_path(target) as b:
+        assert a != b and a.parent == b.parent == tmp_path
+        a.write_text("a")
+        b.write_text("b")
+    assert target.read_text() == "a"       # the last to finish (a) wins, whole
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out.h5"]
+
+
+def test_a_file_that_does_not_read_back_never_replaces_the_target(tmp_path):
+    target = tmp_path / "r.h5"
+    with atomic_h5(target, "t-1") as f:
+        f["a"] = np.arange(10.0)
+    before = target.read_bytes()
+    with pytest.raises(UnreadableOutput), atomic_path(target, check=read_back_h5) as tmp:
+        with h5py.File(tmp, "w") as f:
+            f["big"] = np.arange(1e5)
+        data = tmp.read_bytes()
+        tmp.write_bytes(data[: len(data) // 2])    # e.g. a second writer truncated it
+    assert target.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r.h5"]
+    assert read_back_h5(target) == 1
+
+
+@pytest.mark.parametrize("damage", ["empty", "random", "truncated", "text"])
+def test_a_damaged_input_file_is_refused_naming_it(tmp_path, damage):
+    good = tmp_path / "good.h5"
+    with h5py.File(good, "w") as f:
+        f["frames/000000/x"] = np.random.default_rng(0).random((2000, 2))
+    bad = tmp_path / "bad.h5"
+    data = good.read_bytes()
+    bad.write_bytes({"empty": b"", "random": np.random.default_rng(1).bytes(4096),
+                     "truncated": data[: len(data) // 3], "text": b"x,y\n1,2\n"}[damage])
+    with pytest.raises(ConfigError) as err:
+        check_input_h5(bad, "dem_h5", "dem.h5", ("frames",))
+    assert err.value.field == "dem_h5" and str(bad) in str(err.value)
+    assert check_input_h5(good, "dem_h5", "dem.h5", ("frames",)) == good
+
+
+def test_a_second_run_on_a_locked_output_is_refused_until_the_holder_dies(tmp_path):
+    out = tmp_path / "run"
+    holder = _python(f"""
+        import sys, time
+        from common.outdir import hold
+        with hold({str(out)!r}):
+            print("held", flush=True)
+            time.sleep(600)
+    """)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        with pytest.raises(OutputBusy) as err:
+            with hold(out):
+                pass
+        assert f"pid {holder.pid}" in str(err.value) and str(out) in str(err.value)
+        assert held_locks(out) == [out / ".lock"]
+        holder.kill()                          # kill -9: the kernel drops the lock
+        holder.wait()
+        with hold(out), hold(out):             # free at once, and re-entrant in a process
+            assert held_locks(out) == []
+    finally:
+        holder.kill()
+
+
+def test_an_unwritable_output_is_refused_and_nothing_is_created(tmp_path):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    with pytest.raises(ConfigError, match="is a file"):
+        check_writable(blocker / "sub" / "out", "--out")
+    with pytest.raises(ConfigError, match="this is a file"):
+        check_writable(blocker, "--out")
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o555)
+    try:   # root writes into read-only folders; sysfs refuses new files to root too
+        where = ro if not os.access(ro, os.W_OK) else Path("/sys")
+        if where == Path("/sys") and not where.is_dir():
+            pytest.skip("no read-only folder for this user")
+        with pytest.raises(ConfigError, match="writable"):
+            check_writable(where / "deep" / "out.h5", "--out", is_file=True)
+    finally:
+        ro.chmod(0o755)
+    check_writable(tmp_path / "new" / "deeper", "--out")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a_file", "ro"]
+
+
+def test_a_spawned_tool_ends_when_its_parent_is_killed_with_sigkill(tmp_path):
+    """The workflow's tools must not outlive it: the child's lifeline thread reads EOF when
+    the parent dies and ends the child (SIGTERM; the DEM checkpoints on it)."""
+    parent = _python("""
+        import sys
+        from common import lifeline
+        child = lifeline.spawn([sys.executable, "-c",
+            "import time; from common.lifeline import watch_parent; watch_parent(); "
+            "print('up', flush=True); time.sleep(600)"], stdout=sys.stdout)
+        print(child.pid, flush=True)
+        child.wait()
+    """)
+    child = int(parent.stdout.readline())
+    assert parent.stdout.readline().strip() == "up"
+    assert os.getpgid(child) == child            # its own process group
+    parent.send_signal(signal.SIGKILL)
+    parent.wait()
+    assert _gone(child, 10.0)
+
+
+def test_terminate_reaches_the_tools_process_group(tmp_path):
+    from common import lifeline
+
+    child = lifeline.spawn([sys.executable, "-c", "import subprocess, sys, time; "
+                            "p = subprocess.Popen([sys.executable, '-c', "
+                            "'import time; time.sleep(600)']); print(p.pid, flush=True); "
+                            "time.sleep(600)"], stdout=subprocess.PIPE, text=True)
+    grandchild = int(child.stdout.readline())
+    lifeline.terminate(child, grace_s=5.0)
+    lifeline.wait(child)
+    assert child.returncode == -signal.SIGTERM and _gone(grandchild, 10.0)
+
+
+def test_stale_kernel_guard_works_with_numba_cache_dir(tmp_path, monkeypatch):
+    """Under NUMBA_CACHE_DIR (the Makefile sets it) the cache lives where numba puts it,
+    and the guard still drops it when a sibling source changed."""
+    from numba.core.caching import _CacheLocator
+
+    from common.numba_cache import cache_dir, drop_stale_cache
+
+    root = tmp_path / "nc"
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(root))
+    pkg = tmp_path / "pkg"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("")
+    (pkg / "law.py").write_text("A = 1\n")
+    where = cache_dir(str(pkg / "__init__.py"))
+    assert where == root / _CacheLocator.get_suitable_cache_subpath(str(pkg / "law.py"))
+    where.mkdir(parents=True)
+    cached = where / "engine.kernel-10.py312.nbi"
+    cached.write_text("stale")
+    assert drop_stale_cache(str(pkg / "__init__.py")) and not cached.exists()
+    cached.write_text("fresh")
+    assert not drop_stale_cache(str(pkg / "__init__.py")) and cached.exists()
+    (pkg / "law.py").write_text("A = 2\n")
+    assert drop_stale_cache(str(pkg / "__init__.py")) and not cached.exists()
+    assert not (pkg / "__pycache__").exists()
