@@ -109,6 +109,9 @@ def cli_main(main: Callable[[list[str] | None], int | None]) -> Callable[[list[s
         except ConfigError as err:
             print(f"error: {err}", file=sys.stderr)
             return EXIT_CONFIG
+        except KeyboardInterrupt:
+            print("interrupted", file=sys.stderr)
+            return 130
 
     wrapped.__doc__ = main.__doc__
     return wrapped

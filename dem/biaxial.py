@@ -292,10 +292,19 @@ class BiaxialTest:
                            + ["pressure", "pressure"],
                            "name": names + ["left membrane pressure", "right membrane pressure"]}
         parts = Particles.spheres(pack.x, pack.radius, rho)
-        memb = mb.Membrane(parts.x, parts.radius, pressure=cfg["loading"]["pressure"],
-                           E_m=cfg["membrane"]["E_m"], thickness=h, platens=(BOTTOM, TOP),
-                           y_bottom=0.0, y_top=H, gap_factor=cfg["membrane"]["gap_factor"],
-                           pressure_ids=pids, walls=walls)
+        try:
+            memb = mb.Membrane(parts.x, parts.radius, pressure=cfg["loading"]["pressure"],
+                               E_m=cfg["membrane"]["E_m"], thickness=h, platens=(BOTTOM, TOP),
+                               y_bottom=0.0, y_top=H, gap_factor=cfg["membrane"]["gap_factor"],
+                               pressure_ids=pids, walls=walls)
+        except ValueError as err:   # a config whose packing no membrane can wrap
+            from common.config import ConfigError
+
+            remove_checkpoint(self.out)     # a resume would pack the same again
+            raise ConfigError("packing", pack.info.get("kind"), f"a packing two membranes "
+                              f"can wrap ({err}; cycles {pack.info.get('cycles', '-')} of "
+                              "packing.max_cycles: widen the specimen or pack longer)"
+                              ) from err
         parts.group[memb.members()] = 1
         self.spec = Specimen(dim, cfg["loading"]["pressure"], h, memb)
         dt = time_step(cfg, float(2 * pack.radius.min()), d, rho, h)

@@ -26,6 +26,7 @@ import contextlib
 import hashlib
 import json
 import signal
+import threading
 import time
 import zipfile
 from collections.abc import Iterator
@@ -60,12 +61,24 @@ def _request_stop(signum, _frame) -> None:
         signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
-def install_stop_handlers() -> None:
-    """SIGTERM and SIGINT request a checkpoint and a stop at the next history sample
-    (entry points only: the Python API keeps the interpreter's handlers)."""
+@contextlib.contextmanager
+def stop_on_signals() -> Iterator[None]:
+    """For the block, SIGTERM and SIGINT request a checkpoint and a stop at the next history
+    sample (the entry points use it; the Python API keeps the interpreter's handlers, and
+    so does a thread other than the main one, which cannot set handlers)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = {s: signal.getsignal(s) for s in (signal.SIGTERM, signal.SIGINT)}
     _stop["signal"] = None
-    signal.signal(signal.SIGTERM, _request_stop)
-    signal.signal(signal.SIGINT, _request_stop)
+    for s in old:
+        signal.signal(s, _request_stop)
+    try:
+        yield
+    finally:
+        for s, handler in old.items():
+            signal.signal(s, handler)
+        _stop["signal"] = None
 
 
 def stop_requested() -> int | None:

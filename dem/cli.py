@@ -41,7 +41,7 @@ def _parser() -> argparse.ArgumentParser:
 
 def cmd_run(a) -> int:
     from common.outdir import check_writable
-    from dem.checkpoint import CHECKPOINT, install_stop_handlers, run_hash
+    from dem.checkpoint import CHECKPOINT, run_hash, stop_on_signals
     from dem.config import load_config
 
     cfg = load_config(a.scene, quick=a.quick)          # validated: nothing written before
@@ -63,10 +63,11 @@ def cmd_run(a) -> int:
               f"{est['density']:.3g} t/mm³, I = {est['inertia_number']:.2g}, "
               f"~{est['n_shear_steps']} shearing steps -> {out}", file=sys.stderr)
         start = lambda: run_biaxial(cfg, out, show)  # noqa: E731
-    install_stop_handlers()
     if a.resume and (out / CHECKPOINT).is_file():
-        return _guard(lambda: resume_run(out, show, expect_hash=run_hash(cfg)))
-    return _guard(start)
+        want = run_hash(cfg)
+        start = lambda: resume_run(out, show, expect_hash=want)  # noqa: E731
+    with stop_on_signals():
+        return _guard(start)
 
 
 def resume_run(out_dir: str | Path, progress: bool | None = None,
@@ -173,7 +174,7 @@ def cmd_plot(a) -> int:
 def cmd_resume(a) -> int:
     from common.h5meta import input_h5
     from common.outdir import check_writable
-    from dem.checkpoint import CHECKPOINT, install_stop_handlers
+    from dem.checkpoint import CHECKPOINT, stop_on_signals
 
     d = Path(a.dir)
     if not d.is_dir():
@@ -186,8 +187,8 @@ def cmd_resume(a) -> int:
         print(f"dem: {d} is finished ({status}); nothing to resume", file=sys.stderr)
         return 0 if status == "complete" else EXIT_DIVERGED
     check_writable(d, "dir")
-    install_stop_handlers()
-    return _guard(lambda: resume_run(d, False if a.no_progress else None))
+    with stop_on_signals():
+        return _guard(lambda: resume_run(d, False if a.no_progress else None))
 
 
 @cli_main

@@ -100,18 +100,22 @@ def test_point_cloud_xdmf_declares_the_dataset_shapes(tmp_path):
 
 def test_numba_cache_dropped_when_a_sibling_source_changes(tmp_path, monkeypatch):
     """A cached kernel inlines code from sibling files; numba only checks its own file. The
-    guard deletes the package's cache when any source changed, and only then."""
+    guard deletes the package's cache when a source a kernel sees changed, and only then."""
     from common.numba_cache import drop_stale_cache
 
     monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
     pkg = tmp_path / "pkg"
     (pkg / "__pycache__").mkdir(parents=True)
     (pkg / "__init__.py").write_text("")
+    (pkg / "engine.py").write_text("import numba\nfrom .law import A\n")
     (pkg / "law.py").write_text("A = 1\n")
+    (pkg / "cli.py").write_text("B = 1\n")
     cached = pkg / "__pycache__" / "engine.kernel-10.py312.nbi"
     cached.write_text("stale")
     assert drop_stale_cache(str(pkg / "__init__.py")) and not cached.exists()
     cached.write_text("fresh")
     assert not drop_stale_cache(str(pkg / "__init__.py")) and cached.exists()
-    (pkg / "law.py").write_text("A = 2\n")  # a sibling file changed
+    (pkg / "cli.py").write_text("B = 2\n")  # no kernel sees it: the cache stays
+    assert not drop_stale_cache(str(pkg / "__init__.py")) and cached.exists()
+    (pkg / "law.py").write_text("A = 2\n")  # a file a kernel imports changed
     assert drop_stale_cache(str(pkg / "__init__.py")) and not cached.exists()

@@ -174,7 +174,9 @@ def test_stale_kernel_guard_works_with_numba_cache_dir(tmp_path, monkeypatch):
     pkg = tmp_path / "pkg"
     pkg.mkdir()
     (pkg / "__init__.py").write_text("")
+    (pkg / "engine.py").write_text("import numba\nfrom .law import A\n")
     (pkg / "law.py").write_text("A = 1\n")
+    (pkg / "cli.py").write_text("B = 1\n")
     where = cache_dir(str(pkg / "__init__.py"))
     assert where == root / _CacheLocator.get_suitable_cache_subpath(str(pkg / "law.py"))
     where.mkdir(parents=True)
@@ -183,6 +185,8 @@ def test_stale_kernel_guard_works_with_numba_cache_dir(tmp_path, monkeypatch):
     assert drop_stale_cache(str(pkg / "__init__.py")) and not cached.exists()
     cached.write_text("fresh")
     assert not drop_stale_cache(str(pkg / "__init__.py")) and cached.exists()
-    (pkg / "law.py").write_text("A = 2\n")
+    (pkg / "cli.py").write_text("B = 2\n")   # no kernel sees it: the cache stays
+    assert not drop_stale_cache(str(pkg / "__init__.py")) and cached.exists()
+    (pkg / "law.py").write_text("A = 2\n")   # a file a kernel imports changed
     assert drop_stale_cache(str(pkg / "__init__.py")) and not cached.exists()
     assert not (pkg / "__pycache__").exists()

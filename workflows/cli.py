@@ -129,7 +129,7 @@ def main(argv: list[str] | None = None) -> int:
     check_writable(out, "--out")
     # SIGTERM (a batch system, `kill`) ends the workflow as Ctrl-C does: the running tools
     # are terminated first (they checkpoint), and a rerun continues
-    signal.signal(signal.SIGTERM, _interrupt)
+    old = signal.signal(signal.SIGTERM, _interrupt)
     try:
         recs = run_stages(stages, out, force=a.force, jobs=a.jobs)
     except StageFailed as err:
@@ -140,6 +140,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"workflow: interrupted; completed stages are cached, rerun the same command "
               f"to continue ({out})", file=sys.stderr)
         return 130
+    finally:
+        signal.signal(signal.SIGTERM, old)
     total = sum(r["wall_s"] for r in recs.values())
     print(f"workflow {a.workflow} ({size}): {len(recs)} stages, {total:.0f} s of stage time; "
           f"report: {out / 'report.html'}")

@@ -1,5 +1,8 @@
 """Shared helpers of the dem tests (small specimens that run in seconds)."""
 
+import h5py
+import numpy as np
+
 from dem.config import from_dict
 
 
@@ -17,3 +20,23 @@ def small_biaxial_cfg(**over) -> dict:
         user.setdefault(key, {}).update(val) if isinstance(val, dict) else user.update(
             {key: val})
     return from_dict(user)
+
+
+def same_bits(a, b) -> None:
+    """Every dataset of two dem.h5 files equal bit for bit, and the root attributes but
+    the creation time."""
+    with h5py.File(a) as fa, h5py.File(b) as fb:
+        names = []
+        fa.visititems(lambda n, o: names.append(n) if isinstance(o, h5py.Dataset) else None)
+        other = []
+        fb.visititems(lambda n, o: other.append(n) if isinstance(o, h5py.Dataset) else None)
+        assert sorted(names) == sorted(other)
+        for n in names:
+            x, y = fa[n][()], fb[n][()]
+            if x.dtype.kind == "f":
+                assert np.array_equal(x, y, equal_nan=True), n
+            else:
+                assert np.array_equal(x, y), n
+        skip = {"created"}
+        assert {k: str(v) for k, v in fa.attrs.items() if k not in skip} == \
+            {k: str(v) for k, v in fb.attrs.items() if k not in skip}

@@ -13,7 +13,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
-from dem_helpers import small_biaxial_cfg
+from dem_helpers import same_bits, small_biaxial_cfg
 
 from dem.biaxial import build_packing, run_biaxial
 from dem.checkpoint import CHECKPOINT, EXIT_PAUSED, SNAPSHOT
@@ -68,7 +68,7 @@ def test_resume_refuses_a_damaged_checkpoint(tmp_path, capsys, damage):
     np.savez(good, meta=np.array("{}"), **{"sim/x": np.zeros((400, 2))})
     _damaged(d / CHECKPOINT, damage, good)
     _exit2(["resume", str(d), "--no-progress"], capsys, d / CHECKPOINT)
-    assert sorted(p.name for p in d.iterdir()) == [CHECKPOINT]
+    assert sorted(p.name for p in d.iterdir()) == [".lock", CHECKPOINT]   # nothing else
 
 
 # ------------------------------------------------------------------ file scenes
@@ -261,26 +261,6 @@ def _dem(*args) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-m", "dem", *map(str, args)], cwd=ROOT,
                             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                             text=True)
-
-
-def same_bits(a: Path, b: Path) -> None:
-    """Every dataset of two dem.h5 files equal bit for bit, and the root attributes but
-    the creation time."""
-    with h5py.File(a) as fa, h5py.File(b) as fb:
-        names = []
-        fa.visititems(lambda n, o: names.append(n) if isinstance(o, h5py.Dataset) else None)
-        other = []
-        fb.visititems(lambda n, o: other.append(n) if isinstance(o, h5py.Dataset) else None)
-        assert sorted(names) == sorted(other)
-        for n in names:
-            x, y = fa[n][()], fb[n][()]
-            if x.dtype.kind == "f":
-                assert np.array_equal(x, y, equal_nan=True), n
-            else:
-                assert np.array_equal(x, y), n
-        skip = {"created"}
-        assert {k: str(v) for k, v in fa.attrs.items() if k not in skip} == \
-            {k: str(v) for k, v in fb.attrs.items() if k not in skip}
 
 
 def kill_and_resume(tmp_path, cfg: dict, kills: int, seed: int) -> list[str]:
