@@ -38,11 +38,10 @@ from dem import membrane as mb
 from dem.checkpoint import (
     SNAPSHOT,
     CheckpointClock,
-    Paused,
+    checkpoint_when_due,
     remove_checkpoint,
     run_folder,
     run_hash,
-    stop_requested,
     write_checkpoint,
 )
 from dem.config import contact_params, public
@@ -455,11 +454,7 @@ class BiaxialTest:
 
     # ---- checkpoint
     def maybe_checkpoint(self, force: bool = False) -> None:
-        """A checkpoint when due (CheckpointClock); then stop if a stop was requested."""
-        if self.clock.due(self.sim.step_count, force):
-            self.checkpoint()
-        if stop_requested() is not None:
-            raise Paused(stop_requested(), self.sim.step_count, self.out)
+        checkpoint_when_due(self.clock, self.sim.step_count, self.checkpoint, self.out, force)
 
     def checkpoint(self) -> Path:
         sim, spec = self.sim, self.spec
@@ -483,7 +478,7 @@ class BiaxialTest:
 
     def packing_checkpoint(self, step: int, state) -> None:
         """packing.inflate's hook after each growth cycle: `state()` is the packing's."""
-        if self.clock.due(step):
+        def save():
             st = state()
             arrays = {f"sim/{k}": np.asarray(v) for k, v in st.pop("sim").items()}
             arrays.update(_pack_arrays(st))
@@ -491,8 +486,7 @@ class BiaxialTest:
                     "stage": "packing",
                     "packing": {k: v for k, v in st.items() if not isinstance(v, np.ndarray)}}
             write_checkpoint(self.out, meta, arrays)
-        if stop_requested() is not None:
-            raise Paused(stop_requested(), step, self.out)
+        checkpoint_when_due(self.clock, step, save, self.out)
 
     @classmethod
     def from_checkpoint(cls, meta: dict, g: dict, out_dir, progress=None) -> BiaxialTest:

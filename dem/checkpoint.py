@@ -103,6 +103,15 @@ class CheckpointClock:
         return False
 
 
+def checkpoint_when_due(clock: CheckpointClock, step: int, save, out: Path,
+                        force: bool = False) -> None:
+    """save() when the clock says so, then stop (Paused) if a stop was requested."""
+    if clock.due(step, force):
+        save()
+    if stop_requested() is not None:
+        raise Paused(stop_requested(), step, out)
+
+
 def file_digest(path: str | Path) -> str:
     h = hashlib.sha256()
     with open(path, "rb") as f:

@@ -24,16 +24,7 @@ import numpy as np
 
 from common.config import ConfigError
 from common.h5meta import input_h5
-from dem.checkpoint import (
-    SNAPSHOT,
-    CheckpointClock,
-    Paused,
-    remove_checkpoint,
-    run_folder,
-    run_hash,
-    stop_requested,
-    write_checkpoint,
-)
+from dem import checkpoint as ck
 from dem.config import contact_params, public
 
 TOUCH_TOL = 1e-9     # relative overlap below which two grains only touch (round-off)
@@ -218,7 +209,7 @@ class SceneRun:
     def __init__(self, cfg: dict, out_dir: str | Path, progress: bool | None = None):
         self.cfg, self.out = cfg, Path(out_dir)
         self.show = cfg["output"]["progress"] if progress is None else progress
-        self.hash = run_hash(cfg)
+        self.hash = ck.run_hash(cfg)
 
     def prepare(self) -> SceneRun:
         """Read and check every input (ConfigError) before anything is written."""
@@ -238,7 +229,7 @@ class SceneRun:
         if not hasattr(self, "sim"):
             self.prepare()
         self.hist = {k: [] for k in HISTORY_FIELDS + SCENE_HISTORY}
-        self.clock = CheckpointClock(self.cfg["output"])
+        self.clock = ck.CheckpointClock(self.cfg["output"])
         self.open_writer()
         self.record()
         self.frame()
@@ -271,8 +262,8 @@ class SceneRun:
         for k, v in groups["hist"].items():   # rows of (momenta) vectors or scalars
             arr = np.asarray(v, dtype=float)
             run.hist[k] = list(arr) if arr.ndim == 2 else [float(a) for a in np.atleast_1d(arr)]
-        run.clock = CheckpointClock(run.cfg["output"], run.sim.step_count)
-        run.open_writer(resume=(Path(out_dir) / SNAPSHOT, meta["n_frames"]))
+        run.clock = ck.CheckpointClock(run.cfg["output"], run.sim.step_count)
+        run.open_writer(resume=(Path(out_dir) / ck.SNAPSHOT, meta["n_frames"]))
         return run
 
     def checkpoint(self) -> None:
@@ -280,7 +271,7 @@ class SceneRun:
         arrays.update({f"hist/{k}": np.asarray(v, dtype=float) for k, v in self.hist.items()})
         meta = {"scene": "file", "config": self.cfg, "config_hash": self.hash,
                 "thickness": self.h, "n_steps": self.n_steps}
-        write_checkpoint(self.out, meta, arrays, self.writer)
+        ck.write_checkpoint(self.out, meta, arrays, self.writer)
 
     def record(self) -> None:
         sim, hist = self.sim, self.hist
@@ -331,20 +322,17 @@ class SceneRun:
                 if sim.step_count % frame_every == 0 or sim.step_count == n_steps:
                     self.frame()
                 if recorded and sim.step_count < n_steps:
-                    if clock.due(sim.step_count):
-                        self.checkpoint()
-                    if stop_requested() is not None:
-                        raise Paused(stop_requested(), sim.step_count, self.out)
+                    ck.checkpoint_when_due(clock, sim.step_count, self.checkpoint, self.out)
                 prog.update(sim.step_count)
         except DivergenceError as err:
             self.writer.close(self.hist, status=f"diverged: {err}")
-            remove_checkpoint(self.out)
+            ck.remove_checkpoint(self.out)
             raise
         except BaseException:   # interrupted: continued from the last checkpoint
             self.writer.abandon()
             raise
         path = self.writer.close(self.hist, status="complete")
-        remove_checkpoint(self.out)     # a finished run is not resumed
+        ck.remove_checkpoint(self.out)     # a finished run is not resumed
         return path
 
 
@@ -353,5 +341,5 @@ def run_scene(cfg: dict, out_dir: str | Path, progress: bool | None = None,
     """The scene in out_dir (locked for the run; an old checkpoint there is deleted);
     `run`: an already prepared SceneRun of cfg."""
     run = run or SceneRun(cfg, out_dir, progress).prepare()
-    with run_folder(out_dir, fresh=True):
+    with ck.run_folder(out_dir, fresh=True):
         return run.start().run()

@@ -98,19 +98,32 @@ def test_point_cloud_xdmf_declares_the_dataset_shapes(tmp_path):
             assert tuple(int(k) for k in item.get("Dimensions").split()) == f[path].shape
 
 
-def test_numba_cache_dropped_when_a_sibling_source_changes(tmp_path, monkeypatch):
+@pytest.mark.parametrize("cache_dir_env", [False, True])
+def test_numba_cache_dropped_when_a_sibling_source_changes(tmp_path, monkeypatch,
+                                                          cache_dir_env):
     """A cached kernel inlines code from sibling files; numba only checks its own file. The
-    guard deletes the package's cache when a source a kernel sees changed, and only then."""
-    from common.numba_cache import drop_stale_cache
+    guard deletes the package's cache when a source a kernel sees changed, and only then;
+    with NUMBA_CACHE_DIR (the Makefile sets it) too, where numba's own naming puts it."""
+    from numba.core.caching import _CacheLocator
 
-    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    from common.numba_cache import cache_dir, drop_stale_cache
+
+    root = tmp_path / "nc"
+    if cache_dir_env:
+        monkeypatch.setenv("NUMBA_CACHE_DIR", str(root))
+    else:
+        monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
     pkg = tmp_path / "pkg"
-    (pkg / "__pycache__").mkdir(parents=True)
+    pkg.mkdir()
     (pkg / "__init__.py").write_text("")
     (pkg / "engine.py").write_text("import numba\nfrom .law import A\n")
     (pkg / "law.py").write_text("A = 1\n")
     (pkg / "cli.py").write_text("B = 1\n")
-    cached = pkg / "__pycache__" / "engine.kernel-10.py312.nbi"
+    where = cache_dir(str(pkg / "__init__.py"))
+    assert where == (root / _CacheLocator.get_suitable_cache_subpath(str(pkg / "law.py"))
+                     if cache_dir_env else pkg / "__pycache__")
+    where.mkdir(parents=True)
+    cached = where / "engine.kernel-10.py312.nbi"
     cached.write_text("stale")
     assert drop_stale_cache(str(pkg / "__init__.py")) and not cached.exists()
     cached.write_text("fresh")

@@ -1,6 +1,6 @@
 """Data-integrity building blocks in common/: unique temporary names, read-back before a
 file is marked done, the output lock, write checks that write nothing, child processes that
-end with their parent, and the stale-kernel guard under NUMBA_CACHE_DIR."""
+end with their parent."""
 
 import os
 import signal
@@ -160,33 +160,3 @@ def test_terminate_reaches_the_tools_process_group(tmp_path):
     lifeline.terminate(child, grace_s=5.0)
     lifeline.wait(child)
     assert child.returncode == -signal.SIGTERM and _gone(grandchild, 10.0)
-
-
-def test_stale_kernel_guard_works_with_numba_cache_dir(tmp_path, monkeypatch):
-    """Under NUMBA_CACHE_DIR (the Makefile sets it) the cache lives where numba puts it,
-    and the guard still drops it when a sibling source changed."""
-    from numba.core.caching import _CacheLocator
-
-    from common.numba_cache import cache_dir, drop_stale_cache
-
-    root = tmp_path / "nc"
-    monkeypatch.setenv("NUMBA_CACHE_DIR", str(root))
-    pkg = tmp_path / "pkg"
-    pkg.mkdir()
-    (pkg / "__init__.py").write_text("")
-    (pkg / "engine.py").write_text("import numba\nfrom .law import A\n")
-    (pkg / "law.py").write_text("A = 1\n")
-    (pkg / "cli.py").write_text("B = 1\n")
-    where = cache_dir(str(pkg / "__init__.py"))
-    assert where == root / _CacheLocator.get_suitable_cache_subpath(str(pkg / "law.py"))
-    where.mkdir(parents=True)
-    cached = where / "engine.kernel-10.py312.nbi"
-    cached.write_text("stale")
-    assert drop_stale_cache(str(pkg / "__init__.py")) and not cached.exists()
-    cached.write_text("fresh")
-    assert not drop_stale_cache(str(pkg / "__init__.py")) and cached.exists()
-    (pkg / "cli.py").write_text("B = 2\n")   # no kernel sees it: the cache stays
-    assert not drop_stale_cache(str(pkg / "__init__.py")) and cached.exists()
-    (pkg / "law.py").write_text("A = 2\n")   # a file a kernel imports changed
-    assert drop_stale_cache(str(pkg / "__init__.py")) and not cached.exists()
-    assert not (pkg / "__pycache__").exists()
