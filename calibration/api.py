@@ -33,6 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
+from common import lifeline
 from common.config import ConfigError, check_choice, check_number, deep_merge
 from common.h5meta import atomic_write_text, jsonable
 
@@ -41,6 +42,7 @@ from .moduli import band_mask, fit_cosserat_moduli
 from .onset import band_onset, collapse_strain, compared_frame, strain_concentration
 
 RULES = ("inverse", "fixed", "grain_diameter")
+EXIT_PAUSED = 4      # a tool stopped by SIGTERM after its checkpoint
 TOP_PLATENS = ("dem", "rough", "smooth")
 DEFAULTS = {
     "onset": {"rev_size": 1.0, "persist": 2, "min_rise": 1.5},
@@ -204,10 +206,14 @@ def run_fem(config: dict, out: Path, ranks: int = 1, log=print) -> Path:
     with CORES.take(ranks), (out / "log.txt").open("a") as fh:
         fh.write("$ " + " ".join(cmd) + "\n")
         fh.flush()
-        p = subprocess.run(cmd, stdout=fh, stderr=subprocess.STDOUT, env=env)
-    if p.returncode not in (0, 3) or not (out / "fem.h5").is_file():
+        # its own process group, ended with this process (a killed workflow leaves no FEM)
+        code = lifeline.wait(lifeline.spawn(cmd, stdout=fh, stderr=subprocess.STDOUT,
+                                            env=env))
+    if code == EXIT_PAUSED or code < 0:     # stopped by a signal after its checkpoint
+        raise KeyboardInterrupt(f"micropolar_fem stopped ({code}) in {out}")
+    if code not in (0, 3) or not (out / "fem.h5").is_file():
         tail = "".join((out / "log.txt").read_text().splitlines(keepends=True)[-12:])
-        raise RuntimeError(f"micropolar_fem exited with {p.returncode} in {out}:\n{tail}")
+        raise RuntimeError(f"micropolar_fem exited with {code} in {out}:\n{tail}")
     return out
 
 
