@@ -67,6 +67,12 @@ def _validate(a) -> dict:
     if a.configuration not in ("current", "reference"):
         raise ConfigError("configuration", a.configuration, "current, reference")
     fem_h5 = fem / "fem.h5" if fem.is_dir() else fem
+    from common.h5meta import input_h5
+
+    from .fields import check_format
+    for field, path, kind in (("homog_h5", a.homog_h5, "homog"), ("fem_out", fem_h5, "fem")):
+        with input_h5(path, field, f"{kind}.h5") as f:   # before --out is made
+            check_format(f, path, kind)
     for field, path, group, value in (("dem_frame", a.homog_h5, "frames", a.dem_frame),
                                       ("fem_step", fem_h5, "steps", a.fem_step)):
         _check_stored(field, path, group, value)

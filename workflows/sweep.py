@@ -27,7 +27,7 @@ import numpy as np
 from common.config import ConfigError
 from common.h5meta import atomic_write_text
 
-from .paper import CODE, HOMOG, ROOT, dem_scene, stage_dem, stage_homog
+from .paper import CODE, ROOT, dem_scene, stage_dem, stage_homog, stage_locate
 from .stages import Stage, run_stages
 
 PARAMS = ("pressure", "polydispersity", "rev_size")
@@ -45,15 +45,17 @@ def case_stages(param: str, value: float, size: str) -> list[Stage]:
         return [Stage("dem", stage_dem, {"scene": scene}, code=CODE["dem"])]
     if param == "rev_size":
         return [Stage("homog_mono2d", stage_homog,
-                      {"dem": "dem_mono2d", **HOMOG[size], "rev_size": float(value)},
-                      deps=("dem_mono2d",), code=CODE["homog"])]
+                      {"dem": "dem_mono2d", "locate": "locate_mono2d", "rev_size": float(value)},
+                      deps=("dem_mono2d", "locate_mono2d"), code=CODE["homog"])]
     raise ConfigError("param", param, ", ".join(PARAMS))
 
 
 def shared_stages(param: str, size: str) -> list[Stage]:
-    if param == "rev_size":
+    if param == "rev_size":   # one DEM run and its compared frame, homogenised per case
         return [Stage("dem_mono2d", stage_dem, {"scene": dem_scene("biaxial-2d-mono", size)},
-                      code=CODE["dem"])]
+                      code=CODE["dem"]),
+                Stage("locate_mono2d", stage_locate, {"dem": "dem_mono2d"},
+                      deps=("dem_mono2d",), code=CODE["locate"])]
     return []
 
 
@@ -71,18 +73,19 @@ def run_case(args) -> dict:
         recs.update(_run_with_inputs(st, out, pre))
     row = {"param": param, "value": value, "rank": _rank()}
     if "dem" in recs:
+        from dem.plot import band_inclination
         s = recs["dem"]["summary"]
-        row.update({k: s.get(k) for k in ("phi_peak_deg", "psi_deg", "peak_deviator",
+        row.update({k: s.get(k) for k in ("phi_peak_deg", "psi_end_deg", "peak_deviator",
                                           "n_particles")})
-        row["band_angle_deg"] = (s.get("band") or {}).get("angle_deg")
-        row["band_sigma_deg"] = (s.get("band") or {}).get("sigma_deg")
+        b = band_inclination(Path(recs["dem"]["dir"]) / "dem.h5")   # particle rotations
+        row["band_angle_deg"], row["band_width"] = b["current"], b["width"]
         row["wall_s"] = recs["dem"]["wall_s"]
     if "homog_mono2d" in recs:
-        from comparison.compare import find_band
+        from comparison.compare import band_width
         from comparison.fields import read_homog
         h = Path(recs["homog_mono2d"]["dir"]) / "homog.h5"
         st = read_homog(h)
-        b, err = find_band(st, "rotation", n_boot=50)
+        b, err = band_width(st)
         row.update({"band_angle_deg": b.angle_deg if b else None,
                     "band_width": b.width if b else None,
                     "couple_stress_rms": float(np.sqrt(np.nanmean(st.fields["M"] ** 2))),

@@ -19,10 +19,13 @@ def cli(*args, **kw):
 def test_list_and_status(tmp_path):
     p = cli("list")
     assert p.returncode == 0
-    for st in ("dem_mono2d", "homog_mono2d", "calibrate", "fem", "compare", "report"):
-        assert st in p.stdout
+    from workflows.paper import paper_stages
+    names = [st.name for st in paper_stages("tiny")]
+    for st in ("dem_mono2d", "locate_mono2d", "homog_mono2d", "calibrate_mono2d",
+               "compare_poly2d", "revstudy_mono2d", "verdict", "report"):
+        assert st in names and st in p.stdout
     s = cli("status", "--size", "tiny", "--out", str(tmp_path))
-    assert s.returncode == 0 and s.stdout.count("missing") == 9
+    assert s.returncode == 0 and s.stdout.count("missing") == len(names)
 
 
 @pytest.mark.parametrize("args,field", [
@@ -30,12 +33,15 @@ def test_list_and_status(tmp_path):
     (("run", "paper", "--size", "huge"), "--size"),
     (("run", "paper", "--quick", "--force", "nothing"), "--force"),
     (("run", "paper", "--quick", "-j", "0"), "--jobs"),
-    (("run", "paper", "--quick", "--set", "calibrate.internal_length=width"),
-     "calibrate.internal_length"),
-    (("run", "paper", "--quick", "--set", "calibrate.band_width_per_length=-3"),
-     "calibrate.band_width_per_length"),
-    (("run", "paper", "--quick", "--set", "calibrte.min_h=0.4"), "calibrte"),
-    (("run", "paper", "--quick", "--set", "calibrate"), "--set"),
+    (("run", "paper", "--quick", "--set",
+      "calibrate_mono2d.calibration.internal_length.rule=width"),
+     "calibrate_mono2d.calibration.internal_length.rule"),
+    (("run", "paper", "--quick", "--set",
+      "calibrate_poly2d.calibration.internal_length.tol=-3"),
+     "calibrate_poly2d.calibration.internal_length.tol"),
+    (("run", "paper", "--quick", "--set", "calibrte_mono2d.calibration.mesh.min_h=0.4"),
+     "calibrte_mono2d"),
+    (("run", "paper", "--quick", "--set", "calibrate_mono2d"), "--set"),
     (("sweep", "gravity", "--values", "1"), "param"),
     (("sweep", "pressure", "--values", "-5"), "--values"),
     (("sweep", "pressure", "--values", "a,b"), "--values"),
@@ -66,9 +72,14 @@ def test_set_overrides_reach_the_stage_config():
     from workflows.cli import parse_sets
     from workflows.paper import paper_stages
 
-    ov = parse_sets(["calibrate.min_h=0.4", "calibrate.internal_length=grain_diameter",
-                     "calibrate.fit_softening=true", "fem.quick=false"])
-    assert ov == {"calibrate": {"min_h": 0.4, "internal_length": "grain_diameter",
-                                "fit_softening": True}, "fem": {"quick": False}}
-    cal = next(s for s in paper_stages("quick", ov) if s.name == "calibrate").config
-    assert cal["min_h"] == 0.4 and cal["internal_length"] == "grain_diameter"
+    ov = parse_sets(["calibrate_mono2d.calibration.mesh.min_h=0.4",
+                     "calibrate_mono2d.calibration.internal_length.rule=grain_diameter",
+                     "compare_poly2d.own_band_cuts=false"])
+    assert ov == {"calibrate_mono2d": {"calibration": {
+        "mesh": {"min_h": 0.4}, "internal_length": {"rule": "grain_diameter"}}},
+        "compare_poly2d": {"own_band_cuts": False}}
+    stages = {s.name: s.config for s in paper_stages("quick", ov)}
+    cal = stages["calibrate_mono2d"]["calibration"]
+    assert cal["mesh"]["min_h"] == 0.4 and cal["internal_length"]["rule"] == "grain_diameter"
+    assert stages["calibrate_poly2d"]["calibration"]["mesh"]["min_h"] == 0.5   # the default
+    assert stages["compare_poly2d"]["own_band_cuts"] is False

@@ -22,8 +22,8 @@ def test_scene_override_typo_is_rejected_naming_the_field():
 
 def test_stage_override_typo_is_rejected_naming_the_stage():
     with pytest.raises(ConfigError) as e:
-        paper.paper_stages("tiny", {"compare": {"cutt": "normal"}})
-    assert e.value.field == "compare.cutt"
+        paper.paper_stages("tiny", {"compare_mono2d": {"cutt": "normal"}})
+    assert e.value.field == "compare_mono2d.cutt"
 
 
 @pytest.mark.parametrize("jobs,expect", [(2, "1"), (1, "inherited")])

@@ -96,10 +96,11 @@ def test_every_stage_ran_and_outputs_obey_the_contracts(run):
         assert f.attrs["reference"] == str(int(n1))
         assert all(g.attrs["reference_frame"] == int(n1) for g in f["frames"].values())
     # the fit must reproduce the DEM's friction and dilatancy at the calibration point to
-    # its tolerances (0.05°, 0.1°)
-    assert cal["fit_converged"], cal
+    # its tolerances (0.05°, 0.1°); a DEM still compacting there (ψ < 0, the tiny run's 1 %
+    # of strain) gets the model's least dilatancy, isochoric flow (ψ2 = 0: ψ = 0)
     assert abs(cal["phi_deg"] - cal["phi_target_deg"]) < 0.06
-    assert abs(cal["psi_deg"] - cal["psi_target_deg"]) < 0.11
+    assert abs(cal["psi_deg"] - max(cal["psi_target_deg"], 0.0)) < 0.11
+    assert cal["fit_converged"] or cal["psi_target_deg"] < 0
     for it in cal["internal_length"]["iterations"]:
         assert (out / "calibrate_mono2d" / it["dir"] / "fem.toml").is_file()
     m = json.loads((out / "compare_mono2d" / "metrics.json").read_text())
