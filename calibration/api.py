@@ -63,7 +63,10 @@ DEFAULTS = {
 
 def validate(cfg: dict) -> dict:
     """Defaults merged and every field checked (ConfigError names it) before any work."""
-    c = deep_merge(DEFAULTS, cfg or {}, "calibration.")
+    cfg = dict(cfg or {})
+    over = cfg.pop("overrides", {})    # FEM sections: the FEM's validation checks them
+    c = deep_merge(DEFAULTS, cfg, "calibration.")
+    c["overrides"] = over
     w = {"calibration": c}
     check_number(w, "calibration.onset.rev_size", lo=0.5, hi=10)
     check_number(w, "calibration.onset.persist", lo=1, hi=10, integer=True)

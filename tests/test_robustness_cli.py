@@ -137,8 +137,11 @@ def test_fem_run_refuses_an_unwritable_out(tmp_path, capsys):
     ("dem_mono2d.scene.material.E_n=-1", "dem_mono2d.scene.material.E_n"),
     ("dem_poly2d.scene.packing.d_min=0", "dem_poly2d.scene.packing.d_min"),
     ("homog_mono2d.rev_size=0.1", "homog_mono2d.rev_size"),
-    ("calibrate.fem.loading.n_steps=0", "calibrate.fem.loading.n_steps"),
-    ("compare.cut='diagonal'", "compare.cut"),
+    ("calibrate_mono2d.calibration.fem.n_steps=0",
+     "calibrate_mono2d.calibration.fem.n_steps"),
+    ("calibrate_poly2d.calibration.overrides.loading.n_steps=0",
+     "calibrate_poly2d.calibration.overrides.loading.n_steps"),
+    ("compare_mono2d.cut='diagonal'", "compare_mono2d.cut"),
 ])
 def test_workflow_validates_every_stage_config_before_any_stage(tmp_path, capsys, setting,
                                                                 field):

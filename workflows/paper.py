@@ -370,7 +370,16 @@ def paper_stages(size: str = "quick", overrides: dict | None = None,
         o = dict(o)
         if "fn" in o:
             st.fn = o.pop("fn")
+        # FEM sections for the calibration's FEM runs: any keys, checked by the FEM's own
+        # validation (validate_stage_configs), not against the (empty) default table
+        fem_over = None
+        if isinstance(o.get("calibration"), dict) and "overrides" in o["calibration"]:
+            o["calibration"] = dict(o["calibration"])
+            fem_over = o["calibration"].pop("overrides")
         st.config = deep_merge(st.config, o, st.name + ".")
+        if fem_over is not None:
+            cal = st.config["calibration"]
+            cal["overrides"] = {**cal.get("overrides", {}), **fem_over}
     validate_stage_configs(stages)
     return stages
 

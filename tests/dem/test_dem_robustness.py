@@ -15,11 +15,11 @@ import numpy as np
 import pytest
 from dem_helpers import same_bits, small_biaxial_cfg
 
+from common.tomlw import dumps
 from dem.biaxial import build_packing, run_biaxial
 from dem.checkpoint import CHECKPOINT, EXIT_PAUSED, SNAPSHOT
 from dem.cli import main
 from dem.config import from_dict
-from workflows.tomlw import dumps
 
 ROOT = Path(__file__).resolve().parents[2]
 
