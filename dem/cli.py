@@ -41,7 +41,7 @@ def _parser() -> argparse.ArgumentParser:
 
 def cmd_run(a) -> int:
     from common.outdir import check_writable
-    from dem.checkpoint import CHECKPOINT, run_hash, stop_on_signals
+    from dem.checkpoint import CHECKPOINT, load_checkpoint, run_hash, stop_on_signals
     from dem.config import load_config
 
     cfg = load_config(a.scene, quick=a.quick)          # validated: nothing written before
@@ -49,6 +49,10 @@ def cmd_run(a) -> int:
                                                            + ("-quick" if a.quick else ""))
     check_writable(out, "--out")
     show = False if a.no_progress else None
+    want = run_hash(cfg)
+    resume = a.resume and (out / CHECKPOINT).is_file()
+    if resume:
+        load_checkpoint(out, expect_hash=want)         # refused before any work
     if cfg["scene"] == "file":
         from dem.scene_file import SceneRun, run_scene
 
@@ -63,8 +67,7 @@ def cmd_run(a) -> int:
               f"{est['density']:.3g} t/mm³, I = {est['inertia_number']:.2g}, "
               f"~{est['n_shear_steps']} shearing steps -> {out}", file=sys.stderr)
         start = lambda: run_biaxial(cfg, out, show)  # noqa: E731
-    if a.resume and (out / CHECKPOINT).is_file():
-        want = run_hash(cfg)
+    if resume:
         start = lambda: resume_run(out, show, expect_hash=want)  # noqa: E731
     with stop_on_signals():
         return _guard(start)

@@ -75,7 +75,7 @@ def test_resume_refuses_a_damaged_checkpoint(tmp_path, capsys, damage):
 def _scene(tmp_path, rows: str, **file_keys) -> Path:
     (tmp_path / "grains.csv").write_text("x,y,radius,density\n" + rows)
     cfg = {"scene": "file", "dim": 2,
-           "file": {"particles": "grains.csv", "duration": 2e-5, "n_frames": 2, **file_keys},
+           "file": {"particles": "grains.csv", "duration": 1e-9, "n_frames": 2, **file_keys},
            "output": {"progress": False}}
     path = tmp_path / "scene.toml"
     path.write_text(dumps(cfg))
@@ -202,6 +202,7 @@ def test_a_checkpoint_is_resumed_only_into_its_own_config(tmp_path, capsys, monk
     monkeypatch.setattr(bx, "build_packing", killed_packing)
     with pytest.raises(_Stop):
         main(["run", str(b_path), "--out", str(out), "--no-progress"])
+    capsys.readouterr()
     assert not (out / CHECKPOINT).exists() and not (out / SNAPSHOT).exists()
     _exit2(["resume", str(out)], capsys, "checkpoint.npz")
 
@@ -210,7 +211,7 @@ def test_a_changed_input_file_refuses_the_resume(tmp_path, capsys):
     from dem.config import load_config
     from dem.scene_file import SceneRun
 
-    scene = _scene(tmp_path, GRAINS.replace("1.0,0", "1.5,0"), duration=1e-3)
+    scene = _scene(tmp_path, GRAINS.replace("1.0,0", "1.5,0"))
     cfg = load_config(scene)
     cfg["output"]["checkpoint_every"] = 100
     run = SceneRun(cfg, tmp_path / "out", progress=False).start()
