@@ -164,6 +164,11 @@ def run_stages(stages: list[Stage], out: str | Path, force=(), jobs: int = 1,
     `jobs` > 1 runs stages whose inputs are ready concurrently (a thread per stage; the
     stages themselves are subprocesses), e.g. the three DEM runs of the paper workflow."""
     out = Path(out).resolve()     # the stage tools run with the repository as cwd
+    names = [s.name for s in stages]
+    for f in force:
+        if f not in names:
+            from common.config import ConfigError
+            raise ConfigError("--force", f, "one of " + ", ".join(names))
     with hold(out, "--out"):
         return _run_stages(stages, out, force, jobs, log)
 
@@ -178,10 +183,6 @@ def _stage_folder_free(sdir: Path, log) -> None:
 def _run_stages(stages, out: Path, force, jobs, log) -> dict[str, dict]:
     log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
     names = [s.name for s in stages]
-    for f in force:
-        if f not in names:
-            from common.config import ConfigError
-            raise ConfigError("--force", f, "one of " + ", ".join(names))
     keys: dict[str, str] = {}
     todo: set[str] = set()
     records: dict[str, dict] = {}

@@ -44,7 +44,7 @@ def test_kill_9_of_the_workflow_ends_its_tools_and_a_rerun_continues(tmp_path):
     assert pid != wf.pid and _alive(pid)
     wf.send_signal(signal.SIGKILL)
     wf.wait()
-    end = time.monotonic() + 60
+    end = time.monotonic() + 150     # its next history sample, at most GRACE_S
     while _alive(pid) and time.monotonic() < end:
         time.sleep(0.1)
     assert not _alive(pid), "the DEM tool outlived the killed workflow"

@@ -247,6 +247,8 @@ def test_a_dem_run_stopped_with_a_diagnosis_is_kept_not_rerun(tmp_path, monkeypa
     from wf_helpers import write_dem_h5
 
     import workflows.paper as paper
+    from dem.checkpoint import run_hash
+    from dem.config import load_config
     from workflows.stages import StageContext
 
     calls = []
@@ -256,6 +258,7 @@ def test_a_dem_run_stopped_with_a_diagnosis_is_kept_not_rerun(tmp_path, monkeypa
         write_dem_h5(ctx.dir / "dem.h5")
         with h5py.File(ctx.dir / "dem.h5", "a") as f:
             f.attrs["status"] = "diverged: membrane failure at step 22200"
+            f.attrs["config_hash"] = run_hash(load_config(ctx.dir / "scene.toml"))
         return 3
 
     monkeypatch.setattr(paper, "run_tool", fake_tool)
