@@ -247,6 +247,8 @@ def test_a_dem_run_stopped_with_a_diagnosis_is_kept_not_rerun(tmp_path, monkeypa
     from wf_helpers import write_dem_h5
 
     import workflows.paper as paper
+    from dem.checkpoint import run_hash
+    from dem.config import load_config
     from workflows.stages import StageContext
 
     calls = []
