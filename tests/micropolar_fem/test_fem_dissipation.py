@@ -215,5 +215,9 @@ def test_biaxial_energy_balance(tmp_path):
         grid = np.array([f["steps"][k]["dissipation"][:] for k in steps])
         probe = f["probes/centre/dissipation"][:, 0]
     assert np.all(grid[0] == 0) and grid[-1].max() > 0
+    from comparison.fields import read_fem  # the reader of format 1 takes 1.1 unchanged
+
+    state = read_fem(tmp_path)
+    assert np.array_equal(state.fields["dissipation"], grid[-1])
     assert np.all(np.diff(grid, axis=0) >= -1e-12 * grid.max())
     assert probe[0] == 0 and np.all(np.diff(probe) >= -1e-12 * grid.max())

@@ -138,10 +138,11 @@ def test_failed_run_leaves_no_partial_result(tmp_path, monkeypatch):
 
 def test_failure_after_a_checkpoint_keeps_what_resumes(tmp_path, monkeypatch):
     """With a checkpoint the field files and fem.h5 (complete = false) stay, and a resume
-    finishes the run with the same load curve as an uninterrupted one."""
+    finishes the run with the same load curve and probe history as an uninterrupted one."""
     from micropolar_fem.run import run
 
-    user = dict(ELASTIC, output={"grid_spacing": 4.0, "checkpoint_every": 2})
+    user = dict(ELASTIC, output={"grid_spacing": 4.0, "checkpoint_every": 2},
+                probes={"mid": {"line": [[0.0, 40.0], [40.5, 40.0]], "n": 7}})
     full = run(build_config(user), tmp_path / "ref", verbose=False)
     _failing_writes(monkeypatch, 4)  # step 3, after the checkpoint of step 2
     out = tmp_path / "o"
@@ -154,3 +155,7 @@ def test_failure_after_a_checkpoint_keeps_what_resumes(tmp_path, monkeypatch):
     res = run(build_config(user), out, verbose=False, resume=True)
     assert res.completed
     assert np.array_equal(res.curve["axial_stress"], full.curve["axial_stress"])
+    with h5py.File(out / "fem.h5") as f, h5py.File(tmp_path / "ref/fem.h5") as g:
+        assert f["probes/mid/T"].shape == (5, 7, 2, 2)
+        for k in ("T", "u", "step"):
+            assert np.array_equal(f["probes/mid"][k][:], g["probes/mid"][k][:]), k
