@@ -38,27 +38,24 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from benchmarks.dem_common import sample_load, write_results  # noqa: E402
 from benchmarks.dem_peers import STEPS, make_sim  # noqa: E402
 from dem.contact_laws import particle_contact_forces  # noqa: E402
-from dem.integrator import gather_kicks  # noqa: E402
+from dem.integrator import Kicks, gather_kicks  # noqa: E402
 
 DATA = Path("/tmp/dem-peers-data")
 
 
 @njit(cache=True)
-def _loop_contacts(K, x, v, om, radius, mass, gravity, has_g, prm, friction, dt, nl, hist,
-                   walls, whist, force, torque, work, cwf):
+def _loop_contacts(K, law, fp, a):
     for _ in range(K):
-        particle_contact_forces(x, v, om, radius, mass, gravity, has_g, prm, friction, dt,
-                                True, nl, hist, walls, whist, force, torque, work, cwf)
+        particle_contact_forces(a.p, law, fp, a.nl, a.hist, a.walls, a.whist, a.out,
+                                a.chunk_wf)
 
 
 @njit(cache=True)
-def _loop_gather(K, integrate, drift, tr_row, tr_slot, incoming, state, fj, tqj, x, v, om, phi,
-                 quat, force, torque, hm, hi, dt, xb, rb, radius, cmax):
-    flags = incoming.copy()  # as the force pass leaves them (the gather clears them)
+def _loop_gather(K, integrate, drift, a, kicks, dt):
+    flags = a.nl.incoming.copy()  # as the force pass leaves them (the gather clears them)
     for _ in range(K):
-        gather_kicks(integrate, drift, tr_row, tr_slot, incoming, state, fj, tqj, x, v, om,
-                     phi, quat, force, torque, hm, hi, dt, xb, rb, radius, cmax)
-        incoming[:] = flags
+        gather_kicks(integrate, drift, a.nl, a.hist, a.p, a.out, kicks, a.travel, dt)
+        a.nl.incoming[:] = flags
 
 
 @njit(cache=True, parallel=True)
@@ -90,22 +87,18 @@ def phases(scene: str, N: int) -> dict:
     out["+orient"] = cpu(lambda: so.step(STEPS[scene] - 1)) * 1e6 / (N * (STEPS[scene] - 1))
     out["rebuild"] = cpu(lambda: [sim._rebuild() for _ in range(3)]) * 1e6 / (3 * N)
     K = max(10, int(1e6 / N))
-    P, F, B = sim._kernel_args(drift=True)  # as the fused step's
-    x, v, om, phi, quat, mass, inertia, radius = P
-    prm, friction, g, has_g, dt = sim._law_args()
-    nl, h = sim._nl.kernel_view, sim._hist
-    c_args = (x, v, om, radius, mass, g, has_g, prm, friction, dt, nl, h, sim._walls_view(),
-              sim._whist, sim.force, sim.torque, sim._work, sim._cwf)
-    nl[6][:] = 0  # the incoming flags as the force pass sets them (a build sets them all)
-    out["contacts"] = cpu(lambda: _loop_contacts(K, *c_args)) * 1e6 / (K * N)
+    a = sim._arrays(drift=True)  # as the fused step's
+    law, fp = sim._law(), sim._pass(True)
+    a.nl.incoming[:] = 0  # the incoming flags as the force pass sets them (a build sets them all)
+    out["contacts"] = cpu(lambda: _loop_contacts(K, law, fp, a)) * 1e6 / (K * N)
     dt_probe = 1e-12  # kicks and drifts that leave the scene where it is
-    hm = np.repeat(0.5 * dt_probe / mass, v.shape[1]).reshape(v.shape)  # per component
-    hi = np.repeat(0.5 * dt_probe / inertia, om.shape[1]).reshape(om.shape)
+    p = a.p
+    kicks = Kicks(np.repeat(0.5 * dt_probe / p.mass, p.v.shape[1]).reshape(p.v.shape),
+                  np.repeat(0.5 * dt_probe / p.inertia, p.omega.shape[1]).reshape(p.omega.shape))
     for name, integ, drift in (("gather", False, False), ("+kick", True, False),
                                ("+drift", True, True)):
-        g_args = (integ, drift, nl[2], nl[3], nl[6], h[0], h[4], h[5], x, v, om, phi, quat,
-                  sim.force, sim.torque, hm, hi, dt_probe, B[0], B[1], radius, B[2])
-        out[name] = cpu(lambda a=g_args: _loop_gather(K, *a)) * 1e6 / (K * N)
+        out[name] = cpu(lambda i=integ, d=drift: _loop_gather(K, i, d, a, kicks, dt_probe)) \
+            * 1e6 / (K * N)
     s1 = make_sim(scene, N, DATA)
     s1.step(1)
     k1 = max(20, int(2e5 / N))

@@ -67,7 +67,7 @@ def measure(dim, n, threads, steps, repeats):
     return {"dim": dim, "N": sim.particles.n, "threads": threads, "steps": steps,
             "us_min": min(us), "us_median": float(np.median(us)), "us_all": us,
             "contacts_per_particle": sim.coordination(),
-            "wall_contacts": int(np.count_nonzero(sim._whist[0])),
+            "wall_contacts": int(np.count_nonzero(sim._whist.state)),
             "neighbour_builds": sim.neighbour_builds}
 
 

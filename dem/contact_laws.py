@@ -29,32 +29,77 @@ With a dashpot the return map leaves xi such that -E_t xi - g_t v_t is the cappe
 
 Friction off (mu0 == mu == 0): no tangential history is allocated or updated.
 
-Storage (struct of arrays, one slot per neighbour-list pair, see neighbours.py):
-  state (M,) uint8   0 no contact, 1 stick, 2 slip (1 for a frictionless contact)
-  xi (M, D)          tangential spring (empty when friction is off)
-  diss (M,)          frictional work of the current contact
-  fdp (M,)           dashpot part of the normal force at the last step (for its work)
-  fj (M, D), tqj (M, R)   force and moment on the second particle, last step
-and per particle and wall the same arrays with shape (N, W, ...). The frictional and dashpot
-work of all contacts is accumulated per particle (the row owner), work (N, 2), so a list
-rebuild has nothing to carry for the energy balance.
+Storage (structs of arrays): PairHistory, one slot per pair of the half neighbour list
+(neighbours.py), and WallHistory per particle and wall. The frictional and dashpot work of
+all contacts is accumulated per particle (the row owner), work (N, 2), so a list rebuild
+has nothing to carry for the energy balance.
+
+Per contact, pairs and walls share the steps: overlap and normal (eq. 2), the velocity of
+the contact point (contact_point_velocity), the law (contact_force: eqs. 4-7), the
+history (store_history, end_contact) and the moments (n_cross); a wall is the pair with
+r_j -> inf, v_j its velocity and omega_j = 0.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit, prange
 
-from .integrator import CHUNK, flat
+from .integrator import CHUNK, ParticleArrays, Resultants, flat
 
 # LLVM fast-math flags of the contact pass only: fused multiply-adds, reciprocals,
 # reassociation, approximate functions, no signed zeros; NaN and inf keep their IEEE
 # meaning (nnan/ninf are not set, so check_state still sees a diverged run). Every path
 # (fused, hooks, any thread count) runs this one kernel: the bitwise tests still hold.
 FASTMATH = {"contract", "arcp", "reassoc", "afn", "nsz"}
+
+
+class LawParams(NamedTuple):
+    """ContactParams as the kernels read it (ContactParams.kernel_params())."""
+
+    E_n: float
+    E_t: float
+    D_n: float  # 0 with damping="restitution"
+    mu0: float
+    mu: float
+    D_t: float  # 0 with damping="restitution"
+    tsuji: bool  # damping="restitution"
+    c_damp: float  # 2 sqrt(5/6)|beta| of the restitution model
+    friction: bool  # mu0 > 0 or mu > 0: the tangential law and its history
+
+
+class PassSettings(NamedTuple):
+    """What a force pass needs besides the arrays."""
+
+    gravity: np.ndarray  # (D,) mm/s^2
+    has_gravity: bool
+    dt: float
+    update: bool  # advance the contact history (False: evaluate the forces only)
+
+
+class PairHistory(NamedTuple):
+    """Contact history in the M slots of the half neighbour list (neighbours.py)."""
+
+    state: np.ndarray  # (M,) uint8: 0 no contact, 1 stick, 2 slip
+    xi: np.ndarray  # (M, D) tangential spring; (0, D) without friction
+    diss: np.ndarray  # (M,) frictional work of the current contact
+    fdp: np.ndarray  # (M,) dashpot part of the normal force at the last step
+    fj: np.ndarray  # (M, D) force on the second particle, last step (for the gather)
+    tqj: np.ndarray  # (M, R) moment on the second particle, last step
+
+
+class WallHistory(NamedTuple):
+    """The same per particle and wall; f is the force on the particle."""
+
+    state: np.ndarray  # (N, W) uint8
+    xi: np.ndarray  # (N, W, D); (0, W, D) without friction
+    diss: np.ndarray  # (N, W)
+    fdp: np.ndarray  # (N, W)
+    f: np.ndarray  # (N, W, D)
 
 
 @dataclass(frozen=True)
@@ -100,12 +145,12 @@ class ContactParams:
         le = math.log(self.restitution)
         return 2.0 * math.sqrt(5.0 / 6.0) * abs(le) / math.sqrt(le * le + math.pi**2)
 
-    def as_tuple(self):
-        """Kernel parameters (E_n, E_t, D_n, mu0, mu, D_t, tsuji, c_damp)."""
+    def kernel_params(self) -> LawParams:
+        """The kernels' parameters (the restitution model uses no D_n, D_t)."""
         tsuji = self.damping == "restitution"
-        return (float(self.E_n), float(self.E_t), 0.0 if tsuji else float(self.D_n),
-                float(self.mu0), float(self.mu), 0.0 if tsuji else float(self.D_t),
-                tsuji, self.damping_coefficient)
+        return LawParams(float(self.E_n), float(self.E_t), 0.0 if tsuji else float(self.D_n),
+                         float(self.mu0), float(self.mu), 0.0 if tsuji else float(self.D_t),
+                         tsuji, self.damping_coefficient, self.friction)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -211,29 +256,123 @@ def particle_velocity(DIM, i, v, om):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def chunk_contact_forces(DIM, c, x, v, om, radius, mass, gravity, has_gravity, prm, friction,
-                         dt, update, nl, hist, walls, whist, force, torque, work, chunk_wf):
+def contact_point_velocity(DIM, dv0, dv1, dv2, W0, W1, W2, nx, ny, nz):
+    """Velocity of the contact point of i relative to its partner's, v_rel = dv - W x n,
+    with dv = v_i - v_j and W = a_i w_i + a_j w_j (the levers a; 2-d: W = W2 e3).
+    Returns v_rel and v_n = v_rel . n; the overlap grows at -v_n (eq. 4's delta dot)."""
+    if DIM == 3:
+        vr0 = dv0 - (W1 * nz - W2 * ny)
+        vr1 = dv1 - (W2 * nx - W0 * nz)
+        vr2 = dv2 - (W0 * ny - W1 * nx)
+        return vr0, vr1, vr2, vr0 * nx + vr1 * ny + vr2 * nz
+    vr0 = dv0 + W2 * ny
+    vr1 = dv1 - W2 * nx
+    return vr0, vr1, 0.0, vr0 * nx + vr1 * ny
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def contact_force(law, fw, tangential, damping, dt, update, rstar, mstar, delta, nx, ny,
+                  nz, vr0, vr1, vr2, vn, x0, x1, x2, state, fdp, wfric, wdamp):
+    """The law of one contact, pair or wall: the normal force (eq. 4, or the restitution
+    model) and, if tangential, the spring with its return map (eqs. 5-7) at the friction
+    coefficients fw x (mu0, mu) (fw: the wall's factor, 1 for pairs). In: the geometry
+    (r*, m*, delta, n, v_rel and v_n of contact_point_velocity), the history (xi, state,
+    dashpot force fdp) and the particle's work sums. Returns (f_n, f_t, xi, state, fdp,
+    frictional work of this step, the work sums)."""
+    E_n, E_t, D_n, mu0, mu, D_t, tsuji, c_damp, _ = law
+    if tsuji:
+        f_n, f_s = tsuji_normal_force(E_n, c_damp, rstar, mstar, delta, -vn)
+        g_t = c_damp * math.sqrt(E_t * mstar)
+    else:
+        f_n, f_s = hertz_normal_force(E_n, D_n, rstar, delta, -vn)
+        g_t = D_t
+    if damping and update:
+        # dashpot work with the trapezoid of the forces at both ends of the drift, which is
+        # exactly the work velocity Verlet does
+        fd = f_n - f_s
+        wdamp += 0.5 * (fdp + fd) * (-vn) * dt
+        fdp = fd
+    ft0 = 0.0
+    ft1 = 0.0
+    ft2 = 0.0
+    st = 1
+    wk = 0.0
+    if tangential:
+        x0, x1, x2, ft0, ft1, ft2, st, wk, wd = tangential_spring_force(
+            x0, x1, x2, nx, ny, nz, vr0 - vn * nx, vr1 - vn * ny, vr2 - vn * nz, f_n, E_t,
+            g_t, fw * mu0, fw * mu, dt, update, state)
+        if update:
+            if wk != 0.0:
+                wfric += wk
+            wdamp += wd
+    return f_n, ft0, ft1, ft2, x0, x1, x2, st, fdp, wk, wfric, wdamp
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def store_history(DIM, k, st, x0, x1, x2, fdp_k, wk, state, xi, diss, fdp, damping,
+                  tangential, update):
+    """The new history of contact slot k (flat arrays: a pair slot, or the (particle, wall)
+    slot i W + w)."""
+    if damping and update:
+        fdp[k] = fdp_k
+    if tangential and update:
+        xi[DIM * k] = x0
+        xi[DIM * k + 1] = x1
+        if DIM == 3:
+            xi[DIM * k + 2] = x2
+        if wk != 0.0:
+            diss[k] += wk
+    state[k] = st
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def end_contact(DIM, k, state, xi, diss, fdp, damping, friction):
+    """A contact that opens loses its history (the particle's work sums keep its work)."""
+    if state[k] != 0:
+        state[k] = 0
+        diss[k] = 0.0
+        if damping:
+            fdp[k] = 0.0
+        if friction:
+            for d in range(DIM):
+                xi[DIM * k + d] = 0.0
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def n_cross(DIM, nx, ny, nz, ft0, ft1, ft2):
+    """n x f_t, the moment of f_t about the centre per unit lever (l = -a n)."""
+    if DIM == 3:
+        return ny * ft2 - nz * ft1, nz * ft0 - nx * ft2, nx * ft1 - ny * ft0
+    return 0.0, 0.0, nx * ft1 - ny * ft0
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def chunk_contact_forces(DIM, c, p, law, fp, nl, hist, walls, whist, out, chunk_wf):
     """Forces and moments of the particles i of chunk c from their own slots (pairs
-    (i, j > i) of the half list) and walls, plus gravity, into force/torque[i]; the work of
-    those contacts into work[i] (frictional, dashpot), the chunk's wall forces into
-    chunk_wf[c]. The second particle's share waits in the slot (fj, tqj) for the gather.
-    DIM is a literal: each dimension is compiled on its own and 2-d code carries no third
-    component. The arrays are unpacked once per chunk: unpacking the tuples per particle
-    made the kernel 4x slower."""
-    E_n, E_t, D_n, mu0, mu, D_t, tsuji, c_damp = prm
-    row, nbr, wrow, wnbr, incoming = nl[0], nl[1], nl[4], nl[5], nl[6]
-    state, xi, diss, fdp, fj, tqj = hist
-    wp, wn, wv, wfr = walls
-    wstate, wxi, wdiss, wfdp, wf = whist
-    damping = D_n > 0.0 or tsuji
+    (i, j > i) of the half list) and walls, plus gravity, into out.force/torque[i]; the
+    work of those contacts into out.work[i] (frictional, dashpot), the chunk's wall forces
+    into chunk_wf[c]. The second particle's share waits in the slot (fj, tqj) for the
+    gather. Flat arrays (flat()): element (i, d) at D i + d. DIM is a literal: each
+    dimension is compiled on its own and 2-d code carries no third component. The arrays
+    are unpacked once per chunk: unpacking them per particle made the kernel 4x slower."""
+    x, v, om, radius, mass = p.x, p.v, p.omega, p.radius, p.mass
+    force, torque, work = out.force, out.torque, out.work
+    friction = law.friction
+    row, nbr, wrow, wnbr, incoming = nl.row, nl.nbr, nl.wrow, nl.wnbr, nl.incoming
+    state, xi, diss, fdp, fj, tqj = (hist.state, hist.xi, hist.diss, hist.fdp, hist.fj,
+                                     hist.tqj)
+    wstate, wxi, wdiss, wfdp, wf = whist.state, whist.xi, whist.diss, whist.fdp, whist.f
+    wp, wn, wv, wfr = walls.point, walls.normal, walls.velocity, walls.friction
+    gravity, has_gravity, dt, update = fp
+    damping = law.D_n > 0.0 or law.tsuji
     R = 1 if DIM == 2 else 3
     n = radius.shape[0]
-    for w in range(chunk_wf.shape[1]):
+    nw = chunk_wf.shape[1]
+    for w in range(nw):
         for d in range(DIM):
             chunk_wf[c, w, d] = 0.0
     for k_ in range(c * CHUNK, min(n, (c + 1) * CHUNK)):
         i = np.uint32(k_)  # unsigned: no negative-index wraparound
-        g_t = D_t
         ri = radius[i]
         mi = mass[i]
         fx = 0.0
@@ -256,6 +395,7 @@ def chunk_contact_forces(DIM, c, x, v, om, radius, mass, gravity, has_gravity, p
         for s in range(row[i], row[i + 1]):
             j = nbr[s]
             rj = radius[j]
+            # overlap and normal, eq. (2)
             dx = xi0 - x[DIM * j]
             dy = xi1 - x[DIM * j + 1]
             d2 = dx * dx + dy * dy
@@ -265,14 +405,7 @@ def chunk_contact_forces(DIM, c, x, v, om, radius, mass, gravity, has_gravity, p
                 d2 += dz * dz
             rsum = ri + rj
             if d2 >= rsum * rsum:
-                if state[s] != 0:  # contact lost: its history ends
-                    state[s] = 0
-                    diss[s] = 0.0
-                    if damping:
-                        fdp[s] = 0.0
-                    if friction:
-                        for k in range(DIM):
-                            xi[DIM * s + k] = 0.0
+                end_contact(DIM, s, state, xi, diss, fdp, damping, friction)
                 continue
             vi0, vi1, vi2, wi0, wi1, wi2 = particle_velocity(DIM, i, v, om)
             dist = math.sqrt(d2)
@@ -281,70 +414,44 @@ def chunk_contact_forces(DIM, c, x, v, om, radius, mass, gravity, has_gravity, p
             ny = dy * inv
             nz = dz * inv
             delta = rsum - dist
-            ai = ri - 0.5 * delta  # branch lengths to the middle of the overlap
+            ai = ri - 0.5 * delta  # levers to the middle of the overlap
             aj = rj - 0.5 * delta
             rstar = ri * rj / rsum
-            # relative velocity of the contact point, v_rel = dv - (ai w_i + aj w_j) x n
             if DIM == 3:
                 W0 = ai * wi0 + aj * om[R * j]
                 W1 = ai * wi1 + aj * om[R * j + 1]
                 W2 = ai * wi2 + aj * om[R * j + 2]
-                vr0 = vi0 - v[DIM * j] - (W1 * nz - W2 * ny)
-                vr1 = vi1 - v[DIM * j + 1] - (W2 * nx - W0 * nz)
-                vr2 = vi2 - v[DIM * j + 2] - (W0 * ny - W1 * nx)
-                vn = vr0 * nx + vr1 * ny + vr2 * nz
+                dv2 = vi2 - v[DIM * j + 2]
             else:
+                W0 = 0.0
+                W1 = 0.0
                 W2 = ai * wi0 + aj * om[R * j]
-                vr0 = vi0 - v[DIM * j] + W2 * ny
-                vr1 = vi1 - v[DIM * j + 1] - W2 * nx
-                vr2 = 0.0
-                vn = vr0 * nx + vr1 * ny
-            if tsuji:
-                mj = mass[j]
-                mstar = mi * mj / (mi + mj)
-                f_n, f_s = tsuji_normal_force(E_n, c_damp, rstar, mstar, delta, -vn)
-                g_t = c_damp * math.sqrt(E_t * mstar)
-            else:
-                f_n, f_s = hertz_normal_force(E_n, D_n, rstar, delta, -vn)
-            if damping and update:
-                # dashpot work with the trapezoid of the forces at both ends of the drift,
-                # which is exactly the work velocity Verlet does
-                fd = f_n - f_s
-                wdamp += 0.5 * (fdp[s] + fd) * (-vn) * dt
-                fdp[s] = fd
-            ft0 = 0.0
-            ft1 = 0.0
-            ft2 = 0.0
-            st = 1
-            if friction:
-                x2 = xi[DIM * s + 2] if DIM == 3 else 0.0
-                x0, x1, x2, ft0, ft1, ft2, st, wk, wd = tangential_spring_force(
-                    xi[DIM * s], xi[DIM * s + 1], x2, nx, ny, nz, vr0 - vn * nx, vr1 - vn * ny,
-                    vr2 - vn * nz, f_n, E_t, g_t, mu0, mu, dt, update, state[s])
-                if update:
-                    xi[DIM * s] = x0
-                    xi[DIM * s + 1] = x1
-                    if DIM == 3:
-                        xi[DIM * s + 2] = x2
-                    if wk != 0.0:
-                        diss[s] += wk
-                        wfric += wk
-                    wdamp += wd
-            state[s] = st
+                dv2 = 0.0
+            vr0, vr1, vr2, vn = contact_point_velocity(DIM, vi0 - v[DIM * j], vi1 - v[DIM * j + 1],
+                                                       dv2, W0, W1, W2, nx, ny, nz)
+            mstar = mi * mass[j] / (mi + mass[j]) if law.tsuji else 0.0
+            x0 = xi[DIM * s] if friction else 0.0
+            x1 = xi[DIM * s + 1] if friction else 0.0
+            x2 = xi[DIM * s + 2] if friction and DIM == 3 else 0.0
+            f_n, ft0, ft1, ft2, x0, x1, x2, st, fdp_s, wk, wfric, wdamp = contact_force(
+                law, 1.0, friction, damping, dt, update, rstar, mstar, delta, nx, ny, nz,
+                vr0, vr1, vr2, vn, x0, x1, x2, state[s] if friction else 1,
+                fdp[s] if damping and update else 0.0, wfric, wdamp)
+            store_history(DIM, s, st, x0, x1, x2, fdp_s, wk, state, xi, diss, fdp, damping,
+                          friction, update)
             incoming[j] = 1  # other threads may write the same 1 (benign)
+            # force on i, its opposite on j; moments l x f_t with l_i = -ai n, l_j = +aj n
             f0 = f_n * nx + ft0
             f1 = f_n * ny + ft1
             fx += f0
             fy += f1
             fj[DIM * s] = -f0
             fj[DIM * s + 1] = -f1
+            c0, c1, c2 = n_cross(DIM, nx, ny, nz, ft0, ft1, ft2)
             if DIM == 3:
                 f2 = f_n * nz + ft2
                 fz += f2
                 fj[DIM * s + 2] = -f2
-                c0 = ny * ft2 - nz * ft1  # n x f_t; l_i = -ai n, l_j = +aj n
-                c1 = nz * ft0 - nx * ft2
-                c2 = nx * ft1 - ny * ft0
                 tx -= ai * c0
                 ty -= ai * c1
                 tz -= ai * c2
@@ -352,96 +459,65 @@ def chunk_contact_forces(DIM, c, x, v, om, radius, mass, gravity, has_gravity, p
                 tqj[R * s + 1] = -aj * c1
                 tqj[R * s + 2] = -aj * c2
             else:
-                c2 = nx * ft1 - ny * ft0
                 tx -= ai * c2
                 tqj[R * s] = -aj * c2
-        # --- walls: a sphere of infinite radius (r* = r_i, m* = m_i, lever r_i - delta/2)
+        # --- walls: spheres of infinite radius (r* = r_i, m* = m_i, lever r_i - delta/2)
         for q in range(wrow[i], wrow[i + 1]):
             w = wnbr[q]
+            k = i * nw + w  # the (particle, wall) slot
             h = (xi0 - wp[w, 0]) * wn[w, 0] + (xi1 - wp[w, 1]) * wn[w, 1]
             if DIM == 3:
                 h += (xi2 - wp[w, 2]) * wn[w, 2]
             delta = ri - h
             if delta <= 0.0:
-                if wstate[i, w] != 0:
-                    wstate[i, w] = 0
-                    wdiss[i, w] = 0.0
-                    if damping:
-                        wfdp[i, w] = 0.0
-                    if friction:
-                        for k in range(DIM):
-                            wxi[i, w, k] = 0.0
+                end_contact(DIM, k, wstate, wxi, wdiss, wfdp, damping, friction)
                 continue
             vi0, vi1, vi2, wi0, wi1, wi2 = particle_velocity(DIM, i, v, om)
             nx = wn[w, 0]
             ny = wn[w, 1]
             nz = wn[w, 2] if DIM == 3 else 0.0
-            ai = ri - 0.5 * delta  # the middle of the overlap: a pair's lever as r_j -> inf
+            ai = ri - 0.5 * delta
             if DIM == 3:
                 W0 = ai * wi0
                 W1 = ai * wi1
                 W2 = ai * wi2
-                vr0 = vi0 - wv[w, 0] - (W1 * nz - W2 * ny)
-                vr1 = vi1 - wv[w, 1] - (W2 * nx - W0 * nz)
-                vr2 = vi2 - wv[w, 2] - (W0 * ny - W1 * nx)
-                vn = vr0 * nx + vr1 * ny + vr2 * nz
+                dv2 = vi2 - wv[w, 2]
             else:
+                W0 = 0.0
+                W1 = 0.0
                 W2 = ai * wi0
-                vr0 = vi0 - wv[w, 0] + W2 * ny
-                vr1 = vi1 - wv[w, 1] - W2 * nx
-                vr2 = 0.0
-                vn = vr0 * nx + vr1 * ny
-            if tsuji:
-                f_n, f_s = tsuji_normal_force(E_n, c_damp, ri, mi, delta, -vn)
-                g_t = c_damp * math.sqrt(E_t * mi)
-            else:
-                f_n, f_s = hertz_normal_force(E_n, D_n, ri, delta, -vn)
-            if damping and update:
-                fd = f_n - f_s
-                wdamp += 0.5 * (wfdp[i, w] + fd) * (-vn) * dt
-                wfdp[i, w] = fd
-            ft0 = 0.0
-            ft1 = 0.0
-            ft2 = 0.0
-            st = 1
+                dv2 = 0.0
+            vr0, vr1, vr2, vn = contact_point_velocity(DIM, vi0 - wv[w, 0], vi1 - wv[w, 1],
+                                                       dv2, W0, W1, W2, nx, ny, nz)
             fw = wfr[w]  # the wall's factor on mu0, mu; 0: smooth, no tangential force
-            if friction and fw > 0.0:
-                x2 = wxi[i, w, 2] if DIM == 3 else 0.0
-                x0, x1, x2, ft0, ft1, ft2, st, wk, wd = tangential_spring_force(
-                    wxi[i, w, 0], wxi[i, w, 1], x2, nx, ny, nz, vr0 - vn * nx, vr1 - vn * ny,
-                    vr2 - vn * nz, f_n, E_t, g_t, fw * mu0, fw * mu, dt, update,
-                    wstate[i, w])
-                if update:
-                    wxi[i, w, 0] = x0
-                    wxi[i, w, 1] = x1
-                    if DIM == 3:
-                        wxi[i, w, 2] = x2
-                    if wk != 0.0:
-                        wdiss[i, w] += wk
-                        wfric += wk
-                    wdamp += wd
-            wstate[i, w] = st
+            tangential = friction and fw > 0.0
+            x0 = wxi[DIM * k] if tangential else 0.0
+            x1 = wxi[DIM * k + 1] if tangential else 0.0
+            x2 = wxi[DIM * k + 2] if tangential and DIM == 3 else 0.0
+            f_n, ft0, ft1, ft2, x0, x1, x2, st, fdp_k, wk, wfric, wdamp = contact_force(
+                law, fw, tangential, damping, dt, update, ri, mi, delta, nx, ny, nz, vr0,
+                vr1, vr2, vn, x0, x1, x2, wstate[k] if tangential else 1,
+                wfdp[k] if damping and update else 0.0, wfric, wdamp)
+            store_history(DIM, k, st, x0, x1, x2, fdp_k, wk, wstate, wxi, wdiss, wfdp,
+                          damping, tangential, update)
             f0 = f_n * nx + ft0
             f1 = f_n * ny + ft1
             fx += f0
             fy += f1
-            wf[i, w, 0] = f0
-            wf[i, w, 1] = f1
+            wf[DIM * k] = f0
+            wf[DIM * k + 1] = f1
             chunk_wf[c, w, 0] += f0
             chunk_wf[c, w, 1] += f1
+            c0, c1, c2 = n_cross(DIM, nx, ny, nz, ft0, ft1, ft2)
             if DIM == 3:
                 f2 = f_n * nz + ft2
                 fz += f2
-                wf[i, w, 2] = f2
+                wf[DIM * k + 2] = f2
                 chunk_wf[c, w, 2] += f2
-                c0 = ny * ft2 - nz * ft1  # n x f_t; l_i = -ai n
-                c1 = nz * ft0 - nx * ft2
-                c2 = nx * ft1 - ny * ft0
                 tx -= ai * c0
                 ty -= ai * c1
                 tz -= ai * c2
             else:
-                c2 = nx * ft1 - ny * ft0
                 tx -= ai * c2
         force[DIM * i] = fx
         force[DIM * i + 1] = fy
@@ -456,46 +532,42 @@ def chunk_contact_forces(DIM, c, x, v, om, radius, mass, gravity, has_gravity, p
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _contact_forces_all(DIM, x, v, om, radius, mass, gravity, has_gravity, prm, friction, dt,
-                        update, nl, hist, walls, whist, force, torque, work, chunk_wf):
+def _contact_forces_all(DIM, p, law, fp, nl, hist, walls, whist, out, chunk_wf):
     """Threaded pass: every particle's own row; second-particle shares stay in the slots.
-    The (N, D) arrays are passed on as flat views (flat())."""
-    state, xi, diss, fdp, fj, tqj = hist
-    flat_hist = (state, flat(xi), diss, fdp, flat(fj), flat(tqj))
-    xf, vf, omf, ff, tf, wkf = flat(x), flat(v), flat(om), flat(force), flat(torque), flat(work)
+    The arrays of the chunks are flat views (flat()), made here, outside the loop."""
+    pf = ParticleArrays(flat(p.x), flat(p.v), flat(p.omega), p.phi, p.quat, p.mass,
+                        p.inertia, p.radius)
+    hf = PairHistory(hist.state, flat(hist.xi), hist.diss, hist.fdp, flat(hist.fj),
+                     flat(hist.tqj))
+    whf = WallHistory(flat(whist.state), flat(whist.xi), flat(whist.diss), flat(whist.fdp),
+                      flat(whist.f))
+    of = Resultants(flat(out.force), flat(out.torque), flat(out.work))
     for c in prange(chunk_wf.shape[0]):
-        chunk_contact_forces(DIM, c, xf, vf, omf, radius, mass, gravity, has_gravity, prm,
-                             friction, dt, update, nl, flat_hist, walls, whist, ff, tf, wkf,
-                             chunk_wf)
+        chunk_contact_forces(DIM, c, pf, law, fp, nl, hf, walls, whf, of, chunk_wf)
 
 
 @njit(cache=True, error_model="numpy", parallel=True, fastmath=FASTMATH)
-def _contact_forces_3d(x, v, om, radius, mass, gravity, has_gravity, prm, friction, dt,
-                       update, nl, hist, walls, whist, force, torque, work, chunk_wf):
-    _contact_forces_all(3, x, v, om, radius, mass, gravity, has_gravity, prm, friction, dt,
-                        update, nl, hist, walls, whist, force, torque, work, chunk_wf)
+def _contact_forces_3d(p, law, fp, nl, hist, walls, whist, out, chunk_wf):
+    _contact_forces_all(3, p, law, fp, nl, hist, walls, whist, out, chunk_wf)
 
 
 @njit(cache=True, error_model="numpy", parallel=True, fastmath=FASTMATH)
-def _contact_forces_2d(x, v, om, radius, mass, gravity, has_gravity, prm, friction, dt,
-                       update, nl, hist, walls, whist, force, torque, work, chunk_wf):
-    _contact_forces_all(2, x, v, om, radius, mass, gravity, has_gravity, prm, friction, dt,
-                        update, nl, hist, walls, whist, force, torque, work, chunk_wf)
+def _contact_forces_2d(p, law, fp, nl, hist, walls, whist, out, chunk_wf):
+    _contact_forces_all(2, p, law, fp, nl, hist, walls, whist, out, chunk_wf)
 
 
 @njit(cache=True, error_model="numpy")
-def particle_contact_forces(x, v, om, radius, mass, gravity, has_gravity, prm, friction,
-                            dt, update, nl, hist, walls, whist, force, torque, work,
-                            chunk_wf):
-    """Pass over all particles' own slots and walls (second-particle shares into the slots,
-    gathered by integrator.gather_kicks). update=False evaluates forces without advancing
-    the contact history."""
-    a = (x, v, om, radius, mass, gravity, has_gravity, prm, friction, dt, update, nl, hist,
-         walls, whist, force, torque, work, chunk_wf)
-    if x.shape[1] == 3:
-        _contact_forces_3d(*a)
+def particle_contact_forces(p, law, fp, nl, hist, walls, whist, out, chunk_wf):
+    """Pass over all particles' own slots and walls: the forces of the particles p
+    (ParticleArrays) from the law (LawParams) under fp (PassSettings), over the pair list nl
+    (PairList) with its history and the walls (WallPlanes) with theirs, into out
+    (Resultants) and the per-chunk wall forces chunk_wf; the second-particle shares go into
+    the slots, gathered by integrator.gather_kicks. fp.update=False evaluates forces
+    without advancing the contact history."""
+    if p.x.shape[1] == 3:
+        _contact_forces_3d(p, law, fp, nl, hist, walls, whist, out, chunk_wf)
     else:
-        _contact_forces_2d(*a)
+        _contact_forces_2d(p, law, fp, nl, hist, walls, whist, out, chunk_wf)
 
 
 @njit(cache=True, error_model="numpy")
@@ -517,15 +589,18 @@ def wall_reactions(chunk_wf, wv, dt, wall_force):
 
 
 @njit(cache=True, error_model="numpy")
-def contact_elastic_energy(x, radius, nbr_first, nbr, state, xi, wp, wn, wstate, wxi, E_n,
-                           E_t, friction):
+def contact_elastic_energy(x, radius, first, nbr, hist, walls, whist, law):
     """Hertz energy of every open contact plus 0.5 E_t |xi|^2 of its tangential spring."""
     e = 0.0
     dim = x.shape[1]
+    state, xi = hist.state, hist.xi
+    wstate, wxi = whist.state, whist.xi
+    wp, wn = walls.point, walls.normal
+    E_n, E_t, friction = law.E_n, law.E_t, law.friction
     for s in range(nbr.shape[0]):
         if state[s] == 0:
             continue
-        i = nbr_first[s]
+        i = first[s]
         j = nbr[s]
         d2 = 0.0
         for k in range(dim):
@@ -553,15 +628,14 @@ def contact_elastic_energy(x, radius, nbr_first, nbr, state, xi, wp, wn, wstate,
     return e
 
 
-def empty_history(m: int, dim: int, friction: bool):
-    """Slot arrays of m pair slots (tuple order used by the kernels): state, xi, diss,
-    fdp, fj, tqj."""
+def empty_history(m: int, dim: int, friction: bool) -> PairHistory:
+    """The history of m pair slots, all contacts closed (xi empty without friction)."""
     rdim = 1 if dim == 2 else 3
-    return (np.zeros(m, np.uint8), np.zeros((m if friction else 0, dim)), np.zeros(m),
-            np.zeros(m), np.zeros((m, dim)), np.zeros((m, rdim)))
+    return PairHistory(np.zeros(m, np.uint8), np.zeros((m if friction else 0, dim)),
+                       np.zeros(m), np.zeros(m), np.zeros((m, dim)), np.zeros((m, rdim)))
 
 
-def empty_wall_history(n: int, nw: int, dim: int, friction: bool):
-    """Per particle and wall: state, xi, diss, fdp, f."""
-    return (np.zeros((n, nw), np.uint8), np.zeros((n if friction else 0, nw, dim)),
-            np.zeros((n, nw)), np.zeros((n, nw)), np.zeros((n, nw, dim)))
+def empty_wall_history(n: int, nw: int, dim: int, friction: bool) -> WallHistory:
+    """The history of n particles at nw walls, all contacts closed."""
+    return WallHistory(np.zeros((n, nw), np.uint8), np.zeros((n if friction else 0, nw, dim)),
+                       np.zeros((n, nw)), np.zeros((n, nw)), np.zeros((n, nw, dim)))

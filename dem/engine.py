@@ -1,8 +1,8 @@
 """The DEM engine: Simulation = particles + walls + contact law + neighbour list + integrator.
 
-API contract: /work/team/dem_engine_api.md (dem-core implements, dem-biaxial uses). No
-renames. Additions beyond the contract: `Simulation.invalidate()` (after changing positions
-or radii by hand), `Simulation.neighbour_builds`, `Simulation.dim`,
+API contract: docs/contracts/dem_engine_api.md (the engine implements it, the biaxial test
+uses it). No renames. Additions beyond the contract: `Simulation.invalidate()` (after
+changing positions or radii by hand), `Simulation.neighbour_builds`, `Simulation.dim`,
 `Simulation.max_overlap_ratio()`, `time_step_limits()` (the three limits before safety),
 energies()["potential_gravity"] (with gravity), `SERIAL_BELOW`, `serial_below()`.
 Documentation of the law, the time-step rule (the explicit dashpot limit is 2 m/(lambda D_n),
@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from typing import NamedTuple
 
 import numba
 import numpy as np
@@ -30,6 +31,10 @@ from numba import njit
 
 from .contact_laws import (
     ContactParams,
+    LawParams,
+    PairHistory,
+    PassSettings,
+    WallHistory,
     contact_elastic_energy,
     empty_history,
     empty_wall_history,
@@ -38,15 +43,19 @@ from .contact_laws import (
 )
 from .integrator import (
     CHUNK,
+    Kicks,
+    ParticleArrays,
+    Resultants,
+    Travel,
     gather_kicks,
     kick,
     kick_drift,
     move_walls,
     n_chunks,
 )
-from .neighbours import NeighbourList, transfer_history, wall_travel2
+from .neighbours import NeighbourList, PairList, transfer_history, wall_travel2
 from .particles import Particles
-from .walls import Walls
+from .walls import WallPlanes, Walls
 
 # Assumed Poisson ratio for the Rayleigh time (E_n is a contact modulus E* = E/(2(1-nu^2))).
 NU_RAYLEIGH = 0.3
@@ -61,9 +70,22 @@ DASHPOT_LAMBDA = {2: 6.0, 3: 8.0}
 # None: by the threading layer numba runs (serial_below()); an int overrides.
 SERIAL_BELOW: int | None = None
 _NO_GROWTH = np.zeros(0)  # r_build of the kernels when no radius grew since the build
-# state_dict names of the slot and wall history arrays (contact_laws.empty_history order)
-HIST_KEYS = ("state", "xi", "diss", "fdp", "fj", "tqj")
-WHIST_KEYS = ("state", "xi", "diss", "fdp", "f")
+
+
+class StepArrays(NamedTuple):
+    """Everything the kernels of a step read and write (Simulation._arrays)."""
+
+    p: ParticleArrays
+    out: Resultants
+    kicks: Kicks
+    travel: Travel
+    nl: PairList
+    hist: PairHistory
+    walls: WallPlanes
+    whist: WallHistory
+    chunk_wf: np.ndarray  # (chunks, W, D) the wall forces summed per chunk
+    wall_force: np.ndarray  # (W, D) force by the particles on each wall
+    acc: np.ndarray  # (2,) t, work of the moving walls on the particles
 
 
 class DivergenceError(RuntimeError):
@@ -120,45 +142,35 @@ def stable_time_step(particles: Particles, params: ContactParams,
 
 
 @njit(cache=True, error_model="numpy")
-def forces_and_kicks(integrate, drift, P, F, prm, friction, gravity, has_gravity, dt, update,
-                     nl, hist, walls, whist, B, wall_force, acc):
-    """Contact forces (complete, second particles included) and the walls' reactions;
-    integrate: then the second half kick; drift: then the next step's first half kick and
-    drift. Two passes over memory: the rows, then the gather with the kicks."""
-    x, v, om, phi, quat, mass, inertia, radius = P
-    force, torque, work = F
-    x_build, r_build, chunk_max, chunk_wf, hm, hi = B
-    particle_contact_forces(x, v, om, radius, mass, gravity, has_gravity, prm, friction, dt,
-                            update, nl, hist, walls, whist, force, torque, work, chunk_wf)
-    gather_kicks(integrate, drift, nl[2], nl[3], nl[6], hist[0], hist[4], hist[5], x, v, om, phi,
-                 quat, force, torque, hm, hi, dt, x_build, r_build, radius, chunk_max)
-    acc[1] += wall_reactions(chunk_wf, walls[2], dt, wall_force)
+def forces_and_kicks(integrate, drift, law, fp, a):
+    """Contact forces of the law (LawParams) under fp (PassSettings) on the StepArrays a,
+    complete (second particles included), and the walls' reactions; integrate: then the
+    second half kick; drift: then the next step's first half kick and drift. Two passes
+    over memory: the rows, then the gather with the kicks."""
+    particle_contact_forces(a.p, law, fp, a.nl, a.hist, a.walls, a.whist, a.out, a.chunk_wf)
+    gather_kicks(integrate, drift, a.nl, a.hist, a.p, a.out, a.kicks, a.travel, fp.dt)
+    a.acc[1] += wall_reactions(a.chunk_wf, a.walls.velocity, fp.dt, a.wall_force)
 
 
 @njit(cache=True, error_model="numpy")
-def advance(nsteps, P, F, prm, friction, gravity, has_gravity, dt, nl, hist, walls, whist, B,
-            wall_force, acc, half_skin, wp_build):
-    """Up to nsteps full steps without hooks, two passes over memory per step. Stops after the drift of a step that needs a new neighbour list and
-    returns the number of completed steps and True then. On entry the forces are
-    complete."""
-    x, v, om, phi, quat, mass, inertia, radius = P
-    force, torque = F[0], F[1]
-    x_build, r_build, chunk_max, hm, hi = B[0], B[1], B[2], B[4], B[5]
+def advance(nsteps, law, fp, a, half_skin, wp_build):
+    """Up to nsteps full steps without hooks (fp.update True), two passes over memory per
+    step. Stops after the drift of a step that needs a new neighbour list (a particle or a
+    wall moved more than half_skin since the build, the walls then at wp_build) and returns
+    the number of completed steps and True then. On entry the forces are complete."""
     lim2 = half_skin * half_skin
-    kick_drift(x, v, om, phi, quat, force, torque, mass, inertia, hm, hi, dt, x_build, r_build,
-               radius, chunk_max)
+    kick_drift(a.p, a.out, a.kicks, a.travel, fp.dt)
     for k in range(nsteps):
-        move_walls(walls[0], walls[2], dt)
-        if chunk_max.max() > lim2 or wall_travel2(walls[0], wp_build) > lim2:
+        move_walls(a.walls.point, a.walls.velocity, fp.dt)
+        if a.travel.chunk_max.max() > lim2 or wall_travel2(a.walls.point, wp_build) > lim2:
             return k, True
-        forces_and_kicks(True, k < nsteps - 1, P, F, prm, friction, gravity, has_gravity,
-                         dt, True, nl, hist, walls, whist, B, wall_force, acc)
-        acc[0] += dt
+        forces_and_kicks(True, k < nsteps - 1, law, fp, a)
+        a.acc[0] += fp.dt
     return nsteps, False
 
 
 class Simulation:
-    """A DEM run. See the module docstring and /work/team/dem_engine_api.md."""
+    """A DEM run. See the module docstring and docs/contracts/dem_engine_api.md."""
 
     def __init__(self, particles: Particles, walls: Walls | None, params: ContactParams, *,
                  dt: float | None = None, dt_safety: float = 0.2, gravity=None,
@@ -226,10 +238,9 @@ class Simulation:
         self._forces_valid = False
 
     # ------------------------------------------------------------------ stepping
-    def _kernel_args(self, drift: bool = False):
-        """The array tuples of the kernels: particles P, forces F, build/chunk state and
-        kick factors B. drift: the arguments of a step that drifts, whose travel must count
-        radius growth (otherwise no build radii are passed, and none are compared)."""
+    def _arrays(self, drift: bool = False) -> StepArrays:
+        """The arrays of the kernels. drift: those of a step that drifts, whose travel must
+        count radius growth (otherwise no build radii are passed, and none are compared)."""
         p = self.particles
         quat = p.quat if p.quat is not None else np.zeros((0, 4))
         shape = (n_chunks(p.n), self.walls.n, self.dim)
@@ -242,27 +253,23 @@ class Simulation:
             self._hm = np.repeat(0.5 * self.dt / p.mass, p.v.shape[1]).reshape(p.v.shape)
             self._hi = np.repeat(0.5 * self.dt / p.inertia,
                                  p.omega.shape[1]).reshape(p.omega.shape)
-        P = (p.x, p.v, p.omega, p.phi, quat, p.mass, p.inertia, p.radius)
-        F = (self.force, self.torque, self._work)
         # the build radii only where some radius grew since (integrator.travel_max)
         grown = drift and np.any(p.radius > self._nl.r_build)
         r_build = self._nl.r_build if grown else _NO_GROWTH
-        B = (self._nl.x_build, r_build, self._cmax, self._cwf, self._hm, self._hi)
-        return P, F, B
+        return StepArrays(
+            ParticleArrays(p.x, p.v, p.omega, p.phi, quat, p.mass, p.inertia, p.radius),
+            Resultants(self.force, self.torque, self._work), Kicks(self._hm, self._hi),
+            Travel(self._nl.x_build, r_build, self._cmax), self._nl.kernel_view, self._hist,
+            self.walls.kernel_view, self._whist, self._cwf, self.walls.force, self._acc)
 
-    def _walls_view(self):
-        w = self.walls
-        return (w.point, w.normal, w.velocity, w.friction)
+    def _law(self) -> LawParams:
+        return self.params.kernel_params()
 
-    def _law_args(self):
-        return (self.params.as_tuple(), self.params.friction, self.gravity,
-                bool(np.any(self.gravity != 0)), self.dt)
+    def _pass(self, update: bool) -> PassSettings:
+        return PassSettings(self.gravity, bool(np.any(self.gravity != 0)), self.dt, update)
 
     def _forces(self, update: bool, integrate: bool = False):
-        P, F, B = self._kernel_args()
-        forces_and_kicks(integrate, False, P, F, *self._law_args(), update,
-                         self._nl.kernel_view, self._hist, self._walls_view(), self._whist,
-                         B, self.walls.force, self._acc)
+        forces_and_kicks(integrate, False, self._law(), self._pass(update), self._arrays())
 
     def threads(self) -> int:
         """Threads a step runs on: one below serial_below() particles (a parallel region's
@@ -282,18 +289,18 @@ class Simulation:
         old_row, old_nbr, old_hist = self._nl.row, self._nl.nbr, self._hist
         self._nl.build(p.x, p.radius, self.walls.point, self.walls.normal)
         new_hist = empty_history(self._nl.nbr.size, self.dim, self.params.friction)
-        transfer_history(old_row, old_nbr, self._nl.row, self._nl.nbr, old_hist[:4],
-                         new_hist[:4], self.params.friction)
+        transfer_history(old_row, old_nbr, self._nl.row, self._nl.nbr, old_hist, new_hist,
+                         self.params.friction)
         self._hist = new_hist
 
     def _finish_step(self):
         """Forces at the drifted positions, hooks, second half kick."""
-        p = self.particles
         if self.hooks:
             self._forces(update=True)
             for hook in self.hooks:
                 hook(self)
-            kick(p.v, p.omega, self.force, self.torque, self._hm, self._hi)
+            a = self._arrays()
+            kick(a.p, a.out, a.kicks)
         else:
             self._forces(update=True, integrate=True)
         self._acc[0] += self.dt
@@ -314,12 +321,10 @@ class Simulation:
             self._initial_forces()
         done = 0
         while done < n:
-            P, F, B = self._kernel_args(drift=True)
+            a = self._arrays(drift=True)
             half_skin = 0.5 * self._nl.skin
             if self.hooks:
-                p = self.particles
-                kick_drift(*P[:5], self.force, self.torque, p.mass, p.inertia, *B[4:], self.dt,
-                           self._nl.x_build, B[1], p.radius, self._cmax)
+                kick_drift(a.p, a.out, a.kicks, a.travel, self.dt)
                 move_walls(self.walls.point, self.walls.velocity, self.dt)
                 if (self._cmax.max() > half_skin * half_skin
                         or wall_travel2(self.walls.point, self._nl.wp_build)
@@ -328,9 +333,8 @@ class Simulation:
                 self._finish_step()
                 done += 1
                 continue
-            k, mid = advance(n - done, P, F, *self._law_args(), self._nl.kernel_view,
-                             self._hist, self._walls_view(), self._whist, B,
-                             self.walls.force, self._acc, half_skin, self._nl.wp_build)
+            k, mid = advance(n - done, self._law(), self._pass(True), a, half_skin,
+                             self._nl.wp_build)
             self.step_count += k
             done += k
             if mid:
@@ -342,7 +346,8 @@ class Simulation:
     def contacts(self) -> dict:
         """Snapshot of the open contacts (pairs kind 0, walls kind 1) of the last step."""
         p = self.particles
-        state, _, diss, _, fj, _ = self._hist
+        h = self._hist
+        state, diss, fj = h.state, h.diss, h.fj
         s = np.nonzero(state)[0]
         i = self._nl.first[s]
         j = self._nl.nbr[s]
@@ -351,7 +356,8 @@ class Simulation:
         nrm = dx / dist[:, None]
         delta = p.radius[i] + p.radius[j] - dist
         point_p = p.x[i] - (p.radius[i] - 0.5 * delta)[:, None] * nrm
-        wstate, _, wdiss, _, wf = self._whist
+        wh = self._whist
+        wstate, wdiss, wf = wh.state, wh.diss, wh.f
         iw, w = np.nonzero(wstate)
         h = np.einsum("kd,kd->k", p.x[iw] - self.walls.point[w], self.walls.normal[w])
         # the wall's contact point: the middle of the overlap as well, lever r - delta/2
@@ -368,7 +374,7 @@ class Simulation:
 
     def coordination(self) -> float:
         """Mean number of particle contacts per particle (pairs only)."""
-        return 2.0 * np.count_nonzero(self._hist[0]) / max(self.particles.n, 1)
+        return 2.0 * np.count_nonzero(self._hist.state) / max(self.particles.n, 1)
 
     def energies(self) -> dict:
         p = self.particles
@@ -376,9 +382,8 @@ class Simulation:
         kinetic = 0.5 * float(np.sum(p.mass * np.sum(p.v**2, axis=1))
                               + np.sum(p.inertia * np.sum(p.omega**2, axis=1)))
         elastic = contact_elastic_energy(p.x, p.radius, self._nl.first, self._nl.nbr,
-                                         self._hist[0], self._hist[1], self.walls.point,
-                                         self.walls.normal, self._whist[0], self._whist[1],
-                                         prm.E_n, prm.E_t, prm.friction)
+                                         self._hist, self.walls.kernel_view, self._whist,
+                                         prm.kernel_params())
         out = {
             "kinetic": kinetic,
             "elastic": float(elastic),
@@ -436,7 +441,7 @@ class Simulation:
 
     def _check_stiffest_contact(self):
         p = self.particles
-        state = self._hist[0]
+        state = self._hist.state
         s = np.nonzero(state)[0]
         if s.size == 0:
             return
@@ -474,13 +479,9 @@ class Simulation:
                   "nl_wp_build": self._nl.wp_build}
         if p.quat is not None:
             arrays["quat"] = p.quat
-        for k, a in zip(HIST_KEYS,
-                        self._hist,
-                        strict=True):
+        for k, a in self._hist._asdict().items():
             arrays["hist_" + k] = a
-        for k, a in zip(WHIST_KEYS,
-                        self._whist,
-                        strict=True):
+        for k, a in self._whist._asdict().items():
             arrays["whist_" + k] = a
         d.update({k: np.array(a, copy=True) for k, a in arrays.items()})
         return d
@@ -519,7 +520,7 @@ class Simulation:
         nl.wp_build = a["nl_wp_build"]
         nl.n_builds = int(a["n_builds"])
         sim._nl = nl
-        sim._hist = tuple(a["hist_" + k] for k in HIST_KEYS)
-        sim._whist = tuple(a["whist_" + k] for k in WHIST_KEYS)
+        sim._hist = PairHistory(*(a["hist_" + k] for k in PairHistory._fields))
+        sim._whist = WallHistory(*(a["whist_" + k] for k in WallHistory._fields))
         sim._forces_valid = bool(a["forces_valid"])
         return sim

@@ -27,11 +27,48 @@ scenes. A non-parallel build of the same loops compiled 1.5-3x slower with numba
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit, prange
 
 CHUNK = 256
+
+
+class ParticleArrays(NamedTuple):
+    """The particle state the kernels read and advance (dem.particles.Particles' arrays)."""
+
+    x: np.ndarray  # (N, D)
+    v: np.ndarray  # (N, D)
+    omega: np.ndarray  # (N, R)
+    phi: np.ndarray  # (N, R) accumulated rotation
+    quat: np.ndarray  # (N, 4) orientation where tracked, else (0, 4)
+    mass: np.ndarray  # (N,)
+    inertia: np.ndarray  # (N,)
+    radius: np.ndarray  # (N,)
+
+
+class Resultants(NamedTuple):
+    """What a force pass sums per particle."""
+
+    force: np.ndarray  # (N, D) contacts + gravity (+ hooks)
+    torque: np.ndarray  # (N, R)
+    work: np.ndarray  # (N, 2) frictional and dashpot work of the particle's own contacts
+
+
+class Kicks(NamedTuple):
+    """The half-step kick factors of a step, per component (kick_drift stores them)."""
+
+    hm: np.ndarray  # (N, D) dt / 2m
+    hi: np.ndarray  # (N, R) dt / 2I
+
+
+class Travel(NamedTuple):
+    """Displacement since the last neighbour-list build, for the rebuild test."""
+
+    x_build: np.ndarray  # (N, D) positions at the build
+    r_build: np.ndarray  # (N,) radii at the build; empty when no radius grew since
+    chunk_max: np.ndarray  # (chunks,) largest squared travel in each chunk
 
 
 def n_chunks(n: int) -> int:
@@ -168,13 +205,16 @@ def _gather_one(DIM, j, tr_row, tr_slot, incoming, state, fj, tqj, force, torque
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _kick_drift_all(DIM, x, v, om, phi, quat, force, torque, mass, inertia, hm, hi, dt, x_build,
-                    r_build, radius, chunk_max):
+def _kick_drift_all(DIM, p, out, kicks, travel, dt):
+    x, v, om, phi, quat, mass, inertia, radius = p
+    hm, hi = kicks
+    chunk_max = travel.chunk_max
     n = x.shape[0]
     h = 0.5 * dt
     R = 1 if DIM == 2 else 3
-    xf, vf, omf, phif, ff, tf = flat(x), flat(v), flat(om), flat(phi), flat(force), flat(torque)
-    hmf, hif, xbf = flat(hm), flat(hi), flat(x_build)
+    xf, vf, omf, phif = flat(x), flat(v), flat(om), flat(phi)
+    ff, tf = flat(out.force), flat(out.torque)
+    hmf, hif, xbf, r_build = flat(hm), flat(hi), flat(travel.x_build), travel.r_build
     for c in prange(chunk_max.shape[0]):
         lo, up = c * CHUNK, min(n, (c + 1) * CHUNK)
         for k_ in range(lo, up):
@@ -190,14 +230,17 @@ def _kick_drift_all(DIM, x, v, om, phi, quat, force, torque, mass, inertia, hm, 
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _gather_kicks_all(DIM, integrate, drift, tr_row, tr_slot, incoming, state, fj, tqj, x, v,
-                      om, phi, quat, force, torque, hm, hi, dt, x_build, r_build, radius,
-                      chunk_max):
+def _gather_kicks_all(DIM, integrate, drift, nl, hist, p, out, kicks, travel, dt):
     """Threaded gather; with integrate the second half kick, with drift also the next
     step's first half kick and drift (chunk_max as in kick_drift)."""
+    x, v, om, phi, quat, mass, inertia, radius = p
+    force, torque = out.force, out.torque
+    tr_row, tr_slot, incoming = nl.tr_row, nl.tr_slot, nl.incoming
+    state, fj, tqj = hist.state, hist.fj, hist.tqj
+    chunk_max, r_build = travel.chunk_max, travel.r_build
     n = x.shape[0]
     xf, vf, omf, phif, ff, tf = flat(x), flat(v), flat(om), flat(phi), flat(force), flat(torque)
-    hmf, hif, xbf = flat(hm), flat(hi), flat(x_build)
+    hmf, hif, xbf = flat(kicks.hm), flat(kicks.hi), flat(travel.x_build)
     for c in prange(chunk_max.shape[0]):
         lo, up = c * CHUNK, min(n, (c + 1) * CHUNK)
         for k_ in range(lo, up):
@@ -211,70 +254,54 @@ def _gather_kicks_all(DIM, integrate, drift, tr_row, tr_slot, incoming, state, f
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
-def _kick_drift_2(x, v, om, phi, quat, force, torque, mass, inertia, hm, hi, dt, x_build, r_build,
-                  radius, chunk_max):
-    _kick_drift_all(2, x, v, om, phi, quat, force, torque, mass, inertia, hm, hi, dt, x_build,
-                    r_build, radius, chunk_max)
+def _kick_drift_2(p, out, kicks, travel, dt):
+    _kick_drift_all(2, p, out, kicks, travel, dt)
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
-def _kick_drift_3(x, v, om, phi, quat, force, torque, mass, inertia, hm, hi, dt, x_build, r_build,
-                  radius, chunk_max):
-    _kick_drift_all(3, x, v, om, phi, quat, force, torque, mass, inertia, hm, hi, dt, x_build,
-                    r_build, radius, chunk_max)
+def _kick_drift_3(p, out, kicks, travel, dt):
+    _kick_drift_all(3, p, out, kicks, travel, dt)
 
 
 @njit(cache=True, error_model="numpy")
-def kick_drift(x, v, om, phi, quat, force, torque, mass, inertia, hm, hi, dt, x_build, r_build,
-               radius, chunk_max):
-    """First half kick and drift; stores hm = dt/2m, hi = dt/2I for the step's second half
-    kick; chunk_max[c] = largest squared travel in chunk c."""
-    a = (x, v, om, phi, quat, force, torque, mass, inertia, hm, hi, dt, x_build, r_build, radius,
-         chunk_max)
-    if x.shape[1] == 3:
-        _kick_drift_3(*a)
+def kick_drift(p, out, kicks, travel, dt):
+    """First half kick and drift of the particles p (ParticleArrays) with the forces out
+    (Resultants); stores the kick factors dt/2m, dt/2I in kicks for the step's second half
+    kick, and in travel.chunk_max the largest squared travel of each chunk."""
+    if p.x.shape[1] == 3:
+        _kick_drift_3(p, out, kicks, travel, dt)
     else:
-        _kick_drift_2(*a)
+        _kick_drift_2(p, out, kicks, travel, dt)
 
 
 @njit(cache=True, error_model="numpy")
-def kick(v, om, force, torque, hm, hi):
-    """Second half kick with the new forces (hm, hi of the step's kick_drift); on one
+def kick(p, out, kicks):
+    """Second half kick with the new forces (the kicks of the step's kick_drift); on one
     thread (it runs only in steps with hooks, which are Python-bound anyway)."""
-    kick_range(flat(v), flat(hm), flat(force), 0, v.size)
-    kick_range(flat(om), flat(hi), flat(torque), 0, om.size)
+    kick_range(flat(p.v), flat(kicks.hm), flat(out.force), 0, p.v.size)
+    kick_range(flat(p.omega), flat(kicks.hi), flat(out.torque), 0, p.omega.size)
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
-def _gather_kicks_2(integrate, drift, tr_row, tr_slot, incoming, state, fj, tqj, x, v, om,
-                    phi, quat, force, torque, hm, hi, dt, x_build, r_build, radius,
-                    chunk_max):
-    _gather_kicks_all(2, integrate, drift, tr_row, tr_slot, incoming, state, fj, tqj, x, v,
-                      om, phi, quat, force, torque, hm, hi, dt, x_build, r_build,
-                      radius, chunk_max)
+def _gather_kicks_2(integrate, drift, nl, hist, p, out, kicks, travel, dt):
+    _gather_kicks_all(2, integrate, drift, nl, hist, p, out, kicks, travel, dt)
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
-def _gather_kicks_3(integrate, drift, tr_row, tr_slot, incoming, state, fj, tqj, x, v, om,
-                    phi, quat, force, torque, hm, hi, dt, x_build, r_build, radius,
-                    chunk_max):
-    _gather_kicks_all(3, integrate, drift, tr_row, tr_slot, incoming, state, fj, tqj, x, v,
-                      om, phi, quat, force, torque, hm, hi, dt, x_build, r_build,
-                      radius, chunk_max)
+def _gather_kicks_3(integrate, drift, nl, hist, p, out, kicks, travel, dt):
+    _gather_kicks_all(3, integrate, drift, nl, hist, p, out, kicks, travel, dt)
 
 
 @njit(cache=True, error_model="numpy")
-def gather_kicks(integrate, drift, tr_row, tr_slot, incoming, state, fj, tqj, x, v, om, phi,
-                 quat, force, torque, hm, hi, dt, x_build, r_build, radius, chunk_max):
-    """Threaded end of a step: gather the slots' second-particle shares; integrate: second
-    half kick; drift: also the next step's first half kick and drift, in the same order of
+def gather_kicks(integrate, drift, nl, hist, p, out, kicks, travel, dt):
+    """Threaded end of a step: gather the second-particle shares that the force pass left
+    in the slots of hist (PairHistory) of the list nl (PairList); integrate: second half
+    kick; drift: also the next step's first half kick and drift, in the same order of
     operations as the separate kernels."""
-    a = (integrate, drift, tr_row, tr_slot, incoming, state, fj, tqj, x, v, om, phi, quat,
-         force, torque, hm, hi, dt, x_build, r_build, radius, chunk_max)
-    if x.shape[1] == 3:
-        _gather_kicks_3(*a)
+    if p.x.shape[1] == 3:
+        _gather_kicks_3(integrate, drift, nl, hist, p, out, kicks, travel, dt)
     else:
-        _gather_kicks_2(*a)
+        _gather_kicks_2(integrate, drift, nl, hist, p, out, kicks, travel, dt)
 
 
 @njit(cache=True, error_model="numpy")

@@ -22,9 +22,22 @@ history lives in the slots and is carried over a rebuild by pair id (transfer_hi
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit, prange
+
+
+class PairList(NamedTuple):
+    """The neighbour list as the force and gather kernels read it (INDEX entries)."""
+
+    row: np.ndarray  # (N + 1,) CSR rows by the smaller index: nbr[row[i]:row[i+1]] > i
+    nbr: np.ndarray  # (M,) second particle of each slot
+    tr_row: np.ndarray  # (N + 1,) transpose: the slots where j is the second particle
+    tr_slot: np.ndarray  # (M,)
+    wrow: np.ndarray  # (N + 1,) CSR of each particle's wall candidates
+    wnbr: np.ndarray  # wall ids
+    incoming: np.ndarray  # (N,) uint8: j may be the second particle of an open contact
 
 
 @njit(cache=True, error_model="numpy")
@@ -181,11 +194,11 @@ def build_pairs(x, radius, skin):
 
 @njit(cache=True, error_model="numpy")
 def transfer_history(old_row, old_nbr, new_row, new_nbr, old, new, friction):
-    """Copy each pair's history (state, xi, diss, fdp) to its slot in the new list,
-    matched by pair id (rows are sorted by j). The work done by the contacts is kept per
-    particle, so dropped slots lose nothing the energy balance needs."""
-    ostate, oxi, odiss, ofdp = old[0], old[1], old[2], old[3]
-    nstate, nxi, ndiss, nfdp = new[0], new[1], new[2], new[3]
+    """Copy each pair's history (state, xi, diss, fdp of the PairHistory old) to its slot in
+    new, matched by pair id (rows are sorted by j). The work done by the contacts is kept
+    per particle, so dropped slots lose nothing the energy balance needs."""
+    ostate, oxi, odiss, ofdp = old.state, old.xi, old.diss, old.fdp
+    nstate, nxi, ndiss, nfdp = new.state, new.xi, new.diss, new.fdp
     n = new_row.shape[0] - 1
     dim = nxi.shape[1]
     for i in range(n):
@@ -335,9 +348,9 @@ class NeighbourList:
         return np.stack([self.first, self.nbr], axis=1)
 
     @property
-    def kernel_view(self):
+    def kernel_view(self) -> PairList:
         """incoming[j] = 1: j may be the second particle of an open contact. The force
         pass sets it, the gather clears it after use (1 is always safe: the gather then
         tests the slots; in a loose packing most particles have none to test)."""
-        return (self.row, self.nbr, self.tr_row, self.tr_slot, self.wrow, self.wnbr,
-                self.incoming)
+        return PairList(self.row, self.nbr, self.tr_row, self.tr_slot, self.wrow, self.wnbr,
+                        self.incoming)

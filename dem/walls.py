@@ -13,10 +13,20 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
 FIXED, PLATEN = 0, 1
+
+
+class WallPlanes(NamedTuple):
+    """The walls as the force kernel reads them (Walls.kernel_view)."""
+
+    point: np.ndarray  # (W, D)
+    normal: np.ndarray  # (W, D) unit, into the domain
+    velocity: np.ndarray  # (W, D)
+    friction: np.ndarray  # (W,) factor on mu0, mu
 
 
 @dataclass
@@ -55,9 +65,9 @@ class Walls:
     def dim(self) -> int:
         return self.point.shape[1]
 
-    @staticmethod
-    def wall_id(w: int) -> int:
-        return -(w + 1)
+    @property
+    def kernel_view(self) -> WallPlanes:
+        return WallPlanes(self.point, self.normal, self.velocity, self.friction)
 
     @classmethod
     def planes(cls, points, normals, kinds=None, friction=None) -> Walls:

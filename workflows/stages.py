@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import shutil
 import sys
 import threading
 import time
@@ -241,7 +240,3 @@ def run_stages(stages: list[Stage], out: str | Path, force=(), jobs: int = 1,
         if failure is not None:
             raise failure
     return {n: records[n] for n in names if n in records}
-
-
-def clean_stage(out: Path, name: str) -> None:
-    shutil.rmtree(Path(out) / name, ignore_errors=True)

@@ -366,7 +366,7 @@ def test_tangential_dashpot_is_a_damped_oscillator():
     xi = []
     for _ in range(int(3.2 * 2 * math.pi / w_d / dt)):
         sim.step(1)
-        xi.append(sim._whist[1][0, 0, 0])
+        xi.append(sim._whist.xi[0, 0, 0])
     xi = np.array(xi)
     peaks = [k for k in range(1, xi.size - 1) if xi[k - 1] < xi[k] >= xi[k + 1] and xi[k] > 0]
     assert len(peaks) >= 3
@@ -389,6 +389,7 @@ def test_damping_options_are_validated():
         ContactParams(damping="restitution", restitution=0.0)
     with pytest.raises(ValueError, match="D_t"):
         ContactParams(D_t=-1.0)
-    assert ContactParams().as_tuple()[5:] == (0.0, False, 0.0)  # off by default
+    k = ContactParams().kernel_params()
+    assert (k.D_t, k.tsuji, k.c_damp) == (0.0, False, 0.0)  # off by default
     c = ContactParams(damping="restitution", restitution=0.5).damping_coefficient
     assert c == pytest.approx(2 * math.sqrt(5 / 6) * 0.215454, rel=1e-5)  # SCENE.md beta

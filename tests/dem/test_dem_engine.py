@@ -334,7 +334,7 @@ def test_orientation_quaternion_of_a_free_spin_is_the_closed_form():
 def test_scene_needs_only_what_it_uses():
     p = _cloud(2, 4, 0)
     sim = Simulation(p, None, ContactParams(mu0=0.0, mu=0.0))
-    assert sim._hist[1].shape[0] == 0 and sim._whist[1].shape[0] == 0  # no tangential history
+    assert sim._hist.xi.shape[0] == 0 and sim._whist.xi.shape[0] == 0  # no tangential history
     assert sim.force.shape == (16, 2) and sim.torque.shape == (16, 1)
     assert p.quat is None
     assert "potential_gravity" not in sim.energies()

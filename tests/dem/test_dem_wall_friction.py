@@ -39,12 +39,12 @@ def test_smooth_wall_keeps_the_tangential_velocity_and_gives_no_spin():
     sim = sliding_sphere(0.0)
     sim.step(20000)
     p = sim.particles
-    assert np.count_nonzero(sim._whist[0][:, 0]) == 1  # the floor contact is open
+    assert np.count_nonzero(sim._whist.state[:, 0]) == 1  # the floor contact is open
     assert p.v[0, 0] == V0 and p.v[0, 1] == 0.0  # exact: no tangential force at all
     assert np.all(p.omega == 0.0)
     assert sim.walls.force[0, 0] == 0.0 and sim.walls.force[0, 1] == 0.0
     assert sim.energies()["dissipated_friction"] == 0.0
-    assert np.all(sim._whist[1] == 0.0)  # no tangential spring was ever loaded
+    assert np.all(sim._whist.xi == 0.0)  # no tangential spring was ever loaded
 
 
 def _slide_and_roll(factor):
