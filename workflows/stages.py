@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import shutil
 import sys
 import threading
 import time
@@ -267,7 +266,3 @@ def _run_stages(stages, out: Path, force, jobs, log) -> dict[str, dict]:
         if failure is not None:
             raise failure
     return {n: records[n] for n in names if n in records}
-
-
-def clean_stage(out: Path, name: str) -> None:
-    shutil.rmtree(Path(out) / name, ignore_errors=True)
