@@ -6,7 +6,8 @@ shear-band width against mesh size and wall time for l > 0 and l -> 0.
     .venv/bin/python benchmarks/fem_biaxial.py [--sizes 2 1.333 1]      (band studies too)
 Writes benchmarks/results/fem_biaxial.json and .md (a speed-only run replaces the speed
 rows and keeps the stored band rows). Each speed run goes through the CLI as the workflow
-starts it (`[mpirun -n N] python -m micropolar_fem run biaxial [--quick] --out DIR`); CPU
+starts it (`mpirun -n N python -m micropolar_fem run biaxial [--quick] --out DIR`, N = 1
+too); CPU
 time is that of all its processes (the host is shared: wall times vary 2-3x within
 minutes, CPU times much less). With --ref, the tree of git revision REV (extracted into
 --work) runs the same cases alternately with this one, so both see the same host.
@@ -40,10 +41,11 @@ MPIRUN = Path(sys.executable).parent / "mpirun"
 
 def cli_run(args: list[str], out: Path, ranks: int = 1, tree: Path = ROOT) -> dict:
     """One CLI run from the source tree `tree` (python -m imports the package of the
-    working directory)."""
-    cmd = [sys.executable, "-m", "micropolar_fem", "run", *args, "--out", str(out), "--quiet"]
-    if ranks > 1:
-        cmd = [str(MPIRUN), "-n", str(ranks)] + cmd
+    working directory), through the venv's mpirun also on one rank: every run starts alike
+    (mpirun's processes run in a session of their own, which the host schedules apart from
+    the caller's)."""
+    cmd = [str(MPIRUN), "-n", str(ranks), sys.executable, "-m", "micropolar_fem", "run", *args,
+           "--out", str(out), "--quiet"]
     env = dict(os.environ, NUMBA_NUM_THREADS="1", NUMBA_CACHE_DIR=str(tree / ".cache/numba"))
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t = time.perf_counter()
@@ -231,9 +233,10 @@ def _w(r, key):
 def write_tables(res: dict) -> None:
     L = ["# Biaxial runs", "", res["meta"]["note"] + ".", ""]
     if res.get("speed"):
-        L += ["## Run time (`[mpirun -n N] python -m micropolar_fem run biaxial [--quick]`)", "",
+        L += ["## Run time (`mpirun -n N python -m micropolar_fem run biaxial [--quick]`)", "",
               res["meta"].get("speed_note", "") + ". Min and median over the repeats; CPU "
-              "time of all processes of the run; s per Newton iteration per dof = CPU time / "
+              "time of all processes of the run (MPI ranks poll while they wait: on 2 ranks "
+              "it is about 2 x wall); µs per Newton iteration per dof = CPU time / "
               "(iterations x dofs), everything included (start-up, set-up, outputs, "
               "checkpoints).", "",
               "| case | version | ranks | dofs | steps | Newton its (mean/step) | wall s min "

@@ -100,8 +100,19 @@ def _solve(cfg: dict, out: str, args, resume: bool) -> int:
     from micropolar_fem.run import run
 
     signal.signal(signal.SIGTERM, request_stop)  # stop at the next step with a checkpoint
-    res = run(cfg, out, MPI.COMM_WORLD, verbose=not args.quiet, resume=resume,
-              max_steps=args.max_steps)
+    try:
+        res = run(cfg, out, MPI.COMM_WORLD, verbose=not args.quiet, resume=resume,
+                  max_steps=args.max_steps)
+    except ConfigError:
+        raise
+    except BaseException:
+        if MPI.COMM_WORLD.size > 1:  # an error on one rank: the others would wait in their
+            import traceback  # next collective for ever (and mpirun with them)
+
+            traceback.print_exc()
+            sys.stderr.flush()
+            MPI.COMM_WORLD.Abort(1)
+        raise
     state = "completed" if res.completed else "paused" if res.stopped else "STOPPED"
     if MPI.COMM_WORLD.rank == 0:
         print(f"{state}: {len(res.curve['step']) - 1} steps, {res.n_dofs} dofs, "

@@ -186,6 +186,16 @@ def check_user_groups(names: dict[str, tuple[int, int]], path: str) -> None:
                           + ", ".join(sorted(supports)) + f" (found: {sorted(bnames) or 'none'})")
 
 
+def bounding_box(msh) -> tuple[np.ndarray, np.ndarray]:
+    """(lower, upper) corner of the mesh over all ranks (the same on every rank)."""
+    x = msh.geometry.x[:, :2]
+    lo, hi = np.empty(2), np.empty(2)
+    # the buffer reductions: the pickled allreduce compares whole arrays with MIN / MAX
+    msh.comm.Allreduce(np.ascontiguousarray(x.min(axis=0)), lo, op=MPI.MIN)
+    msh.comm.Allreduce(np.ascontiguousarray(x.max(axis=0)), hi, op=MPI.MAX)
+    return lo, hi
+
+
 def read_msh(path: str | Path, comm=MPI.COMM_WORLD):
     from dolfinx.io import gmsh as gmshio
 

@@ -190,8 +190,9 @@ class PointSampler:
         res = {}
         with np.errstate(invalid="ignore"):
             for k, parts in gathered.items():
-                cat = np.concatenate([p.reshape(len(p), -1) for p in parts])
-                acc = np.zeros((self.n, cat.shape[1]))
+                width = int(np.prod(FIELD_SHAPES[k]))  # also for a rank with no point
+                cat = np.concatenate([p.reshape(len(p), width) for p in parts])
+                acc = np.zeros((self.n, width))
                 np.add.at(acc, self.all_idx, cat)
                 acc /= self.count[:, None]  # points outside the mesh: NaN
                 res[k] = acc.reshape((self.n,) + FIELD_SHAPES[k])

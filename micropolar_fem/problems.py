@@ -177,9 +177,7 @@ def mesh_setup(cfg: dict, comm=MPI.COMM_WORLD) -> Setup:
         R = s.reaction(grp)
         return {"reaction_x": R.get("u1", 0.0), "reaction_y": R.get("u2", 0.0)}
 
-    x = msh.geometry.x
-    lo = comm.allreduce(x[:, :2].min(axis=0), op=MPI.MIN)
-    hi = comm.allreduce(x[:, :2].max(axis=0), op=MPI.MAX)
+    lo, hi = meshes.bounding_box(msh)
     sp = cfg["output"]["grid_spacing"]
     check_sampling_grid(hi - lo, sp)
     xs, ys = np.arange(lo[0] + sp / 2, hi[0], sp), np.arange(lo[1] + sp / 2, hi[1], sp)

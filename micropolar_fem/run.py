@@ -33,6 +33,7 @@ from common.h5meta import atomic_write_text
 from common.progress import Progress
 from micropolar_fem import checkpoint, problems
 from micropolar_fem.config import probe_points
+from micropolar_fem.mesh import bounding_box
 from micropolar_fem.output import PROBE_FIELDS, FieldOutput, PointSampler, probe_key, write_fem_h5
 
 
@@ -92,10 +93,11 @@ def run(cfg: dict, out_dir: str | Path | None, comm=MPI.COMM_WORLD, verbose: boo
     except BaseException:
         # an error (not a Newton failure, which is diagnosed) or an interrupt: the field
         # files of this run hold no result unless a checkpoint of it can continue them
-        if fo is not None:
+        # nothing collective here: the other ranks may be anywhere (or gone) on an error
+        if fo is not None and comm.size == 1:
             fo.close()
-        if out is not None and comm.rank == 0:  # not collective: the other ranks may be
-            _remove_unresumable_fields(out, stem)  # anywhere (or gone) on an error
+        if out is not None and comm.rank == 0:
+            _remove_unresumable_fields(out, stem)
         raise
     res.wall_s = time.perf_counter() - t_start
     return res
@@ -134,9 +136,7 @@ def _probe_sampler(solver, probes: dict[str, dict], comm) -> PointSampler:
     bad = comm.bcast(bad, root=0)
     if bad is not None:
         name, kind, pts = bad
-        x = solver.msh.geometry.x
-        lo = comm.allreduce(x[:, :2].min(axis=0), op=MPI.MIN)
-        hi = comm.allreduce(x[:, :2].max(axis=0), op=MPI.MAX)
+        lo, hi = bounding_box(solver.msh)
         value = pts[0] if kind == "point" else [pts[0], pts[-1]]
         raise ConfigError(f"probes.{name}.{kind}", value, "a point inside the mesh (its "
                           f"bounding box is [{lo[0]:g}, {hi[0]:g}] x [{lo[1]:g}, {hi[1]:g}] mm)"

@@ -72,3 +72,33 @@ def test_two_ranks_reproduce_serial_run(tmp_path):
         assert not (tmp_path / d / "checkpoint").exists()
         with h5py.File(tmp_path / d / "fields.h5") as f:
             assert len(f["Function/dissipation"]) == len(sa)
+
+
+@pytest.mark.mpi
+@pytest.mark.skipif(not MPIRUN.exists(), reason="the venv's mpirun is missing")
+def test_two_ranks_user_mesh_of_second_order(tmp_path):
+    """`run --mesh` on a second-order mesh with probes and both field formats: 2 ranks =
+    serial (the mesh problem's bounding box and the probe checks reduce over the ranks)."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from test_fem_probes import block_msh
+
+    msh = block_msh(tmp_path / "b2.msh", size=2.5, order=2)
+    cfg = tmp_path / "c.toml"
+    cfg.write_text('[material]\nmodel = "elastic"\np0 = 0.0\n[bc]\nload_u = [0.01, -0.1]\n'
+                   '[loading]\nn_steps = 2\n[output]\nformat = "both"\n'
+                   '[probes.cut]\nline = [[0.0, 7.0], [10.0, 7.0]]\nn = 21\n')
+    env = dict(os.environ, NUMBA_NUM_THREADS="1")
+    base = [sys.executable, "-m", "micropolar_fem", "run", "--mesh", str(msh), "--config",
+            str(cfg), "--quiet", "--out"]
+    for pre, out in (([], "s"), ([str(MPIRUN), "-n", "2"], "p")):
+        r = subprocess.run(pre + base + [str(tmp_path / out)], cwd=ROOT, env=env,
+                           capture_output=True, text=True, timeout=300)
+        assert r.returncode == 0, r.stderr
+    with h5py.File(tmp_path / "s/fem.h5") as a, h5py.File(tmp_path / "p/fem.h5") as b:
+        for k in ("T", "u", "eps"):
+            pa, pb = a["probes/cut"][k][:], b["probes/cut"][k][:]
+            assert np.isfinite(pa).all() and np.abs(pa).max() > 0
+            assert np.allclose(pa, pb, rtol=1e-8, atol=1e-10 * np.abs(pa).max()), k
+        assert np.allclose(a["steps/000002/T"][:], b["steps/000002/T"][:], rtol=1e-8,
+                           atol=1e-10, equal_nan=True)
+    assert (tmp_path / "p/fields.bp").is_dir() and (tmp_path / "p/fields.h5").is_file()
