@@ -6,7 +6,10 @@ converged previous state; reports iterations and the time per iteration split in
 material update (strain interpolation + Numba kernel), assembly and the MUMPS solve.
 
     .venv/bin/python benchmarks/fem_newton_cost.py [--sizes 8 4 2 1 0.5 0.3] [--ranks 1 2]
-(the 2-rank rows rerun this file under the venv's mpirun with --worker).
+        [--repeat 3]
+(each rank count reruns this file under the venv's mpirun with --worker, one rank too, so
+that all rows start alike; every size is measured --repeat times on a fresh set-up: min and
+median of the time per iteration).
 """
 
 from __future__ import annotations
@@ -89,37 +92,53 @@ def main(argv=None):
     ap.add_argument("--sizes", type=float, nargs="+", default=[8, 4, 2, 1, 0.5, 0.3])
     ap.add_argument("--ranks", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--worker", action="store_true")
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--note", default="2 shared cores, other jobs running: noisy")
     args = ap.parse_args(argv)
     import dolfinx_solver  # noqa: F401
 
     if args.worker:
+        import numpy as np
         from mpi4py import MPI
 
-        res = [measure(h) for h in args.sizes]
+        res = []
+        for h in args.sizes:
+            runs = [measure(h) for _ in range(args.repeat)]
+            row = runs[0]
+            for k in ("elastic", "plastic"):
+                t = [r[k]["s_per_iteration"] for r in runs]
+                row[k]["s_per_iteration"] = min(t)
+                row[k]["s_per_iteration_median"] = float(np.median(t))
+                for part in ("material", "assembly", "solve"):
+                    row[k][f"{part}_s_per_iteration"] = min(
+                        r[k][f"{part}_s_per_iteration"] for r in runs)
+            res.append(row)
         if MPI.COMM_WORLD.rank == 0:
             print("RESULT " + json.dumps(res), flush=True)
         return
     rows = []
     for n in args.ranks:
-        cmd = [sys.executable, __file__, "--worker", "--sizes", *map(str, args.sizes)]
-        if n > 1:
-            cmd = [str(Path(sys.executable).parent / "mpirun"), "-n", str(n)] + cmd
+        cmd = [str(Path(sys.executable).parent / "mpirun"), "-n", str(n), sys.executable,
+               __file__, "--worker", "--repeat", str(args.repeat), "--sizes",
+               *map(str, args.sizes)]
         out = subprocess.run(cmd, capture_output=True, text=True, check=True,
                              env=dict(os.environ, NUMBA_NUM_THREADS="1"))
         line = [x for x in out.stdout.splitlines() if x.startswith("RESULT ")][-1]
         rows += json.loads(line[7:])
         print(rows[-1], flush=True)
-    meta = {"machine": platform.node(), "note": "2 shared cores (six engineers): noisy"}
+    meta = {"machine": platform.node(), "note": args.note, "repeat": args.repeat}
     OUT.mkdir(exist_ok=True)
     (OUT / "fem_newton_cost.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
-    lines = ["# Global Newton: cost per iteration against dofs", "", meta["note"] + ".", "",
-             "| ranks | h mm | dofs | step | its | s/it | µs/it/dof | material s/it | assembly "
-             "s/it | solve s/it | plastic pts |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines = ["# Global Newton: cost per iteration against dofs", "", meta["note"] + "; wall "
+             f"time, min (and median) of {args.repeat} set-ups, the parts at their min.", "",
+             "| ranks | h mm | dofs | step | its | s/it (median) | µs/it/dof | material s/it | "
+             "assembly s/it | solve s/it | plastic pts |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         for k in ("elastic", "plastic"):
             x = r[k]
             lines.append(f"| {r['ranks']} | {r['h']:g} | {r['dofs']} | {k} | {x['iterations']} "
-                         f"| {x['s_per_iteration']:.3f} | "
+                         f"| {x['s_per_iteration']:.3f} ({x['s_per_iteration_median']:.3f}) | "
                          f"{1e6 * x['s_per_iteration'] / r['dofs']:.2f} | "
                          f"{x['material_s_per_iteration']:.3f} | "
                          f"{x['assembly_s_per_iteration']:.3f} | {x['solve_s_per_iteration']:.3f}"
