@@ -11,6 +11,7 @@ checkpoint, and so does SIGTERM (a batch system's notice before the kill). Exit 
 2 invalid input, 3 stopped with a diagnosis, 4 paused by --max-steps or SIGTERM (resumable).
 
 Parallel: .venv/bin/mpirun -n 2 .venv/bin/python -m micropolar_fem run ... (NUMBA_NUM_THREADS=1).
+Config keys, probes and outputs: docs/micropolar_fem.md.
 """
 
 from __future__ import annotations
@@ -42,7 +43,8 @@ def _parser() -> argparse.ArgumentParser:
         c.add_argument("--max-steps", type=int, default=None,
                        help="stop after this many accepted steps (checkpoint written)")
         c.add_argument("--quiet", action="store_true")
-    q = sub.add_parser("plot", help="PNG maps (paper Fig. 6 top row) and the load curve")
+    q = sub.add_parser("plot", help="PNG maps (paper Fig. 6 top row), the load curve and "
+                       "the probes")
     q.add_argument("source", help="run directory or fem.h5")
     q.add_argument("--step", type=int, default=None, help="step number (default: last)")
     q.add_argument("--out", default=None, help="directory for the PNGs (default: beside)")
