@@ -3,7 +3,8 @@
     result = run(cfg, out_dir)      # cfg from micropolar_fem.config (validated)
 
 Each accepted step appends a load-curve row; every `output.every` steps (and the last one)
-the fields are written to fields.xdmf / fields.bp (`output.format`) and sampled for fem.h5. If
+the fields are written to fields.xdmf / fields.bp (`output.format`) and sampled for fem.h5,
+on its grid and at the config's probes (`[probes.NAME]`, docs/micropolar_fem.md). If
 Newton fails after all cutbacks, the run stops with a `diagnosis` (step, load factor, residual
 histories, where the return mapping failed) that is printed, written to diagnosis.json and
 into fem.h5, which still holds every step computed so far.
@@ -109,6 +110,7 @@ RESULT_FILES = ("fem.h5", "load_curve.csv", "diagnosis.json", "fields.xdmf", "fi
 
 
 def _remove_unresumable_fields(out: Path, stem: str) -> None:
+    """The field files of a run that failed, unless a checkpoint can continue them."""
     if any((out / checkpoint.DIRNAME).glob("step-*/state.h5")):
         return
     for name in (f"{stem}.xdmf", f"{stem}.h5", f"{stem}.bp", f"{stem}_p2.bp"):
