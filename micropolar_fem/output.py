@@ -153,7 +153,7 @@ class PointSampler:
         msh = solver.msh
         self.s, self.comm = solver, msh.comm
         self.names = [k for k in FIELD_SHAPES if rule == "cell_mean" or k != "yield_state"]
-        self.idx, self.cells, X = _cells_at(msh, points)
+        self.idx, self.cells, X = _cells_at(msh, points, reference=rule == "linear")
         pts3 = np.zeros((len(points), 3))
         pts3[:, :2] = points
         self.pts3 = pts3[self.idx]
@@ -202,12 +202,13 @@ class PointSampler:
         return res
 
 
-def _cells_at(msh, points: np.ndarray, rel_tol: float = 1e-9):
-    """(point index, owned cell, reference coordinates of the point in the cell) of every
-    owned cell that holds a point, up to rel_tol x the mesh size: the tolerance takes the
-    round-off of gmsh's vertex coordinates (a hole's vertex meant at x = 0 lies at 1e-14 and
-    would miss the cells on one side of it). On a curved (second-order) mesh a cell holds
-    the point when its pull-back lies in the reference cell."""
+def _cells_at(msh, points: np.ndarray, reference: bool = True, rel_tol: float = 1e-9):
+    """(point index, owned cell, reference coordinates of the point in the cell, or None
+    where not `reference` on a straight-sided mesh) of every owned cell that holds a point,
+    up to rel_tol x the mesh size: the tolerance takes the round-off of gmsh's vertex
+    coordinates (a hole's vertex meant at x = 0 lies at 1e-14 and would miss the cells on
+    one side of it). On a curved (second-order) mesh a cell holds the point when its
+    pull-back lies in the reference cell."""
     n_owned = msh.topology.index_map(2).size_local
     x, dofmap, cmap = msh.geometry.x, msh.geometry.dofmaps[0], msh.geometry.cmaps[0]
     extent = float(np.ptp(x[:, :2], axis=0).max()) if len(x) else 0.0
@@ -222,6 +223,8 @@ def _cells_at(msh, points: np.ndarray, rel_tol: float = 1e-9):
     if len(cells) and cmap.degree == 1:  # straight-sided: the distance to the triangle
         near = geometry.squared_distance(msh, 2, cells, pts3[idx]) <= tol**2
         idx, cells = idx[near], cells[near]
+    if not reference and cmap.degree == 1:
+        return idx, cells, None
     X = np.array([cmap.pull_back(pts3[i][None, :], x[dofmap[c]])[0, :2]
                   for i, c in zip(idx, cells, strict=True)]).reshape(-1, 2)
     if cmap.degree > 1:
