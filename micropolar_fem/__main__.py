@@ -13,6 +13,7 @@ writing; nothing written), 3 stopped with a diagnosis, 4 paused by --max-steps o
 (resumable). The output folder is locked for the run.
 
 Parallel: .venv/bin/mpirun -n 2 .venv/bin/python -m micropolar_fem run ... (NUMBA_NUM_THREADS=1).
+Config keys, probes and outputs: docs/micropolar_fem.md.
 """
 
 from __future__ import annotations
@@ -45,7 +46,8 @@ def _parser() -> argparse.ArgumentParser:
         c.add_argument("--max-steps", type=int, default=None,
                        help="stop after this many accepted steps (checkpoint written)")
         c.add_argument("--quiet", action="store_true")
-    q = sub.add_parser("plot", help="PNG maps (paper Fig. 6 top row) and the load curve")
+    q = sub.add_parser("plot", help="PNG maps (paper Fig. 6 top row), the load curve and "
+                       "the probes")
     q.add_argument("source", help="run directory or fem.h5")
     q.add_argument("--step", type=int, default=None, help="step number (default: last)")
     q.add_argument("--out", default=None, help="directory for the PNGs (default: beside)")
@@ -144,8 +146,19 @@ def _solve(cfg: dict, out: str, args, resume: bool) -> int:
         if resume and (folder := checkpoint.latest(Path(out), comm)) is not None:
             _check_checkpoint(folder)
         signal.signal(signal.SIGTERM, request_stop)  # stop at the next step with a checkpoint
-        res = run(cfg, out, comm, verbose=not args.quiet, resume=resume,
-                  max_steps=args.max_steps)
+        try:
+            res = run(cfg, out, comm, verbose=not args.quiet, resume=resume,
+                      max_steps=args.max_steps)
+        except ConfigError:
+            raise
+        except BaseException:
+            if comm.size > 1:   # an error on one rank: the others would wait in their
+                import traceback    # next collective for ever (and mpirun with them)
+
+                traceback.print_exc()
+                sys.stderr.flush()
+                comm.Abort(1)
+            raise
     state = "completed" if res.completed else "paused" if res.stopped else "STOPPED"
     if MPI.COMM_WORLD.rank == 0:
         print(f"{state}: {len(res.curve['step']) - 1} steps, {res.n_dofs} dofs, "
