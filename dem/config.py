@@ -13,86 +13,123 @@ from __future__ import annotations
 import copy
 from pathlib import Path
 
-from common.config import ConfigError, check_choice, check_number, deep_merge, get, load_toml
+from common.config import ConfigError, deep_merge, get, load_toml
+from common.schema import Param, Schema
 
 SCENES_DIR = Path(__file__).resolve().parent / "scenes"
 
-DEFAULTS: dict = {
-    "title": "",
-    "seed": 1,
-    "scene": "biaxial",          # "biaxial" or "file" (generic scene from CSV/HDF5)
-    "dim": 2,
-    "material": {                # paper Table 1
-        "E_n": 1.0e4,            # N/mm², Hertz contact modulus (eq. 4)
-        "E_t": 1.0e2,            # N/mm, tangential spring (eq. 7)
-        "D_n": 1.0e2,            # N s/mm, normal dashpot (eq. 4)
-        "mu0": 0.8,              # static friction (eq. 6)
-        "mu": 0.6,               # sliding friction (eq. 5)
-        "damping": "paper",      # "paper": eq. (4) dashpot D_n; "restitution": LIGGGHTS/Tsuji
-                                 # normal + tangential dashpots from the restitution below
-        "restitution": 0.5,      # coefficient of restitution (damping = "restitution" only)
-        "D_t": 0.0,              # N s/mm, optional tangential dashpot (paper law: none)
-        "density": 2.65e-9,      # t/mm³ (quartz); scaled up for quasi-static runs
-    },
-    "membrane": {
-        "E_m": 1.0e3,            # N/mm, tension-only chain spring (eq. 8)
-        "gap_factor": 1.0,       # re-identify when a link opens > gap_factor x smallest diameter
-    },
-    "packing": {
-        "kind": "hexagonal",     # hexagonal (2-d), fcc / hcp (3-d), inflation (poly, 2-d/3-d)
-        "diameter": 1.0,         # mm, grain diameter (mono) or mean diameter (inflation)
-        "nx": 20,                # lattice: grains per row
-        "ny": 40,                # lattice: rows
-        "nz": 4,                 # lattice 3-d: layers along e3
-        "radius_jitter": 0.0,    # lattice: relative random radius perturbation (0 = exact)
-        "n_particles": 800,      # inflation: number of grains
-        "d_min": 0.5,            # inflation: smallest diameter of the drawn distribution, mm
-        "d_max": 1.5,            # inflation: largest diameter, mm
-        "target_coordination": 3.8,   # inflation: mean coordination c* to reach
-        "growth_rate": 0.15,     # inflation: g in r <- r [1 + g max(0, c* - c_i)/c*]
-        "initial_scale": 0.5,    # inflation: radii scaled by this at placement
-        "max_cycles": 120,       # inflation: growth cycles before giving up
-        "balance_tol": 0.02,     # inflation: unbalanced-force ratio for a relaxed cycle
-    },
-    "specimen": {
-        "width": 0.0,            # mm; 0 = from the lattice (nx); required for inflation
-        "height": 0.0,           # mm; 0 = from the lattice (ny); required for inflation
-        "depth": 0.0,            # mm (3-d, e3 extent); 0 = from the lattice (nz)
-        "thickness": 0.0,        # mm, 2-d out-of-plane h for stresses; 0 = mean diameter
-        "plane_strain_walls": "smooth",  # 3-d e3 walls: "smooth" (no friction) or "rough"
-        "platens": "rough",      # top/bottom platens: "rough" (the law's mu0, mu) or "smooth"
-    },
-    "loading": {
-        "pressure": 20.0,        # N/mm², confining pressure p (and consolidation target)
-        "strain_rate": 1.0e-4,   # 1/s, axial strain rate of the shearing stage
-        "final_strain": 0.10,    # axial strain at which shearing stops
-        "inertia_number": 2.0e-4,  # target I = eps_rate d sqrt(rho/p) for density scaling
-        "mass_scaling": True,    # scale the density to reach inertia_number
-        "max_inertia_number": 1.0e-3,  # a run whose I exceeds this is refused
-        "consolidation_tol": 0.01,  # |sigma - p| / p at the end of consolidation
-        "consolidation_rate": 2.5e-4,  # 1/s, platen servo speed limit (strain rate)
-        "balance_tol": 0.005,    # unbalanced-force ratio ending the consolidation
-        "max_consolidation_strain": 0.2,  # give up consolidating beyond this platen travel
-        "dt_safety": 0.2,        # fraction of the critical time step
-        "max_steps": 20_000_000,  # a run needing more steps is refused before it starts
-    },
-    "output": {
-        "n_frames": 40,          # frames written during shearing (+ the consolidated state)
-        "history_every": 200,    # steps between history samples
-        "checkpoint_every": 20000,  # steps between checkpoints (0 = none)
-        "checkpoint_every_s": 300.0,  # and at least every this many wall seconds (0 = none)
-        "progress": True,
-    },
-    "file": {                    # scene = "file"
-        "particles": "",         # CSV or HDF5 with x, y, (z), radius, v*, omega*, density
-        "walls": "",             # optional CSV: point, normal, velocity, kind per row
-        "duration": 0.0,         # s of simulated time
-        "dt": 0.0,               # s; 0 = stable_time_step
-        "gravity": [0.0, 0.0, 0.0],
-        "n_frames": 20,
-        "thickness": 0.0,        # 2-d out-of-plane h; 0 = mean diameter
-    },
-}
+P = Param
+SCHEMA = Schema("dem", [
+    P("title", "", help="free text shown in logs and dem.h5"),
+    P("seed", 1, lo=0, integer=True, help="drives every random choice (packing, jitter)"),
+    P("scene", "biaxial", choices=("biaxial", "file"),
+      help="the built-in biaxial test, or a generic scene read from files (`[file]`)"),
+    P("dim", 2, choices=(2, 3), help="2-d discs (plane strain) or 3-d spheres"),
+    # paper Table 1
+    P("material.E_n", 1.0e4, "N/mm²", "Hertz contact modulus (eq. 4)", lo=0.0, lo_open=True),
+    P("material.E_t", 1.0e2, "N/mm", "tangential spring (eq. 7)", lo=0.0),
+    P("material.D_n", 1.0e2, "N s/mm", "normal dashpot (eq. 4; damping = \"paper\")", lo=0.0),
+    P("material.mu0", 0.8, "", "static friction coefficient (eq. 6)", lo=0.0,
+      allowed="number in [mu, inf)"),
+    P("material.mu", 0.6, "", "sliding friction coefficient (eq. 5)", lo=0.0),
+    P("material.damping", "paper", choices=("paper", "restitution"),
+      help="\"paper\": the eq. (4) dashpot D_n; \"restitution\": LIGGGHTS/Tsuji normal and "
+           "tangential dashpots from `restitution`"),
+    P("material.restitution", 0.5, "", "coefficient of restitution (damping = "
+      "\"restitution\" only)", lo=0.0, lo_open=True, hi=1.0),
+    P("material.D_t", 0.0, "N s/mm", "optional tangential dashpot (the paper's law has none)",
+      lo=0.0),
+    P("material.density", 2.65e-9, "t/mm³", "grain density (quartz); scaled up for "
+      "quasi-static runs (`loading.mass_scaling`)", lo=0.0, lo_open=True),
+    P("membrane.E_m", 1.0e3, "N/mm", "tension-only chain spring (eq. 8)", lo=0.0,
+      lo_open=True),
+    P("membrane.gap_factor", 1.0, "", "re-identify the chain when a link opens wider than "
+      "gap_factor x the smallest diameter", lo=0.0, lo_open=True),
+    P("packing.kind", "hexagonal", choices=("hexagonal", "fcc", "hcp", "inflation"),
+      allowed="2-d: \"hexagonal\", \"inflation\"; 3-d: \"fcc\", \"hcp\", \"inflation\"",
+      help="lattice packing, or a polydisperse packing grown by radius inflation"),
+    P("packing.diameter", 1.0, "mm", "grain diameter (lattice) or mean diameter (inflation)",
+      lo=0.0, lo_open=True),
+    P("packing.nx", 20, "", "lattice: grains per row", lo=2, integer=True),
+    P("packing.ny", 40, "", "lattice: rows", lo=2, integer=True),
+    P("packing.nz", 4, "", "lattice, 3-d: layers along e3", lo=1, integer=True),
+    P("packing.radius_jitter", 0.0, "", "lattice: relative random radius perturbation "
+      "(0 = exact lattice)", lo=0.0, hi=0.1),
+    P("packing.n_particles", 800, "", "inflation: number of grains", lo=1, integer=True,
+      allowed="integer in [8, inf)"),
+    P("packing.d_min", 0.5, "mm", "inflation: smallest diameter of the drawn distribution",
+      lo=0.0, lo_open=True),
+    P("packing.d_max", 1.5, "mm", "inflation: largest diameter", allowed="number in "
+      "[d_min, inf)"),
+    P("packing.target_coordination", 3.8, "", "inflation: mean coordination c* to reach",
+      allowed="2-d: [2.0, 6.0]; 3-d: [3.0, 12.0]"),
+    P("packing.growth_rate", 0.15, "", "inflation: g in r <- r [1 + g max(0, c* - c_i)/c*]",
+      lo=0.0, lo_open=True, hi=1.0),
+    P("packing.initial_scale", 0.5, "", "inflation: radii scaled by this at placement",
+      lo=0.05, hi=1.0),
+    P("packing.max_cycles", 120, "", "inflation: growth cycles before giving up", lo=1,
+      integer=True),
+    P("packing.balance_tol", 0.02, "", "inflation: unbalanced-force ratio of a relaxed cycle",
+      lo=0.0, lo_open=True, hi=0.5),
+    P("specimen.width", 0.0, "mm", "specimen width; 0 = from the lattice (nx)",
+      allowed="lattice: 0; inflation: >= 4 d_max"),
+    P("specimen.height", 0.0, "mm", "specimen height; 0 = from the lattice (ny)",
+      allowed="lattice: 0; inflation: >= 4 d_max"),
+    P("specimen.depth", 0.0, "mm", "3-d extent along e3; 0 = from the lattice (nz)",
+      allowed="lattice: 0; inflation (3-d): >= 4 d_max"),
+    P("specimen.thickness", 0.0, "mm", "2-d out-of-plane thickness h of the stresses; "
+      "0 = the mean diameter", lo=0.0),
+    P("specimen.plane_strain_walls", "smooth", choices=("smooth", "rough"),
+      help="3-d: friction of the two e3 walls"),
+    P("specimen.platens", "rough", choices=("rough", "smooth"),
+      help="top/bottom platens: \"rough\" (the contact law's mu0, mu) or \"smooth\""),
+    P("loading.pressure", 20.0, "N/mm²", "confining pressure p (and consolidation target)",
+      lo=0.0, lo_open=True),
+    P("loading.strain_rate", 1.0e-4, "1/s", "axial strain rate of the shearing stage",
+      lo=0.0, lo_open=True),
+    P("loading.final_strain", 0.10, "", "axial strain at which shearing stops", lo=0.0,
+      lo_open=True, hi=0.5),
+    P("loading.inertia_number", 2.0e-4, "", "target I = strain rate x d sqrt(rho/p) of the "
+      "density scaling", lo=0.0, lo_open=True, allowed="number in (0.0, max_inertia_number]"),
+    P("loading.mass_scaling", True, help="scale the density to reach `inertia_number`"),
+    P("loading.max_inertia_number", 1.0e-3, "", "a run whose I exceeds this is refused",
+      lo=0.0, lo_open=True, hi=1.0),
+    P("loading.consolidation_tol", 0.01, "", "|sigma - p| / p at the end of consolidation",
+      lo=1e-4, hi=0.2),
+    P("loading.consolidation_rate", 2.5e-4, "1/s", "platen servo speed limit (as a strain "
+      "rate)", lo=0.0, lo_open=True),
+    P("loading.balance_tol", 0.005, "", "unbalanced-force ratio ending the consolidation",
+      lo=0.0, lo_open=True, hi=0.5),
+    P("loading.max_consolidation_strain", 0.2, "", "give up consolidating beyond this platen "
+      "travel", lo=0.0, lo_open=True, hi=0.5),
+    P("loading.dt_safety", 0.2, "", "time step as a fraction of the critical one", lo=0.0,
+      lo_open=True, hi=1.0),
+    P("loading.max_steps", 20_000_000, "", "a run needing more steps is refused before it "
+      "starts", lo=1, integer=True),
+    P("output.n_frames", 40, "", "frames written during shearing (plus the consolidated "
+      "state)", lo=1, hi=100000, integer=True),
+    P("output.history_every", 200, "", "steps between history samples", lo=1, integer=True),
+    P("output.checkpoint_every", 20000, "", "steps between checkpoints (0 = none)", lo=0,
+      integer=True),
+    P("output.checkpoint_every_s", 300.0, "s", "and at least every this many wall seconds "
+      "(0 = none)", lo=0.0),
+    P("output.progress", True, help="progress line on stderr"),
+    # scene = "file"
+    P("file.particles", "", help="CSV or HDF5 with x, y, (z), radius, v*, omega*, density",
+      allowed="an existing .csv, .h5 or .hdf5 file"),
+    P("file.walls", "", help="optional CSV: point, normal, velocity, kind per row",
+      allowed="an existing .csv file or empty"),
+    P("file.duration", 0.0, "s", "simulated time", lo=0.0, lo_open=True),
+    P("file.dt", 0.0, "s", "time step; 0 = the stable time step", lo=0.0),
+    P("file.gravity", [0.0, 0.0, 0.0], "mm/s²", "body acceleration",
+      allowed="a list of dim (or 3) numbers"),
+    P("file.n_frames", 20, "", "frames written over the duration", lo=1, hi=100000,
+      integer=True),
+    P("file.thickness", 0.0, "mm", "2-d out-of-plane thickness h; 0 = the mean diameter",
+      lo=0.0),
+], title="python -m dem run: scene TOML")
+DEFAULTS: dict = SCHEMA.defaults()
+_S = SCHEMA.check
 
 
 def builtin_scenes() -> list[str]:
@@ -131,79 +168,79 @@ def from_dict(user: dict) -> dict:
 
 def validate(cfg: dict) -> dict:
     """Raise ConfigError on the first invalid field; return cfg unchanged otherwise."""
-    check_number(cfg, "seed", lo=0, integer=True)
-    scene = check_choice(cfg, "scene", ["biaxial", "file"])
-    dim = check_choice(cfg, "dim", [2, 3])
-    check_number(cfg, "material.E_n", lo=0.0, lo_open=True)
-    check_number(cfg, "material.E_t", lo=0.0)
-    check_number(cfg, "material.D_n", lo=0.0)
-    mu = check_number(cfg, "material.mu", lo=0.0)
-    check_number(cfg, "material.mu0", lo=mu)   # static >= sliding friction (eq. 6)
-    check_choice(cfg, "material.damping", ["paper", "restitution"])
-    check_number(cfg, "material.restitution", lo=0.0, lo_open=True, hi=1.0)
-    check_number(cfg, "material.D_t", lo=0.0)
-    check_number(cfg, "material.density", lo=0.0, lo_open=True)
+    _S(cfg, "seed")
+    scene = _S(cfg, "scene")
+    dim = _S(cfg, "dim")
+    _S(cfg, "material.E_n")
+    _S(cfg, "material.E_t")
+    _S(cfg, "material.D_n")
+    mu = _S(cfg, "material.mu")
+    _S(cfg, "material.mu0", lo=mu)   # static >= sliding friction (eq. 6)
+    _S(cfg, "material.damping")
+    _S(cfg, "material.restitution")
+    _S(cfg, "material.D_t")
+    _S(cfg, "material.density")
     if scene == "file":
         _validate_file_scene(cfg, dim)
         return cfg
-    check_number(cfg, "membrane.E_m", lo=0.0, lo_open=True)
-    check_number(cfg, "membrane.gap_factor", lo=0.0, lo_open=True)
+    _S(cfg, "membrane.E_m")
+    _S(cfg, "membrane.gap_factor")
     kinds = ["hexagonal", "inflation"] if dim == 2 else ["fcc", "hcp", "inflation"]
-    kind = check_choice(cfg, "packing.kind", kinds)
-    check_number(cfg, "packing.diameter", lo=0.0, lo_open=True)
+    kind = _S(cfg, "packing.kind", choices=kinds)
+    _S(cfg, "packing.diameter")
     if kind == "inflation":
-        check_number(cfg, "packing.n_particles", lo=1, integer=True)
+        _S(cfg, "packing.n_particles")
         if get(cfg, "packing.n_particles") < 8:
             raise ConfigError("packing.n_particles", cfg["packing"]["n_particles"],
                               "an integer in [8, inf) (a specimen needs grains)")
-        dmin = check_number(cfg, "packing.d_min", lo=0.0, lo_open=True)
-        check_number(cfg, "packing.d_max", lo=dmin)
+        dmin = _S(cfg, "packing.d_min")
+        _S(cfg, "packing.d_max", lo=dmin)
         lo_c, hi_c = (2.0, 6.0) if dim == 2 else (3.0, 12.0)
-        check_number(cfg, "packing.target_coordination", lo=lo_c, hi=hi_c)
-        check_number(cfg, "packing.growth_rate", lo=0.0, lo_open=True, hi=1.0)
-        check_number(cfg, "packing.initial_scale", lo=0.05, hi=1.0)
-        check_number(cfg, "packing.max_cycles", lo=1, integer=True)
-        check_number(cfg, "packing.balance_tol", lo=0.0, lo_open=True, hi=0.5)
+        _S(cfg, "packing.target_coordination", lo=lo_c, hi=hi_c)
+        _S(cfg, "packing.growth_rate")
+        _S(cfg, "packing.initial_scale")
+        _S(cfg, "packing.max_cycles")
+        _S(cfg, "packing.balance_tol")
         for ax in ("width", "height") + (("depth",) if dim == 3 else ()):
-            val = check_number(cfg, f"specimen.{ax}", lo=0.0, lo_open=True)
+            val = _S(cfg, f"specimen.{ax}", lo=0.0, lo_open=True)
             if val < 4 * get(cfg, "packing.d_max"):
                 raise ConfigError(f"specimen.{ax}", val,
                                   f"a length >= 4 d_max = {4 * cfg['packing']['d_max']} mm")
     else:
-        check_number(cfg, "packing.nx", lo=2, integer=True)
-        check_number(cfg, "packing.ny", lo=2, integer=True)
+        _S(cfg, "packing.nx")
+        _S(cfg, "packing.ny")
         if dim == 3:
-            check_number(cfg, "packing.nz", lo=1, integer=True)
-        check_number(cfg, "packing.radius_jitter", lo=0.0, hi=0.1)
+            _S(cfg, "packing.nz")
+        _S(cfg, "packing.radius_jitter")
         for ax in ("width", "height", "depth"):
-            if check_number(cfg, f"specimen.{ax}", lo=0.0) != 0.0:
+            if _S(cfg, f"specimen.{ax}", lo=0.0) != 0.0:
                 raise ConfigError(f"specimen.{ax}", cfg["specimen"][ax],
                                   "0 (lattice specimens take their size from nx, ny, nz)")
-    check_number(cfg, "specimen.thickness", lo=0.0)
-    check_choice(cfg, "specimen.plane_strain_walls", ["smooth", "rough"])
-    check_choice(cfg, "specimen.platens", ["rough", "smooth"])
-    check_number(cfg, "loading.pressure", lo=0.0, lo_open=True)
-    check_number(cfg, "loading.strain_rate", lo=0.0, lo_open=True)
-    check_number(cfg, "loading.final_strain", lo=0.0, lo_open=True, hi=0.5)
-    check_choice(cfg, "loading.mass_scaling", [True, False])
-    imax = check_number(cfg, "loading.max_inertia_number", lo=0.0, lo_open=True, hi=1.0)
-    check_number(cfg, "loading.inertia_number", lo=0.0, lo_open=True, hi=imax)
-    check_number(cfg, "loading.consolidation_tol", lo=1e-4, hi=0.2)
-    check_number(cfg, "loading.consolidation_rate", lo=0.0, lo_open=True)
-    check_number(cfg, "loading.balance_tol", lo=0.0, lo_open=True, hi=0.5)
-    check_number(cfg, "loading.max_consolidation_strain", lo=0.0, lo_open=True, hi=0.5)
-    check_number(cfg, "loading.dt_safety", lo=0.0, lo_open=True, hi=1.0)
-    check_number(cfg, "loading.max_steps", lo=1, integer=True)
+    _S(cfg, "specimen.thickness")
+    _S(cfg, "specimen.plane_strain_walls")
+    _S(cfg, "specimen.platens")
+    _S(cfg, "loading.pressure")
+    _S(cfg, "loading.strain_rate")
+    _S(cfg, "loading.final_strain")
+    _S(cfg, "loading.mass_scaling")
+    imax = _S(cfg, "loading.max_inertia_number")
+    _S(cfg, "loading.inertia_number", hi=imax)
+    _S(cfg, "loading.consolidation_tol")
+    _S(cfg, "loading.consolidation_rate")
+    _S(cfg, "loading.balance_tol")
+    _S(cfg, "loading.max_consolidation_strain")
+    _S(cfg, "loading.dt_safety")
+    _S(cfg, "loading.max_steps")
     _validate_output(cfg)
     return cfg
 
 
 def _validate_output(cfg: dict) -> None:
-    check_number(cfg, "output.n_frames", lo=1, hi=100000, integer=True)
-    check_number(cfg, "output.history_every", lo=1, integer=True)
-    check_number(cfg, "output.checkpoint_every", lo=0, integer=True)
-    check_number(cfg, "output.checkpoint_every_s", lo=0.0)
-    check_choice(cfg, "output.progress", [True, False])
+    _S(cfg, "output.n_frames")
+    _S(cfg, "output.history_every")
+    _S(cfg, "output.checkpoint_every")
+    _S(cfg, "output.checkpoint_every_s")
+    _S(cfg, "output.progress")
 
 
 def _validate_file_scene(cfg: dict, dim: int) -> None:
@@ -220,10 +257,10 @@ def _validate_file_scene(cfg: dict, dim: int) -> None:
     w = cfg["file"]["walls"]
     if w and not Path(w).is_file():
         raise ConfigError("file.walls", w, "an existing .csv file or empty")
-    check_number(cfg, "file.duration", lo=0.0, lo_open=True)
-    check_number(cfg, "file.dt", lo=0.0)
-    check_number(cfg, "file.n_frames", lo=1, hi=100000, integer=True)
-    check_number(cfg, "file.thickness", lo=0.0)
+    _S(cfg, "file.duration")
+    _S(cfg, "file.dt")
+    _S(cfg, "file.n_frames")
+    _S(cfg, "file.thickness")
     g = cfg["file"]["gravity"]
     if (not isinstance(g, list) or len(g) not in (dim, 3)
             or not all(isinstance(c, int | float) and not isinstance(c, bool) for c in g)):
