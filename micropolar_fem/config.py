@@ -11,7 +11,8 @@ import copy
 import math
 from pathlib import Path
 
-from common.config import ConfigError, check_choice, check_number, deep_merge, load_toml
+from common.config import ConfigError, deep_merge, load_toml
+from common.schema import Param, Schema
 
 PROBLEMS = ("biaxial", "mesh")
 
@@ -44,24 +45,104 @@ def _material_defaults() -> dict:
     return d
 
 
-DEFAULTS: dict = {
-    "problem": "biaxial",
-    "seed": 0,  # no random choice in the FEM; kept for the workflow's config hash
-    # the DEM's biaxial-2d-mono scene: 40 x 92 grains of d = 1 mm, hexagonal packing
-    "geometry": {"width": 40.5, "height": 79.7, "h": 1.0, "structured": False},
-    "mesh": {"file": ""},
-    "material": {"model": "ehlers", **_material_defaults()},
-    "trigger": {"size": 8.0, "factor": 0.6},
-    "loading": {"axial_strain": 0.08, "n_steps": 40, "max_step_factor": 1.0, "growth": 1.5,
-                "cutback": 0.5, "max_cutbacks": 10, "easy_iterations": 6},
-    "bc": {"platen_phi": 0.0, "top_platen": "smooth", "load_u": [0.0, -1.0],
-           "traction": [0.0, 0.0], "pressure": 0.0, "couple_traction": 0.0,
-           "fixed_phi": "free"},
-    "newton": {"max_iter": 20, "rtol": 1e-9, "atol": 1e-10},
-    "solver": {"quadrature_degree": 2, "linear_solver": "mumps"},
-    "output": {"every": 1, "grid_spacing": 1.0, "fields": True, "format": "xdmf",
-               "checkpoint_every": 5},
+P = Param
+_MAT = _material_defaults()
+# (unit, meaning, allowed) of the Ehlers material fields; the ranges are checked by
+# EhlersParams.validate (docs/micropolar_fem.md has the table generated from here)
+_MATERIAL_DOC = {
+    "lam": ("N/mm²", "Lamé λ", "> -2/3 mu (positive bulk modulus)"),
+    "mu": ("N/mm²", "shear modulus μ", "> 0"),
+    "mu_c": ("N/mm²", "Cosserat (rotational) shear modulus μc; N² = μc/(μ+μc)", ">= 0"),
+    "l": ("mm", "internal length l; couple modulus B = 4 μ l²", ">= 0 (> 0 when c_m > 0)"),
+    "p0": ("N/mm²", "initial isotropic pressure (stress -p0 in all three directions)",
+           ">= 0, inside the yield surface"),
+    "alpha": ("", "hydrostatic term of Φ", ">= 0"),
+    "beta": ("", "peak friction parameter of β(ξ)", "> sqrt(alpha/2)"),
+    "gamma": ("", "Lode-angle term", "[0, 3 sqrt(3)/2)"),
+    "m": ("", "Lode exponent", ">= 0"),
+    "delta": ("mm²/N", "cap term δ² I⁴", ">= 0"),
+    "epsilon": ("mm²/N", "cap curvature ε I²", ">= 0"),
+    "kappa": ("N/mm²", "cohesion", ">= 0"),
+    "psi1": ("", "deviatoric flow factor of G", "> 0"),
+    "psi2": ("", "dilatancy factor of G (0: isochoric flow on the cone)", "[0, 1]"),
+    "c_m": ("", "weight of the couple stress in II^D (0: couple stress elastic)", ">= 0"),
+    "beta0": ("", "β at first yield (start of hardening)", "(sqrt(alpha/2), beta]"),
+    "beta_res": ("", "residual β after softening", "(sqrt(alpha/2), beta]"),
+    "xi_h": ("", "hardening scale of ξ (<= 0: no hardening term)", "a number"),
+    "xi_s": ("", "softening scale of ξ (<= 0: no softening term)", "a number"),
+    "tol": ("", "relative tolerance of the local Newton", "(1e-15, 1e-3)"),
+    "max_iter": ("", "local Newton iterations per (sub)step", "integer in [3, 200]"),
+    "max_substeps": ("", "increment subdivisions before a point gives up",
+                     "integer in [1, 4096]"),
+    "eta": ("N/mm²", "Perzyna viscosity per unit pseudo-time (axial strain); 0: rate-"
+            "independent", ">= 0"),
 }
+_FREE = '"free" or a number'
+SCHEMA = Schema("micropolar_fem", [
+    P("problem", "biaxial", choices=PROBLEMS,
+      help="the built-in biaxial test, or a user gmsh mesh (`[mesh]`)"),
+    P("seed", 0, lo=0, integer=True, help="no random choice in the FEM; kept for the "
+      "workflow's config hash"),
+    # the DEM's biaxial-2d-mono scene: 40 x 92 grains of d = 1 mm, hexagonal packing
+    P("geometry.width", 40.5, "mm", "biaxial specimen width", lo=0, lo_open=True),
+    P("geometry.height", 79.7, "mm", "biaxial specimen height", lo=0, lo_open=True),
+    P("geometry.h", 1.0, "mm", "element size", lo=0, lo_open=True,
+      allowed="(0, min(width, height)/4] (biaxial)"),
+    P("geometry.structured", False, help="structured crossed triangles instead of gmsh's "
+      "unstructured mesh"),
+    P("mesh.file", "", help="gmsh .msh with named physical groups (problem = \"mesh\")",
+      allowed="an existing gmsh .msh file"),
+    P("material.model", "ehlers", choices=("ehlers", "elastic"),
+      help="Ehlers elasto-plasticity or linear micropolar elasticity"),
+    *[P(f"material.{k}", v, unit=u, help=h, allowed=a)
+      for k, v in _MAT.items() for u, h, a in [_MATERIAL_DOC.get(k, ("", "", ""))]],
+    P("trigger.size", 8.0, "mm", "side of the weak square at the specimen centre (0: none)",
+      lo=0, allowed="[0, min(width, height)]"),
+    P("trigger.factor", 0.6, "", "β, β0, β_res of the weak square scaled by this", lo=0,
+      hi=1, lo_open=True),
+    P("loading.axial_strain", 0.08, "", "final axial strain (compression)", lo=0, hi=0.5,
+      lo_open=True),
+    P("loading.n_steps", 40, "", "nominal load steps", lo=1, hi=100000, integer=True),
+    P("loading.max_step_factor", 1.0, "", "largest step as a multiple of the nominal one",
+      lo=1),
+    P("loading.growth", 1.5, "", "step growth after an easy step", lo=1),
+    P("loading.cutback", 0.5, "", "step factor after a failed Newton solve", lo=0, hi=1,
+      lo_open=True, hi_open=True),
+    P("loading.max_cutbacks", 10, "", "successive cut-backs before the run stops (exit 3)",
+      lo=0, hi=40, integer=True),
+    P("loading.easy_iterations", 6, "", "a step that converged in at most this many Newton "
+      "iterations lets the next one grow", lo=1, integer=True),
+    P("bc.platen_phi", 0.0, "rad", "micro-rotation on the platens", allowed=_FREE),
+    P("bc.top_platen", "smooth", choices=("rough", "smooth"),
+      help="top platen: \"rough\" (u_x = 0) or \"smooth\" (u_x free)"),
+    P("bc.load_u", [0.0, -1.0], "mm", "mesh problem: displacement of the `load` group per "
+      "unit load factor", allowed='two numbers or "free"'),
+    P("bc.traction", [0.0, 0.0], "N/mm²", "mesh problem: traction on the `traction` group",
+      allowed="two numbers"),
+    P("bc.pressure", 0.0, "N/mm²", "mesh problem: pressure on the `pressure` group"),
+    P("bc.couple_traction", 0.0, "N/mm", "mesh problem: couple traction on the `traction` "
+      "group"),
+    P("bc.fixed_phi", "free", "rad", "mesh problem: micro-rotation on the `fixed` group",
+      allowed=_FREE),
+    P("newton.max_iter", 20, "", "Newton iterations per load step", lo=1, hi=500,
+      integer=True),
+    P("newton.rtol", 1e-9, "", "relative residual tolerance", lo=0, hi=1e-3, lo_open=True),
+    P("newton.atol", 1e-10, "", "absolute residual tolerance", lo=0, lo_open=True),
+    P("solver.quadrature_degree", 2, "", "quadrature degree of the constitutive points",
+      lo=2, hi=6, integer=True),
+    P("solver.linear_solver", "mumps", choices=("mumps", "petsc"),
+      help="direct (MUMPS) or PETSc's default"),
+    P("output.every", 1, "", "write fields every this many accepted steps", lo=1,
+      integer=True),
+    P("output.grid_spacing", 1.0, "mm", "spacing of the regular sampling grid in fem.h5",
+      lo=0, lo_open=True),
+    P("output.fields", True, help="write the field files (XDMF/VTX) for ParaView"),
+    P("output.format", "xdmf", choices=("xdmf", "vtx", "both"), help="field file format"),
+    P("output.checkpoint_every", 5, "", "accepted steps between checkpoints (0: none)",
+      lo=0, integer=True),
+], title="python -m micropolar_fem run: config TOML")
+DEFAULTS: dict = SCHEMA.defaults()
+_S = SCHEMA.check
 
 QUICK = {"geometry": {"h": 2.0}, "loading": {"axial_strain": 0.06, "n_steps": 20},
          "output": {"every": 2}}
@@ -104,11 +185,11 @@ def _free_or_number(cfg, field):
 
 def validate(cfg: dict) -> None:
     """Every field checked; the first bad one raises ConfigError(field, value, allowed)."""
-    problem = check_choice(cfg, "problem", PROBLEMS)
-    check_number(cfg, "seed", lo=0, integer=True)
-    check_number(cfg, "geometry.width", lo=0, lo_open=True)
-    check_number(cfg, "geometry.height", lo=0, lo_open=True)
-    h = check_number(cfg, "geometry.h", lo=0, lo_open=True)
+    problem = _S(cfg, "problem")
+    _S(cfg, "seed")
+    _S(cfg, "geometry.width")
+    _S(cfg, "geometry.height")
+    h = _S(cfg, "geometry.h")
     if not isinstance(cfg["geometry"]["structured"], bool):
         raise ConfigError("geometry.structured", cfg["geometry"]["structured"], "true or false")
     w, H = cfg["geometry"]["width"], cfg["geometry"]["height"]
@@ -118,31 +199,30 @@ def validate(cfg: dict) -> None:
         f = cfg["mesh"]["file"]
         if not isinstance(f, str) or not f or not Path(f).is_file():
             raise ConfigError("mesh.file", f, "an existing gmsh .msh file")
-    check_choice(cfg, "material.model", ("ehlers", "elastic"))
+    _S(cfg, "material.model")
     for name in material_names():
-        check_number(cfg, f"material.{name}", integer=name in ("max_iter", "max_substeps"))
+        _S(cfg, f"material.{name}", integer=name in ("max_iter", "max_substeps"))
     m = cfg["material"]
-    check_number(cfg, "material.mu", lo=0, lo_open=True)
+    _S(cfg, "material.mu", lo=0, lo_open=True)
     if m["lam"] + 2 * m["mu"] / 3 <= 0:
         raise ConfigError("material.lam", m["lam"], f"> -2/3 mu = {-2 * m['mu'] / 3:.6g}")
-    check_number(cfg, "material.mu_c", lo=0)
-    check_number(cfg, "material.l", lo=0)
-    check_number(cfg, "material.p0", lo=0)
+    _S(cfg, "material.mu_c", lo=0)
+    _S(cfg, "material.l", lo=0)
+    _S(cfg, "material.p0", lo=0)
     if m["model"] == "ehlers":
         ehlers_params(cfg)  # fem-material's validation, field names prefixed
-    check_number(cfg, "trigger.size", lo=0, hi=min(w, H))
-    check_number(cfg, "trigger.factor", lo=0, hi=1, lo_open=True)
+    _S(cfg, "trigger.size", hi=min(w, H))
+    _S(cfg, "trigger.factor")
     if m["model"] == "ehlers" and cfg["trigger"]["size"] > 0:
         ehlers_params(cfg, weak=True)
-    ld = "loading."
-    check_number(cfg, ld + "axial_strain", lo=0, hi=0.5, lo_open=True)
-    check_number(cfg, ld + "n_steps", lo=1, hi=100000, integer=True)
-    check_number(cfg, ld + "max_step_factor", lo=1)
-    check_number(cfg, ld + "growth", lo=1)
-    check_number(cfg, ld + "cutback", lo=0, hi=1, lo_open=True, hi_open=True)
-    check_number(cfg, ld + "max_cutbacks", lo=0, hi=40, integer=True)
-    check_number(cfg, ld + "easy_iterations", lo=1, integer=True)
-    check_choice(cfg, "bc.top_platen", ("rough", "smooth"))
+    _S(cfg, "loading.axial_strain")
+    _S(cfg, "loading.n_steps")
+    _S(cfg, "loading.max_step_factor")
+    _S(cfg, "loading.growth")
+    _S(cfg, "loading.cutback")
+    _S(cfg, "loading.max_cutbacks")
+    _S(cfg, "loading.easy_iterations")
+    _S(cfg, "bc.top_platen")
     _free_or_number(cfg, "bc.platen_phi")
     _free_or_number(cfg, "bc.fixed_phi")
     for vec in ("load_u", "traction"):
@@ -155,19 +235,19 @@ def validate(cfg: dict) -> None:
             if isinstance(c, bool) or not isinstance(c, int | float) or not math.isfinite(c):
                 raise ConfigError(f"bc.{vec}[{k}]", c, "a number" + (
                     ' or "free"' if vec == "load_u" else ""))
-    check_number(cfg, "bc.pressure")
-    check_number(cfg, "bc.couple_traction")
-    check_number(cfg, "newton.max_iter", lo=1, hi=500, integer=True)
-    check_number(cfg, "newton.rtol", lo=0, hi=1e-3, lo_open=True)
-    check_number(cfg, "newton.atol", lo=0, lo_open=True)
-    check_number(cfg, "solver.quadrature_degree", lo=2, hi=6, integer=True)
-    check_choice(cfg, "solver.linear_solver", ("mumps", "petsc"))
-    check_number(cfg, "output.every", lo=1, integer=True)
-    check_number(cfg, "output.grid_spacing", lo=0, lo_open=True)
+    _S(cfg, "bc.pressure")
+    _S(cfg, "bc.couple_traction")
+    _S(cfg, "newton.max_iter")
+    _S(cfg, "newton.rtol")
+    _S(cfg, "newton.atol")
+    _S(cfg, "solver.quadrature_degree")
+    _S(cfg, "solver.linear_solver")
+    _S(cfg, "output.every")
+    _S(cfg, "output.grid_spacing")
     if not isinstance(cfg["output"]["fields"], bool):
         raise ConfigError("output.fields", cfg["output"]["fields"], "true or false")
-    check_choice(cfg, "output.format", ("xdmf", "vtx", "both"))
-    check_number(cfg, "output.checkpoint_every", lo=0, integer=True)  # 0: none
+    _S(cfg, "output.format")
+    _S(cfg, "output.checkpoint_every")  # 0: none
 
 
 def ehlers_params(cfg: dict, weak: bool = False):
