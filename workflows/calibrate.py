@@ -37,7 +37,7 @@ import math
 import h5py
 import numpy as np
 
-from common.config import ConfigError, check_choice, check_number
+from common.schema import Param, Schema
 
 INTERNAL_LENGTH_RULES = ("band_width", "grain_diameter")
 TOP_PLATENS = ("dem", "rough", "smooth")
@@ -45,31 +45,40 @@ TOP_PLATENS = ("dem", "rough", "smooth")
 # a ConfigError). band_width_per_length: FWHM of the FEM's accumulated plastic strain (the
 # compare stage's detector) per internal length, measured on the quick DEM specimen with
 # rough platens and h = 0.5 mm: l = 0.25 mm -> 3.74 mm (15.0 l), l = 0.35 mm -> 3.98 mm
-# (11.4 l); the README section `comparison` has the table. h_per_length = 2: micropolar_fem's
-# band width is mesh-objective to 1.4 % at h = 2 l (l = 1 mm; h = 2, 1.5, 1 mm).
-CALIBRATION_DEFAULTS = {
-    "quick": True,
-    "fit_softening": False,
-    "internal_length": "band_width",
-    "internal_length_factor": 1.0,
-    "band_width_per_length": 12.0,
-    "h_per_length": 2.0,
-    "min_h": 0.5,
-    "top_platen": "dem",
-    "fem": {},
-}
+# (11.4 l); docs/workflows.md has the table. h_per_length = 2: micropolar_fem's band width
+# is mesh-objective to 1.4 % at h = 2 l (l = 1 mm; h = 2, 1.5, 1 mm).
+CALIBRATION_SCHEMA = Schema("calibrate", [
+    Param("calibrate.quick", True, help="the FEM's quick mesh and load steps (set by the "
+          "workflow size: false for full)"),
+    Param("calibrate.fit_softening", False, help="also fit the hardening/softening law "
+          "(β0/β, β_res/β, ξ_h, ξ_s) instead of the FEM biaxial default's"),
+    Param("calibrate.internal_length", "band_width", choices=INTERNAL_LENGTH_RULES,
+          help="rule for l: \"band_width\" (the FEM band as wide as the DEM's) or "
+               "\"grain_diameter\" (l = internal_length_factor x mean diameter)"),
+    Param("calibrate.internal_length_factor", 1.0, "", "l per mean grain diameter "
+          "(grain_diameter rule, and the fallback when the DEM has no band)", lo=0, hi=100.0,
+          lo_open=True),
+    Param("calibrate.band_width_per_length", 12.0, "", "FEM band width (FWHM) per internal "
+          "length: l = w_DEM / this", lo=0, hi=1e3, lo_open=True),
+    Param("calibrate.h_per_length", 2.0, "", "FEM element size per internal length", lo=0,
+          hi=10.0, lo_open=True),
+    Param("calibrate.min_h", 0.5, "mm", "smallest FEM element size (bounds the cost)", lo=0,
+          hi=1e3, lo_open=True),
+    Param("calibrate.top_platen", "dem", choices=TOP_PLATENS,
+          help="FEM top platen: \"dem\" (the DEM scene's specimen.platens), \"rough\" or "
+               "\"smooth\""),
+    Param("calibrate.fem", {}, help="further micropolar_fem config overrides (TOML tables), "
+          "merged last", allowed="micropolar_fem config keys"),
+], title="python -m workflows run paper --set calibrate.KEY=VALUE")
+CALIBRATION_DEFAULTS = CALIBRATION_SCHEMA.defaults()["calibrate"]
 
 
 def validate_calibration(cfg: dict) -> None:
     """Every calibrate option checked before any work (ConfigError names the field)."""
     c = {"calibrate": {**CALIBRATION_DEFAULTS, **cfg}}
-    check_choice(c, "calibrate.internal_length", INTERNAL_LENGTH_RULES)
-    check_choice(c, "calibrate.top_platen", TOP_PLATENS)
-    for name, hi in (("internal_length_factor", 100.0), ("band_width_per_length", 1e3),
-                     ("h_per_length", 10.0), ("min_h", 1e3)):
-        check_number(c, "calibrate." + name, lo=0, hi=hi, lo_open=True)
-    if not isinstance(c["calibrate"]["fit_softening"], bool):
-        raise ConfigError("calibrate.fit_softening", cfg["fit_softening"], "true or false")
+    for name in ("internal_length", "top_platen", "internal_length_factor",
+                 "band_width_per_length", "h_per_length", "min_h", "fit_softening"):
+        CALIBRATION_SCHEMA.check(c, "calibrate." + name)
 
 
 def mesh_size_for_length(ell: float, h_per_length: float, min_h: float, max_h: float) -> float:
