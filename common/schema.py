@@ -39,21 +39,32 @@ class Param:
     flag: str = ""            # CLI option string ("--n-points"); "" for a TOML key/positional
     metavar: str | None = None
 
+    @property
+    def dest(self) -> str:
+        """The argparse attribute (the last part of the key: "run.n_points" -> n_points)."""
+        return self.key.rsplit(".", 1)[-1]
+
     # -- validation ---------------------------------------------------------------------
     def check(self, cfg: Mapping, **override) -> Any:
         """Validate cfg[key] (ConfigError(field, value, allowed) on failure); return it."""
         field = override.pop("field", self.key)
+        return self.check_value(get(cfg, self.key), field, **override)
+
+    def check_value(self, val: Any, field: str | None = None, **override) -> Any:
+        """Validate one value; `override` replaces bounds or choices that depend on other
+        keys (lo=..., hi=..., choices=...)."""
+        field = field or self.key
+        cfg = _nest(field, val)
         choices = override.pop("choices", self.choices)
         if choices is not None:
-            return check_choice(_at(cfg, self.key, field), field, choices)
+            return check_choice(cfg, field, choices)
         if isinstance(self.default, bool):
-            val = get(cfg, self.key)
             if not isinstance(val, bool):
                 raise ConfigError(field, val, "true or false")
             return val
         b = {k: getattr(self, k) for k in ("lo", "hi", "lo_open", "hi_open", "integer")}
         b.update(override)
-        return check_number(_at(cfg, self.key, field), field, **b)
+        return check_number(cfg, field, **b)
 
     # -- documentation ------------------------------------------------------------------
     def allowed_text(self) -> str:
@@ -63,10 +74,10 @@ class Param:
             return ", ".join(_fmt(c) for c in self.choices)
         if isinstance(self.default, bool):
             return "true, false"
-        if self.lo is None and self.hi is None and not self.integer:
-            if isinstance(self.default, int | float):
-                return "a number"
-            return ""
+        if self.lo is None and self.hi is None:
+            if self.integer:
+                return "an integer"
+            return "a number" if isinstance(self.default, int | float) else ""
         kind = "integer" if self.integer else "number"
         return f"{kind} in {_range(self.lo, self.hi, self.lo_open, self.hi_open)}"
 
@@ -75,19 +86,17 @@ class Param:
         bits = [self.help] if self.help else []
         if self.unit:
             bits.append(f"[{self.unit}]")
-        if self.choices is None and self.allowed_text() and not isinstance(self.default, bool):
-            bits.append(f"({self.allowed_text()})")
+        allowed = self.allowed_text()
+        if (self.choices is None and allowed and allowed not in self.help
+                and allowed not in ("a number", "an integer") and not isinstance(self.default, bool)):
+            bits.append(f"({allowed})")
         if self.default not in (None, MISSING) and not isinstance(self.default, bool):
             bits.append(f"(default: {self.default})")
         return " ".join(bits).replace("%", "%%")
 
 
-def _at(cfg: Mapping, key: str, field: str) -> Mapping:
-    """A mapping in which `field` resolves to cfg[key] (messages name the user's field)."""
-    return cfg if field == key else _nest(field, get(cfg, key))
-
-
 def _nest(field: str, val: Any) -> dict:
+    """{"a": {"b": val}} for field "a.b" (check_number / check_choice read dotted fields)."""
     out: dict = {}
     node = out
     parts = field.split(".")
@@ -119,8 +128,8 @@ def _fmt(v: Any) -> str:
 class Schema:
     """An ordered set of Params (the order of the docs and of the default dict)."""
 
-    def __init__(self, name: str, params: Iterable[Param], title: str = ""):
-        self.name, self.title = name, title
+    def __init__(self, name: str, params: Iterable[Param], title: str = "", prog: str = ""):
+        self.name, self.title, self.prog = name, title, prog
         self.params = list(params)
         self._by_key = {p.key: p for p in self.params}
         if len(self._by_key) != len(self.params):
@@ -154,7 +163,7 @@ class Schema:
     def with_defaults(self, **defaults) -> Schema:
         """The same schema with some defaults replaced (e.g. a stage's own values)."""
         return Schema(self.name, [replace(p, default=defaults[p.key]) if p.key in defaults
-                                  else p for p in self.params], self.title)
+                                  else p for p in self.params], self.title, self.prog)
 
     # -- argparse -----------------------------------------------------------------------
     def add_arguments(self, parser: argparse.ArgumentParser, keys: Iterable[str], **extra):
@@ -178,9 +187,9 @@ class Schema:
                     kw["type"] = typ
             kw.update(extra.get(key, {}))
             if p.flag:
-                parser.add_argument(*p.flag.split(","), dest=p.key, **kw)
+                parser.add_argument(*p.flag.split(","), dest=p.dest, **kw)
             else:
-                parser.add_argument(p.key, **kw)
+                parser.add_argument(p.dest, **kw)
 
     # -- docs ---------------------------------------------------------------------------
     def markdown(self, keys: Iterable[str] | None = None, sections: bool = True) -> str:
@@ -194,7 +203,7 @@ class Schema:
         parts = []
         for sec, ps in groups.items():
             if sec:
-                parts.append(f"**`[{sec}]`**\n")
+                parts.append(f"**`{self.prog} {sec}`**\n" if self.prog else f"**`[{sec}]`**\n")
             parts.append(_table(ps, strip=sec))
         return "\n".join(parts)
 
@@ -215,6 +224,8 @@ def _table(params: list[Param], strip: str = "") -> str:
         name = p.flag.split(",")[-1] if p.flag else p.key
         if strip and name.startswith(strip + "."):
             name = name[len(strip) + 1:]
+        if not p.flag and p.default is MISSING:        # a positional argument
+            name = p.metavar or p.dest.upper()
         default = "(required)" if p.default is MISSING else (
             "none" if p.default is None else _fmt(p.default))
         if p.flag and isinstance(p.default, bool):
@@ -234,3 +245,19 @@ class Parser(argparse.ArgumentParser):
         if action.choices is not None and value not in action.choices:
             field = action.option_strings[-1] if action.option_strings else action.dest
             raise ConfigError(field, value, "one of " + ", ".join(map(repr, action.choices)))
+
+
+def make_parser(prog: str, summary: str, examples: Iterable[str], exits: str,
+                doc: str) -> tuple[Parser, argparse._SubParsersAction]:
+    """The top-level parser of a CLI, in the style all five share: one summary line, usage
+    examples, the exit statuses and the reference page; returns (parser, subcommands)."""
+    text = (f"{summary}\n\nexamples:\n" + "".join(f"  {e}\n" for e in examples)
+            + f"\nexit status: {exits}\nreference: {doc}")
+    p = Parser(prog=prog, description=text, formatter_class=argparse.RawDescriptionHelpFormatter)
+    return p, p.add_subparsers(dest="cmd", required=True, metavar="COMMAND")
+
+
+def add_command(sub: argparse._SubParsersAction, name: str, summary: str) -> Parser:
+    """A subcommand whose --help starts with the same line that the command list shows."""
+    return sub.add_parser(name, help=summary, description=summary)
+

@@ -1,43 +1,65 @@
-"""`python -m comparison run HOMOG_H5 FEM_OUT [--cut ...] [--out DIR]`."""
+"""`python -m comparison run HOMOG_H5 FEM_OUT [--cut ...] [--out DIR]` (options: SCHEMA below,
+docs/comparison.md)."""
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from pathlib import Path
 
 from common.config import ConfigError, cli_main
+from common.schema import MISSING, Param, Parser, Schema, add_command, make_parser
 
 from .cuts import parse_cut
 from .fields import DEFAULT_QUANTITIES, INDICATORS, QUANTITIES
 
+P = Param
+SCHEMA = Schema("comparison", [
+    P("run.homog_h5", MISSING, help="homog.h5 of the DEM (python -m homogenisation run)",
+      metavar="HOMOG_H5"),
+    P("run.fem_out", MISSING, help="fem.h5 or the run directory that holds it",
+      metavar="FEM_OUT"),
+    P("run.cut", "horizontal", "mm", "the sampling line: horizontal[:y=Y], normal[:y=Y] "
+      "(normal to the DEM band) or line:X0,Y0,X1,Y1", flag="--cut",
+      allowed="horizontal[:y=Y], normal[:y=Y], line:X0,Y0,X1,Y1"),
+    P("run.out", None, help="output directory (default: comparison/ next to homog.h5)",
+      flag="--out", metavar="DIR"),
+    P("run.dem_frame", None, help="homog.h5 frame (default: the last)", flag="--dem-frame",
+      integer=True, allowed="a stored frame number"),
+    P("run.fem_step", None, help="fem.h5 step (default: the one nearest the DEM frame's "
+      "axial strain)", flag="--fem-step", integer=True, allowed="a stored step number"),
+    P("run.dem_indicator", "rotation", choices=INDICATORS["dem"], flag="--dem-indicator",
+      help="DEM field that marks the band"),
+    P("run.fem_indicator", "plastic_strain", choices=INDICATORS["fem"],
+      flag="--fem-indicator", help="FEM field that marks the band"),
+    P("run.quantities", ",".join(DEFAULT_QUANTITIES), flag="--quantities",
+      help="comma-separated quantities sampled along the cut",
+      allowed="comma-separated names of: " + ", ".join(QUANTITIES)),
+    P("run.n_points", 201, "", "sample points along the cut", lo=5, hi=100000, integer=True,
+      flag="--n-points"),
+    P("run.kernel_length", None, "mm", "MLS kernel width over the REV centres (default: half "
+      "the REV radius, rev_radius/2)", lo=0, lo_open=True, flag="--kernel-length"),
+    P("run.couple_stress", "Mbar", choices=("Mbar", "M"), flag="--couple-stress",
+      help="DEM couple stress: Mbar (the paper's eq. 19) or M (eq. 17)"),
+    P("run.seed", 0, help="bootstrap seed of the band uncertainties", integer=True,
+      flag="--seed"),
+    P("run.configuration", "current", choices=("current", "reference"),
+      flag="--configuration", help="FEM points: current (moved by u, as the DEM's REV "
+      "centroids) or reference (the mesh points)"),
+], prog="python -m comparison")
 
-def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m comparison",
-                                description="Compare homogenised DEM and micropolar FEM fields "
-                                            "along a cut through the shear band.")
-    sub = p.add_subparsers(dest="cmd", required=True)
-    r = sub.add_parser("run", help="detect bands, sample a cut, write metrics and a figure")
-    r.add_argument("homog_h5")
-    r.add_argument("fem_out", help="fem.h5 or the directory that holds it")
-    r.add_argument("--cut", default="horizontal",
-                   help="horizontal[:y=Y] | normal[:y=Y] | line:X0,Y0,X1,Y1 (mm)")
-    r.add_argument("--out", default=None, help="output directory (default: next to homog.h5)")
-    r.add_argument("--dem-frame", type=int, default=None, help="homog.h5 frame (default last)")
-    r.add_argument("--fem-step", type=int, default=None,
-                   help="fem.h5 step (default: nearest axial strain to the DEM frame)")
-    r.add_argument("--dem-indicator", default="rotation")
-    r.add_argument("--fem-indicator", default="plastic_strain")
-    r.add_argument("--quantities", default=",".join(DEFAULT_QUANTITIES))
-    r.add_argument("--n-points", type=int, default=201)
-    r.add_argument("--kernel-length", type=float, default=None,
-                   help="MLS kernel width over REV centres, mm (default rev_radius/2, the REV radius in mm)")
-    r.add_argument("--couple-stress", default="Mbar", help="Mbar (default) or M")
-    r.add_argument("--seed", type=int, default=0, help="bootstrap seed")
-    r.add_argument("--configuration", default="current",
-                   help="current (FEM points moved by its u, as the DEM's REV centroids; "
-                        "default) | reference (the FEM mesh points)")
+
+def _parser() -> Parser:
+    p, sub = make_parser(
+        "python -m comparison",
+        "Compare homogenised DEM fields (homog.h5) with micropolar FEM fields (fem.h5): "
+        "shear bands, a cut through them, metrics and the paper's Fig. 6.",
+        ["python -m comparison run results/paper-quick/homog_mono2d/homog.h5 "
+         "results/paper-quick/fem --cut normal"],
+        "0 done, 2 invalid input (nothing written)", "docs/comparison.md")
+    r = add_command(sub, "run", "detect the bands, sample a cut, write metrics.json, "
+                    "profiles.h5 and cmp_fig6.png")
+    SCHEMA.add_arguments(r, [k for k in SCHEMA.keys() if k.startswith("run.")])
     return p
 
 
@@ -50,22 +72,13 @@ def _validate(a) -> dict:
     if fem.is_dir() and not (fem / "fem.h5").is_file():
         raise ConfigError("fem_out", str(fem), "fem.h5 or a directory containing fem.h5")
     spec = parse_cut(a.cut)
-    if a.dem_indicator not in INDICATORS["dem"]:
-        raise ConfigError("dem_indicator", a.dem_indicator, ", ".join(INDICATORS["dem"]))
-    if a.fem_indicator not in INDICATORS["fem"]:
-        raise ConfigError("fem_indicator", a.fem_indicator, ", ".join(INDICATORS["fem"]))
     qs = [q for q in a.quantities.split(",") if q]
     for q in qs:
         if q not in QUANTITIES:
             raise ConfigError("quantities", q, ", ".join(QUANTITIES))
-    if not 5 <= a.n_points <= 100000:
-        raise ConfigError("n_points", a.n_points, "an integer in [5, 100000]")
-    if a.kernel_length is not None and not a.kernel_length > 0:
-        raise ConfigError("kernel_length", a.kernel_length, "a number in (0, inf)")
-    if a.couple_stress not in ("Mbar", "M"):
-        raise ConfigError("couple_stress", a.couple_stress, "'Mbar', 'M'")
-    if a.configuration not in ("current", "reference"):
-        raise ConfigError("configuration", a.configuration, "current, reference")
+    SCHEMA["run.n_points"].check_value(a.n_points, "n_points")
+    if a.kernel_length is not None:
+        SCHEMA["run.kernel_length"].check_value(a.kernel_length, "kernel_length")
     fem_h5 = fem / "fem.h5" if fem.is_dir() else fem
     for field, path, group, value in (("dem_frame", a.homog_h5, "frames", a.dem_frame),
                                       ("fem_step", fem_h5, "steps", a.fem_step)):
