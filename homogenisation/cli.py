@@ -1,4 +1,5 @@
-"""CLI: `python -m homogenisation run DEM_H5 ...`, `plot FILE ...`, `study DEM_H5 --frame N`.
+"""CLI: `python -m homogenisation run DEM_H5 ...`, `plot FILE ...`, `study DEM_H5 --frame N`
+(options: SCHEMA below, docs/homogenisation.md).
 
 Every input is validated before any work; a bad one gets `invalid config: FIELD = VALUE;
 allowed: ...` and exit status 2 (common.config.cli_main).
@@ -6,53 +7,74 @@ allowed: ...` and exit status 2 (common.config.cli_main).
 
 from __future__ import annotations
 
-import argparse
 import re
 from pathlib import Path
 
 from common.config import ConfigError, cli_main
+from common.schema import MISSING, Param, Parser, Schema, add_command, make_parser
+
+from .averaging import VOLUMES
+
+P = Param
+_REF = ("first (u, phi since the first frame), previous (increments since the frame "
+        "before), x0 (u = x - /particles/x0) or a frame number")
+SCHEMA = Schema("homogenisation", [
+    P("run.dem_h5", MISSING, help="dem.h5 to homogenise (the dem.h5 contract; any DEM code)",
+      metavar="DEM_H5"),
+    P("run.rev_size", 1.0, "mean diameters", "REV radius d", lo=0.5, flag="--rev-size",
+      allowed="number >= 0.5"),
+    P("run.frames", "all", help="frames to homogenise", flag="--frames",
+      allowed="all, first, last or comma-separated frame numbers (negative: from the end)"),
+    P("run.centres", "all", help="REV centre particles", flag="--centres",
+      allowed="all, interior, every:K, grid:S (mm) or comma-separated particle indices"),
+    P("run.grid", None, "mm", "also interpolate onto a regular grid of this spacing",
+      lo=0, lo_open=True, flag="--grid"),
+    P("run.grid_width", None, "mm", "Gaussian kernel width s of the grid (default: the grid "
+      "spacing; needs --grid)", lo=0, lo_open=True, flag="--grid-width"),
+    P("run.reference", "first", help="reference of the displacement and rotation",
+      flag="--reference", allowed=_REF),
+    P("run.volume", "polygon", choices=VOLUMES, flag="--volume",
+      help="REV volume: polygon (the paper's V_R) or tessellation (unbiased)"),
+    P("run.out", None, help="output homog.h5 (default: homog.h5 beside the input)",
+      flag="--out", metavar="FILE"),
+    P("run.quiet", False, help="no progress line", flag="--quiet"),
+    P("plot.homog_h5", MISSING, help="homog.h5 to plot", metavar="HOMOG_H5"),
+    P("plot.field", "skew_stress,couple_stress,eps_dev,curvature", flag="--field",
+      help="comma-separated scalar fields: derived names or components such as T[0,1], "
+      "Mbar[0]"),
+    P("plot.frame", None, help="frame number (default: the last)", integer=True,
+      flag="--frame"),
+    P("plot.grid", False, help="plot the stored grid fields", flag="--grid"),
+    P("plot.out", None, help="PNG (default: FILE_<frame>.png)", flag="--out", metavar="PNG"),
+    P("plot.dpi", 110, help="resolution of the PNG", integer=True, lo=1, flag="--dpi"),
+    P("study.dem_h5", MISSING, help="dem.h5 of the study", metavar="DEM_H5"),
+    P("study.frame", MISSING, help="frame number", integer=True, flag="--frame"),
+    P("study.sizes", "1,1.5,2,3,4", "mean diameters", "REV sizes", flag="--sizes",
+      allowed="comma-separated numbers >= 0.5"),
+    P("study.reference", "first", help="reference of the displacement and rotation",
+      flag="--reference", allowed=_REF),
+    P("study.volume", "polygon", choices=VOLUMES, flag="--volume",
+      help="REV volume: polygon or tessellation"),
+    P("study.out", None, help="output prefix (default: rev_size_<frame> beside the input)",
+      flag="--out", metavar="PREFIX"),
+], prog="python -m homogenisation")
 
 
-def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m homogenisation",
-                                description="Particle-centre homogenisation of dem.h5 frames "
-                                "(Bidier & Ehlers §3) into homog.h5.")
-    sub = p.add_subparsers(dest="cmd", required=True)
-    r = sub.add_parser("run", help="homogenise frames of a dem.h5")
-    r.add_argument("dem_h5")
-    r.add_argument("--rev-size", type=float, default=1.0,
-                   help="REV radius d in mean diameters (>= 0.5; default 1)")
-    r.add_argument("--frames", default="all",
-                   help="all | first | last | comma-separated frame numbers (negative from "
-                   "the end)")
-    r.add_argument("--centres", default="all",
-                   help="all | interior | every:K | grid:S (mm) | comma-separated indices")
-    r.add_argument("--grid", type=float, default=None,
-                   help="also interpolate onto a regular grid of this spacing (mm)")
-    r.add_argument("--grid-width", type=float, default=None,
-                   help="Gaussian kernel width s (mm; default the grid spacing)")
-    r.add_argument("--reference", default="first",
-                   help="first (total u, phi) | previous (increments) | x0 | frame number")
-    r.add_argument("--volume", default="polygon",
-                   help="polygon (the paper's V_R, default) | tessellation (unbiased)")
-    r.add_argument("--out", default=None, help="output homog.h5 (default: beside the input)")
-    r.add_argument("--quiet", action="store_true")
-    q = sub.add_parser("plot", help="maps of homogenised fields (paper Fig. 5 style)")
-    q.add_argument("homog_h5")
-    q.add_argument("--field", default="skew_stress,couple_stress,eps_dev,curvature",
-                   help="comma-separated scalar fields (derived names or components, e.g. "
-                   "T[0,1], Mbar[0])")
-    q.add_argument("--frame", type=int, default=None, help="frame number (default: last)")
-    q.add_argument("--grid", action="store_true", help="plot the stored grid fields")
-    q.add_argument("--out", default=None, help="PNG (default: FILE_<frame>.png)")
-    q.add_argument("--dpi", type=int, default=110)
-    st = sub.add_parser("study", help="REV-size study of one frame (table + plot)")
-    st.add_argument("dem_h5")
-    st.add_argument("--frame", type=int, required=True)
-    st.add_argument("--sizes", default="1,1.5,2,3,4", help="REV sizes in mean diameters")
-    st.add_argument("--reference", default="first")
-    st.add_argument("--volume", default="polygon")
-    st.add_argument("--out", default=None, help="output prefix (default: beside the input)")
+def _parser() -> Parser:
+    p, sub = make_parser(
+        "python -m homogenisation",
+        "Particle-centre homogenisation (Bidier & Ehlers §3) of dem.h5 frames into homog.h5: "
+        "stress, couple stress, strain, curvature and dissipation per REV.",
+        ["python -m homogenisation run results/dem/biaxial-2d-mono-quick/dem.h5 --rev-size 2",
+         "python -m homogenisation plot results/dem/biaxial-2d-mono-quick/homog.h5",
+         "python -m homogenisation study results/dem/biaxial-2d-mono-quick/dem.h5 --frame 5"],
+        "0 done, 2 invalid input (nothing written)", "docs/homogenisation.md")
+    for cmd, summary in (("run", "homogenise frames of a dem.h5 into homog.h5"),
+                         ("plot", "maps of homogenised fields (paper Fig. 5 style)"),
+                         ("study", "REV-size study of one frame (table and plot)")):
+        c = add_command(sub, cmd, summary)
+        SCHEMA.add_arguments(c, [k for k in SCHEMA.keys() if k.startswith(cmd + ".")],
+                             **{"study.frame": {"required": True}})
     return p
 
 
