@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import copy
+import textwrap
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, replace
 from typing import Any
@@ -251,8 +252,9 @@ def make_parser(prog: str, summary: str, examples: Iterable[str], exits: str,
                 doc: str) -> tuple[Parser, argparse._SubParsersAction]:
     """The top-level parser of a CLI, in the style all five share: one summary line, usage
     examples, the exit statuses and the reference page; returns (parser, subcommands)."""
-    text = (f"{summary}\n\nexamples:\n" + "".join(f"  {e}\n" for e in examples)
-            + f"\nexit status: {exits}\nreference: {doc}")
+    text = (textwrap.fill(summary, 88) + "\n\nexamples:\n" + "".join(f"  {e}\n" for e in examples)
+            + "\n" + textwrap.fill(f"exit status: {exits}", 88, subsequent_indent="  ")
+            + f"\nreference: {doc}")
     p = Parser(prog=prog, description=text, formatter_class=argparse.RawDescriptionHelpFormatter)
     return p, p.add_subparsers(dest="cmd", required=True, metavar="COMMAND")
 

@@ -1,38 +1,62 @@
 """`python -m dem run|info|plot|resume` (thin argparse layer over dem.biaxial, dem.scene_file,
-dem.checkpoint and dem.plot). Exit status: 0 done, 2 invalid input (nothing written),
-3 divergence or broken membrane (dem.h5 keeps the frames computed so far)."""
+dem.checkpoint and dem.plot; options: SCHEMA below, docs/dem.md). Exit status: 0 done,
+2 invalid input (nothing written), 3 divergence or broken membrane (dem.h5 keeps the frames
+computed so far)."""
 
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
 from common.config import ConfigError, cli_main
+from common.schema import MISSING, Param, Parser, Schema, add_command, make_parser
+from dem.config import builtin_scenes
 
 EXIT_DIVERGED = 3
 
 
-def _parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="python -m dem", description=__doc__)
-    sub = ap.add_subparsers(dest="cmd", required=True)
-    r = sub.add_parser("run", help="run a built-in scene or a TOML config")
-    r.add_argument("scene", help="biaxial-2d-mono | biaxial-2d-poly | biaxial-3d-mono | FILE.toml")
-    r.add_argument("--out", default=None, help="output directory (default results/dem/SCENE)")
-    r.add_argument("--quick", action="store_true", help="the scene's small [quick] size")
-    r.add_argument("--no-progress", action="store_true")
-    i = sub.add_parser("info", help="summarise a dem.h5")
-    i.add_argument("file")
-    p = sub.add_parser("plot", help="PNG of a frame (particles coloured by a field) or curves")
-    p.add_argument("file")
-    p.add_argument("--frame", type=int, default=-1)
-    p.add_argument("--field", default="rotation",
-                   help="rotation | dissipation | displacement | velocity | group | curves | sizes")
-    p.add_argument("--out", default=None, help="PNG path (default next to the file)")
-    s = sub.add_parser("resume", help="continue an interrupted run from DIR/checkpoint.npz")
-    s.add_argument("dir")
-    s.add_argument("--no-progress", action="store_true")
-    return ap
+PLOT_FIELDS = ("rotation", "dissipation", "displacement", "velocity", "group", "curves",
+               "sizes")   # dem.plot.FIELDS and the two whole-run plots
+P = Param
+SCHEMA = Schema("dem-cli", [
+    P("run.scene", MISSING, help="a built-in scene (" + ", ".join(builtin_scenes())
+      + ") or a scene TOML (docs/dem.md)", metavar="SCENE"),
+    P("run.out", None, help="output directory (default: results/dem/SCENE[-quick])",
+      flag="--out", metavar="DIR"),
+    P("run.quick", False, help="the scene's small [quick] size (minutes)", flag="--quick"),
+    P("run.no_progress", False, help="no progress line", flag="--no-progress"),
+    P("info.file", MISSING, help="dem.h5 to summarise", metavar="DEM_H5"),
+    P("plot.file", MISSING, help="dem.h5 to plot", metavar="DEM_H5"),
+    P("plot.frame", -1, help="frame number (negative: from the end)", integer=True,
+      flag="--frame"),
+    P("plot.field", "rotation", choices=PLOT_FIELDS, flag="--field",
+      help="particle colour of a frame, or the stress-strain curves, or the grain sizes"),
+    P("plot.out", None, help="PNG path (default: DEM_H5 stem + _FIELD.png beside it)",
+      flag="--out", metavar="PNG"),
+    P("resume.dir", MISSING, help="run directory holding checkpoint.npz", metavar="DIR"),
+    P("resume.no_progress", False, help="no progress line", flag="--no-progress"),
+], prog="python -m dem")
+
+
+def _parser() -> Parser:
+    p, sub = make_parser(
+        "python -m dem",
+        "Discrete-element biaxial tests (Bidier & Ehlers §2) and generic particle scenes "
+        "-> dem.h5 (frames, contacts, history).",
+        ["python -m dem run biaxial-2d-mono --quick",
+         "python -m dem run my_scene.toml --out results/my_scene",
+         "python -m dem info results/dem/biaxial-2d-mono-quick/dem.h5",
+         "python -m dem plot results/dem/biaxial-2d-mono-quick/dem.h5 --field curves",
+         "python -m dem resume results/dem/biaxial-2d-mono"],
+        "0 done, 2 invalid input (nothing written), 3 divergence or broken membrane "
+        "(dem.h5 keeps the frames computed so far)", "docs/dem.md")
+    for cmd, summary in (("run", "run a built-in scene or a scene TOML"),
+                         ("info", "summarise a dem.h5"),
+                         ("plot", "PNG of a frame (particles coloured by a field) or curves"),
+                         ("resume", "continue an interrupted run from DIR/checkpoint.npz")):
+        c = add_command(sub, cmd, summary)
+        SCHEMA.add_arguments(c, [k for k in SCHEMA.keys() if k.startswith(cmd + ".")])
+    return p
 
 
 def cmd_run(a) -> int:
@@ -115,9 +139,6 @@ def cmd_plot(a) -> int:
     path = Path(a.file)
     if not path.is_file():
         raise ConfigError("file", str(path), "an existing dem.h5")
-    if a.field not in plot.FIELDS + ("curves", "sizes"):
-        raise ConfigError("--field", a.field, "one of " + ", ".join(plot.FIELDS + ("curves",
-                                                                                   "sizes")))
     import h5py
 
     with h5py.File(path, "r") as f:
