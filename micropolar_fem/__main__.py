@@ -15,37 +15,62 @@ Parallel: .venv/bin/mpirun -n 2 .venv/bin/python -m micropolar_fem run ... (NUMB
 
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
 import dolfinx_solver  # noqa: F401  (loads the MPI library before petsc4py/dolfinx)
 
 from common.config import ConfigError, cli_main
+from common.schema import MISSING, Param, Parser, Schema, add_command, make_parser
+
+P = Param
+SCHEMA = Schema("micropolar_fem-cli", [
+    P("run.what", None, help='"biaxial" or a config TOML (docs/micropolar_fem.md)',
+      metavar="WHAT"),
+    P("run.quick", False, help="coarse, short biaxial run", flag="--quick"),
+    P("run.mesh", None, help="gmsh .msh with named physical groups (selects problem = mesh)",
+      flag="--mesh", metavar="FILE.msh"),
+    P("run.config", None, help="config TOML (with --mesh, or for the biaxial test)",
+      flag="--config", metavar="FILE.toml"),
+    P("run.out", None, help="output directory (default: results/fem-biaxial[-quick] or "
+      "results/fem-mesh)", flag="--out", metavar="DIR"),
+    P("run.resume", False, help="continue from the checkpoint in --out if there is one "
+      "(refused if the config differs)", flag="--resume"),
+    P("run.max_steps", None, help="stop after this many accepted steps with a checkpoint "
+      "(exit 4)", lo=1, integer=True, flag="--max-steps"),
+    P("run.quiet", False, help="no per-step log", flag="--quiet"),
+    P("resume.run_dir", MISSING, help="run directory holding checkpoint/", metavar="RUN_DIR"),
+    P("resume.max_steps", None, help="stop after this many accepted steps with a checkpoint "
+      "(exit 4)", lo=1, integer=True, flag="--max-steps"),
+    P("resume.quiet", False, help="no per-step log", flag="--quiet"),
+    P("plot.source", MISSING, help="run directory or fem.h5", metavar="SOURCE"),
+    P("plot.step", None, help="step number (default: the last)", integer=True, flag="--step"),
+    P("plot.out", None, help="directory for the PNGs (default: beside the source)",
+      flag="--out", metavar="DIR"),
+], prog="python -m micropolar_fem")
 
 
-def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m micropolar_fem", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    sub = p.add_subparsers(dest="cmd", required=True)
-    r = sub.add_parser("run", help="solve a problem")
-    r.add_argument("what", nargs="?", default=None, help='"biaxial" or a CONFIG.toml')
-    r.add_argument("--quick", action="store_true", help="coarse, short biaxial run")
-    r.add_argument("--mesh", default=None, help="gmsh .msh with named physical groups")
-    r.add_argument("--config", default=None, help="TOML config (with --mesh)")
-    r.add_argument("--out", default=None, help="output directory (default results/fem-...)")
-    r.add_argument("--resume", action="store_true",
-                   help="continue from the checkpoint in --out if there is one")
-    rs = sub.add_parser("resume", help="continue a run from its checkpoint")
-    rs.add_argument("run_dir", help="run directory holding checkpoint/")
-    for c in (r, rs):
-        c.add_argument("--max-steps", type=int, default=None,
-                       help="stop after this many accepted steps (checkpoint written)")
-        c.add_argument("--quiet", action="store_true")
-    q = sub.add_parser("plot", help="PNG maps (paper Fig. 6 top row) and the load curve")
-    q.add_argument("source", help="run directory or fem.h5")
-    q.add_argument("--step", type=int, default=None, help="step number (default: last)")
-    q.add_argument("--out", default=None, help="directory for the PNGs (default: beside)")
+def _parser() -> Parser:
+    p, sub = make_parser(
+        "python -m micropolar_fem",
+        "Micropolar (Cosserat) elasto-plastic FEM with Ehlers' yield function in dolfinx: the "
+        "biaxial test of the paper or any gmsh mesh -> fem.h5 and XDMF/VTX fields.",
+        ["python -m micropolar_fem run biaxial --quick",
+         "python -m micropolar_fem run my_config.toml --out results/my_fem",
+         "python -m micropolar_fem run --mesh plate.msh --config plate.toml",
+         "python -m micropolar_fem resume results/fem-biaxial --max-steps 10",
+         "python -m micropolar_fem plot results/fem-biaxial-quick",
+         ".venv/bin/mpirun -n 2 .venv/bin/python -m micropolar_fem run biaxial "
+         "(NUMBA_NUM_THREADS=1)"],
+        "0 done, 2 invalid input (nothing written), 3 stopped with a diagnosis (steps so "
+        "far kept), 4 paused by --max-steps or SIGTERM (resume continues it). Checkpoints "
+        "every output.checkpoint_every steps in RUN_DIR/checkpoint/.", "docs/micropolar_fem.md")
+    for cmd, summary in (("run", "solve the biaxial test or a mesh problem"),
+                         ("resume", "continue a run from its checkpoint (its stored config)"),
+                         ("plot", "PNG maps (paper Fig. 6 top row) and the load curve")):
+        c = add_command(sub, cmd, summary)
+        SCHEMA.add_arguments(c, [k for k in SCHEMA.keys() if k.startswith(cmd + ".")],
+                             **{"run.what": {"nargs": "?", "default": None}})
     return p
 
 
@@ -62,8 +87,8 @@ def main(argv: list[str] | None = None) -> int:
 
     from micropolar_fem.config import build_config, load_config
 
-    if args.max_steps is not None and args.max_steps < 1:
-        raise ConfigError("--max-steps", args.max_steps, "an integer >= 1")
+    if args.max_steps is not None:
+        SCHEMA["run.max_steps"].check_value(args.max_steps, "--max-steps")
     if args.cmd == "resume":
         from micropolar_fem import checkpoint
 
