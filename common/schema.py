@@ -91,7 +91,9 @@ class Param:
         if (self.choices is None and allowed and allowed not in self.help
                 and allowed not in ("a number", "an integer") and not isinstance(self.default, bool)):
             bits.append(f"({allowed})")
-        if self.default not in (None, MISSING) and not isinstance(self.default, bool):
+        if self.choices is not None and self.metavar:       # choices hidden by the metavar
+            bits.append("(" + ", ".join(map(str, self.choices)) + ")")
+        if self.default not in (None, MISSING, [], {}) and not isinstance(self.default, bool):
             bits.append(f"(default: {self.default})")
         return " ".join(bits).replace("%", "%%")
 

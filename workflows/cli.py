@@ -5,51 +5,75 @@
 
 from __future__ import annotations
 
-import argparse
 import sys
 import tomllib
 from pathlib import Path
 
 from common.config import ConfigError, cli_main
+from common.schema import MISSING, Param, Parser, Schema, add_command, make_parser
 
 from .paper import SIZES, WORKFLOWS
 from .stages import StageFailed, run_stages, status
+from .sweep import PARAMS
+
+P = Param
+_SET = ("override a stage's config (VALUE in TOML syntax, else a string), e.g. "
+        "calibrate.internal_length=grain_diameter; repeatable (docs/workflows.md)")
+SCHEMA = Schema("workflows-cli", [
+    P("run.workflow", MISSING, choices=tuple(WORKFLOWS), help="the workflow to run",
+      metavar="WORKFLOW"),
+    P("run.quick", False, help="same as --size quick", flag="--quick"),
+    P("run.size", None, choices=SIZES, help="specimen and mesh sizes (default: full)",
+      flag="--size"),
+    P("run.out", None, help="output directory (default: results/WORKFLOW-SIZE)",
+      flag="--out", metavar="DIR"),
+    P("run.force", [], help="rerun this stage (and what depends on it) even if cached; "
+      "repeatable", flag="--force", metavar="STAGE"),
+    P("run.jobs", 2, help="stages run concurrently when their inputs are ready", lo=1, hi=16,
+      integer=True, flag="-j,--jobs"),
+    P("run.set", [], help=_SET, flag="--set", metavar="STAGE.KEY=VALUE"),
+    P("status.workflow", "paper", choices=tuple(WORKFLOWS), help="the workflow",
+      metavar="WORKFLOW"),
+    P("status.quick", False, help="same as --size quick", flag="--quick"),
+    P("status.size", None, choices=SIZES, help="(default: full)", flag="--size"),
+    P("status.out", None, help="output directory (default: results/WORKFLOW-SIZE)",
+      flag="--out", metavar="DIR"),
+    P("status.set", [], help=_SET, flag="--set", metavar="STAGE.KEY=VALUE"),
+    P("sweep.param", MISSING, choices=PARAMS, help="the swept parameter", metavar="PARAM"),
+    P("sweep.values", MISSING, help="the values of the cases", flag="--values",
+      allowed="comma-separated numbers"),
+    P("sweep.size", "quick", choices=SIZES, help="specimen size of every case",
+      flag="--size"),
+    P("sweep.out", None, help="output directory (default: results/sweep-PARAM-SIZE)",
+      flag="--out", metavar="DIR"),
+    P("sweep.n", 2, help="MPI workers", lo=1, integer=True, flag="-n"),
+], prog="python -m workflows")
 
 
-def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m workflows", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    sub = p.add_subparsers(dest="cmd", required=True)
-    r = sub.add_parser("run", help="run a named workflow (stages cached by config hash)")
-    r.add_argument("workflow", help="|".join(WORKFLOWS))
-    r.add_argument("--quick", action="store_true", help="same as --size quick")
-    r.add_argument("--size", default=None, help="tiny | quick | full (default full)")
-    r.add_argument("--out", default=None, help="output directory (default results/<wf>-<size>)")
-    r.add_argument("--force", action="append", default=[], metavar="STAGE",
-                   help="rerun this stage (and what depends on it) even if cached")
-    r.add_argument("-j", "--jobs", type=int, default=2,
-                   help="stages run concurrently when their inputs are ready (default 2)")
-    _add_set(r)
-    sub.add_parser("list", help="named workflows and their stages")
-    s = sub.add_parser("status", help="which stages of a run directory are cached")
-    s.add_argument("workflow", nargs="?", default="paper")
-    s.add_argument("--quick", action="store_true")
-    s.add_argument("--size", default=None)
-    s.add_argument("--out", default=None)
-    _add_set(s)
-    w = sub.add_parser("sweep", help="independent cases in parallel (mpirun, mpi4py.futures)")
-    w.add_argument("param", help="pressure | polydispersity | rev_size")
-    w.add_argument("--values", required=True, help="comma-separated values")
-    w.add_argument("--size", default="quick")
-    w.add_argument("--out", default=None)
-    w.add_argument("-n", type=int, default=2, help="MPI workers (default 2)")
+def _parser() -> Parser:
+    p, sub = make_parser(
+        "python -m workflows",
+        "The paper's workflow (DEM -> homogenisation -> calibration -> micropolar FEM -> "
+        "comparison -> report.html) as cached stages, and parameter sweeps.",
+        ["python -m workflows run paper --quick",
+         "python -m workflows run paper --size full --out results/paper-full -j 2",
+         "python -m workflows run paper --quick --set calibrate.internal_length=grain_diameter",
+         "python -m workflows status --quick",
+         "python -m workflows sweep pressure --values 10,20,40 --size quick -n 2"],
+        "0 done, 2 invalid input (nothing run), 3 a stage failed (completed stages stay "
+        "cached; rerun the same command)", "docs/workflows.md")
+    many = {"action": "append"}
+    for cmd, summary, extra in (
+            ("run", "run a named workflow (stages cached by config hash)",
+             {"run.force": many, "run.set": many}),
+            ("list", "named workflows and their stages", {}),
+            ("status", "which stages of a run directory are cached",
+             {"status.workflow": {"nargs": "?"}, "status.set": many}),
+            ("sweep", "independent cases in parallel (mpirun, mpi4py.futures)",
+             {"sweep.values": {"required": True}})):
+        c = add_command(sub, cmd, summary)
+        SCHEMA.add_arguments(c, [k for k in SCHEMA.keys() if k.startswith(cmd + ".")], **extra)
     return p
-
-
-def _add_set(p):
-    p.add_argument("--set", action="append", default=[], metavar="STAGE.KEY=VALUE",
-                   help="override a stage's config (VALUE in TOML syntax, else a string), "
-                        "e.g. calibrate.internal_length=grain_diameter; repeatable")
 
 
 def parse_sets(items: list[str]) -> dict:
@@ -119,8 +143,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{r['stage']:<13} {r['state']:<12} {r['key']}  {w}")
         return 0
     try:
-        if not 1 <= a.jobs <= 16:
-            raise ConfigError("--jobs", a.jobs, "an integer in [1, 16]")
+        SCHEMA["run.jobs"].check_value(a.jobs, "--jobs")
         recs = run_stages(stages, out, force=a.force, jobs=a.jobs)
     except StageFailed as err:
         print(f"error: {err}\n(completed stages are cached; fix and rerun the same command)",
