@@ -116,7 +116,7 @@ def _fmt(v: Any) -> str:
     if isinstance(v, str):
         return f'"{v}"'
     if isinstance(v, float):
-        if v != 0 and (abs(v) >= 1e5 or abs(v) < 1e-3):
+        if v != 0 and (abs(v) >= 1e4 or abs(v) < 1e-3):
             return f"{v:.4g}".replace("e-0", "e-").replace("e+0", "e").replace("e+", "e")
         return repr(v)
     if isinstance(v, int):
@@ -222,7 +222,8 @@ def _type_of(p: Param):
 
 
 def _table(params: list[Param], strip: str = "") -> str:
-    rows = ["| key | default | unit | allowed | meaning |", "|---|---|---|---|---|"]
+    head = "argument" if any(p.flag or p.default is MISSING for p in params) else "key"
+    rows = [f"| {head} | default | unit | allowed | meaning |", "|---|---|---|---|---|"]
     for p in params:
         name = p.flag.split(",")[-1] if p.flag else p.key
         if strip and name.startswith(strip + "."):
@@ -231,10 +232,11 @@ def _table(params: list[Param], strip: str = "") -> str:
             name = p.metavar or p.dest.upper()
         default = "(required)" if p.default is MISSING else (
             "none" if p.default is None else _fmt(p.default))
-        if p.flag and isinstance(p.default, bool):
-            default = "off"
+        allowed = p.allowed_text()
+        if p.flag and isinstance(p.default, bool):          # a switch
+            default, allowed = "off", ""
         cells = [f"`{name}`", f"`{default}`" if default not in ("none", "off", "(required)")
-                 else default, p.unit, p.allowed_text(), p.help]
+                 else default, p.unit, allowed, p.help]
         rows.append("| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |")
     return "\n".join(rows) + "\n"
 

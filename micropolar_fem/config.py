@@ -96,7 +96,7 @@ SCHEMA = Schema("micropolar_fem", [
       help="Ehlers elasto-plasticity or linear micropolar elasticity"),
     *[P(f"material.{k}", v, unit=u, help=h, allowed=a)
       for k, v in _MAT.items() for u, h, a in [_MATERIAL_DOC.get(k, ("", "", ""))]],
-    P("trigger.size", 8.0, "mm", "side of the weak square at the specimen centre (0: none)",
+    P("trigger.size", 8.0, "mm", "side of the weak square at the top-left corner (0: none)",
       lo=0, allowed="[0, min(width, height)]"),
     P("trigger.factor", 0.6, "", "β, β0, β_res of the weak square scaled by this", lo=0,
       hi=1, lo_open=True),
@@ -119,9 +119,9 @@ SCHEMA = Schema("micropolar_fem", [
       "unit load factor", allowed='two numbers or "free"'),
     P("bc.traction", [0.0, 0.0], "N/mm²", "mesh problem: traction on the `traction` group",
       allowed="two numbers"),
-    P("bc.pressure", 0.0, "N/mm²", "mesh problem: pressure on the `pressure` group"),
-    P("bc.couple_traction", 0.0, "N/mm", "mesh problem: couple traction on the `traction` "
-      "group"),
+    P("bc.pressure", 0.0, "N/mm²", "mesh problem: pressure on the `traction` group (along -n)"),
+    P("bc.couple_traction", 0.0, "N/mm", "mesh problem: couple traction m.n on the "
+      "`couple_traction` group"),
     P("bc.fixed_phi", "free", "rad", "mesh problem: micro-rotation on the `fixed` group",
       allowed=_FREE),
     P("newton.max_iter", 20, "", "Newton iterations per load step", lo=1, hi=500,
