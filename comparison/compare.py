@@ -311,7 +311,3 @@ def _jsonable(obj):
     if isinstance(obj, np.ndarray):
         return _jsonable(obj.tolist())
     return obj
-
-
-def cut_for(spec: str, box, band: Band | None, n: int = 201) -> Cut:
-    return make_cut(parse_cut(spec), box, band, n)
