@@ -1,4 +1,4 @@
-"""TOML configs validated before any work (DESIGN.md §9).
+"""TOML configs validated before any work (docs/design.md §9).
 
 A bad value raises `ConfigError` naming the field, the value and what is allowed;
 `cli_main` turns it into a one-line message and exit status 2.

@@ -1,4 +1,4 @@
-"""HDF5 output written atomically with the metadata every contract file carries (DESIGN.md §4).
+"""HDF5 output written atomically with the metadata every contract file carries (docs/design.md §4).
 
     with atomic_h5(path, kind="dem", config=cfg) as f:
         f["particles/radius"] = r

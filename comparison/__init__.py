@@ -1,5 +1,5 @@
 """Shear-band detection, cuts and quantitative agreement of homogenised DEM and micropolar FEM
-fields (DESIGN.md §7). Reads homog.h5 and fem.h5 through their file contracts only.
+fields (docs/design.md §7). Reads homog.h5 and fem.h5 through their file contracts only.
 
 Public API: `compare`, `detect_band`, `Band`, `read_homog`, `read_fem`, `agreement`,
 `horizontal_cut`, `normal_cut`, `line_cut`, `KernelSampler`, `GridSampler`.

@@ -1,4 +1,4 @@
-"""Shear-band detection from a localisation indicator on a regular grid (DESIGN.md §7).
+"""Shear-band detection from a localisation indicator on a regular grid (docs/design.md §7).
 
 Method (one straight band; pairs below):
 1. Seed line: a Hough-type search over directions (0.5° steps) for the strip of 2h holding

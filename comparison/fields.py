@@ -1,7 +1,7 @@
 """Reading one state of each model through the file contracts, and the compared quantities.
 
-homog.h5 (DESIGN.md §4): `/frames/NNNNNN` rows per REV (`x`, `T`, `M`, `Mbar`, `eps`, `kappa`,
-`phi`, `valid`) and optionally a regular grid. fem.h5 (team/fem_h5_contract.md):
+homog.h5 (docs/design.md §4): `/frames/NNNNNN` rows per REV (`x`, `T`, `M`, `Mbar`, `eps`, `kappa`,
+`phi`, `valid`) and optionally a regular grid. fem.h5 (docs/file-formats.md 'fem.h5'):
 `/points` and `/steps/NNNNNN` datasets `u`, `phi`, `T`, `M`, `eps`, `kappa`, `eps_p_eq`.
 
 Both sides use tension-positive stresses and ε_ij = u_i,j + e_ij3 φ, so the scalar quantities

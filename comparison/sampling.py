@@ -1,4 +1,4 @@
-"""Evaluating a model's fields at arbitrary points (DESIGN.md §7).
+"""Evaluating a model's fields at arbitrary points (docs/design.md §7).
 
 Two samplers, both exact for fields linear in x:
 

@@ -10,7 +10,7 @@ the lateral load (+3.4 % of p at full 3-d size with rough walls).
 
 Quasi-static: with Table 1's dashpot the run is slow in physical time (the damping force
 D_n eps_rate d is small against p h d only for eps_rate << p h / D_n), so the density is scaled
-to rho = p (I / (eps_rate d))^2 for a target inertia number I (DESIGN.md §3): the explicit
+to rho = p (I / (eps_rate d))^2 for a target inertia number I (docs/design.md §3): the explicit
 time step grows with the mass while I stays below 1e-3. No other numerical damping is used.
 
 Measures (compression positive, 2-d stresses per thickness h):

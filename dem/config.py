@@ -1,4 +1,4 @@
-"""Scene configuration: defaults, built-in scenes, and validation before any work (DESIGN.md §9).
+"""Scene configuration: defaults, built-in scenes, and validation before any work (docs/design.md §9).
 
 A config is the DEFAULTS below updated by a TOML file (a built-in scene under `dem/scenes/`
 or a user file); unknown keys are rejected. A scene file may carry a `[quick]` table whose

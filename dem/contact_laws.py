@@ -8,14 +8,14 @@ Per contact between particles i and j (a wall has infinite radius, r* = r_i):
   Coulomb   stick while |f_t| <= mu0 f_n (6); on sliding the trial force is scaled back
             to mu f_n (return mapping, (5)) and xi reset to -f_t/E_t. A sliding contact
             keeps the cap mu f_n while its trial force exceeds it and sticks again below
-            it (static mu0 >= kinetic mu, no stick-slip chatter). DESIGN.md §3.
+            it (static mu0 >= kinetic mu, no stick-slip chatter). docs/design.md §3.
 Contact point of a pair: the middle of the overlap, x_i - (r_i - delta/2) n; of a wall
 contact: the foot point of the centre on the wall. Moments l_c x f_c. At wall w the
 friction coefficients are walls.friction[w] x (mu0, mu); a factor 0 (smooth wall) skips the
 tangential law there (no force, no history, no tangential dashpot).
 
 Optional terms that are not in the paper, off by default (nothing extra is computed then),
-for comparisons with LIGGGHTS/LAMMPS (bench-peers SCENE.md):
+for comparisons with LIGGGHTS/LAMMPS (the peer scene of docs/performance.md):
   D_t > 0                  tangential dashpot, trial f_t = -E_t xi - D_t v_t;
   damping="restitution"    the Tsuji/LIGGGHTS damping of a restitution coefficient e:
                            gamma_n = 2 sqrt(5/6)|beta| sqrt(S_n m*), S_n = 2 E_n a,

@@ -1,6 +1,6 @@
 """The DEM engine: Simulation = particles + walls + contact law + neighbour list + integrator.
 
-API contract: /work/team/dem_engine_api.md (dem-core implements, dem-biaxial uses). No
+API contract: docs/file-formats.md 'DEM engine API' (dem-core implements, dem-biaxial uses). No
 renames. Additions beyond the contract: `Simulation.invalidate()` (after changing positions
 or radii by hand), `Simulation.neighbour_builds`, `Simulation.dim`,
 `Simulation.max_overlap_ratio()`, `time_step_limits()` (the three limits before safety),
@@ -158,7 +158,7 @@ def advance(nsteps, P, F, prm, friction, gravity, has_gravity, dt, nl, hist, wal
 
 
 class Simulation:
-    """A DEM run. See the module docstring and /work/team/dem_engine_api.md."""
+    """A DEM run. See the module docstring and docs/file-formats.md 'DEM engine API'."""
 
     def __init__(self, particles: Particles, walls: Walls | None, params: ContactParams, *,
                  dt: float | None = None, dt_safety: float = 0.2, gravity=None,
@@ -186,7 +186,7 @@ class Simulation:
         self.gravity = g
         rmean = float(np.mean(particles.radius))
         if thickness is None and dim == 2:
-            thickness = 2.0 * rmean  # DESIGN.md §3: h = mean diameter
+            thickness = 2.0 * rmean  # docs/design.md §3: h = mean diameter
         self.thickness = thickness
         self.skin = 0.1 * rmean if skin is None else float(skin)
         self.hooks: list[Callable[[Simulation], None]] = []

@@ -2,7 +2,7 @@
 
 For spheres the gyroscopic term of eq. (1) vanishes, so omega obeys I d(omega)/dt = M.
 A step: half kick (v, omega), drift (x), accumulate phi += omega dt (the small-increment
-rotation vector DESIGN.md §3 asks for), and in 3-d advance the orientation quaternion
+rotation vector docs/design.md §3 asks for), and in 3-d advance the orientation quaternion
 q <- exp(omega dt/2) q where Particles.quat is tracked (visualisation only; a quarter of a
 loose packing's step); then new forces, then the second half kick.
 The dashpot acts on the half-step velocities, as in LAMMPS/LIGGGHTS nve/sphere.

@@ -549,7 +549,7 @@ class Membrane:
         return (f"outer layer changed: {out.tolist()} pushed out, {hidden} covered by "
                 "their neighbours")
 
-    # -- output rows (DESIGN.md §4: kind 2 membrane links, kind 3 pressure loads)
+    # -- output rows (docs/design.md §4: kind 2 membrane links, kind 3 pressure loads)
     def contact_rows(self, x) -> dict:
         links = self.links
         mid = 0.5 * (x[links[:, 0]] + x[links[:, 1]])

@@ -1,4 +1,4 @@
-"""O(N) Verlet neighbour list with a skin, built from a cell list (DESIGN.md §3).
+"""O(N) Verlet neighbour list with a skin, built from a cell list (docs/design.md §3).
 
 A pair (i, j) enters the list when |x_i - x_j| < r_i + r_j + skin. The list is rebuilt only
 when some particle has moved (plus grown) by more than skin/2 since the last build, which

@@ -1,4 +1,4 @@
-"""dem.h5 writer (DESIGN.md §4) with an XDMF sidecar for ParaView.
+"""dem.h5 writer (docs/design.md §4) with an XDMF sidecar for ParaView.
 
 Layout (names are the contract):
 - root attrs: format_version, units, dim, thickness, config, seed, code_version, created,

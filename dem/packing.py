@@ -1,4 +1,4 @@
-"""Initial packings of the biaxial specimen (DESIGN.md §3 'Packings', paper §2.2).
+"""Initial packings of the biaxial specimen (docs/design.md §3 'Packings', paper §2.2).
 
 - monodisperse lattices: hexagonal in 2-d (rows along e1, 60° contact directions: the
   packing that gives the paper's 60° bands), FCC (ABC) or HCP (AB) stacks of such layers

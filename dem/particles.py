@@ -1,4 +1,4 @@
-"""Rigid spherical particles as a struct of arrays (DESIGN.md §3).
+"""Rigid spherical particles as a struct of arrays (docs/design.md §3).
 
 2-d scenes are spheres whose centres move in the x1-x2 plane and rotate about e3 only:
 positions have D = 2 columns and angular quantities R = 1 column; mass and inertia are those

@@ -1,4 +1,4 @@
-"""Rigid infinite planes: fixed walls and displacement-controlled platens (DESIGN.md §3).
+"""Rigid infinite planes: fixed walls and displacement-controlled platens (docs/design.md §3).
 
 A wall is a point on the plane and the unit normal pointing into the domain. Wall w
 translates by velocity[w]*dt every step; its id in contact lists is -(w+1). The contact law

@@ -1,6 +1,6 @@
-"""Particle-centre homogenisation of DEM frames to micropolar fields (paper §3, DESIGN.md §5).
+"""Particle-centre homogenisation of DEM frames to micropolar fields (paper §3, docs/design.md §5).
 
-Reads dem.h5 through the file contract of DESIGN.md §4 only; writes homog.h5.
+Reads dem.h5 through the file contract of docs/design.md §4 only; writes homog.h5.
 
 Public API (numpy arrays; R = number of REVs, D = 2 or 3, P = 1 in 2-d, 3 in 3-d):
 

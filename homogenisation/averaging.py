@@ -1,6 +1,6 @@
 """Eq. (17) stresses and eq. (19) strains and curvatures of every REV of one frame.
 
-Conventions (DESIGN.md §5): positions X = x^(i) - x_c from the centre particle's centre;
+Conventions (docs/design.md §5): positions X = x^(i) - x_c from the centre particle's centre;
 <T> = 1/V sum_B f (x) X (eq. 17); <M> = 1/V sum_B (X x f) (x) X; <M̄> = 1/V sum_B m̄ (x) X
 [decision: eq. (16) and Cauchy m̄ = M̄ n give m̄ (x) X; eq. (17) prints X (x) m̄, its
 transpose; in 2-d both are the same D-vector]; <eps> = 1/V_R (sum_B u (x) n + E.sum_R

@@ -1,4 +1,4 @@
-"""Reading a dem.h5 through the file contract of DESIGN.md §4 only (never `import dem`).
+"""Reading a dem.h5 through the file contract of docs/design.md §4 only (never `import dem`).
 
 A file written by another DEM code works once it has this layout. Checked on open: the
 format_version (dem-1.x; a bare 1.x is accepted too), `dim`, `/particles/radius`, `/frames`; per frame the
@@ -105,7 +105,7 @@ def open_dem(path: str | Path) -> DemFile:
         fv = fv.decode() if isinstance(fv, bytes) else (None if fv is None else str(fv))
         if fv is None or fv.removeprefix("dem-").split(".")[0] not in KNOWN_MAJOR:
             raise ConfigError(f"{path}:format_version", fv,
-                              "a dem.h5 of format_version dem-1.x (DESIGN.md §4)")
+                              "a dem.h5 of format_version dem-1.x (docs/design.md §4)")
         dim = int(f.attrs.get("dim", 0))
         if dim not in (2, 3):
             raise ConfigError(f"{path}:dim", dim, "2 or 3")

@@ -1,7 +1,7 @@
 """Frictional-dissipation density of an REV (the `dissipation` band indicator, issue 5).
 
 dem.h5 stores per contact row the frictional work accumulated since the contact formed
-(DESIGN.md §4, `dissipation`). Per particle, a particle-particle contact (kind 0) gives half
+(docs/design.md §4, `dissipation`). Per particle, a particle-particle contact (kind 0) gives half
 of its work to each of its two particles and a wall/platen contact (kind 1) all of it to its
 particle (membrane links and pressure rows carry no friction). The REV density is
 

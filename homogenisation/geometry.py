@@ -1,6 +1,6 @@
 """REV geometry: boundary polygon / surface, boundary-measure normals, Laguerre weights.
 
-All kernels work in coordinates relative to the REV's centre particle (DESIGN.md §5).
+All kernels work in coordinates relative to the REV's centre particle (docs/design.md §5).
 
 Boundary ∂R [choice]: the convex hull of the boundary particles' centres (2-d: a polygon,
 3-d: a triangulated surface). Why the hull and not an angular ordering around the centre:

@@ -1,4 +1,4 @@
-"""homog.h5 (DESIGN.md §4) with an XDMF sidecar, written atomically (common.h5meta)."""
+"""homog.h5 (docs/design.md §4) with an XDMF sidecar, written atomically (common.h5meta)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""REV construction (paper §3.2, DESIGN.md §5): members, boundary particles, outer forces.
+"""REV construction (paper §3.2, docs/design.md §5): members, boundary particles, outer forces.
 
 REV of centre c: every particle whose centre lies within d of x_c (a relative tolerance of
 1e-9 d keeps lattice neighbours at exactly d inside), plus every particle in a particle

@@ -1,4 +1,4 @@
-"""Plane-strain micropolar (Cosserat) elasto-plastic FEM in dolfinx (DESIGN.md §6).
+"""Plane-strain micropolar (Cosserat) elasto-plastic FEM in dolfinx (docs/design.md §6).
 
 Public API: `config.load_config` / `config.build_config`, `run.run(cfg, out_dir)`,
 `problems.biaxial_setup` / `problems.mesh_setup`, `solver.CosseratSolver`,

@@ -3,7 +3,7 @@
 CLI: `python -m micropolar_fem.calibration [--kind biaxial|triaxial] [--set beta=0.2 ...]
 [--csv curves.csv]` prints the peak friction and dilatancy angles of a parameter set.
 
-API (used by workflows to give the FEM the DEM's material, DESIGN.md §8):
+API (used by workflows to give the FEM the DEM's material, docs/design.md §8):
 
     element_test(params, kind="biaxial"|"triaxial", axial_strain_max=0.05, n_steps=200)
         -> dict(axial_strain, axial_stress, lateral_stress, volumetric_strain, stress_ratio,

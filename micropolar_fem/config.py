@@ -1,4 +1,4 @@
-"""Run configuration: defaults, TOML merge and validation before any work (DESIGN.md §9).
+"""Run configuration: defaults, TOML merge and validation before any work (docs/design.md §9).
 
 The material table holds the fields of `ehlers.EhlersParams` (fem-material) plus `model`
 ("ehlers" or "elastic"). The biaxial defaults below differ from `EhlersParams()` only where a

@@ -1,6 +1,6 @@
 """Ehlers' single-surface yield function for a micropolar (Cosserat) granular solid.
 
-The material law of DESIGN.md §6, documented with equations and sources in
+The material law of docs/design.md §6, documented with equations and sources in
 docs/ehlers_model.md. Tension is positive, so I = tr T < 0 in compression.
 
 Yield function (Ehlers 1995, eq. 23 there; the same form as OpenGeoSys' `Ehlers` model):
@@ -17,7 +17,7 @@ psi1 scales the deviatoric flow, psi2 the dilatancy; psi1 = psi2 = 1 with gamma 
 associated flow. The potential follows the current beta(xi), so dilatancy softens with the
 friction.
 
-Micropolar extension ([decision] of DESIGN.md §6, after Ehlers & Volk 1997): I and III^D
+Micropolar extension ([decision] of docs/design.md §6, after Ehlers & Volk 1997): I and III^D
 are taken from sym(T) including the plane-strain sigma33, and
 
     II^D = 1/2 sym(T)^D : sym(T)^D + c_m m.m / l^2        (c_m >= 0)
@@ -186,7 +186,7 @@ def default_sand() -> EhlersParams:
     return EhlersParams()
 
 
-# -- friction angle of the open cone (DESIGN.md §6) ----------------------------------------
+# -- friction angle of the open cone (docs/design.md §6) ----------------------------------------
 def cone_slope_triaxial(alpha: float, beta: float, gamma: float, m: float) -> float:
     """M_c = 3 sqrt3 sqrt(beta^2 - alpha/2) / (1 - gamma 2/(3 sqrt3))^(m/2), q = M_c p.
 

@@ -70,7 +70,7 @@ def _phi_value(v):
 
 
 def biaxial_setup(cfg: dict, comm=MPI.COMM_WORLD) -> Setup:
-    """DESIGN.md §6: rough rigid platens (u1 = 0; u2 = 0 at the bottom, prescribed at the
+    """docs/design.md §6: rough rigid platens (u1 = 0; u2 = 0 at the bottom, prescribed at the
     top; phi = bc.platen_phi or free), lateral traction -p n, initial isotropic state -p."""
     g = cfg["geometry"]
     W, H, h = g["width"], g["height"], g["h"]

@@ -1,6 +1,6 @@
 """Implicit return mapping of the micropolar Ehlers model at quadrature points.
 
-Kernel of the fem-material contract (team/fem_material_api.md):
+Kernel of the fem-material contract (docs/file-formats.md 'Constitutive kernel'):
 
     constitutive_update(e, hist_old, params, s_out, C_out, hist_new, status_out)
 
@@ -687,7 +687,7 @@ def _elastic_trial_state(e, ho, pp, D, s, C, sig, ep):
 
 @njit(cache=True)
 def constitutive_update(e, hist_old, params, s_out, C_out, hist_new, status_out):
-    """Ehlers return mapping at n points (contract: team/fem_material_api.md)."""
+    """Ehlers return mapping at n points (contract: docs/file-formats.md 'Constitutive kernel')."""
     D = np.empty((6, 6))
     _reduced_stiffness(params, D)
     w = (np.empty(7), np.empty(7), np.empty(7), np.empty(7), np.empty(6), np.empty((6, 6)),

@@ -1,6 +1,6 @@
 """Plane-strain Cosserat FEM: mixed u (P2) + phi3 (P1), quadrature-point material, Newton.
 
-Kinematics (paper eq. 18, DESIGN.md §6): eps_ij = u_i,j + e_ij3 phi, i.e. eps = grad u - W(phi)
+Kinematics (paper eq. 18, docs/design.md §6): eps_ij = u_i,j + e_ij3 phi, i.e. eps = grad u - W(phi)
 with W = [[0, -phi], [phi, 0]], kappa = grad phi. Generalised vectors (contract order)
 e = [eps11, eps22, eps12, eps21, kappa1, kappa2], s = [T11, T22, T12, T21, m1, m2].
 

@@ -1,4 +1,4 @@
-"""pytest set-up: dolfinx_solver must be imported before dolfinx/petsc4py (STACK.md)."""
+"""pytest set-up: dolfinx_solver must be imported before dolfinx/petsc4py (it loads the MPI library first)."""
 
 import os
 

@@ -1,5 +1,5 @@
 """Named workflows over the pipeline's stages, cached by config hash, with a report
-(DESIGN.md §8). Public API: `run_stages`, `status`, `Stage`, `paper_stages`, `write_report`.
+(docs/design.md §8). Public API: `run_stages`, `status`, `Stage`, `paper_stages`, `write_report`.
 """
 
 from .paper import paper_stages

@@ -1,4 +1,4 @@
-"""The FEM material from the DEM's curves (DESIGN.md §8 [decision]: both models describe the
+"""The FEM material from the DEM's curves (docs/design.md §8 [decision]: both models describe the
 same material).
 
 - DEM curves: /history of dem.h5 (compression positive), shearing stage only (history

@@ -1,4 +1,4 @@
-"""Stage graph runner with caching by config hash and resume (DESIGN.md §8).
+"""Stage graph runner with caching by config hash and resume (docs/design.md §8).
 
 A workflow is an ordered list of `Stage`s. Each stage runs in its own directory OUT/<name>/
 and, when it succeeds, writes OUT/<name>/stage.json (atomically) with its key, config, input

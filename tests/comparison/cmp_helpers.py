@@ -1,5 +1,5 @@
 """Synthetic homog.h5 / fem.h5 files with a known straight shear band, written to the
-contracts (DESIGN.md §4, team/fem_h5_contract.md), and the analytic fields behind them.
+contracts (docs/design.md §4, docs/file-formats.md 'fem.h5'), and the analytic fields behind them.
 
 The band: centre line through `centre` at `angle_deg` (counter-clockwise from +x), normal
 distance d = (x − c)·n, profile g(d) = exp(−d²/2σ²) with σ = width/(2√(2 ln 2)) (so `width`
@@ -135,7 +135,7 @@ def rev_centres(W=40.0, H=80.0, d=1.0, jitter=0.1, seed=0):
 def write_homog_h5(path, centres=None, rev_size=1.0, strains=(0.01, 0.02, 0.03),
                    field_fn=None, invalid_every=0, with_grid_spacing=None, mean_diameter=1.0,
                    with_dissipation=False, **band):
-    """homog.h5 per DESIGN.md §4: one row per REV at `centres`; `Mbar` holds the couple
+    """homog.h5 per docs/design.md §4: one row per REV at `centres`; `Mbar` holds the couple
     stress (B κ), `M` a deliberately different stress moment; phi stored (R, 1);
     `rev_size` in mean diameters, attribute `rev_radius` = rev_size × mean_diameter (mm)."""
     c = rev_centres() if centres is None else np.asarray(centres, float)

@@ -1,4 +1,4 @@
-"""The biaxial test's consolidation and measures (paper §2.2, DESIGN.md §3)."""
+"""The biaxial test's consolidation and measures (paper §2.2, docs/design.md §3)."""
 
 import numpy as np
 import pytest
@@ -50,7 +50,7 @@ def test_consolidated_specimen_is_static(consolidated):
 
 
 def test_inertia_number_definition():
-    # I = eps_rate d sqrt(rho/p): DESIGN.md §3's example, dt 1e-5 s, m = 2e-3 t (d = 1 mm)
+    # I = eps_rate d sqrt(rho/p): docs/design.md §3's example, dt 1e-5 s, m = 2e-3 t (d = 1 mm)
     rho = 2e-3 / (np.pi / 6)
     assert inertia_number(1e-7 / 1e-5, 1.0, rho, 20.0) == pytest.approx(1.0e-2 * np.sqrt(
         rho / 20.0))

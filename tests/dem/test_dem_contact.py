@@ -1,6 +1,6 @@
-"""Contact-law verification against closed forms (DESIGN.md §3, SCENE.md 'Hertz impact').
+"""Contact-law verification against closed forms (docs/design.md §3, the peer scene's Hertz impact, docs/performance.md).
 
-Units mm, N, s, t. The bench-peers scene constants: R = 1 mm, rho = 2650 kg/m^3,
+Units mm, N, s, t. The peer scene's constants: R = 1 mm, rho = 2650 kg/m^3,
 E* = 38.4615 GPa; a head-on impact at 1 m/s.
 """
 
@@ -73,7 +73,7 @@ def _mass():
 def test_hertz_impact_matches_closed_form_at_default_dt(wall):
     m = _mass()
     dmax, tc = hertz_closed_form(m if wall else 0.5 * m, R if wall else 0.5 * R)
-    # SCENE.md's reference numbers (independent check of the closed form itself)
+    # the peer scene's reference numbers (independent check of the closed form itself)
     assert tc == pytest.approx(6.946124e-6 if wall else 6.046952e-6, rel=2e-6)
     t_c, d_max, sim, _ = impact(wall)
     assert sim.dt > 1e-7  # the default step, not a hand-picked small one
@@ -216,7 +216,7 @@ def test_sliding_sphere_reaches_rolling_at_five_sevenths(dim):
     assert abs(spin) == pytest.approx(v_roll, rel=0.01)
 
 
-# --- optional damping terms (off by default; SCENE.md's LIGGGHTS law for comparisons)
+# --- optional damping terms (off by default; the peer scene's LIGGGHTS law for comparisons)
 
 def _restitution_impact(wall, v, dt=1e-7):
     prm = ContactParams(E_n=E_STAR, E_t=0.0, D_n=0.0, mu0=0.0, mu=0.0,
@@ -242,7 +242,7 @@ def _restitution_impact(wall, v, dt=1e-7):
 @pytest.mark.parametrize("wall", [False, True], ids=["sphere-sphere", "sphere-wall"])
 def test_restitution_model_gives_tsuji_restitution_at_any_speed(wall):
     """gamma_n = 2 sqrt(5/6)|beta| sqrt(S_n m*) (LIGGGHTS hertz, not clamped): at e = 0.5
-    the measured restitution is 0.501 (SCENE.md, LIGGGHTS at dt = 1e-7 s) and, as the
+    the measured restitution is 0.501 (the peer scene's reference, LIGGGHTS at dt = 1e-7 s) and, as the
     damping scales with the Hertz stiffness, independent of the impact speed and of the
     pair/wall geometry; the KE lost equals the dashpot work."""
     m = _mass()
@@ -304,4 +304,4 @@ def test_damping_options_are_validated():
         ContactParams(D_t=-1.0)
     assert ContactParams().as_tuple()[5:] == (0.0, False, 0.0)  # off by default
     c = ContactParams(damping="restitution", restitution=0.5).damping_coefficient
-    assert c == pytest.approx(2 * math.sqrt(5 / 6) * 0.215454, rel=1e-5)  # SCENE.md beta
+    assert c == pytest.approx(2 * math.sqrt(5 / 6) * 0.215454, rel=1e-5)  # the peer scene's beta

@@ -98,7 +98,7 @@ def test_energy_drift_bounded_in_undamped_frictionless_gas(dim):
 def test_time_step_respects_hertz_and_dashpot_limits():
     p = Particles.spheres(np.zeros((1, 2)), 0.5, 2.65e-9)
     light = ContactParams(D_n=1e-8)
-    heavy = ContactParams()  # Table 1: D_n = 100 N s/mm, DESIGN.md 'Hard case'
+    heavy = ContactParams()  # Table 1: D_n = 100 N s/mm, docs/design.md §3 'Time step'
     lim = time_step_limits(p, heavy)
     m = p.mass[0]
     assert lim["dashpot"] == pytest.approx(2 * m / (6 * 100.0))

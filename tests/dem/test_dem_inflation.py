@@ -1,4 +1,4 @@
-"""Constructive inflation (DESIGN.md §3 'Packings'): target coordination, stress, seed."""
+"""Constructive inflation (docs/design.md §3 'Packings'): target coordination, stress, seed."""
 
 import numpy as np
 import pytest

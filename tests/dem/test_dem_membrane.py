@@ -1,4 +1,4 @@
-"""Membrane springs (eq. 8) and confining-pressure loads (DESIGN.md §3) on plain arrays."""
+"""Membrane springs (eq. 8) and confining-pressure loads (docs/design.md §3) on plain arrays."""
 
 import numpy as np
 import pytest

@@ -1,4 +1,4 @@
-"""The dem.h5 contract (DESIGN.md §4): names, shapes, complete force rows, XDMF sidecar."""
+"""The dem.h5 contract (docs/design.md §4): names, shapes, complete force rows, XDMF sidecar."""
 
 import xml.etree.ElementTree as ET
 

@@ -175,7 +175,7 @@ def test_file_scene_resumes_after_a_kill_to_the_same_bits(tmp_path):
 def test_scene_toml_selects_the_restitution_law(tmp_path):
     """material.damping = "restitution" reaches the engine: a central impact of equal grains
     rebounds with e (the Tsuji/LIGGGHTS dashpot gives e = 0.501 for e = 0.5 at this
-    resolution, SCENE.md), the paper's law with D_n = 0 with 1; a bad choice is a
+    resolution, docs/performance.md), the paper's law with D_n = 0 with 1; a bad choice is a
     ConfigError naming the field."""
     from common.config import ConfigError
 

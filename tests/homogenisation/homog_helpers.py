@@ -1,6 +1,6 @@
 """Synthetic packings and a contract-conforming dem.h5 writer for the homogenisation tests.
 
-Independent of `dem`: the files follow DESIGN.md §4 only (format_version dem-1.0, as dem/output.py writes).
+Independent of `dem`: the files follow docs/design.md §4 only (format_version dem-1.0, as dem/output.py writes).
 """
 
 from __future__ import annotations
@@ -184,7 +184,7 @@ def frame_dict(x, phi, pair, force, point, kind, t=0.0, axial_strain=0.0, dissip
 
 def write_dem_h5(path, radius, frames, dim, thickness=None, group=None, x0=None,
                  format_version="dem-1.0", seed=0):
-    """A dem.h5 after DESIGN.md §4 (only what the contract names)."""
+    """A dem.h5 after docs/design.md §4 (only what the contract names)."""
     path = Path(path)
     N = radius.size
     with h5py.File(path, "w") as f:

@@ -1,4 +1,4 @@
-"""Biaxial test (DESIGN.md §6): a peak, softening, one inclined band of localised plastic
+"""Biaxial test (docs/design.md §6): a peak, softening, one inclined band of localised plastic
 strain and micro-rotation started by the weak zone; the Cauchy limit l -> 0 followed past
 the peak (Perzyna regularisation); band width against mesh size (slow)."""
 

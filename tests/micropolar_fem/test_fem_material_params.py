@@ -104,7 +104,7 @@ def test_cone_friction_angle_formula_closed_form():
 
 @pytest.mark.parametrize("gamma, m", [(0.0, 1.0), (1.5, 0.55)])
 def test_cone_friction_angle_against_integrated_triaxial_path(gamma, m):
-    """The open cone's M_c formula (DESIGN.md §6) against the stress ratio reached by the
+    """The open cone's M_c formula (docs/design.md §6) against the stress ratio reached by the
     return mapping on a strain-driven triaxial compression path (lateral stress held)."""
     p = EhlersParams(beta=0.26, beta0=0.26, beta_res=0.26, gamma=gamma, m=m, kappa=0.0,
                      alpha=0.0, delta=0.0, epsilon=0.0, psi2=0.3)

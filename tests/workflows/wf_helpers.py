@@ -1,5 +1,5 @@
 """Stand-in stages for the paper workflow: small synthetic files written to the contracts
-(DESIGN.md §4, team/fem_h5_contract.md) in place of the DEM, homogenisation and FEM runs, so
+(docs/design.md §4, docs/file-formats.md 'fem.h5') in place of the DEM, homogenisation and FEM runs, so
 the runner, calibration, comparison and report run end to end in seconds."""
 
 from __future__ import annotations
