@@ -11,7 +11,7 @@ integrator, neighbours: they import each other relatively).
 
 usage:
   python benchmarks/dem_ab.py REF [--new DIR] [--scene loose] [--n 1000] [--steps 5000]
-      [--seg 100] [--repeats 3] [--law paper] [--work /tmp/dem-ab]
+      [--seg 100] [--repeats 3] [--law paper] [--work DIR]
 REF is a git revision of this repository (its dem/ is extracted) or a directory holding
 dem/; --new defaults to this working tree. The first run of a version compiles it (minutes);
 the copies keep their Numba cache between runs.
@@ -28,6 +28,7 @@ import shutil
 import subprocess
 import sys
 import tarfile
+import tempfile
 import time
 from pathlib import Path
 
@@ -36,10 +37,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from benchmarks.dem_common import sample_load, write_results  # noqa: E402
+from benchmarks.dem_common import PEER_DATA, sample_load, write_results  # noqa: E402
 from benchmarks.dem_peers import DT, STEPS, box_planes, law_params, read_scene  # noqa: E402
 
-DATA = Path("/tmp/dem-peers-data")
+DATA = PEER_DATA
 
 
 def sync_package(src_dem: Path, dest: Path) -> None:
@@ -97,11 +98,12 @@ def main(argv=None) -> int:
     ap.add_argument("--new", default=str(ROOT))
     ap.add_argument("--scene", choices=["dense", "loose"], default="loose")
     ap.add_argument("--n", type=int, choices=[1000, 8000, 64000], default=1000)
-    ap.add_argument("--steps", type=int, default=None, help="default: the scene's (SCENE.md)")
+    ap.add_argument("--steps", type=int, default=None, help="default: the scene's (docs/performance.md)")
     ap.add_argument("--seg", type=int, default=100)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--law", choices=["paper", "restitution"], default="paper")
-    ap.add_argument("--work", default="/tmp/dem-ab")
+    ap.add_argument("--work", default=str(Path(tempfile.gettempdir()) / "dem-ab"),
+                    help="where the two versions are copied (default: the temp folder)")
     a = ap.parse_args(argv)
     if not (DATA / f"scene_{a.scene}_{a.n}.data").exists():
         print(f"scene file {DATA}/scene_{a.scene}_{a.n}.data missing: run "
@@ -135,7 +137,9 @@ def main(argv=None) -> int:
     per = a.n * a.seg * len(ratios)
     row = [a.scene, a.law, a.n, len(ratios), f"{q[1]:.3f}", f"{q[0]:.3f}-{q[2]:.3f}",
            f"{t_ref * 1e6 / per:.4f}", f"{t_new * 1e6 / per:.4f}", "yes" if same else "no"]
-    write_results("dem_ab", {"args": vars(a), "ratios": ratios},
+    args = dict(vars(a), new="this working tree" if Path(a.new).resolve() == ROOT else a.new,
+                work="(temporary)")
+    write_results("dem_ab", {"args": args, "ratios": ratios},
                   ["scene", "law", "N", "segment pairs", "new/ref median", "quartiles",
                    "ref us/p-step", "new us/p-step", "same bits"], [row])
     return 0

@@ -1,4 +1,4 @@
-"""Speed against error for the Hertz impact check (SCENE.md): relative errors of the
+"""Speed against error for the Hertz impact check (the peer scene's, docs/performance.md): relative errors of the
 contact duration t_c and the maximum overlap delta_max against the closed form, for a
 range of time steps, with the wall time per impact and the steps per contact.
 

@@ -1,12 +1,14 @@
-"""The standard peer scene (/work/shared/bench-peers/SCENE.md) run by this engine and, in
-the same benchmark run, by LIGGGHTS and LAMMPS through the harness run_peers.sh.
+"""The standard peer scene (docs/performance.md 'Peer scene') run by this engine and, in
+the same benchmark run, by LIGGGHTS and LAMMPS through the peer harness's run_peers.sh
+(a folder with SCENE.md, run_peers.sh and common/gen_scene.py, given by --peers DIR or the
+environment variable DEM_PEERS_DIR; it is not part of this repository).
 
 The project reads the same scene_*.data files (LAMMPS data format, SI) and converts them to
-mm-N-s-t. It runs two contact laws (SCENE.md's linear-spring variant; closest peer
+mm-N-s-t. It runs two contact laws (the scene's linear-spring variant; closest peer
 `lammps-linear`), both with E_n = E* = 38461.5 N/mm^2 (same Hertz spring, pair and wall),
 E_t = k_t = 2.0e6 N/m = 2000 N/mm, mu0 = mu = 0.5, gravity 9810 mm/s^2, dt = 1e-7 s,
 skin 0.1 mm:
-  paper:        the paper's law (DESIGN.md §3) at matched constants;
+  paper:        the paper's law (docs/design.md §3) at matched constants;
   restitution:  ContactParams(damping="restitution", restitution=0.5), LIGGGHTS' damping.
 What differs (stated in the output):
   - paper law: constant D_n = gamma_n of LIGGGHTS at the dense overlap delta0 = 2 um
@@ -27,9 +29,10 @@ when 2 threads are asked for (parallel start-up costs more than it saves there);
 "kernels" column says how many threads ran.
 
 usage (one command; about 25 min for 3 repeats on the quiet 2-core machine):
-  python benchmarks/dem_peers.py [--repeats 3] [--sizes 1000 8000 64000]
+  python benchmarks/dem_peers.py --peers DIR [--repeats 3] [--sizes 1000 8000 64000]
       [--laws paper restitution] [--threads 1 2] [--no-peers] [--scenes dense loose]
-      [--name dem_peers]
+It writes benchmarks/results/dem_peers.{json,md} (one current result: a partial run
+replaces it).
 "paired (median)": the median over repeats of LIGGGHTS/this within a repeat (the two runs
 are adjacent in time, so a change of the host's speed between repeats cancels).
 """
@@ -52,13 +55,13 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks.dem_common import sample_load, write_results  # noqa: E402
+from benchmarks.dem_common import PEER_DATA, sample_load, write_results  # noqa: E402
 from dem.contact_laws import ContactParams  # noqa: E402
 from dem.engine import Simulation  # noqa: E402
 from dem.particles import Particles  # noqa: E402
 from dem.walls import Walls  # noqa: E402
 
-PEERS = Path("/work/shared/bench-peers")
+PEERS = os.environ.get("DEM_PEERS_DIR")  # the peer harness folder (--peers)
 STEPS = {"dense": 2000, "loose": 5000}
 E_STAR = 70e9 / (2 * (1 - 0.3**2)) * 1e-6  # N/mm^2
 E_T = 2.0e6 * 1e-3  # N/mm
@@ -160,14 +163,14 @@ def run_project_once(scene, N, data_dir, threads, law):
             "kernels": f"{sim.threads()} thr"}
 
 
-def run_peers_once(scene, N, rep, data_dir, work):
+def run_peers_once(scene, N, rep, data_dir, work, peers_dir):
     """The harness for one scene, size and repetition (interleaved with the project runs
     so that both see the same load on the shared machine)."""
     csv_path = work / "raw.csv"
     env = dict(os.environ, PY=sys.executable, PEERS_DATA=str(data_dir), PEERS_WORK=str(work),
                PEERS_CSV=str(csv_path))
     sample_load()
-    subprocess.run(["bash", str(PEERS / "run_peers.sh"), "-r", "1", "-f", str(rep), "-n",
+    subprocess.run(["bash", str(peers_dir / "run_peers.sh"), "-r", "1", "-f", str(rep), "-n",
                     str(N), "-s", scene], env=env, check=False)
     sample_load()
 
@@ -210,19 +213,24 @@ def main(argv=None):
     ap.add_argument("--laws", nargs="+", default=["paper", "restitution"],
                     choices=["paper", "restitution"])
     ap.add_argument("--no-peers", action="store_true")
-    ap.add_argument("--data", default="/tmp/dem-peers-data")
-    ap.add_argument("--name", default="dem_peers", help="results file name")
+    ap.add_argument("--peers", default=PEERS,
+                    help="the peer harness folder (default: $DEM_PEERS_DIR)")
+    ap.add_argument("--data", default=str(PEER_DATA), help="scene files (written once)")
     args = ap.parse_args(argv)
+    peers_dir = Path(args.peers) if args.peers else None
     data_dir = Path(args.data)
     work = data_dir.parent / (data_dir.name + "-run")
     data_dir.mkdir(parents=True, exist_ok=True)
     n_for = {1000: 10, 8000: 20, 64000: 40}
-    for scene in args.scenes:
-        for N in set(args.sizes) | {1000}:
-            if not (data_dir / f"scene_{scene}_{N}.data").exists():
-                subprocess.run([sys.executable, str(PEERS / "common/gen_scene.py"), scene,
-                                str(n_for[N]), str(data_dir)], check=True,
-                               stdout=subprocess.DEVNULL)
+    missing = [(scene, N) for scene in args.scenes for N in set(args.sizes) | {1000}
+               if not (data_dir / f"scene_{scene}_{N}.data").exists()]
+    if (missing or not args.no_peers) and (
+            peers_dir is None or not (peers_dir / "common/gen_scene.py").is_file()):
+        ap.error("--peers DIR (or DEM_PEERS_DIR) must name the peer harness folder holding "
+                 "SCENE.md, run_peers.sh and common/gen_scene.py")
+    for scene, N in missing:
+        subprocess.run([sys.executable, str(peers_dir / "common/gen_scene.py"), scene,
+                        str(n_for[N]), str(data_dir)], check=True, stdout=subprocess.DEVNULL)
     csv_path = work / "raw.csv"
     if csv_path.exists():
         csv_path.unlink()
@@ -236,7 +244,7 @@ def main(argv=None):
         for scene in args.scenes:
             for N in args.sizes:
                 if not args.no_peers:
-                    run_peers_once(scene, N, rep, data_dir, work)
+                    run_peers_once(scene, N, rep, data_dir, work, peers_dir)
                 for law in args.laws:
                     for th in args.threads:
                         r = run_project_once(scene, N, data_dir, th, law)
@@ -258,7 +266,7 @@ def main(argv=None):
                 if (peer, scene, N) in peers:
                     results.append(dict(peers[(peer, scene, N)], code=peer, scene=scene, N=N,
                                         threads=1, kernels="-"))
-    write_tables(results, args.name)
+    write_tables(results, "dem_peers")
 
 
 def write_tables(results, name="dem_peers"):

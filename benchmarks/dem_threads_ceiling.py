@@ -1,4 +1,4 @@
-"""What two threads can give on this machine: the peer scene (SCENE.md, 3-d, N = 64 000) run
+"""What two threads can give on this machine: the peer scene (docs/performance.md, 3-d, N = 64 000) run
 (a) once on one thread, (b) as two independent one-thread copies at the same time, (c) once
 on two threads. (b) is the throughput ceiling of the two cores for this code (shared caches,
 memory bandwidth, the host's other guests); (c)'s speed-up is what the engine's threads
@@ -24,9 +24,9 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks.dem_common import sample_load, write_results  # noqa: E402
+from benchmarks.dem_common import PEER_DATA, sample_load, write_results  # noqa: E402
 
-DATA = Path("/tmp/dem-peers-data")
+DATA = PEER_DATA
 CHILD = """
 import json, sys
 sys.path.insert(0, {root!r})

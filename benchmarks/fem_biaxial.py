@@ -152,7 +152,7 @@ def write_tables(res: dict) -> None:
                  f" at {r['peak_strain']:.4f} | {r['end_stress']:.2f} "
                  f"({100 * r['post_peak_drop']:.1f} %) |")
     if res["band"]:
-        L += ["", "## Band width against mesh size: fem.h5 grid measure (session 2 runs)", "",
+        L += ["", "## Band width against mesh size: fem.h5 grid measure", "",
               "Half-maximum width along x of the plastic strain gained after the peak (since "
               "peak) and over the last 1 % of axial strain (active), median over the cuts "
               "0.55-0.85 H, at 6 % axial strain; inclination to the horizontal from the "
