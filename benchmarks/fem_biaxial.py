@@ -111,7 +111,7 @@ def main(argv=None):
         write_tables(res)
         return
     res = {"meta": {"machine": platform.node(),
-                    "note": "2 shared cores (five engineers, load average 5-9 during these runs): noisy"}, "quick": [], "band": [], "band_qp": [], "eta": []}
+                    "note": "2 shared cores (other jobs running, load average 5-9 during these runs): noisy"}, "quick": [], "band": [], "band_qp": [], "eta": []}
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
         for ranks in (1, 2):

@@ -46,7 +46,7 @@ def main(argv=None):
                          "wall_s_min": min(x["wall_s"] for x in runs),
                          "wall_s_median": float(np.median([x["wall_s"] for x in runs]))})
             print(rows[-1], flush=True)
-    meta = {"machine": platform.node(), "note": "2 shared cores (six engineers): noisy",
+    meta = {"machine": platform.node(), "note": "2 shared cores (other jobs running): noisy",
             "repeat": args.repeat}
     OUT.mkdir(exist_ok=True)
     (OUT / "fem_hole_scf.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))

@@ -111,7 +111,7 @@ def main():
         for d in ds:
             rows.append(dict(run_case(x, r, pair, point, force, d, repeats=2), study="rev_size"))
             print(rows[-1], flush=True)
-    note = (f"{platform.node()}, {os.cpu_count()} cores shared with five other engineers; "
+    note = (f"{platform.node()}, {os.cpu_count()} cores shared with other jobs; "
             "one thread; min and median of repeats")
     RESULTS.mkdir(parents=True, exist_ok=True)
     (RESULTS / "homog_scaling.json").write_text(json.dumps(dict(rows=rows, machine=note),

@@ -1,6 +1,6 @@
 """The DEM engine: Simulation = particles + walls + contact law + neighbour list + integrator.
 
-API contract: docs/file-formats.md 'DEM engine API' (dem-core implements, dem-biaxial uses). No
+API contract: docs/file-formats.md 'DEM engine API'. No
 renames. Additions beyond the contract: `Simulation.invalidate()` (after changing positions
 or radii by hand), `Simulation.neighbour_builds`, `Simulation.dim`,
 `Simulation.max_overlap_ratio()`, `time_step_limits()` (the three limits before safety),

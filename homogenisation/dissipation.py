@@ -1,4 +1,4 @@
-"""Frictional-dissipation density of an REV (the `dissipation` band indicator, issue 5).
+"""Frictional-dissipation density of an REV (the `dissipation` band indicator of comparison).
 
 dem.h5 stores per contact row the frictional work accumulated since the contact formed
 (docs/design.md §4, `dissipation`). Per particle, a particle-particle contact (kind 0) gives half

@@ -1,6 +1,6 @@
 """Run configuration: defaults, TOML merge and validation before any work (docs/design.md §9).
 
-The material table holds the fields of `ehlers.EhlersParams` (fem-material) plus `model`
+The material table holds the fields of `ehlers.EhlersParams` (the material law) plus `model`
 ("ehlers" or "elastic"). The biaxial defaults below differ from `EhlersParams()` only where a
 shear band needs it (softening, dilatancy); every number is documented in the README table.
 """
@@ -16,7 +16,7 @@ from common.schema import Param, Schema
 
 PROBLEMS = ("biaxial", "mesh")
 
-# The material defaults are fem-material's documented set (ehlers.default_sand,
+# The material defaults are the material law's documented set (ehlers.default_sand,
 # docs/ehlers_model.md §6) except the hardening/softening of the friction parameter and a
 # small viscosity. beta0 = 0.75 beta and beta_res = 0.65 beta give a marked peak; xi_s = 0.15
 # keeps the post-peak branch of the l = 1 mm specimen free of snap-back under displacement
@@ -39,7 +39,7 @@ def _material_defaults() -> dict:
         from micropolar_fem.ehlers import default_sand
 
         d = asdict(default_sand())
-    except ImportError:  # pragma: no cover - fem-material's module missing: elastic only
+    except ImportError:  # pragma: no cover - the material law's module missing: elastic only
         d = {"lam": 800.0, "mu": 800.0, "mu_c": 200.0, "l": 1.0, "p0": 20.0}
     d.update({k: v for k, v in BIAXIAL_OVERRIDES.items() if k in d})
     return d
@@ -210,7 +210,7 @@ def validate(cfg: dict) -> None:
     _S(cfg, "material.l", lo=0)
     _S(cfg, "material.p0", lo=0)
     if m["model"] == "ehlers":
-        ehlers_params(cfg)  # fem-material's validation, field names prefixed
+        ehlers_params(cfg)  # the material law's validation, field names prefixed
     _S(cfg, "trigger.size", hi=min(w, H))
     _S(cfg, "trigger.factor")
     if m["model"] == "ehlers" and cfg["trigger"]["size"] > 0:
@@ -251,7 +251,7 @@ def validate(cfg: dict) -> None:
 
 
 def ehlers_params(cfg: dict, weak: bool = False):
-    """EhlersParams of the config (or of its weak zone), validated by fem-material's rules."""
+    """EhlersParams of the config (or of its weak zone), validated by the material law's rules."""
     from micropolar_fem.ehlers import EhlersParams
 
     d = {k: v for k, v in cfg["material"].items() if k != "model"}

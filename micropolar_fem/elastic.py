@@ -1,4 +1,5 @@
-"""Linear micropolar elasticity as a constitutive kernel of the fem-material contract.
+"""Linear micropolar elasticity as a constitutive kernel of the constitutive-kernel contract
+(docs/file-formats.md 'Constitutive kernel').
 
 Same signature as `return_map.constitutive_update` (team contract
 fem_material_api.md), so the solver, the hole and shear-layer verifications and the

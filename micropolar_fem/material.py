@@ -1,4 +1,4 @@
-"""A constitutive kernel of the fem-material contract bound to the quadrature points.
+"""A constitutive kernel (docs/file-formats.md 'Constitutive kernel') bound to the quadrature points.
 
 `Material(kernel, params, history_size, zones)` calls the Numba kernel
 `kernel(e, hist_old, params, s_out, C_out, hist_new, status_out)` once per zone: a zone is a

@@ -1,6 +1,6 @@
 """Implicit return mapping of the micropolar Ehlers model at quadrature points.
 
-Kernel of the fem-material contract (docs/file-formats.md 'Constitutive kernel'):
+Kernel of the constitutive-kernel contract (docs/file-formats.md 'Constitutive kernel'):
 
     constitutive_update(e, hist_old, params, s_out, C_out, hist_new, status_out)
 

@@ -7,11 +7,11 @@ same material).
   its maximum between two history rows, `truncate_at_collapse`) ends the fitted curve.
 - Elastic constants, peak friction angle φ_p (sin φ = (R − 1)/(R + 1), R = σ_ax/σ_lat at
   the peak) and dilatancy angle ψ (sin ψ = −dε_v/(2 dε_ax − dε_v) at the end of the test):
-  `micropolar_fem.calibration.fit_ehlers_to_curves` (fem-material) fits λ, μ from the initial
+  `micropolar_fem.calibration.fit_ehlers_to_curves` fits λ, μ from the initial
   slope and lateral strain, β and ψ2 by integrating the Ehlers model's own plane-strain path
   until it reproduces φ_p and ψ; the other Ehlers parameters keep their defaults.
 - the hardening/softening law (β0/β, β_res/β, ξ_h, ξ_s) is the FEM biaxial default's
-  (fem-solver's, tuned to localise) unless `fit_softening`; the element size and the trigger
+  (the FEM biaxial test's, tuned to localise) unless `fit_softening`; the element size and the trigger
   square follow the specimen's width (`localisation_scaled`).
 - internal length l (`internal_length`): rule "band_width" (default) sets l so that the
   FEM's band is as wide as the DEM's: l = w_DEM / `band_width_per_length`, w_DEM the FWHM of
@@ -213,7 +213,7 @@ def closed_form_fit(c: dict, R: np.ndarray, p: float, ell: float, base=None):
 
 def fem_biaxial_base():
     """The FEM biaxial test's own default material (micropolar_fem.config.DEFAULTS: fem-
-    material's default_sand with fem-solver's softening law, tuned so that the FEM localises
+    material's default_sand with the FEM biaxial test's softening law, tuned so that the FEM localises
     under displacement control). The fit starts from it and, unless `fit_softening`, keeps
     its hardening/softening shape (β0/β, β_res/β, ξ_h, ξ_s): the quick DEM curves harden up
     to their end (peak at 8.9 %), and fitting ξ_h to that puts the FEM's peak at the end of
@@ -225,7 +225,7 @@ def fem_biaxial_base():
 
 
 def localisation_scaled(width: float, quick: bool) -> dict:
-    """Element size and trigger zone of the FEM biaxial defaults (fem-solver's, tuned on its
+    """Element size and trigger zone of the FEM biaxial defaults (the FEM biaxial test's, tuned on its
     40.5 mm wide specimen: quick h = 2 mm, trigger square 8 mm) scaled to the DEM specimen's
     width, so the FEM sees the same number of elements across and the same relative weak
     zone (unscaled, the quick DEM specimen, 20.2 mm, had 10 elements across and a trigger

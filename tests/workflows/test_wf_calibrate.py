@@ -90,7 +90,7 @@ def test_collapse_ends_the_fitted_curve_and_the_report_names_the_fitted_paramete
 def test_fem_config_keeps_the_fem_localisation_parameters(tmp_path):
     """The workflow fits elasticity, peak friction and dilatancy, but keeps the FEM
     biaxial default's softening law and scales its element size and trigger zone to the
-    specimen (same elements across, same relative weak zone as fem-solver's tuned run)."""
+    specimen (same elements across, same relative weak zone as the FEM biaxial test's tuned run)."""
     from micropolar_fem.config import DEFAULTS, QUICK
     from workflows.calibrate import calibrate_fem
 

@@ -24,7 +24,7 @@ ROOT_ATTRS = ("format_version", "units", "created", "code_version", "config")
 
 # Real DEM x 3 + FEM: ~30 s of CPU; 19 s wall on the quiet 2-core machine with a warm Numba
 # cache (the dem tests, which run first, fill it), 200-470 s at load 7-10. In the default
-# suite, as issue 5 asks; test_wf_standin.py is its twin with stand-in DEM/homog/FEM stages.
+# suite; test_wf_standin.py is its twin with stand-in DEM/homog/FEM stages.
 
 
 @pytest.fixture(scope="module", autouse=True)

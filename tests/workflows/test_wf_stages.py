@@ -164,7 +164,7 @@ def test_dem_stage_resumes_its_checkpoint_only_for_the_same_scene(tmp_path, monk
 
 
 def test_code_change_invalidates_the_stage_and_its_downstream_only(tmp_path):
-    """The key holds a hash of the stage's sources (issue 5): editing a source file of
+    """The key holds a hash of the stage's sources: editing a source file of
     stage b reruns b and c (which reads b), not a or d; a non-Python file or a compiled
     cache beside the sources does not count."""
     src = tmp_path / "src" / "tool_b"
@@ -204,7 +204,7 @@ def test_source_edited_while_upstream_runs_is_the_one_recorded(tmp_path):
     src.write_text("v = 1\n")
 
     def a_edits_b(ctx):
-        src.write_text("v = 2\n")       # e.g. a colleague's commit during a long DEM run
+        src.write_text("v = 2\n")       # e.g. a commit during a long DEM run
         return make("a")(ctx)
 
     st = chain()

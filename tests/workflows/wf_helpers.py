@@ -120,8 +120,8 @@ STANDINS = {"dem_mono2d": {"fn": standin_dem}, "dem_poly2d": {"fn": standin_dem}
 
 @contextmanager
 def sources_frozen():
-    """Hash each stage's sources once for the whole test module: on the shared machine other
-    engineers edit dem/ and micropolar_fem/ while a test runs, and a rerun would then miss
+    """Hash each stage's sources once for the whole test module: when dem/ or micropolar_fem/
+    are edited while a test runs (a working tree in use), a rerun would otherwise miss
     the cache for a reason the test is not about (the code-version key itself is tested on
     private sources in test_wf_stages.py)."""
     import workflows.stages as stg
