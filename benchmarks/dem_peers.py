@@ -20,7 +20,7 @@ What differs (stated in the output):
     and lammps use the Mindlin k_t = 8 G* a);
   - both: xi projection keeps |xi| (like LAMMPS; LIGGGHTS projects only), lever arm
     R - delta/2 (LAMMPS; LIGGGHTS R).
-End states compared: Z_pp, Z_all (same definition as common/count_contacts.py) and the
+End states compared: Z_pp, Z_all (same definition as the peer harness's common/count_contacts.py) and the
 translational kinetic energy at the last step (the peers' thermo `ke` is translational
 only), as ratios to lammps-linear; the project's rotational KE is shown too.
 
@@ -128,7 +128,7 @@ def make_sim(scene: str, N: int, data_dir: Path, law: str = "paper",
 
 
 def end_state(sim: Simulation):
-    """Z_pp, Z_all as common/count_contacts.py (centre distance < 2R, wall distance < R),
+    """Z_pp, Z_all as the peer harness's common/count_contacts.py (centre distance < 2R, wall distance < R),
     the translational kinetic energy (J; the peers' thermo 'ke' is translational only, from
     compute temp) and the rotational one."""
     from scipy.spatial import cKDTree

@@ -8,8 +8,8 @@ corner within the quick-run budget.
 A case is l:h:trigger (mm). Each runs in-process through `micropolar_fem.run.run` (the quick
 loading of the workflow: 20 steps to the DEM's 9.9 % axial strain) on the consolidated quick
 DEM specimen with the material `workflows/calibrate.py` fitted to its curves
-(`band.DEM_QUICK_SPECIMEN`, from results/paper-quick/calibrate/fem.toml of the 20:08 run; l
-is the only material change).
+(`band.DEM_QUICK_SPECIMEN`, the `calibrate` stage's fem.toml of a quick paper run; l is the
+only material change).
 Width: `band.normal_band_width` at the quadrature points of the plastic strain gained since
 the peak (`since_peak`) and of the accumulated plastic strain at the end (`total`, the
 indicator of the comparison module); one band or an X: `band.band_from_h5` (half-maximum runs

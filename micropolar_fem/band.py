@@ -292,7 +292,7 @@ def band_from_h5(path, ref_step: str | None = None, step: str | None = None,
 # (l = 0.05). Not proportional to l: FWHM / l = 69, 43, 29 at l = 0.05, 0.125, 0.25 mm, a
 # power law FWHM ∝ l^0.46 (l = 0: 2.4 mm at h = 1, set by the mesh). From l ~ 0.5 mm the
 # band is no single one on this 20 mm wide specimen (a diffuse wedge from the weak corner).
-# the conditions of the table: workflows/calibrate.py on the quick mono DEM run of 20:08
+# the conditions of the table: workflows/calibrate.py on a quick mono DEM run
 # (level peak_dilatancy: phi_p 33.1 deg, psi 12.3 deg fitted; the softening law the FEM
 # biaxial default's shape), a user config for config.build_config(..., quick=True)
 DEM_QUICK_SPECIMEN = {
