@@ -194,6 +194,18 @@ class Schema:
             else:
                 parser.add_argument(p.dest, **kw)
 
+    def parser(self, summary: str, examples: Iterable[str], exits: str, doc: str,
+               commands: Mapping[str, str], extra: Mapping[str, dict] | None = None) -> Parser:
+        """The CLI's parser: one subcommand per `commands` item (name -> one-line summary,
+        also the first line of its --help), each with the schema's keys "NAME.*" as its
+        arguments; `extra` as in add_arguments."""
+        p, sub = _top_parser(self.prog, summary, examples, exits, doc)
+        for name, text in commands.items():
+            c = sub.add_parser(name, help=text, description=text)
+            self.add_arguments(c, [k for k in self.keys() if k.startswith(name + ".")],
+                               **(extra or {}))
+        return p
+
     # -- docs ---------------------------------------------------------------------------
     def markdown(self, keys: Iterable[str] | None = None, sections: bool = True) -> str:
         """Reference table(s): key, default, unit, allowed values, meaning. With `sections`,
@@ -252,18 +264,12 @@ class Parser(argparse.ArgumentParser):
             raise ConfigError(field, value, "one of " + ", ".join(map(repr, action.choices)))
 
 
-def make_parser(prog: str, summary: str, examples: Iterable[str], exits: str,
+def _top_parser(prog: str, summary: str, examples: Iterable[str], exits: str,
                 doc: str) -> tuple[Parser, argparse._SubParsersAction]:
-    """The top-level parser of a CLI, in the style all five share: one summary line, usage
-    examples, the exit statuses and the reference page; returns (parser, subcommands)."""
+    """The top-level parser of a CLI in the style all five share: one summary, usage examples,
+    the exit statuses and the reference page; returns (parser, subcommands)."""
     text = (textwrap.fill(summary, 88) + "\n\nexamples:\n" + "".join(f"  {e}\n" for e in examples)
             + "\n" + textwrap.fill(f"exit status: {exits}", 88, subsequent_indent="  ")
             + f"\nreference: {doc}")
     p = Parser(prog=prog, description=text, formatter_class=argparse.RawDescriptionHelpFormatter)
     return p, p.add_subparsers(dest="cmd", required=True, metavar="COMMAND")
-
-
-def add_command(sub: argparse._SubParsersAction, name: str, summary: str) -> Parser:
-    """A subcommand whose --help starts with the same line that the command list shows."""
-    return sub.add_parser(name, help=summary, description=summary)
-

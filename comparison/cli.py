@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 from common.config import ConfigError, cli_main
-from common.schema import MISSING, Param, Parser, Schema, add_command, make_parser
+from common.schema import MISSING, Param, Parser, Schema
 
 from .cuts import parse_cut
 from .fields import DEFAULT_QUANTITIES, INDICATORS, QUANTITIES
@@ -50,17 +50,14 @@ SCHEMA = Schema("comparison", [
 
 
 def _parser() -> Parser:
-    p, sub = make_parser(
-        "python -m comparison",
+    return SCHEMA.parser(
         "Compare homogenised DEM fields (homog.h5) with micropolar FEM fields (fem.h5): "
         "shear bands, a cut through them, metrics and the paper's Fig. 6.",
         ["python -m comparison run results/paper-quick/homog_mono2d/homog.h5 "
          "results/paper-quick/fem --cut normal"],
-        "0 done, 2 invalid input (nothing written)", "docs/comparison.md")
-    r = add_command(sub, "run", "detect the bands, sample a cut, write metrics.json, "
-                    "profiles.h5 and cmp_fig6.png")
-    SCHEMA.add_arguments(r, [k for k in SCHEMA.keys() if k.startswith("run.")])
-    return p
+        "0 done, 2 invalid input (nothing written)", "docs/comparison.md",
+        {"run": "detect the bands, sample a cut, write metrics.json, profiles.h5 and "
+                "cmp_fig6.png"})
 
 
 def _validate(a) -> dict:

@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 
 from common.config import ConfigError, cli_main
-from common.schema import MISSING, Param, Parser, Schema, add_command, make_parser
+from common.schema import MISSING, Param, Parser, Schema
 from dem.config import builtin_scenes
 
 EXIT_DIVERGED = 3
@@ -39,8 +39,7 @@ SCHEMA = Schema("dem-cli", [
 
 
 def _parser() -> Parser:
-    p, sub = make_parser(
-        "python -m dem",
+    return SCHEMA.parser(
         "Discrete-element biaxial tests (Bidier & Ehlers §2) and generic particle scenes "
         "-> dem.h5 (frames, contacts, history).",
         ["python -m dem run biaxial-2d-mono --quick",
@@ -49,14 +48,11 @@ def _parser() -> Parser:
          "python -m dem plot results/dem/biaxial-2d-mono-quick/dem.h5 --field curves",
          "python -m dem resume results/dem/biaxial-2d-mono"],
         "0 done, 2 invalid input (nothing written), 3 divergence or broken membrane "
-        "(dem.h5 keeps the frames computed so far)", "docs/dem.md")
-    for cmd, summary in (("run", "run a built-in scene or a scene TOML"),
-                         ("info", "summarise a dem.h5"),
-                         ("plot", "PNG of a frame (particles coloured by a field) or curves"),
-                         ("resume", "continue an interrupted run from DIR/checkpoint.npz")):
-        c = add_command(sub, cmd, summary)
-        SCHEMA.add_arguments(c, [k for k in SCHEMA.keys() if k.startswith(cmd + ".")])
-    return p
+        "(dem.h5 keeps the frames computed so far)", "docs/dem.md",
+        {"run": "run a built-in scene or a scene TOML",
+         "info": "summarise a dem.h5",
+         "plot": "PNG of a frame (particles coloured by a field) or curves",
+         "resume": "continue an interrupted run from DIR/checkpoint.npz"})
 
 
 def cmd_run(a) -> int:

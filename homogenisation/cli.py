@@ -11,7 +11,7 @@ import re
 from pathlib import Path
 
 from common.config import ConfigError, cli_main
-from common.schema import MISSING, Param, Parser, Schema, add_command, make_parser
+from common.schema import MISSING, Param, Parser, Schema
 
 from .averaging import VOLUMES
 
@@ -61,21 +61,17 @@ SCHEMA = Schema("homogenisation", [
 
 
 def _parser() -> Parser:
-    p, sub = make_parser(
-        "python -m homogenisation",
+    return SCHEMA.parser(
         "Particle-centre homogenisation (Bidier & Ehlers §3) of dem.h5 frames into homog.h5: "
         "stress, couple stress, strain, curvature and dissipation per REV.",
         ["python -m homogenisation run results/dem/biaxial-2d-mono-quick/dem.h5 --rev-size 2",
          "python -m homogenisation plot results/dem/biaxial-2d-mono-quick/homog.h5",
          "python -m homogenisation study results/dem/biaxial-2d-mono-quick/dem.h5 --frame 5"],
-        "0 done, 2 invalid input (nothing written)", "docs/homogenisation.md")
-    for cmd, summary in (("run", "homogenise frames of a dem.h5 into homog.h5"),
-                         ("plot", "maps of homogenised fields (paper Fig. 5 style)"),
-                         ("study", "REV-size study of one frame (table and plot)")):
-        c = add_command(sub, cmd, summary)
-        SCHEMA.add_arguments(c, [k for k in SCHEMA.keys() if k.startswith(cmd + ".")],
-                             **{"study.frame": {"required": True}})
-    return p
+        "0 done, 2 invalid input (nothing written)", "docs/homogenisation.md",
+        {"run": "homogenise frames of a dem.h5 into homog.h5",
+         "plot": "maps of homogenised fields (paper Fig. 5 style)",
+         "study": "REV-size study of one frame (table and plot)"},
+        extra={"study.frame": {"required": True}})
 
 
 @cli_main

@@ -21,7 +21,7 @@ from pathlib import Path
 import dolfinx_solver  # noqa: F401  (loads the MPI library before petsc4py/dolfinx)
 
 from common.config import ConfigError, cli_main
-from common.schema import MISSING, Param, Parser, Schema, add_command, make_parser
+from common.schema import MISSING, Param, Parser, Schema
 
 P = Param
 SCHEMA = Schema("micropolar_fem-cli", [
@@ -51,8 +51,7 @@ SCHEMA = Schema("micropolar_fem-cli", [
 
 
 def _parser() -> Parser:
-    p, sub = make_parser(
-        "python -m micropolar_fem",
+    return SCHEMA.parser(
         "Micropolar (Cosserat) elasto-plastic FEM with Ehlers' yield function in dolfinx: the "
         "biaxial test of the paper or any gmsh mesh -> fem.h5 and XDMF/VTX fields.",
         ["python -m micropolar_fem run biaxial --quick",
@@ -64,14 +63,11 @@ def _parser() -> Parser:
          "(NUMBA_NUM_THREADS=1)"],
         "0 done, 2 invalid input (nothing written), 3 stopped with a diagnosis (steps so "
         "far kept), 4 paused by --max-steps or SIGTERM (resume continues it). Checkpoints "
-        "every output.checkpoint_every steps in RUN_DIR/checkpoint/.", "docs/micropolar_fem.md")
-    for cmd, summary in (("run", "solve the biaxial test or a mesh problem"),
-                         ("resume", "continue a run from its checkpoint (its stored config)"),
-                         ("plot", "PNG maps (paper Fig. 6 top row) and the load curve")):
-        c = add_command(sub, cmd, summary)
-        SCHEMA.add_arguments(c, [k for k in SCHEMA.keys() if k.startswith(cmd + ".")],
-                             **{"run.what": {"nargs": "?", "default": None}})
-    return p
+        "every output.checkpoint_every steps in RUN_DIR/checkpoint/.", "docs/micropolar_fem.md",
+        {"run": "solve the biaxial test or a mesh problem",
+         "resume": "continue a run from its checkpoint (its stored config)",
+         "plot": "PNG maps (paper Fig. 6 top row) and the load curve"},
+        extra={"run.what": {"nargs": "?", "default": None}})
 
 
 @cli_main

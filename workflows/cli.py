@@ -10,7 +10,7 @@ import tomllib
 from pathlib import Path
 
 from common.config import ConfigError, cli_main
-from common.schema import MISSING, Param, Parser, Schema, add_command, make_parser
+from common.schema import MISSING, Param, Parser, Schema
 
 from .paper import SIZES, WORKFLOWS
 from .stages import StageFailed, run_stages, status
@@ -51,8 +51,8 @@ SCHEMA = Schema("workflows-cli", [
 
 
 def _parser() -> Parser:
-    p, sub = make_parser(
-        "python -m workflows",
+    many = {"action": "append"}
+    return SCHEMA.parser(
         "The paper's workflow (DEM -> homogenisation -> calibration -> micropolar FEM -> "
         "comparison -> report.html) as cached stages, and parameter sweeps.",
         ["python -m workflows run paper --quick",
@@ -61,19 +61,13 @@ def _parser() -> Parser:
          "python -m workflows status --quick",
          "python -m workflows sweep pressure --values 10,20,40 --size quick -n 2"],
         "0 done, 2 invalid input (nothing run), 3 a stage failed (completed stages stay "
-        "cached; rerun the same command)", "docs/workflows.md")
-    many = {"action": "append"}
-    for cmd, summary, extra in (
-            ("run", "run a named workflow (stages cached by config hash)",
-             {"run.force": many, "run.set": many}),
-            ("list", "named workflows and their stages", {}),
-            ("status", "which stages of a run directory are cached",
-             {"status.workflow": {"nargs": "?"}, "status.set": many}),
-            ("sweep", "independent cases in parallel (mpirun, mpi4py.futures)",
-             {"sweep.values": {"required": True}})):
-        c = add_command(sub, cmd, summary)
-        SCHEMA.add_arguments(c, [k for k in SCHEMA.keys() if k.startswith(cmd + ".")], **extra)
-    return p
+        "cached; rerun the same command)", "docs/workflows.md",
+        {"run": "run a named workflow (stages cached by config hash)",
+         "list": "named workflows and their stages",
+         "status": "which stages of a run directory are cached",
+         "sweep": "independent cases in parallel (mpirun, mpi4py.futures)"},
+        extra={"run.force": many, "run.set": many, "status.workflow": {"nargs": "?"},
+               "status.set": many, "sweep.values": {"required": True}})
 
 
 def parse_sets(items: list[str]) -> dict:
