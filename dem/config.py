@@ -127,6 +127,8 @@ SCHEMA = Schema("dem", [
       integer=True),
     P("file.thickness", 0.0, "mm", "2-d out-of-plane thickness h; 0 = the mean diameter",
       lo=0.0),
+    P("file.allow_overlap", 0.0, "", "largest initial overlap of two grains, x the smaller "
+      "radius (0: touching only; a duplicated grain overlaps by 2)", lo=0.0, hi=0.5),
 ], title="python -m dem run: scene TOML")
 DEFAULTS: dict = SCHEMA.defaults()
 _S = SCHEMA.check
@@ -261,11 +263,22 @@ def _validate_file_scene(cfg: dict, dim: int) -> None:
     _S(cfg, "file.dt")
     _S(cfg, "file.n_frames")
     _S(cfg, "file.thickness")
+    _S(cfg, "file.allow_overlap")
     g = cfg["file"]["gravity"]
     if (not isinstance(g, list) or len(g) not in (dim, 3)
             or not all(isinstance(c, int | float) and not isinstance(c, bool) for c in g)):
         raise ConfigError("file.gravity", g, f"a list of {dim} numbers (mm/s²)")
     _validate_output(cfg)
+
+
+def contact_params(cfg: dict):
+    """The engine's ContactParams of the config's [material] (one law per run)."""
+    from dem.contact_laws import ContactParams
+
+    m = cfg["material"]
+    return ContactParams(E_n=float(m["E_n"]), E_t=float(m["E_t"]), D_n=float(m["D_n"]),
+                         mu0=float(m["mu0"]), mu=float(m["mu"]), D_t=float(m["D_t"]),
+                         damping=m["damping"], restitution=float(m["restitution"]))
 
 
 def public(cfg: dict) -> dict:

@@ -13,13 +13,14 @@ from common.schema import MISSING
 
 ROOT = Path(__file__).resolve().parents[1]
 CLIS = ["dem.cli", "homogenisation.cli", "micropolar_fem.__main__", "comparison.cli",
-        "workflows.cli"]
+        "workflows.cli", "calibration.cli"]
 SCHEMAS = {  # page -> the schemas whose tables it must carry
     "docs/dem.md": ["dem.cli:SCHEMA", "dem.config:SCHEMA"],
     "docs/homogenisation.md": ["homogenisation.cli:SCHEMA"],
     "docs/micropolar_fem.md": ["micropolar_fem.__main__:SCHEMA", "micropolar_fem.config:SCHEMA"],
     "docs/comparison.md": ["comparison.cli:SCHEMA"],
-    "docs/workflows.md": ["workflows.cli:SCHEMA", "workflows.calibrate:CALIBRATION_SCHEMA"],
+    "docs/workflows.md": ["workflows.cli:SCHEMA"],
+    "docs/calibration.md": ["calibration.cli:SCHEMA", "calibration.api:SCHEMA"],
 }
 
 
@@ -88,6 +89,13 @@ def test_a_value_outside_choices_is_the_one_line_config_error(capsys):
     assert main(["run", "a.h5", "b", "--couple-stress", "Q"]) == 2
     err = capsys.readouterr().err.strip()
     assert err == "error: invalid config: --couple-stress = 'Q'; allowed: one of 'Mbar', 'M'"
+
+
+def test_sweep_choices_are_the_sweep_modules():
+    from workflows.cli import SWEEP_PARAMS
+    from workflows.sweep import PARAMS
+
+    assert SWEEP_PARAMS == PARAMS
 
 
 def test_dem_plot_fields_are_the_plot_modules():

@@ -5,20 +5,22 @@
 
 from __future__ import annotations
 
+import signal
 import sys
 import tomllib
 from pathlib import Path
 
 from common.config import ConfigError, cli_main
+from common.outdir import check_writable
 from common.schema import MISSING, Param, Parser, Schema
 
 from .paper import SIZES, WORKFLOWS
 from .stages import StageFailed, run_stages, status
-from .sweep import PARAMS
 
 P = Param
+SWEEP_PARAMS = ("pressure", "polydispersity", "rev_size")   # workflows.sweep.PARAMS
 _SET = ("override a stage's config (VALUE in TOML syntax, else a string), e.g. "
-        "calibrate.internal_length=grain_diameter; repeatable (docs/workflows.md)")
+        "calibrate_mono2d.calibration.mesh.min_h=0.4; repeatable (docs/workflows.md)")
 SCHEMA = Schema("workflows-cli", [
     P("run.workflow", MISSING, choices=tuple(WORKFLOWS), help="the workflow to run",
       metavar="WORKFLOW"),
@@ -39,7 +41,7 @@ SCHEMA = Schema("workflows-cli", [
     P("status.out", None, help="output directory (default: results/WORKFLOW-SIZE)",
       flag="--out", metavar="DIR"),
     P("status.set", [], help=_SET, flag="--set", metavar="STAGE.KEY=VALUE"),
-    P("sweep.param", MISSING, choices=PARAMS, help="the swept parameter", metavar="PARAM"),
+    P("sweep.param", MISSING, choices=SWEEP_PARAMS, help="the swept parameter", metavar="PARAM"),
     P("sweep.values", MISSING, help="the values of the cases", flag="--values",
       allowed="comma-separated numbers"),
     P("sweep.size", "quick", choices=SIZES, help="specimen size of every case",
@@ -57,17 +59,22 @@ def _parser() -> Parser:
         "comparison -> report.html) as cached stages, and parameter sweeps.",
         ["python -m workflows run paper --quick",
          "python -m workflows run paper --size full --out results/paper-full -j 2",
-         "python -m workflows run paper --quick --set calibrate.internal_length=grain_diameter",
+         "python -m workflows run paper --quick --set calibrate_mono2d.calibration.mesh.min_h=0.4",
          "python -m workflows status --quick",
          "python -m workflows sweep pressure --values 10,20,40 --size quick -n 2"],
         "0 done, 2 invalid input (nothing run), 3 a stage failed (completed stages stay "
-        "cached; rerun the same command)", "docs/workflows.md",
+        "cached; rerun the same command), 130 interrupted (Ctrl-C or SIGTERM; rerun to "
+        "continue)", "docs/workflows.md",
         {"run": "run a named workflow (stages cached by config hash)",
          "list": "named workflows and their stages",
          "status": "which stages of a run directory are cached",
          "sweep": "independent cases in parallel (mpirun, mpi4py.futures)"},
         extra={"run.force": many, "run.set": many, "status.workflow": {"nargs": "?"},
                "status.set": many, "sweep.values": {"required": True}})
+
+
+def _interrupt(signum, _frame):
+    raise KeyboardInterrupt(signal.Signals(signum).name)
 
 
 def parse_sets(items: list[str]) -> dict:
@@ -136,13 +143,23 @@ def main(argv: list[str] | None = None) -> int:
             w = f"{r['wall_s']:.1f} s" if r["wall_s"] is not None else ""
             print(f"{r['stage']:<13} {r['state']:<12} {r['key']}  {w}")
         return 0
+    SCHEMA["run.jobs"].check_value(a.jobs, "--jobs")
+    check_writable(out, "--out")
+    # SIGTERM (a batch system, `kill`) ends the workflow as Ctrl-C does: the running tools
+    # are terminated first (they checkpoint), and a rerun continues
+    old = signal.signal(signal.SIGTERM, _interrupt)
     try:
-        SCHEMA["run.jobs"].check_value(a.jobs, "--jobs")
         recs = run_stages(stages, out, force=a.force, jobs=a.jobs)
     except StageFailed as err:
         print(f"error: {err}\n(completed stages are cached; fix and rerun the same command)",
               file=sys.stderr)
         return 3
+    except KeyboardInterrupt:
+        print(f"workflow: interrupted; completed stages are cached, rerun the same command "
+              f"to continue ({out})", file=sys.stderr)
+        return 130
+    finally:
+        signal.signal(signal.SIGTERM, old)
     total = sum(r["wall_s"] for r in recs.values())
     print(f"workflow {a.workflow} ({size}): {len(recs)} stages, {total:.0f} s of stage time; "
           f"report: {out / 'report.html'}")
