@@ -91,13 +91,6 @@ def test_a_value_outside_choices_is_the_one_line_config_error(capsys):
     assert err == "error: invalid config: --couple-stress = 'Q'; allowed: one of 'Mbar', 'M'"
 
 
-def test_sweep_choices_are_the_sweep_modules():
-    from workflows.cli import SWEEP_PARAMS
-    from workflows.sweep import PARAMS
-
-    assert SWEEP_PARAMS == PARAMS
-
-
 def test_dem_plot_fields_are_the_plot_modules():
     from dem import plot
     from dem.cli import PLOT_FIELDS

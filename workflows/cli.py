@@ -16,9 +16,9 @@ from common.schema import MISSING, Param, Parser, Schema
 
 from .paper import SIZES, WORKFLOWS
 from .stages import StageFailed, run_stages, status
+from .sweep import PARAMS
 
 P = Param
-SWEEP_PARAMS = ("pressure", "polydispersity", "rev_size")   # workflows.sweep.PARAMS
 _SET = ("override a stage's config (VALUE in TOML syntax, else a string), e.g. "
         "calibrate_mono2d.calibration.mesh.min_h=0.4; repeatable (docs/workflows.md)")
 SCHEMA = Schema("workflows-cli", [
@@ -41,7 +41,7 @@ SCHEMA = Schema("workflows-cli", [
     P("status.out", None, help="output directory (default: results/WORKFLOW-SIZE)",
       flag="--out", metavar="DIR"),
     P("status.set", [], help=_SET, flag="--set", metavar="STAGE.KEY=VALUE"),
-    P("sweep.param", MISSING, choices=SWEEP_PARAMS, help="the swept parameter", metavar="PARAM"),
+    P("sweep.param", MISSING, choices=PARAMS, help="the swept parameter", metavar="PARAM"),
     P("sweep.values", MISSING, help="the values of the cases", flag="--values",
       allowed="comma-separated numbers"),
     P("sweep.size", "quick", choices=SIZES, help="specimen size of every case",
