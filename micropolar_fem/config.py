@@ -2,7 +2,7 @@
 
 The material table holds the fields of `ehlers.EhlersParams` (the material law) plus `model`
 ("ehlers" or "elastic"). The biaxial defaults below differ from `EhlersParams()` only where a
-shear band needs it (softening, dilatancy); every number is documented in the README table.
+shear band needs it (softening, dilatancy); every number is documented in docs/micropolar_fem.md.
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ PROBLEMS = ("biaxial", "mesh")
 # back (eta/dtau grows), so Newton gets past the peak also in the Cauchy limit l -> 0,
 # where the band is as narrow as the mesh and the rate-independent branch snaps back.
 # eta = 0.02 N/mm² raises the peak by 0.8 % (0.05: 1.5 %) and changes the band width by
-# < 1 % (README, benchmarks/results/fem_biaxial.md).
+# < 1 % (docs/micropolar_fem.md, benchmarks/results/fem_biaxial.md).
 BIAXIAL_OVERRIDES = {"beta0": 0.16, "beta_res": 0.14, "xi_h": 0.002, "xi_s": 0.15,
                      "eta": 0.02}
 

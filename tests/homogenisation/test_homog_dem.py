@@ -97,7 +97,7 @@ def test_shear_band_concentrates_micropolar_fields(mono):
     rest = v & (o["eps_dev"] < np.nanpercentile(o["eps_dev"][v], 50))
     ratio = {k: np.abs(o[k][band]).mean() / np.abs(o[k][rest]).mean()
              for k in ("couple_stress", "skew_stress", "curvature", "skew_strain")}
-    # measured on this scene: 1.9, 1.4, 4.6, 9.6 (README); the thresholds are well below
+    # measured on this scene: 1.9, 1.4, 4.6, 9.6 (docs/homogenisation.md); the thresholds are well below
     assert ratio["couple_stress"] > 1.3 and ratio["skew_stress"] > 1.15, ratio
     assert ratio["curvature"] > 2.0 and ratio["skew_strain"] > 3.0, ratio
 
