@@ -260,7 +260,7 @@ def write_tables(res: dict) -> None:
                              f"{np.median(r['cpu_s']) / np.median(q['cpu_s']):.3f} | "
                              f"{np.median(r['wall_s']) / np.median(q['wall_s']):.3f} |")
     if res["band"]:
-        L += ["", "## Band width against mesh size: fem.h5 grid measure (session 2 runs)", "",
+        L += ["", "## Band width against mesh size: fem.h5 grid measure", "",
               "Half-maximum width along x of the plastic strain gained after the peak (since "
               "peak) and over the last 1 % of axial strain (active), median over the cuts "
               "0.55-0.85 H, at 6 % axial strain; inclination to the horizontal from the "

@@ -34,8 +34,9 @@ from pathlib import Path
 import numpy as np
 
 from common import lifeline
-from common.config import ConfigError, check_choice, check_number, deep_merge
+from common.config import ConfigError, deep_merge
 from common.h5meta import atomic_write_text, jsonable
+from common.schema import Param, Schema
 
 from .inverse import solve_internal_length
 from .moduli import band_mask, fit_cosserat_moduli
@@ -44,21 +45,68 @@ from .onset import band_onset, collapse_strain, compared_frame, strain_concentra
 RULES = ("inverse", "fixed", "grain_diameter")
 EXIT_PAUSED = 4      # a tool stopped by SIGTERM after its checkpoint
 TOP_PLATENS = ("dem", "rough", "smooth")
-DEFAULTS = {
-    "onset": {"rev_size": 1.0, "persist": 2, "min_rise": 1.5},
-    "collapse": {"drop": 0.3, "window": 0.005},
-    "dilatancy_window": 0.01,
-    "moduli": {"rev_size": 3.0, "alpha": 0.01},
-    # l0 = 0: automatic (l from the fitted couple modulus if significant, else
-    # w_DEM / width_per_length, the FEM's measured band width per l on this specimen)
-    "internal_length": {"rule": "inverse", "l0": 0.0, "width_per_length": 12.0,
-                        "factor": 1.0, "tol": 0.05, "max_iter": 4, "exponent": 0.46,
-                        "min": 0.02, "max": 5.0},
-    "mesh": {"h_per_length": 2.0, "min_h": 0.5, "max_h": 1.0},
-    "fem": {"n_steps": 20, "grid_spacing": 0.5, "ranks": 1, "top_platen": "dem",
-            "trigger_fraction": 0.2},
-    "overrides": {},
-}
+P = Param
+# The calibration options (the workflow's calibrate_* stages take them under `calibration`;
+# docs/calibration.md has the table generated from here). l0 = 0: automatic (l from the
+# fitted couple modulus if significant, else w_DEM / width_per_length, the FEM's measured
+# band width per l on this specimen).
+SCHEMA = Schema("calibration", [
+    P("calibration.onset.rev_size", 1.0, "mean diameters", "REV of the incremental strain",
+      lo=0.5, hi=10),
+    P("calibration.onset.persist", 2, "increments", "increments at the half level in a row",
+      lo=1, hi=10, integer=True),
+    P("calibration.onset.min_rise", 1.5, "", "C_hi / C_lo below which there is no onset",
+      lo=1, hi=100),
+    P("calibration.collapse.drop", 0.3, "", "deviator loss that is a collapse", lo=0, hi=1,
+      lo_open=True, hi_open=True),
+    P("calibration.collapse.window", 0.005, "axial strain", "within this much strain", lo=0,
+      hi=1, lo_open=True),
+    P("calibration.dilatancy_window", 0.01, "axial strain", "ψ's slope window after onset",
+      lo=0, hi=0.2, lo_open=True),
+    P("calibration.moduli.rev_size", 3.0, "mean diameters", "REV of the homog_moduli file "
+      "(informative)", lo=0.5, hi=20),
+    P("calibration.moduli.alpha", 0.01, "", "significance level of the fits", lo=0, hi=0.5,
+      lo_open=True),
+    P("calibration.internal_length.rule", "inverse", choices=RULES, help="how l is set: FEM "
+      "reruns (inverse), l0 (fixed) or factor x the mean diameter (grain_diameter)"),
+    P("calibration.internal_length.l0", 0.0, "mm", "start (inverse) or value (fixed); 0: "
+      "automatic", lo=0, hi=1e3, allowed="number in [0, 1000.0] (> 0 with rule fixed)"),
+    P("calibration.internal_length.width_per_length", 12.0, "", "start l0 = w_DEM / this "
+      "when B is not fitted", lo=0, hi=1e3, lo_open=True),
+    P("calibration.internal_length.factor", 1.0, "", "l = factor x mean diameter "
+      "(grain_diameter)", lo=0, hi=1e3, lo_open=True),
+    P("calibration.internal_length.tol", 0.05, "", "|w_FEM/w_DEM - 1| that stops the loop",
+      lo=0, hi=1, lo_open=True),
+    P("calibration.internal_length.max_iter", 4, "FEM runs", "iteration cap", lo=1, hi=20,
+      integer=True),
+    P("calibration.internal_length.exponent", 0.46, "", "a of w ∝ l^a for the first step",
+      lo=0, hi=1e3, lo_open=True),
+    P("calibration.internal_length.min", 0.02, "mm", "lower bound of l", lo=0, hi=1e3,
+      lo_open=True, allowed="number in (0, 1000.0], < max"),
+    P("calibration.internal_length.max", 5.0, "mm", "upper bound of l", lo=0, hi=1e3,
+      lo_open=True),
+    P("calibration.mesh.h_per_length", 2.0, "", "element size h = this x l ...", lo=0,
+      hi=1e3, lo_open=True),
+    P("calibration.mesh.min_h", 0.5, "mm", "... not below this", lo=0, hi=1e3, lo_open=True),
+    P("calibration.mesh.max_h", 1.0, "mm", "... nor above this", lo=0, hi=1e3, lo_open=True),
+    P("calibration.fem.n_steps", 20, "", "FEM load steps to the compared strain", lo=2,
+      hi=10000, integer=True),
+    P("calibration.fem.grid_spacing", 0.5, "mm", "fem.h5 sampling grid", lo=0, hi=100,
+      lo_open=True),
+    P("calibration.fem.ranks", 1, "", "MPI ranks per FEM run", lo=1, hi=4096, integer=True),
+    P("calibration.fem.top_platen", "dem", choices=TOP_PLATENS,
+      help="FEM top platen (dem: the DEM's platens)"),
+    P("calibration.fem.trigger_fraction", 0.2, "", "weak corner square, fraction of W",
+      lo=0, hi=1, lo_open=True),
+    P("calibration.overrides", {}, help="FEM config sections merged last into every FEM "
+      "config", allowed="a table of FEM sections"),
+], title="calibration options ([calibration] / --config)")
+DEFAULTS = SCHEMA.defaults()["calibration"]
+_ORDER = ("onset.rev_size", "onset.persist", "onset.min_rise", "collapse.drop",
+          "collapse.window", "dilatancy_window", "moduli.rev_size", "moduli.alpha",
+          "internal_length.rule", "internal_length.l0", "internal_length.width_per_length",
+          "internal_length.factor", "internal_length.exponent", "internal_length.min",
+          "internal_length.max", "internal_length.tol", "internal_length.max_iter")
 
 
 def validate(cfg: dict) -> dict:
@@ -68,33 +116,17 @@ def validate(cfg: dict) -> dict:
     c = deep_merge(DEFAULTS, cfg, "calibration.")
     c["overrides"] = over
     w = {"calibration": c}
-    check_number(w, "calibration.onset.rev_size", lo=0.5, hi=10)
-    check_number(w, "calibration.onset.persist", lo=1, hi=10, integer=True)
-    check_number(w, "calibration.onset.min_rise", lo=1, hi=100)
-    check_number(w, "calibration.collapse.drop", lo=0, hi=1, lo_open=True, hi_open=True)
-    check_number(w, "calibration.collapse.window", lo=0, hi=1, lo_open=True)
-    check_number(w, "calibration.dilatancy_window", lo=0, hi=0.2, lo_open=True)
-    check_number(w, "calibration.moduli.rev_size", lo=0.5, hi=20)
-    check_number(w, "calibration.moduli.alpha", lo=0, hi=0.5, lo_open=True)
-    check_choice(w, "calibration.internal_length.rule", RULES)
-    check_number(w, "calibration.internal_length.l0", lo=0, hi=1e3)
-    for k in ("width_per_length", "factor", "exponent", "min", "max"):
-        check_number(w, f"calibration.internal_length.{k}", lo=0, hi=1e3, lo_open=True)
-    check_number(w, "calibration.internal_length.tol", lo=0, hi=1, lo_open=True)
-    check_number(w, "calibration.internal_length.max_iter", lo=1, hi=20, integer=True)
+    for key in _ORDER:
+        SCHEMA.check(w, "calibration." + key)
     if c["internal_length"]["min"] >= c["internal_length"]["max"]:
         raise ConfigError("calibration.internal_length.min", c["internal_length"]["min"],
                           f"< internal_length.max = {c['internal_length']['max']}")
     if c["internal_length"]["rule"] == "fixed" and not c["internal_length"]["l0"] > 0:
         raise ConfigError("calibration.internal_length.l0", c["internal_length"]["l0"],
                           "> 0 (mm) with rule 'fixed'")
-    for k in ("h_per_length", "min_h", "max_h"):
-        check_number(w, f"calibration.mesh.{k}", lo=0, hi=1e3, lo_open=True)
-    check_number(w, "calibration.fem.n_steps", lo=2, hi=10000, integer=True)
-    check_number(w, "calibration.fem.grid_spacing", lo=0, hi=100, lo_open=True)
-    check_number(w, "calibration.fem.ranks", lo=1, hi=4096, integer=True)
-    check_choice(w, "calibration.fem.top_platen", TOP_PLATENS)
-    check_number(w, "calibration.fem.trigger_fraction", lo=0, hi=1, lo_open=True)
+    for key in ("mesh.h_per_length", "mesh.min_h", "mesh.max_h", "fem.n_steps",
+                "fem.grid_spacing", "fem.ranks", "fem.top_platen", "fem.trigger_fraction"):
+        SCHEMA.check(w, "calibration." + key)
     if not isinstance(c["overrides"], dict):
         raise ConfigError("calibration.overrides", c["overrides"], "a table of FEM sections")
     return c

@@ -15,31 +15,45 @@ calibration could not finish (the reason on stderr).
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from pathlib import Path
 
 from common.config import ConfigError, cli_main, load_toml
+from common.schema import MISSING, Param, Parser, Schema
+
+P = Param
+SCHEMA = Schema("calibration-cli", [
+    P("locate.dem_h5", MISSING, help="a 2-d biaxial dem.h5", metavar="DEM_H5"),
+    P("locate.config", None, help="TOML with calibration options (docs/calibration.md)",
+      flag="--config", metavar="C.toml"),
+    P("locate.out", None, help="write the JSON here (default: stdout)", flag="--out",
+      metavar="FILE"),
+    P("run.dem_h5", MISSING, help="a 2-d biaxial dem.h5", metavar="DEM_H5"),
+    P("run.homog_h5", MISSING, help="the compared frame homogenised at REV 1 d",
+      metavar="HOMOG_H5"),
+    P("run.homog_moduli_h5", MISSING, help="the same frame at the moduli REV (>= 3 d)",
+      metavar="HOMOG_MODULI_H5"),
+    P("run.out", MISSING, help="output directory", flag="--out", metavar="DIR"),
+    P("run.config", None, help="TOML with calibration options (docs/calibration.md)",
+      flag="--config", metavar="C.toml"),
+    P("run.ranks", None, help="MPI ranks of each FEM run (default: fem.ranks of the "
+      "config, 1)", lo=1, integer=True, flag="--ranks"),
+], prog="python -m calibration")
 
 
-def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m calibration", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    sub = p.add_subparsers(dest="cmd", required=True)
-    lo = sub.add_parser("locate", help="band onset, collapse and compared frame of a dem.h5")
-    lo.add_argument("dem_h5")
-    lo.add_argument("--config", default=None, help="TOML with calibration options")
-    lo.add_argument("--out", default=None, help="write the JSON here (default: stdout)")
-    r = sub.add_parser("run", help="calibrate the FEM on a DEM run (FEM reruns for l)")
-    r.add_argument("dem_h5")
-    r.add_argument("homog_h5", help="the compared frame homogenised at REV 1 d")
-    r.add_argument("homog_moduli_h5", help="the same frame at the moduli REV (>= 3 d)")
-    r.add_argument("--out", required=True, help="output directory")
-    r.add_argument("--config", default=None, help="TOML with calibration options")
-    r.add_argument("--ranks", type=int, default=None,
-                   help="MPI ranks of each FEM run (default: fem.ranks of the config, 1)")
-    return p
+def _parser() -> Parser:
+    return SCHEMA.parser(
+        "The micropolar FEM calibrated on a DEM biaxial test: band onset, collapse and "
+        "compared frame (locate), then the material at onset, the Cosserat moduli and the "
+        "internal length by FEM reruns (run).",
+        ["python -m calibration locate results/paper-quick/dem_mono2d/dem.h5",
+         "python -m calibration run dem.h5 h1.h5 h3.h5 --out cal --ranks 2"],
+        "0 done, 2 invalid input (nothing written), 3 the calibration could not finish (the "
+        "reason on stderr)", "docs/calibration.md",
+        {"locate": "band onset, collapse and compared frame of a dem.h5",
+         "run": "calibrate the FEM on a DEM run (FEM reruns for l)"},
+        extra={"run.out": {"required": True}})
 
 
 def _inputs(*paths):

@@ -1,8 +1,8 @@
 """The DEM engine: Simulation = particles + walls + contact law + neighbour list + integrator.
 
-API contract: docs/contracts/dem_engine_api.md (the engine implements it, the biaxial test
-uses it). No renames. Additions beyond the contract: `Simulation.invalidate()` (after
-changing positions or radii by hand), `Simulation.neighbour_builds`, `Simulation.dim`,
+API contract: docs/file-formats.md 'DEM engine API'. No
+renames. Additions beyond the contract: `Simulation.invalidate()` (after changing positions
+or radii by hand), `Simulation.neighbour_builds`, `Simulation.dim`,
 `Simulation.max_overlap_ratio()`, `time_step_limits()` (the three limits before safety),
 energies()["potential_gravity"] (with gravity), `SERIAL_BELOW`, `serial_below()`.
 Documentation of the law, the time-step rule (the explicit dashpot limit is 2 m/(lambda D_n),
@@ -170,7 +170,7 @@ def advance(nsteps, law, fp, a, half_skin, wp_build):
 
 
 class Simulation:
-    """A DEM run. See the module docstring and docs/contracts/dem_engine_api.md."""
+    """A DEM run. See the module docstring and docs/file-formats.md 'DEM engine API'."""
 
     def __init__(self, particles: Particles, walls: Walls | None, params: ContactParams, *,
                  dt: float | None = None, dt_safety: float = 0.2, gravity=None,
@@ -198,7 +198,7 @@ class Simulation:
         self.gravity = g
         rmean = float(np.mean(particles.radius))
         if thickness is None and dim == 2:
-            thickness = 2.0 * rmean  # DESIGN.md §3: h = mean diameter
+            thickness = 2.0 * rmean  # docs/design.md §3: h = mean diameter
         self.thickness = thickness
         self.skin = 0.1 * rmean if skin is None else float(skin)
         self.hooks: list[Callable[[Simulation], None]] = []

@@ -1,5 +1,5 @@
 """Stand-in stages for the paper workflow: small synthetic files written to the contracts
-(DESIGN.md §4, team/fem_h5_contract.md) in place of the DEM, homogenisation and FEM runs, so
+(docs/design.md §4, docs/file-formats.md 'fem.h5') in place of the DEM, homogenisation and FEM runs, so
 the runner, calibration, comparison and report run end to end in seconds."""
 
 from __future__ import annotations
@@ -136,8 +136,8 @@ STANDINS = {"dem_mono2d": {"fn": standin_dem}, "dem_poly2d": {"fn": standin_dem}
 
 @contextmanager
 def sources_frozen():
-    """Hash each stage's sources once for the whole test module: on the shared machine other
-    engineers edit dem/ and micropolar_fem/ while a test runs, and a rerun would then miss
+    """Hash each stage's sources once for the whole test module: when dem/ or micropolar_fem/
+    are edited while a test runs (a working tree in use), a rerun would otherwise miss
     the cache for a reason the test is not about (the code-version key itself is tested on
     private sources in test_wf_stages.py)."""
     import workflows.stages as stg
