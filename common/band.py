@@ -394,20 +394,25 @@ def _robust_line(y, x, floor):
     return a, s, ym, keep
 
 
-def _fwhm(offsets, values, background):
-    """FWHM of a single-peaked profile above `background`; (width, amplitude)."""
-    k = int(np.nanargmax(values))
+def _fwhm(offsets, values, background, peak=None, open_ends=False):
+    """FWHM of a single-peaked profile above `background` around its maximum (or sample
+    `peak`); (width, amplitude). A side whose half level is not crossed before the end of
+    the samples is NaN, or with `open_ends` half a spacing past the last sample (the sample
+    read as a cell)."""
+    k = int(np.nanargmax(values)) if peak is None else int(peak)
     amp = values[k] - background
     if not amp > 0:
         return np.nan, amp
     half = background + 0.5 * amp
-    left = right = np.nan
+    n = len(values)
+    left = offsets[0] - 0.5 * (offsets[1] - offsets[0]) if open_ends and n > 1 else np.nan
+    right = offsets[-1] + 0.5 * (offsets[-1] - offsets[-2]) if open_ends and n > 1 else np.nan
     for i in range(k, 0, -1):
         if values[i - 1] < half <= values[i]:
             t = (values[i] - half) / (values[i] - values[i - 1])
             left = offsets[i] - t * (offsets[i] - offsets[i - 1])
             break
-    for i in range(k, len(values) - 1):
+    for i in range(k, n - 1):
         if values[i + 1] < half <= values[i]:
             t = (values[i] - half) / (values[i] - values[i + 1])
             right = offsets[i] + t * (offsets[i + 1] - offsets[i])
@@ -415,11 +420,15 @@ def _fwhm(offsets, values, background):
     return right - left, amp
 
 
-def fwhm(offsets: np.ndarray, values: np.ndarray, background: float | None = None) -> float:
-    """Full width at half maximum of a sampled single-peaked profile (NaN if not bracketed)."""
+def fwhm(offsets: np.ndarray, values: np.ndarray, background: float | None = None, *,
+         peak: int | None = None, open_ends: bool = False) -> float:
+    """Full width at half maximum of a sampled single-peaked profile around its maximum (or
+    sample `peak`); NaN if not bracketed, unless `open_ends` (see _fwhm). The project's one
+    FWHM: the band detector's widths, the comparison's profile widths and the FEM's band
+    measures (micropolar_fem/band.py) all use it."""
     v = np.asarray(values, float)
     b = float(np.nanpercentile(v, 25)) if background is None else background
-    return float(_fwhm(np.asarray(offsets, float), v, b)[0])
+    return float(_fwhm(np.asarray(offsets, float), v, b, peak, open_ends)[0])
 
 
 def _mean_profile(xs, ys, ind, rows, a, s, ym, sin_t, h, half_window):

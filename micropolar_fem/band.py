@@ -21,6 +21,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from common.band import NoBandError, detect_bands, fwhm
+
 
 def participation_width(profile: np.ndarray, dx: float) -> float:
     d = np.clip(np.nan_to_num(profile), 0.0, None)
@@ -30,21 +32,10 @@ def participation_width(profile: np.ndarray, dx: float) -> float:
 
 def half_max_width(profile: np.ndarray, dx: float, k: int | None = None) -> float:
     """Width of the contiguous run of samples around the maximum (or around sample k) with
-    d >= d[k]/2, with the half-maximum crossings interpolated linearly between samples."""
-    d = np.nan_to_num(profile)
-    k = int(np.argmax(d)) if k is None else int(k)
-    half = 0.5 * d[k]
-    if half <= 0:
-        return float("nan")
-    lo = k
-    while lo > 0 and d[lo - 1] >= half:
-        lo -= 1
-    hi = k
-    while hi < len(d) - 1 and d[hi + 1] >= half:
-        hi += 1
-    left = lo - ((d[lo] - half) / (d[lo] - d[lo - 1]) if lo > 0 else 0.5)
-    right = hi + ((d[hi] - half) / (d[hi] - d[hi + 1]) if hi < len(d) - 1 else 0.5)
-    return float((right - left) * dx)
+    d >= d[k]/2, the half-maximum crossings interpolated linearly between samples and a run
+    that reaches an end of the profile extended by half a sample (common.band.fwhm)."""
+    d = np.nan_to_num(np.asarray(profile, float))
+    return fwhm(np.arange(d.size) * dx, d, background=0.0, peak=k, open_ends=True)
 
 
 def half_max_runs(profile: np.ndarray) -> int:
@@ -54,16 +45,14 @@ def half_max_runs(profile: np.ndarray) -> int:
     return int(np.count_nonzero(above[1:] & ~above[:-1]) + above[0])
 
 
-def band_inclination(field: np.ndarray, xs: np.ndarray, ys: np.ndarray, height: float,
-                     window: tuple[float, float] = (0.55, 0.85)) -> float:
-    """Angle of the band to the horizontal (degrees, 90 = vertical) from a straight-line fit
-    x(y) through the profile maxima of the cuts in the window."""
-    rows = [i for i, y in enumerate(ys) if window[0] * height <= y <= window[1] * height]
-    if len(rows) < 2:
+def band_inclination(field: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> float:
+    """Angle of the dominant band of `field` (ny, nx) to the horizontal (degrees, 90 =
+    vertical): the project's one band detector (common.band.detect_bands); NaN if it finds
+    no band."""
+    try:
+        return float(detect_bands(xs, ys, field, n_boot=0).dominant.angle_deg)
+    except (NoBandError, np.linalg.LinAlgError, ValueError):
         return float("nan")
-    xm = np.array([xs[int(np.argmax(np.nan_to_num(field[i])))] for i in rows])
-    slope = np.polyfit(ys[rows], xm, 1)[0]  # dx/dy
-    return float(np.degrees(np.arctan2(1.0, abs(slope))))
 
 
 def horizontal_band_width(field: np.ndarray, ys: np.ndarray, spacing: float, height: float,
@@ -272,7 +261,7 @@ def band_from_h5(path, ref_step: str | None = None, step: str | None = None,
     cuts = [i for i, y in enumerate(ys) if 0.55 * H <= y <= 0.85 * H]
     return {"width": horizontal_band_width(d, ys, sp, H),
             "active_width": horizontal_band_width(d_active, ys, sp, H),
-            "inclination_deg": band_inclination(d, xs, ys, H),
+            "inclination_deg": band_inclination(d, xs, ys),
             "bands_per_cut": float(np.median([half_max_runs(d[i]) for i in cuts])),
             "participation_width": float(np.nanmedian([participation_width(d[i], sp)
                                                        for i in cuts])),
