@@ -88,6 +88,7 @@ def hold(target: str | Path, field: str = "--out", is_file: bool = False) -> Ite
         finally:
             _HELD[lock][1] -= 1
         return
+    made = not lock.parent.exists()
     lock.parent.mkdir(parents=True, exist_ok=True)
     fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
     try:
@@ -108,6 +109,9 @@ def hold(target: str | Path, field: str = "--out", is_file: bool = False) -> Ite
         _HELD[lock][1] -= 1
         if _HELD[lock][1] == 0:
             del _HELD[lock]
+            if made and not is_file and [p.name for p in lock.parent.iterdir()] == [lock.name]:
+                os.unlink(lock)     # refused before any output: leave nothing behind
+                os.rmdir(lock.parent)
             os.close(fd)            # releases the flock
 
 

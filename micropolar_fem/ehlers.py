@@ -172,6 +172,11 @@ class EhlersParams:
         return self.lam + 2.0 * self.mu / 3.0
 
     @property
+    def couple_modulus(self) -> float:
+        """B of m = B kappa (docs/design.md §6: l^2 = B / (4 mu))."""
+        return 4.0 * self.mu * self.l**2
+
+    @property
     def coupling_number(self) -> float:
         return math.sqrt(self.mu_c / (self.mu + self.mu_c))
 

@@ -95,7 +95,7 @@ def test_plot_of_an_hdf5_file_that_is_not_fem_h5(tmp_path):
         f["x"] = np.arange(3)
     out = tmp_path / "pngs"
     r = cli("plot", src, "--out", out)
-    assert r.returncode == 2 and "readable fem.h5" in r.stderr
+    assert r.returncode == 2 and "source" in r.stderr and "a fem.h5 with /steps" in r.stderr
     assert not out.exists()
 
 
