@@ -4,6 +4,7 @@ checkpoints; kill -9 at random moments, then resume, gives the bits of an uninte
 run."""
 
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -252,9 +253,12 @@ def _scene_file(tmp_path, cfg: dict) -> Path:
 KILL_CFG = {"seed": 5, "packing": {"kind": "inflation", "n_particles": 50, "d_min": 0.7,
                                    "d_max": 1.2, "max_cycles": 60},
             "specimen": {"width": 6.5, "height": 8.0},
-            "loading": {"final_strain": 0.002, "consolidation_tol": 0.01},
+            "loading": {"final_strain": 0.02, "consolidation_tol": 0.01},
             "output": {"n_frames": 4, "history_every": 100, "checkpoint_every": 100,
                        "checkpoint_every_s": 0.0, "progress": False}}
+# a lattice (no packing stage) sheared to 0.4 %: the default suite's kills and SIGTERM
+LATTICE_CFG = dict(KILL_CFG, packing={"kind": "hexagonal", "nx": 8, "ny": 12}, specimen={},
+                   loading={"final_strain": 0.004})
 
 
 def _dem(*args) -> subprocess.Popen:
@@ -264,36 +268,44 @@ def _dem(*args) -> subprocess.Popen:
                             text=True)
 
 
-def kill_and_resume(tmp_path, cfg: dict, kills: int, seed: int) -> list[str]:
-    """Reference in-process run, then `dem run --resume` killed with SIGKILL at `kills`
-    random moments (uniform over the reference's wall time) and run on to the end; returns
-    what each kill interrupted. The final dem.h5 must equal the reference bit for bit."""
+def reference_run(tmp_path, cfg: dict) -> tuple[Path, Path, float]:
+    """(scene file, uninterrupted dem.h5, its wall time in s) of `dem run`."""
     scene = _scene_file(tmp_path, cfg)
-    ref = tmp_path / "ref"
     t0 = time.perf_counter()
-    p = _dem("run", scene, "--out", ref, "--no-progress")
+    p = _dem("run", scene, "--out", tmp_path / "ref", "--no-progress")
     assert p.wait() == 0, p.stderr.read()
-    wall = time.perf_counter() - t0
-    rng = np.random.default_rng(seed)
-    out = tmp_path / "cut"
-    seen = []
-    for k in range(kills + 1):
+    return scene, tmp_path / "ref" / "dem.h5", time.perf_counter() - t0
+
+
+def kill_and_resume(scene: Path, ref: Path, out: Path, kill_after: float) -> str:
+    """`dem run --resume` killed with SIGKILL `kill_after` s after its start (earlier
+    again if it had finished by then), then `dem run --resume` to the end: the dem.h5
+    equals the reference bit for bit. Returns what the kill interrupted."""
+    for _ in range(4):
         p = _dem("run", scene, "--out", out, "--no-progress", "--resume")
-        if k < kills:
-            try:
-                p.wait(timeout=float(rng.uniform(0.05, 1.0)) * wall)
-                seen.append("finished before the kill")
-            except subprocess.TimeoutExpired:
-                p.send_signal(signal.SIGKILL)
-                p.wait()
-                seen.append(_stage_of(out))
-            if (out / "dem.h5").is_file() and not (out / CHECKPOINT).is_file():
-                break                           # done: nothing left to kill
-        else:
-            assert p.wait() == 0, p.stderr.read()
-    same_bits(ref / "dem.h5", out / "dem.h5")
+        try:
+            p.wait(timeout=kill_after)
+        except subprocess.TimeoutExpired:
+            p.send_signal(signal.SIGKILL)
+            p.wait()
+            break
+        shutil.rmtree(out)                     # finished first: again, killed earlier
+        kill_after *= 0.5
+    else:
+        raise AssertionError("the run always finished before the kill")
+    seen = _stage_of(out)
+    p = _dem("run", scene, "--out", out, "--no-progress", "--resume")
+    assert p.wait() == 0, p.stderr.read()
+    same_bits(ref, out / "dem.h5")
     assert not (out / CHECKPOINT).exists() and not list(out.glob("*.partial"))
     return seen
+
+
+def kill_moments(n: int, wall: float, seed: int) -> list[float]:
+    """n random moments, one in each n-th of the run (stratified), so that start-up,
+    packing, consolidation and shearing all get kills."""
+    rng = np.random.default_rng(seed)
+    return [wall * (k + rng.uniform(0.05, 0.95)) / n for k in range(n)]
 
 
 def _stage_of(out: Path) -> str:
@@ -307,15 +319,16 @@ def _stage_of(out: Path) -> str:
 
 
 def test_kill_9_then_resume_gives_the_same_bits(tmp_path):
-    """Fast variant: three kills of one run, each then resumed."""
-    seen = kill_and_resume(tmp_path, KILL_CFG, kills=3, seed=1)
-    assert len(seen) >= 1
+    """Fast variant: two runs of a lattice specimen, each killed once at a random moment
+    (one in each half of the run) and resumed. (Packing checkpoints: the inflation test
+    above and the slow variant.)"""
+    scene, ref, wall = reference_run(tmp_path, LATTICE_CFG)
+    for k, t in enumerate(kill_moments(2, wall, seed=1)):
+        kill_and_resume(scene, ref, tmp_path / f"cut{k}", t)
 
 
 def test_sigterm_checkpoints_and_stops_then_resume_gives_the_same_bits(tmp_path):
-    cfg = dict(KILL_CFG, packing={"kind": "hexagonal", "nx": 8, "ny": 12},
-               specimen={}, loading={"final_strain": 0.004})
-    scene = _scene_file(tmp_path, cfg)
+    scene = _scene_file(tmp_path, LATTICE_CFG)
     p = _dem("run", scene, "--out", tmp_path / "ref", "--no-progress")
     assert p.wait() == 0
     out = tmp_path / "cut"
@@ -333,12 +346,11 @@ def test_sigterm_checkpoints_and_stops_then_resume_gives_the_same_bits(tmp_path)
 
 @pytest.mark.slow
 def test_kill_9_at_ten_random_moments_then_resume_10_of_10(tmp_path):
-    """The target of the robustness audit: ten independent runs, each killed once at a
-    random moment and resumed, all equal to the uninterrupted run bit for bit."""
-    seen = []
-    for trial in range(10):
-        d = tmp_path / f"t{trial}"
-        d.mkdir()
-        seen += kill_and_resume(d, KILL_CFG, kills=1, seed=100 + trial)
-    print("\n".join(seen))
+    """The target of the robustness audit: ten runs, each killed once at a random moment
+    (one in each tenth of the run) and resumed, all equal to the uninterrupted run bit
+    for bit."""
+    scene, ref, wall = reference_run(tmp_path, KILL_CFG)
+    seen = [kill_and_resume(scene, ref, tmp_path / f"cut{k}", t)
+            for k, t in enumerate(kill_moments(10, wall, seed=100))]
+    print("\n".join(f"kill {k + 1}: {s}" for k, s in enumerate(seen)))
     assert len(seen) == 10
