@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import json
 import os
-import subprocess
 import sys
 from pathlib import Path
 
@@ -139,19 +138,23 @@ def validate_sweep(param: str, values: list[float], size: str, n: int) -> None:
 
 def launch(param: str, values: list[float], size: str, out: Path, n: int) -> Path:
     """Write the sweep spec and run it under the venv's mpirun with n workers."""
+    from common import lifeline
+    from common.outdir import check_writable, hold
+
     validate_sweep(param, values, size, n)
-    out = Path(out).resolve()
-    out.mkdir(parents=True, exist_ok=True)
-    spec = {"param": param, "values": values, "size": size, "out": str(out)}
-    atomic_write_text(out / "sweep_spec.json", json.dumps(spec))
-    mpirun = Path(sys.executable).parent / "mpirun"
-    env = dict(os.environ, NUMBA_NUM_THREADS="1")
-    env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
-    cmd = [str(mpirun), "-n", str(n + 1), sys.executable, "-m", "mpi4py.futures", "-m",
-           "workflows.sweep", str(out / "sweep_spec.json")]
-    p = subprocess.run(cmd, cwd=ROOT, env=env)
-    if p.returncode != 0:
-        raise RuntimeError(f"sweep failed (mpirun exit {p.returncode})")
+    out = check_writable(Path(out).resolve(), "--out")
+    with hold(out, "--out"):
+        spec = {"param": param, "values": values, "size": size, "out": str(out)}
+        atomic_write_text(out / "sweep_spec.json", json.dumps(spec))
+        mpirun = Path(sys.executable).parent / "mpirun"
+        env = dict(os.environ, NUMBA_NUM_THREADS="1")
+        env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
+        cmd = [str(mpirun), "-n", str(n + 1), sys.executable, "-m", "mpi4py.futures", "-m",
+               "workflows.sweep", str(out / "sweep_spec.json")]
+        # its own process group: Ctrl-C here terminates mpirun and its workers
+        code = lifeline.wait(lifeline.spawn(cmd, cwd=ROOT, env=env))
+    if code != 0:
+        raise RuntimeError(f"sweep failed (mpirun exit {code})")
     return out / "sweep.json"
 
 
