@@ -3,12 +3,13 @@ nothing; one run per output folder; a checkpoint belongs to its config; SIGTERM
 checkpoints; kill -9 at random moments, then resume, gives the bits of an uninterrupted
 run."""
 
+import json
 import os
-import shutil
 import signal
 import subprocess
 import sys
 import time
+import zipfile
 from pathlib import Path
 
 import h5py
@@ -268,31 +269,62 @@ def _dem(*args) -> subprocess.Popen:
                             text=True)
 
 
-def reference_run(tmp_path, cfg: dict) -> tuple[Path, Path, float]:
-    """(scene file, uninterrupted dem.h5, its wall time in s) of `dem run`."""
+def reference_run(tmp_path, cfg: dict) -> tuple[Path, Path, dict]:
+    """(scene file, uninterrupted dem.h5, its progress profile) of `dem run`: the seconds to
+    its first checkpoint, its growth cycles and history samples (progress units)."""
     scene = _scene_file(tmp_path, cfg)
+    out = tmp_path / "ref"
     t0 = time.perf_counter()
-    p = _dem("run", scene, "--out", tmp_path / "ref", "--no-progress")
+    p = _dem("run", scene, "--out", out, "--no-progress")
+    while not (out / CHECKPOINT).is_file() and p.poll() is None:
+        time.sleep(0.01)
+    t_first = time.perf_counter() - t0
     assert p.wait() == 0, p.stderr.read()
-    return scene, tmp_path / "ref" / "dem.h5", time.perf_counter() - t0
+    with h5py.File(out / "dem.h5") as f:
+        cycles = json.loads(f.attrs.get("packing", "{}")).get("cycles", 0)
+        steps = int(f["frames"][sorted(f["frames"])[-1]].attrs["step"])
+    every = cfg["output"]["history_every"]
+    return scene, out / "dem.h5", {"t_first": t_first, "cycles": cycles, "every": every,
+                                   "units": cycles + steps / every}
 
 
-def kill_and_resume(scene: Path, ref: Path, out: Path, kill_after: float) -> str:
-    """`dem run --resume` killed with SIGKILL `kill_after` s after its start (earlier
-    again if it had finished by then), then `dem run --resume` to the end: the dem.h5
-    equals the reference bit for bit. Returns what the kill interrupted."""
-    for _ in range(4):
+def _progress(out: Path, cycles: int, every: int) -> float:
+    """How far a run is, by its latest checkpoint: growth cycles, then history samples."""
+    try:
+        with np.load(out / CHECKPOINT) as z:
+            meta = json.loads(str(z["meta"]))
+            if meta["stage"] == "packing":
+                return float(meta["packing"]["cycle"])
+            return cycles + float(z["sim/step_count"]) / every
+    except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile):
+        return 0.0
+
+
+def kill_and_resume(scene: Path, ref: Path, out: Path, prof: dict, at: float,
+                    rng: np.random.Generator) -> str:
+    """`dem run --resume` killed with SIGKILL once it has come a fraction `at` of the way
+    (by its checkpoints; before the first one, at a random moment of the start-up), after
+    a further random 0-0.2 s, so that kills fall between and into checkpoint writes; then
+    `dem run --resume` to the end: the dem.h5 equals the reference bit for bit. Returns
+    what the kill interrupted."""
+    target = at * prof["units"]
+    for delay in (rng.uniform(0.0, 0.2), 0.0, 0.0):
         p = _dem("run", scene, "--out", out, "--no-progress", "--resume")
-        try:
-            p.wait(timeout=kill_after)
-        except subprocess.TimeoutExpired:
-            p.send_signal(signal.SIGKILL)
-            p.wait()
+        if target < 1.0:
+            time.sleep(rng.uniform(0.0, prof["t_first"]))
+        else:
+            while _progress(out, prof["cycles"], prof["every"]) < target and p.poll() is None:
+                time.sleep(0.01)
+            time.sleep(delay)
+        if p.poll() is None:
             break
-        shutil.rmtree(out)                     # finished first: again, killed earlier
-        kill_after *= 0.5
+        assert p.wait() == 0
+        for f in out.iterdir():             # finished first: again from scratch
+            f.unlink()
     else:
-        raise AssertionError("the run always finished before the kill")
+        raise AssertionError("the run always finished before its kill")
+    p.send_signal(signal.SIGKILL)
+    p.wait()
     seen = _stage_of(out)
     p = _dem("run", scene, "--out", out, "--no-progress", "--resume")
     assert p.wait() == 0, p.stderr.read()
@@ -301,11 +333,11 @@ def kill_and_resume(scene: Path, ref: Path, out: Path, kill_after: float) -> str
     return seen
 
 
-def kill_moments(n: int, wall: float, seed: int) -> list[float]:
-    """n random moments, one in each n-th of the run (stratified), so that start-up,
+def kill_points(n: int, seed: int) -> list[float]:
+    """n random fractions of a run, one in each n-th (stratified), so that start-up,
     packing, consolidation and shearing all get kills."""
     rng = np.random.default_rng(seed)
-    return [wall * (k + rng.uniform(0.05, 0.95)) / n for k in range(n)]
+    return [0.95 * (k + rng.uniform(0.05, 0.95)) / n for k in range(n)]
 
 
 def _stage_of(out: Path) -> str:
@@ -322,9 +354,10 @@ def test_kill_9_then_resume_gives_the_same_bits(tmp_path):
     """Fast variant: two runs of a lattice specimen, each killed once at a random moment
     (one in each half of the run) and resumed. (Packing checkpoints: the inflation test
     above and the slow variant.)"""
-    scene, ref, wall = reference_run(tmp_path, LATTICE_CFG)
-    for k, t in enumerate(kill_moments(2, wall, seed=1)):
-        kill_and_resume(scene, ref, tmp_path / f"cut{k}", t)
+    scene, ref, prof = reference_run(tmp_path, LATTICE_CFG)
+    rng = np.random.default_rng(1)
+    for k, at in enumerate(kill_points(2, seed=1)):
+        kill_and_resume(scene, ref, tmp_path / f"cut{k}", prof, at, rng)
 
 
 def test_sigterm_checkpoints_and_stops_then_resume_gives_the_same_bits(tmp_path):
@@ -349,8 +382,9 @@ def test_kill_9_at_ten_random_moments_then_resume_10_of_10(tmp_path):
     """The target of the robustness audit: ten runs, each killed once at a random moment
     (one in each tenth of the run) and resumed, all equal to the uninterrupted run bit
     for bit."""
-    scene, ref, wall = reference_run(tmp_path, KILL_CFG)
-    seen = [kill_and_resume(scene, ref, tmp_path / f"cut{k}", t)
-            for k, t in enumerate(kill_moments(10, wall, seed=100))]
+    scene, ref, prof = reference_run(tmp_path, KILL_CFG)
+    rng = np.random.default_rng(100)
+    seen = [kill_and_resume(scene, ref, tmp_path / f"cut{k}", prof, at, rng)
+            for k, at in enumerate(kill_points(10, seed=100))]
     print("\n".join(f"kill {k + 1}: {s}" for k, s in enumerate(seen)))
     assert len(seen) == 10
