@@ -24,7 +24,8 @@ def small_biaxial_cfg(**over) -> dict:
 
 def same_bits(a, b) -> None:
     """Every dataset of two dem.h5 files equal bit for bit, and the root attributes but
-    the creation time."""
+    the creation time and the code version (`git describe`, which a commit between two
+    runs changes)."""
     with h5py.File(a) as fa, h5py.File(b) as fb:
         names = []
         fa.visititems(lambda n, o: names.append(n) if isinstance(o, h5py.Dataset) else None)
@@ -37,6 +38,8 @@ def same_bits(a, b) -> None:
                 assert np.array_equal(x, y, equal_nan=True), n
             else:
                 assert np.array_equal(x, y), n
-        skip = {"created"}
-        assert {k: str(v) for k, v in fa.attrs.items() if k not in skip} == \
-            {k: str(v) for k, v in fb.attrs.items() if k not in skip}
+        skip = {"created", "code_version"}
+        at_a = {k: str(v) for k, v in fa.attrs.items() if k not in skip}
+        at_b = {k: str(v) for k, v in fb.attrs.items() if k not in skip}
+        assert at_a == at_b, {k for k in at_a.keys() | at_b.keys()
+                              if at_a.get(k) != at_b.get(k)}
