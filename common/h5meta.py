@@ -1,4 +1,4 @@
-"""HDF5 output written atomically with the metadata every contract file carries (DESIGN.md §4).
+"""HDF5 output written atomically with the metadata every contract file carries (docs/design.md §4).
 
     with atomic_h5(path, kind="dem", config=cfg) as f:
         f["particles/radius"] = r
@@ -157,3 +157,27 @@ def check_input_h5(path: str | Path, field: str, what: str = "HDF5 file",
 def atomic_write_text(path: str | Path, text: str) -> None:
     with atomic_path(path) as tmp:
         tmp.write_text(text)
+
+
+def jsonable(obj):
+    """A result dict made JSON-safe: numpy scalars and arrays to Python, non-finite floats
+    to None (JSON has no NaN), paths to strings, keys starting with "_" (in-memory
+    companions such as sampled profiles) dropped."""
+    import math
+    from pathlib import PurePath
+
+    import numpy as np
+
+    if isinstance(obj, dict):
+        return {str(k): jsonable(v) for k, v in obj.items() if not str(k).startswith("_")}
+    if isinstance(obj, list | tuple):
+        return [jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return jsonable(obj.tolist())
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if isinstance(obj, PurePath):
+        return str(obj)
+    return obj

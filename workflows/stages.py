@@ -1,4 +1,4 @@
-"""Stage graph runner with caching by config hash and resume (DESIGN.md §8).
+"""Stage graph runner with caching by config hash and resume (docs/design.md §8).
 
 A workflow is an ordered list of `Stage`s. Each stage runs in its own directory OUT/<name>/
 and, when it succeeds, writes OUT/<name>/stage.json (atomically) with its key, config, input
@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import shutil
 import sys
 import threading
 import time
@@ -165,7 +164,7 @@ def run_stages(stages: list[Stage], out: str | Path, force=(), jobs: int = 1,
     stages themselves are subprocesses), e.g. the three DEM runs of the paper workflow."""
     out = Path(out).resolve()     # the stage tools run with the repository as cwd
     names = [s.name for s in stages]
-    for f in force:
+    for f in force:               # refused before anything (the lock) is written
         if f not in names:
             from common.config import ConfigError
             raise ConfigError("--force", f, "one of " + ", ".join(names))
@@ -267,7 +266,3 @@ def _run_stages(stages, out: Path, force, jobs, log) -> dict[str, dict]:
         if failure is not None:
             raise failure
     return {n: records[n] for n in names if n in records}
-
-
-def clean_stage(out: Path, name: str) -> None:
-    shutil.rmtree(Path(out) / name, ignore_errors=True)

@@ -98,7 +98,7 @@ def test_energy_drift_bounded_in_undamped_frictionless_gas(dim):
 def test_time_step_respects_hertz_and_dashpot_limits():
     p = Particles.spheres(np.zeros((1, 2)), 0.5, 2.65e-9)
     light = ContactParams(D_n=1e-8)
-    heavy = ContactParams()  # Table 1: D_n = 100 N s/mm, DESIGN.md 'Hard case'
+    heavy = ContactParams()  # Table 1: D_n = 100 N s/mm, docs/design.md §3 'Time step'
     lim = time_step_limits(p, heavy)
     m = p.mass[0]
     assert lim["dashpot"] == pytest.approx(2 * m / (6 * 100.0))
@@ -262,7 +262,10 @@ def test_wall_reaction_and_moving_platen():
     assert walls.point[1, 1] == pytest.approx(10.0 - 50.0 * sim.t, rel=1e-12)
     c = sim.contacts()
     assert c["pair"].tolist() == [[0, -1]] and c["kind"].tolist() == [1]
-    assert c["point"][0] == pytest.approx([0.0, 0.0], abs=1e-12)  # foot point on the wall
+    # the middle of the overlap, as for a pair (lever r - delta/2)
+    delta = 1.0 - p.x[0, 1]
+    assert delta > 0.5 * delta0
+    assert c["point"][0] == pytest.approx([0.0, -0.5 * delta], abs=1e-12)
 
 
 def test_hook_force_and_gravity_free_flight():
@@ -331,7 +334,7 @@ def test_orientation_quaternion_of_a_free_spin_is_the_closed_form():
 def test_scene_needs_only_what_it_uses():
     p = _cloud(2, 4, 0)
     sim = Simulation(p, None, ContactParams(mu0=0.0, mu=0.0))
-    assert sim._hist[1].shape[0] == 0 and sim._whist[1].shape[0] == 0  # no tangential history
+    assert sim._hist.xi.shape[0] == 0 and sim._whist.xi.shape[0] == 0  # no tangential history
     assert sim.force.shape == (16, 2) and sim.torque.shape == (16, 1)
     assert p.quat is None
     assert "potential_gravity" not in sim.energies()
