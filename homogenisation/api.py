@@ -92,7 +92,7 @@ def homogenise_frame(dem: DemFile | str | Path, frame: int, *, rev_size: float =
     out = homogenise(fr.x, dem.radius, fr.phi, fr.pair, fr.kind, fr.force, fr.point,
                      u=fr.x - x_ref, phi_ref=phi_ref, d=d, centres=ids,
                      thickness=dem.thickness, volume=volume,
-                     dissipation=work_since(fr, ref))
+                     dissipation=work_since(fr, ref), box=dem.box)
     out.pop("_members")
     if derived:
         out.update(derived_fields(out))

@@ -16,126 +16,191 @@ sums always use the polygon (the divergence theorem needs the boundary they sum 
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 from numba import njit
 
 from common.config import ConfigError
+from common.periodic import box_period, minimum_image
 
 from .dissipation import particle_dissipation, rev_dissipation
 from .geometry import hull_3d, laguerre_weights_3d
-from .rev import build_revs, rev_geometry_2d
+from .rev import Members, build_revs, rev_geometry_2d
 from .tessellation import laguerre_pair_volumes
 
 VOLUMES = ("polygon", "tessellation")
 
 
+class RevFields(NamedTuple):
+    """The averages of every REV (R rows; 2-d: P = 1, M, M̄, kappa as (R, 1, D))."""
+
+    T: np.ndarray  # (R, D, D) eq. (17)
+    M: np.ndarray  # (R, P, D)
+    Mb: np.ndarray  # (R, P, D)
+    eps: np.ndarray  # (R, D, D) eq. (19)
+    kap: np.ndarray  # (R, P, D)
+    phib: np.ndarray  # (R, P)
+    resf: np.ndarray  # (R,) eq. (9)
+    resm: np.ndarray  # (R,) eq. (10)
+
+
+@njit(cache=True, inline="always")
+def _branch(rel, q, X):
+    """X = x^(i) - x_c of member slot q (its position from the centre particle); returns
+    |X|."""
+    Xn = 0.0
+    for k in range(rel.shape[1]):
+        X[k] = rel[q, k]
+        Xn += X[k] * X[k]
+    return np.sqrt(Xn)
+
+
+@njit(cache=True, inline="always")
+def _cross_Xf(X, f, q, xf):
+    """xf = X x f[q] (2-d: its e3 component)."""
+    if X.shape[0] == 2:
+        xf[0] = X[0] * f[q, 1] - X[1] * f[q, 0]
+    else:
+        xf[0] = X[1] * f[q, 2] - X[2] * f[q, 1]
+        xf[1] = X[2] * f[q, 0] - X[0] * f[q, 2]
+        xf[2] = X[0] * f[q, 1] - X[1] * f[q, 0]
+
+
+@njit(cache=True, inline="always")
+def rev_stresses(r, mem, iV, T, M, Mb, X, xf):
+    """Eq. (17) of REV r: <T> = 1/V sum_B f (x) X, <M> = 1/V sum_B (X x f) (x) X,
+    <M̄> = 1/V sum_B m̄ (x) X over its boundary particles."""
+    D = X.shape[0]
+    P = M.shape[1]
+    for q in range(mem.start[r], mem.start[r] + mem.count[r]):
+        if not mem.bnd[q]:
+            continue
+        _branch(mem.rel, q, X)
+        _cross_Xf(X, mem.f, q, xf)
+        for k in range(D):
+            for j in range(D):
+                T[r, k, j] += mem.f[q, k] * X[j]
+        for k in range(P):
+            for j in range(D):
+                M[r, k, j] += xf[k] * X[j]
+                Mb[r, k, j] += mem.m[q, k] * X[j]
+    for k in range(D):
+        for j in range(D):
+            T[r, k, j] *= iV
+    for k in range(P):
+        for j in range(D):
+            M[r, k, j] *= iV
+            Mb[r, k, j] *= iV
+
+
+@njit(cache=True, inline="always")
+def rev_residuals(r, mem, resf, resm, X, xf, sf, sm):
+    """Eqs. (9)-(10) of REV r: |sum_B f| / sum_B |f| and |sum_B (X x f + m̄)| /
+    sum_B (|X| |f| + |m̄|), the normalised imbalance of its outer forces and moments."""
+    D = X.shape[0]
+    P = sm.shape[0]
+    sf[:] = 0.0
+    sm[:] = 0.0
+    nf = 0.0
+    nm = 0.0
+    for q in range(mem.start[r], mem.start[r] + mem.count[r]):
+        if not mem.bnd[q]:
+            continue
+        Xn = _branch(mem.rel, q, X)
+        _cross_Xf(X, mem.f, q, xf)
+        fn = 0.0
+        for k in range(D):
+            fn += mem.f[q, k] ** 2
+            sf[k] += mem.f[q, k]
+        mn_ = 0.0
+        for k in range(P):
+            sm[k] += xf[k] + mem.m[q, k]
+            mn_ += mem.m[q, k] ** 2
+        nf += np.sqrt(fn)
+        nm += Xn * np.sqrt(fn) + np.sqrt(mn_)
+    a2 = 0.0
+    for k in range(D):
+        a2 += sf[k] * sf[k]
+    b2 = 0.0
+    for k in range(P):
+        b2 += sm[k] * sm[k]
+    resf[r] = np.sqrt(a2) / nf if nf > 0.0 else 0.0
+    resm[r] = np.sqrt(b2) / nm if nm > 0.0 else 0.0
+
+
+@njit(cache=True, inline="always")
+def rev_kinematics(r, u, phi, mem, normal, weight, iV, eps, kap, phib):
+    """Eq. (19) of REV r: <eps> = 1/V_R (sum_B u (x) n + E.sum_R phi v_R), eps_ij =
+    u_i,j + e_ijk phi_k; <kappa> = 1/V_R sum_B phi (x) n; <phi> = sum_R phi v_R / V_R."""
+    D = u.shape[1]
+    P = phi.shape[1]
+    for q in range(mem.start[r], mem.start[r] + mem.count[r]):
+        i = mem.idx[q]
+        if mem.bnd[q]:
+            for k in range(D):
+                for j in range(D):
+                    eps[r, k, j] += u[i, k] * normal[q, j]
+            for k in range(P):
+                for j in range(D):
+                    kap[r, k, j] += phi[i, k] * normal[q, j]
+        for k in range(P):
+            phib[r, k] += phi[i, k] * weight[q]
+    for k in range(D):
+        for j in range(D):
+            eps[r, k, j] *= iV
+    for k in range(P):
+        phib[r, k] *= iV
+        for j in range(D):
+            kap[r, k, j] *= iV
+    # + E.<phi>: eps_ij += e_ijk phi_k
+    if D == 2:
+        eps[r, 0, 1] += phib[r, 0]
+        eps[r, 1, 0] -= phib[r, 0]
+    else:
+        eps[r, 0, 1] += phib[r, 2]
+        eps[r, 1, 0] -= phib[r, 2]
+        eps[r, 1, 2] += phib[r, 0]
+        eps[r, 2, 1] -= phib[r, 0]
+        eps[r, 2, 0] += phib[r, 1]
+        eps[r, 0, 2] -= phib[r, 1]
+
+
 @njit(cache=True)
-def rev_averages(x, u, phi, centres, start, count, idx, bnd, mf, mm, mn, mv, Vk, Vs, ok,
-                 T, M, Mb, eps, kap, phib, resf, resm):
-    """Output arrays must come in zeroed."""
-    D = x.shape[1]
+def rev_averages(u, phi, mem, normal, weight, V_stress, V_kin, ok, out):
+    """The fields of every REV r of the members mem (rev.Members; their boundary-measure
+    normals and Laguerre weights) into out (RevFields, zeroed on entry): stresses with the
+    volume V_stress[r], kinematics with V_kin[r] (the polygon/hull measure); NaN where not
+    ok[r]."""
+    D = u.shape[1]
     P = phi.shape[1]
     X = np.empty(D)
     xf = np.empty(P)
     sf = np.empty(D)
     sm = np.empty(P)
-    for r in range(centres.size):
+    T, M, Mb, eps, kap, phib, resf, resm = out
+    for r in range(ok.size):
         if not ok[r]:
-            for k in range(D):
-                for j in range(D):
-                    T[r, k, j] = np.nan
-                    eps[r, k, j] = np.nan
-            for k in range(P):
-                phib[r, k] = np.nan
-                for j in range(D):
-                    M[r, k, j] = np.nan
-                    Mb[r, k, j] = np.nan
-                    kap[r, k, j] = np.nan
+            for a in (T, eps):
+                a[r] = np.nan
+            for a in (M, Mb, kap):
+                a[r] = np.nan
+            phib[r] = np.nan
             resf[r] = np.nan
             resm[r] = np.nan
             continue
-        c = centres[r]
-        s = start[r]
-        sf[:] = 0.0
-        sm[:] = 0.0
-        nf = 0.0
-        nm = 0.0
-        for a in range(count[r]):
-            q = s + a
-            i = idx[q]
-            Xn = 0.0
-            for k in range(D):
-                X[k] = x[i, k] - x[c, k]
-                Xn += X[k] * X[k]
-            Xn = np.sqrt(Xn)
-            if bnd[q]:
-                if D == 2:
-                    xf[0] = X[0] * mf[q, 1] - X[1] * mf[q, 0]
-                else:
-                    xf[0] = X[1] * mf[q, 2] - X[2] * mf[q, 1]
-                    xf[1] = X[2] * mf[q, 0] - X[0] * mf[q, 2]
-                    xf[2] = X[0] * mf[q, 1] - X[1] * mf[q, 0]
-                fn = 0.0
-                for k in range(D):
-                    fn += mf[q, k] ** 2
-                    sf[k] += mf[q, k]
-                    for j in range(D):
-                        T[r, k, j] += mf[q, k] * X[j]           # eq. (17)
-                mn_ = 0.0
-                for k in range(P):
-                    sm[k] += xf[k] + mm[q, k]
-                    mn_ += mm[q, k] ** 2
-                    for j in range(D):
-                        M[r, k, j] += xf[k] * X[j]
-                        Mb[r, k, j] += mm[q, k] * X[j]
-                nf += np.sqrt(fn)
-                nm += Xn * np.sqrt(fn) + np.sqrt(mn_)
-                for k in range(D):
-                    for j in range(D):
-                        eps[r, k, j] += u[i, k] * mn[q, j]      # eq. (19), boundary sum
-                for k in range(P):
-                    for j in range(D):
-                        kap[r, k, j] += phi[i, k] * mn[q, j]
-            for k in range(P):
-                phib[r, k] += phi[i, k] * mv[q]
-        iVs = 1.0 / Vs[r]
-        iVk = 1.0 / Vk[r]
-        for k in range(D):
-            for j in range(D):
-                T[r, k, j] *= iVs
-                eps[r, k, j] *= iVk
-        for k in range(P):
-            phib[r, k] *= iVk
-            for j in range(D):
-                M[r, k, j] *= iVs
-                Mb[r, k, j] *= iVs
-                kap[r, k, j] *= iVk
-        # + E.<phi>: eps_ij += e_ijk phi_k
-        if D == 2:
-            eps[r, 0, 1] += phib[r, 0]
-            eps[r, 1, 0] -= phib[r, 0]
-        else:
-            eps[r, 0, 1] += phib[r, 2]
-            eps[r, 1, 0] -= phib[r, 2]
-            eps[r, 1, 2] += phib[r, 0]
-            eps[r, 2, 1] -= phib[r, 0]
-            eps[r, 2, 0] += phib[r, 1]
-            eps[r, 0, 2] -= phib[r, 1]
-        a2 = 0.0
-        for k in range(D):
-            a2 += sf[k] * sf[k]
-        b2 = 0.0
-        for k in range(P):
-            b2 += sm[k] * sm[k]
-        resf[r] = np.sqrt(a2) / nf if nf > 0.0 else 0.0   # eq. (9)
-        resm[r] = np.sqrt(b2) / nm if nm > 0.0 else 0.0   # eq. (10)
+        rev_stresses(r, mem, 1.0 / V_stress[r], T, M, Mb, X, xf)
+        rev_kinematics(r, u, phi, mem, normal, weight, 1.0 / V_kin[r], eps, kap, phib)
+        rev_residuals(r, mem, resf, resm, X, xf, sf, sm)
 
 
 def homogenise(x, radius, phi, pair, kind, force, point, *, u, phi_ref=None, d,
-               centres=None, thickness=1.0, volume="polygon", dissipation=None):
+               centres=None, thickness=1.0, volume="polygon", dissipation=None, box=None):
     """Homogenise one frame given as arrays (the core of the API, see __init__).
     `dissipation` (C,): frictional work per contact row (since the reference state); if
-    given, out["dissipation"] is the REV's density (dissipation.py)."""
+    given, out["dissipation"] is the REV's density (dissipation.py). `box`: (box_lo,
+    box_hi, periodic) of a periodic box (the dem.h5 root attributes): positions, levers,
+    displacements and the tessellation take minimum images along the periodic axes."""
     x = np.ascontiguousarray(x, dtype=np.float64)
     N, D = x.shape
     if volume not in VOLUMES:
@@ -151,8 +216,12 @@ def homogenise(x, radius, phi, pair, kind, force, point, *, u, phi_ref=None, d,
     point = np.ascontiguousarray(point, dtype=np.float64).reshape(-1, D)
     centres = np.arange(N) if centres is None else np.ascontiguousarray(centres, np.int64)
     h = float(thickness) if D == 2 else 1.0
-    lag = laguerre_pair_volumes(x, radius, h) if volume == "tessellation" else None
-    rev = build_revs(x, radius, pair, kind, force, point, centres, d, lag)
+    pbox = periodic_box(box, D, d)
+    if pbox is not None:
+        u = minimum_image(u, pbox[1])
+    lag = laguerre_pair_volumes(x, radius, h, pbox) if volume == "tessellation" else None
+    rev = build_revs(x, radius, pair, kind, force, point, centres, d, lag, pbox)
+    mem = Members(*(rev[k] for k in Members._fields))
     R = centres.size
     tot = rev["idx"].size
     mn = np.zeros((tot, D))
@@ -162,27 +231,19 @@ def homogenise(x, radius, phi, pair, kind, force, point, *, u, phi_ref=None, d,
     nb = np.zeros(R, np.int64)
     ok = np.zeros(R, np.bool_)
     if D == 2:
-        rev_geometry_2d(x, radius, centres, rev["start"], rev["count"], rev["idx"],
-                        rev["bnd"], mn, mv, Vk, cen, nb, ok)
+        rev_geometry_2d(x, radius, centres, mem, mn, mv, Vk, cen, nb, ok)
     else:
         _geometry_3d(x, radius, centres, rev, mn, mv, Vk, cen, nb, ok)
     Vpoly = Vk * h
     Vs = Vpoly if volume == "polygon" else rev["tess_volume"]
     ok &= Vs > 0.0
     P = phi2.shape[1]
-    T = np.zeros((R, D, D))
-    M = np.zeros((R, P, D))
-    Mb = np.zeros((R, P, D))
-    eps = np.zeros((R, D, D))
-    kap = np.zeros((R, P, D))
-    phib = np.zeros((R, P))
-    resf = np.zeros(R)
-    resm = np.zeros(R)
-    Vk_safe = np.where(ok, Vk, 1.0)
-    Vs_safe = np.where(ok, Vs, 1.0)
-    rev_averages(x, u, phi2, centres, rev["start"], rev["count"], rev["idx"], rev["bnd"],
-                 rev["f"], rev["m"], mn, mv, Vk_safe, Vs_safe, ok, T, M, Mb, eps, kap,
-                 phib, resf, resm)
+    fields = RevFields(np.zeros((R, D, D)), np.zeros((R, P, D)), np.zeros((R, P, D)),
+                       np.zeros((R, D, D)), np.zeros((R, P, D)), np.zeros((R, P)),
+                       np.zeros(R), np.zeros(R))
+    rev_averages(u, phi2, mem, mn, mv, np.where(ok, Vs, 1.0), np.where(ok, Vk, 1.0), ok,
+                 fields)
+    T, M, Mb, eps, kap, phib, resf, resm = fields
     if D == 2:
         M, Mb, kap = M[:, 0, :], Mb[:, 0, :], kap[:, 0, :]
     out = dict(centre=centres, x=cen, x_centre=x[centres].copy(),
@@ -199,11 +260,28 @@ def homogenise(x, radius, phi, pair, kind, force, point, *, u, phi_ref=None, d,
     return out
 
 
+def periodic_box(box, D: int, d: float):
+    """(box_lo, period) of a box (box_lo, box_hi, periodic) with a periodic axis, else None;
+    refused when an REV of radius d would hold a particle twice (d >= L/2)."""
+    if box is None:
+        return None
+    lo, hi, per = box
+    period = box_period(lo, hi, per)
+    if period.shape != (D,):
+        raise ConfigError("box", period.shape, f"box_lo, box_hi, periodic of length {D}")
+    if not np.any(period > 0):
+        return None
+    if np.any(period[period > 0] <= 2.0 * d):
+        raise ConfigError("rev_size", f"d = {d:.4g} mm", "an REV radius below half the "
+                          f"periodic box ({0.5 * period[period > 0].min():.4g} mm)")
+    return np.asarray(lo, np.float64).reshape(D), period
+
+
 def _geometry_3d(x, radius, centres, rev, mn, mv, Vk, cen, nb, ok):
     for r, c in enumerate(centres):
         s, n = rev["start"][r], rev["count"][r]
         ids = rev["idx"][s:s + n]
-        Pm = x[ids] - x[c]
+        Pm = rev["rel"][s:s + n]
         bnd = rev["bnd"][s:s + n]
         nb[r] = int(bnd.sum())
         cen[r] = x[c]

@@ -4,7 +4,9 @@ A file written by another DEM code works once it has this layout. Checked on ope
 format_version (dem-1.x; a bare 1.x is accepted too), `dim`, `/particles/radius`, `/frames`; per frame the
 arrays `x`, `phi`, `pair`, `force`, `point`, `kind`. Contact rows: `force` acts on
 `pair[:, 0]`, the opposite on `pair[:, 1]` when that id is >= 0 (a particle); kinds
-0 particle contact, 1 wall/platen, 2 membrane link, 3 pressure load.
+0 particle contact, 1 wall/platen, 2 membrane link, 3 pressure load. A periodic box is
+given by the root attributes `box_lo`, `box_hi` (D floats) and `periodic` (D flags 0/1;
+absent: no axis is periodic); the homogeniser then uses minimum images along those axes.
 """
 
 from __future__ import annotations
@@ -47,6 +49,7 @@ class DemFile:
     x0: np.ndarray
     frame_numbers: list[int]
     format_version: str
+    box: tuple | None = None   # (box_lo, box_hi, periodic) with a periodic axis, else None
 
     def read_frame(self, number: int) -> Frame:
         if number not in self.frame_numbers:
@@ -120,6 +123,7 @@ def open_dem(path: str | Path) -> DemFile:
         thickness = float(f.attrs.get("thickness", 2.0 * radius.mean() if N else 1.0))
         if dim == 2 and not (np.isfinite(thickness) and thickness > 0):
             raise ConfigError(f"{path}:thickness", thickness, "a positive number (2-d)")
+        box = _periodic_box(f, path, dim)
         if "frames" not in f or len(f["frames"]) == 0:
             raise ConfigError(f"{path}:/frames", None, "at least one stored frame")
         names = {}
@@ -129,9 +133,32 @@ def open_dem(path: str | Path) -> DemFile:
             except ValueError:
                 continue
     dem = DemFile(path, dim, thickness if dim == 2 else 1.0, radius, group, x0,
-                  sorted(names), fv)
+                  sorted(names), fv, box)
     dem._names = names
     return dem
+
+
+def _periodic_box(f, path, dim: int):
+    """(box_lo, box_hi, periodic) from the root attributes when some axis is periodic
+    (absent `periodic`: none is), validated; None otherwise."""
+    if "periodic" not in f.attrs:
+        return None
+    per = np.asarray(f.attrs["periodic"]).reshape(-1)
+    if per.shape != (dim,) or not np.all(np.isin(per, (0, 1))):
+        raise ConfigError(f"{path}:periodic", per.tolist(), f"{dim} flags 0 or 1")
+    if not per.any():
+        return None
+    box = []
+    for key in ("box_lo", "box_hi"):
+        b = np.asarray(f.attrs.get(key, []), dtype=np.float64).reshape(-1)
+        if b.shape != (dim,) or not np.all(np.isfinite(b)):
+            raise ConfigError(f"{path}:{key}", b.tolist(), f"{dim} finite numbers (mm) with "
+                              "a periodic axis")
+        box.append(b)
+    if np.any(per.astype(bool) & ~(box[1] > box[0])):
+        raise ConfigError(f"{path}:box_hi", box[1].tolist(), f"> box_lo = {box[0].tolist()} "
+                          "along the periodic axes")
+    return box[0], box[1], per.astype(bool)
 
 
 def select_frames(dem: DemFile, spec: str) -> list[int]:

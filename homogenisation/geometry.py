@@ -259,10 +259,11 @@ def plane_facet_area(nk, ok, An, Ao, k, S, use, px, py, qx, qy):
 
 
 @njit(cache=True)
-def polytope_volume(An, Ao, S, use):
+def polytope_volume(An, Ao, S, use, areas):
     """Volume of the bounded convex polytope {A_l.y <= o_l, use[l]} (unit normals, S
     bounds it): V = 1/3 sum_k o_k |F_k| (divergence theorem, valid for any origin), and
-    the largest squared distance of a vertex from the origin."""
+    the largest squared distance of a vertex from the origin; the facet areas |F_k| into
+    areas (0 for the planes not used)."""
     V = 0.0
     R2 = 0.0
     cap = An.shape[0] + 8
@@ -271,8 +272,10 @@ def polytope_volume(An, Ao, S, use):
     qx = np.empty(cap)
     qy = np.empty(cap)
     for k in range(An.shape[0]):
+        areas[k] = 0.0
         if use[k]:
             a, r2 = plane_facet_area(An[k], Ao[k], An, Ao, k, S, use, px, py, qx, qy)
+            areas[k] = a
             V += Ao[k] * a
             R2 = max(R2, r2)
     return V / 3.0, R2
@@ -293,6 +296,7 @@ def laguerre_weights_3d(P, r, Hn, Ho, weights):
     An = np.empty((L, 3))
     Ao = np.empty(L)
     use = np.empty(L, np.bool_)
+    areas = np.empty(L)
     S = 0.0
     rmax = 0.0
     for i in range(n):
@@ -322,7 +326,7 @@ def laguerre_weights_3d(P, r, Hn, Ho, weights):
         for l in range(L):
             use[l] = Ao[l] <= near
         while True:
-            V, R2 = polytope_volume(An, Ao, S, use)
+            V, R2 = polytope_volume(An, Ao, S, use, areas)
             R = np.sqrt(R2) * (1.0 + 1e-9) + 1e-12 * S
             added = False
             for l in range(L):

@@ -80,7 +80,7 @@ def run(dem_h5, out, rev_size=1.0, frames="all", centres="all", grid=None,
             res = homogenise(fr.x, dem.radius, fr.phi, fr.pair, fr.kind, fr.force, fr.point,
                              u=fr.x - x_ref, phi_ref=phi_ref, d=d, centres=ids,
                              thickness=dem.thickness, volume=volume,
-                             dissipation=work_since(fr, ref))
+                             dissipation=work_since(fr, ref), box=dem.box)
             res.pop("_members")
             res.update(derived_fields(res))
             g = f.create_group(f"frames/{num:06d}")

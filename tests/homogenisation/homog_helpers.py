@@ -63,6 +63,79 @@ def random_packing(n, dim, seed=0, ratio=2.0, fraction=None, iters=400):
     return x - box / 2, r
 
 
+def periodic_random_packing(n, dim, seed=0, ratio=2.0, fraction=0.5, iters=400):
+    """random_packing in a periodic box [0, L)^dim (overlaps removed between nearest
+    images): returns (x, radius, L)."""
+    rng = np.random.default_rng(seed)
+    r = rng.uniform(1.0, ratio, n)
+    r *= 0.5 / r.mean()
+    vol = (np.pi * r ** 2).sum() if dim == 2 else (4 / 3 * np.pi * r ** 3).sum()
+    L = (vol / fraction) ** (1.0 / dim)
+    x = rng.uniform(0, L, (n, dim))
+    for _ in range(iters):
+        x = np.mod(x, L)
+        pairs = cKDTree(x, boxsize=L).query_pairs(2 * r.max(), output_type="ndarray")
+        a, b = pairs[:, 0], pairs[:, 1]
+        e = x[a] - x[b]
+        e -= L * np.rint(e / L)
+        dist = np.linalg.norm(e, axis=1)
+        ov = r[a] + r[b] - dist
+        hit = ov > 0
+        if not hit.any() or ov.max() < 1e-3:
+            break
+        push = (0.5 * ov[hit] / np.maximum(dist[hit], 1e-12))[:, None] * e[hit]
+        dx = np.zeros_like(x)
+        np.add.at(dx, a[hit], push)
+        np.add.at(dx, b[hit], -push)
+        x += dx
+    return np.mod(x, L), r, L
+
+
+# (particles, solid fraction, simulated time) of periodic_dem_h5 in test_homog_periodic and
+# benchmarks/homog_rev_accuracy: a box of ~27 (2-d) / ~13 (3-d) mean diameters, wider than
+# twice the REV radius of 6 diameters; jammed (above random close packing), so that the
+# relaxed contacts carry a pressure
+PERIODIC_CASES = {2: (800, 0.86, 6e-3), 3: (2600, 0.66, 6e-3)}
+
+
+def periodic_dem_h5(dim, out, n, fraction, duration, seed=11):
+    """An equilibrated periodic packing from the DEM: periodic_random_packing (size ratio
+    1.5, mean diameter 1 mm) relaxed by a periodic file scene run through `python -m dem`
+    (paper law, Table-1 springs, a dashpot at ~0.3 of critical, mu = 0.3) for `duration`
+    seconds. Returns (path of dem.h5, the CompletedProcess)."""
+    import os
+    import subprocess
+    import sys
+
+    x, r, L = periodic_random_packing(n, dim, seed=seed, ratio=1.5, fraction=fraction)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    np.savetxt(out / "grains.csv", np.column_stack([x, r]), delimiter=",",
+               header=",".join([*"xyz"[:dim], "radius"]), comments="")
+    (out / "scene.toml").write_text(f"""scene = "file"
+dim = {dim}
+[material]
+E_n = 1.0e4
+E_t = 1.0e2
+D_n = 5.0e-4
+mu0 = 0.3
+mu = 0.3
+[file]
+particles = "grains.csv"
+duration = {duration}
+n_frames = 1
+periodic = [{", ".join(["true"] * dim)}]
+box_lo = [{", ".join(["0.0"] * dim)}]
+box_hi = [{", ".join([repr(float(L))] * dim)}]
+""")
+    root = Path(__file__).resolve().parents[2]
+    env = dict(os.environ, PYTHONPATH=str(root), NUMBA_NUM_THREADS="1")
+    res = subprocess.run([sys.executable, "-m", "dem", "run", str(out / "scene.toml"),
+                          "--out", str(out / "run"), "--no-progress"], capture_output=True,
+                         text=True, env=env, cwd=root, timeout=3600)
+    return out / "run" / "dem.h5", res
+
+
 def near_contacts(x, radius, gap=0.05):
     """Particle 'contacts' for the synthetic packings: pairs whose surfaces are closer than
     `gap` x mean diameter; the contact point halfway across the gap."""
