@@ -6,10 +6,13 @@ import json
 import os
 import platform
 import statistics
+import tempfile
 import time
 from pathlib import Path
 
 RESULTS = Path(__file__).resolve().parent / "results"
+# the peer scene files (benchmarks/dem_peers.py writes them)
+PEER_DATA = Path(tempfile.gettempdir()) / "dem-peers-data"
 
 
 LOADS: list[float] = []  # 1-min load averages sampled during the run (sample_load)

@@ -52,7 +52,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks.dem_common import sample_load, write_results  # noqa: E402
+from benchmarks.dem_common import PEER_DATA, sample_load, write_results  # noqa: E402
 from dem.contact_laws import ContactParams  # noqa: E402
 from dem.engine import Simulation  # noqa: E402
 from dem.particles import Particles  # noqa: E402
@@ -210,7 +210,7 @@ def main(argv=None):
     ap.add_argument("--laws", nargs="+", default=["paper", "restitution"],
                     choices=["paper", "restitution"])
     ap.add_argument("--no-peers", action="store_true")
-    ap.add_argument("--data", default="/tmp/dem-peers-data")
+    ap.add_argument("--data", default=str(PEER_DATA))
     ap.add_argument("--name", default="dem_peers", help="results file name")
     args = ap.parse_args(argv)
     data_dir = Path(args.data)

@@ -35,12 +35,12 @@ from numba import njit, prange
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks.dem_common import sample_load, write_results  # noqa: E402
+from benchmarks.dem_common import PEER_DATA, sample_load, write_results  # noqa: E402
 from benchmarks.dem_peers import STEPS, make_sim  # noqa: E402
 from dem.contact_laws import particle_contact_forces  # noqa: E402
 from dem.integrator import Kicks, gather_kicks  # noqa: E402
 
-DATA = Path("/tmp/dem-peers-data")
+DATA = PEER_DATA
 
 
 @njit(cache=True)

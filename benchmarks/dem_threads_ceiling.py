@@ -24,9 +24,9 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks.dem_common import sample_load, write_results  # noqa: E402
+from benchmarks.dem_common import PEER_DATA, sample_load, write_results  # noqa: E402
 
-DATA = Path("/tmp/dem-peers-data")
+DATA = PEER_DATA
 CHILD = """
 import json, sys
 sys.path.insert(0, {root!r})

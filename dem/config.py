@@ -11,6 +11,7 @@ Units: mm, N, s, tonne (stress N/mm² = MPa, density t/mm³).
 from __future__ import annotations
 
 import copy
+import math
 from pathlib import Path
 
 from common.config import ConfigError, check_choice, check_number, deep_merge, get, load_toml
@@ -91,6 +92,9 @@ DEFAULTS: dict = {
         "gravity": [0.0, 0.0, 0.0],
         "n_frames": 20,
         "thickness": 0.0,        # 2-d out-of-plane h; 0 = mean diameter
+        "periodic": [False, False, False],  # periodic axes (x, y, z) of the box
+        "box_lo": [],            # mm, the box (needed with a periodic axis)
+        "box_hi": [],
     },
 }
 
@@ -228,7 +232,31 @@ def _validate_file_scene(cfg: dict, dim: int) -> None:
     if (not isinstance(g, list) or len(g) not in (dim, 3)
             or not all(isinstance(c, int | float) and not isinstance(c, bool) for c in g)):
         raise ConfigError("file.gravity", g, f"a list of {dim} numbers (mm/s²)")
+    _validate_box(cfg, dim)
     _validate_output(cfg)
+
+
+def _validate_box(cfg: dict, dim: int) -> None:
+    """file.periodic: dim (or 3) booleans; with a periodic axis, file.box_lo/box_hi: dim
+    numbers each, hi > lo along the periodic axes."""
+    fc = cfg["file"]
+    per = fc["periodic"]
+    if (not isinstance(per, list) or len(per) not in (dim, 3)
+            or not all(isinstance(c, bool) for c in per)):
+        raise ConfigError("file.periodic", per, f"a list of {dim} booleans (periodic axes)")
+    if not any(per[:dim]):
+        return
+    for key in ("box_lo", "box_hi"):
+        b = fc[key]
+        if (not isinstance(b, list) or len(b) != dim or not all(
+                isinstance(c, int | float) and not isinstance(c, bool) and math.isfinite(c)
+                for c in b)):
+            raise ConfigError(f"file.{key}", b, f"a list of {dim} finite numbers (mm) with a "
+                              "periodic axis")
+    for k in range(dim):
+        if per[k] and not fc["box_hi"][k] > fc["box_lo"][k]:
+            raise ConfigError(f"file.box_hi[{k}]", fc["box_hi"][k],
+                              f"> file.box_lo[{k}] = {fc['box_lo'][k]} (a periodic axis)")
 
 
 def public(cfg: dict) -> dict:

@@ -35,8 +35,8 @@ all contacts is accumulated per particle (the row owner), work (N, 2), so a list
 has nothing to carry for the energy balance.
 
 Per contact, pairs and walls share the steps: overlap and normal (eq. 2), the velocity of
-the contact point (contact_point_velocity), the law (contact_force: eqs. 4-7), the
-history (store_history, end_contact) and the moments (n_cross); a wall is the pair with
+the contact point (contact_point_velocity), the law with its history (contact_law:
+eqs. 4-7; end_contact when it opens) and the moments (n_cross); a wall is the pair with
 r_j -> inf, v_j its velocity and omega_j = 0.
 """
 
@@ -48,6 +48,8 @@ from typing import NamedTuple
 
 import numpy as np
 from numba import njit, prange
+
+from common.periodic import nearest_image
 
 from .integrator import CHUNK, ParticleArrays, Resultants, flat
 
@@ -271,58 +273,60 @@ def contact_point_velocity(DIM, dv0, dv1, dv2, W0, W1, W2, nx, ny, nz):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def contact_force(law, fw, tangential, damping, dt, update, rstar, mstar, delta, nx, ny,
-                  nz, vr0, vr1, vr2, vn, x0, x1, x2, state, fdp, wfric, wdamp):
-    """The law of one contact, pair or wall: the normal force (eq. 4, or the restitution
-    model) and, if tangential, the spring with its return map (eqs. 5-7) at the friction
-    coefficients fw x (mu0, mu) (fw: the wall's factor, 1 for pairs). In: the geometry
-    (r*, m*, delta, n, v_rel and v_n of contact_point_velocity), the history (xi, state,
-    dashpot force fdp) and the particle's work sums. Returns (f_n, f_t, xi, state, fdp,
-    frictional work of this step, the work sums)."""
-    E_n, E_t, D_n, mu0, mu, D_t, tsuji, c_damp, _ = law
+def contact_law(WALL, DIM, law, step, geometry, v_rel, mi, mass, j, wfr, w, k, state, xi, diss,
+                fdp, work):
+    """The law of one contact, pair or wall (WALL, a literal): the normal force (eq. 4, or
+    the restitution model), the dashpot work and, with friction, the tangential spring and
+    its return map (eqs. 5-7), with the history of slot k of the flat arrays state, xi,
+    diss, fdp updated. step = (dt, update, damping); geometry = (r*, delta, n);
+    v_rel = (v_rel, v_n) of contact_point_velocity; m* = m_i m_j/(m_i + m_j) with
+    m_j = mass[j] (a wall: m_i); the friction coefficients wfr[w] x (mu0, mu) at a wall;
+    work = the particle's (frictional, dashpot) work sums. Returns (f_n, f_t, work sums).
+    The operations keep the order the fast-math build was tuned and checked in with: its
+    re-association follows the order of the loads, and so do the bits."""
+    E_n, E_t, D_n, mu0, mu, D_t, tsuji, c_damp, friction = law
+    dt, update, damping = step
+    rstar, delta, nx, ny, nz = geometry
+    vr0, vr1, vr2, vn = v_rel
+    wfric, wdamp = work
+    g_t = D_t
     if tsuji:
+        if WALL:
+            mstar = mi
+        else:
+            mj = mass[j]
+            mstar = mi * mj / (mi + mj)
         f_n, f_s = tsuji_normal_force(E_n, c_damp, rstar, mstar, delta, -vn)
         g_t = c_damp * math.sqrt(E_t * mstar)
     else:
         f_n, f_s = hertz_normal_force(E_n, D_n, rstar, delta, -vn)
-        g_t = D_t
     if damping and update:
         # dashpot work with the trapezoid of the forces at both ends of the drift, which is
         # exactly the work velocity Verlet does
         fd = f_n - f_s
-        wdamp += 0.5 * (fdp + fd) * (-vn) * dt
-        fdp = fd
+        wdamp += 0.5 * (fdp[k] + fd) * (-vn) * dt
+        fdp[k] = fd
     ft0 = 0.0
     ft1 = 0.0
     ft2 = 0.0
     st = 1
-    wk = 0.0
-    if tangential:
+    fw = wfr[w] if WALL else 1.0  # the wall's factor on mu0, mu; 0: smooth, no tangential
+    if friction and fw > 0.0:
+        x2 = xi[DIM * k + 2] if DIM == 3 else 0.0
         x0, x1, x2, ft0, ft1, ft2, st, wk, wd = tangential_spring_force(
-            x0, x1, x2, nx, ny, nz, vr0 - vn * nx, vr1 - vn * ny, vr2 - vn * nz, f_n, E_t,
-            g_t, fw * mu0, fw * mu, dt, update, state)
+            xi[DIM * k], xi[DIM * k + 1], x2, nx, ny, nz, vr0 - vn * nx, vr1 - vn * ny,
+            vr2 - vn * nz, f_n, E_t, g_t, fw * mu0, fw * mu, dt, update, state[k])
         if update:
+            xi[DIM * k] = x0
+            xi[DIM * k + 1] = x1
+            if DIM == 3:
+                xi[DIM * k + 2] = x2
             if wk != 0.0:
+                diss[k] += wk
                 wfric += wk
             wdamp += wd
-    return f_n, ft0, ft1, ft2, x0, x1, x2, st, fdp, wk, wfric, wdamp
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def store_history(DIM, k, st, x0, x1, x2, fdp_k, wk, state, xi, diss, fdp, damping,
-                  tangential, update):
-    """The new history of contact slot k (flat arrays: a pair slot, or the (particle, wall)
-    slot i W + w)."""
-    if damping and update:
-        fdp[k] = fdp_k
-    if tangential and update:
-        xi[DIM * k] = x0
-        xi[DIM * k + 1] = x1
-        if DIM == 3:
-            xi[DIM * k + 2] = x2
-        if wk != 0.0:
-            diss[k] += wk
     state[k] = st
+    return f_n, ft0, ft1, ft2, wfric, wdamp
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -347,13 +351,15 @@ def n_cross(DIM, nx, ny, nz, ft0, ft1, ft2):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def chunk_contact_forces(DIM, c, p, law, fp, nl, hist, walls, whist, out, chunk_wf):
+def chunk_contact_forces(DIM, PERIODIC, c, p, law, fp, nl, hist, walls, whist, out, chunk_wf,
+                         period):
     """Forces and moments of the particles i of chunk c from their own slots (pairs
     (i, j > i) of the half list) and walls, plus gravity, into out.force/torque[i]; the
     work of those contacts into out.work[i] (frictional, dashpot), the chunk's wall forces
     into chunk_wf[c]. The second particle's share waits in the slot (fj, tqj) for the
-    gather. Flat arrays (flat()): element (i, d) at D i + d. DIM is a literal: each
-    dimension is compiled on its own and 2-d code carries no third component. The arrays
+    gather. Flat arrays (flat()): element (i, d) at D i + d. DIM and PERIODIC are literals:
+    each dimension is compiled on its own, 2-d code carries no third component, and only a
+    periodic box (period: its lengths, 0 along open axes) takes nearest images. The arrays
     are unpacked once per chunk: unpacking them per particle made the kernel 4x slower."""
     x, v, om, radius, mass = p.x, p.v, p.omega, p.radius, p.mass
     force, torque, work = out.force, out.torque, out.work
@@ -365,6 +371,7 @@ def chunk_contact_forces(DIM, c, p, law, fp, nl, hist, walls, whist, out, chunk_
     wp, wn, wv, wfr = walls.point, walls.normal, walls.velocity, walls.friction
     gravity, has_gravity, dt, update = fp
     damping = law.D_n > 0.0 or law.tsuji
+    step = (dt, update, damping)
     R = 1 if DIM == 2 else 3
     n = radius.shape[0]
     nw = chunk_wf.shape[1]
@@ -398,10 +405,15 @@ def chunk_contact_forces(DIM, c, p, law, fp, nl, hist, walls, whist, out, chunk_
             # overlap and normal, eq. (2)
             dx = xi0 - x[DIM * j]
             dy = xi1 - x[DIM * j + 1]
+            if PERIODIC:
+                dx = nearest_image(dx, period[0])
+                dy = nearest_image(dy, period[1])
             d2 = dx * dx + dy * dy
             dz = 0.0
             if DIM == 3:
                 dz = xi2 - x[DIM * j + 2]
+                if PERIODIC:
+                    dz = nearest_image(dz, period[2])
                 d2 += dz * dz
             rsum = ri + rj
             if d2 >= rsum * rsum:
@@ -421,24 +433,16 @@ def chunk_contact_forces(DIM, c, p, law, fp, nl, hist, walls, whist, out, chunk_
                 W0 = ai * wi0 + aj * om[R * j]
                 W1 = ai * wi1 + aj * om[R * j + 1]
                 W2 = ai * wi2 + aj * om[R * j + 2]
-                dv2 = vi2 - v[DIM * j + 2]
             else:
                 W0 = 0.0
                 W1 = 0.0
                 W2 = ai * wi0 + aj * om[R * j]
-                dv2 = 0.0
-            vr0, vr1, vr2, vn = contact_point_velocity(DIM, vi0 - v[DIM * j], vi1 - v[DIM * j + 1],
-                                                       dv2, W0, W1, W2, nx, ny, nz)
-            mstar = mi * mass[j] / (mi + mass[j]) if law.tsuji else 0.0
-            x0 = xi[DIM * s] if friction else 0.0
-            x1 = xi[DIM * s + 1] if friction else 0.0
-            x2 = xi[DIM * s + 2] if friction and DIM == 3 else 0.0
-            f_n, ft0, ft1, ft2, x0, x1, x2, st, fdp_s, wk, wfric, wdamp = contact_force(
-                law, 1.0, friction, damping, dt, update, rstar, mstar, delta, nx, ny, nz,
-                vr0, vr1, vr2, vn, x0, x1, x2, state[s] if friction else 1,
-                fdp[s] if damping and update else 0.0, wfric, wdamp)
-            store_history(DIM, s, st, x0, x1, x2, fdp_s, wk, state, xi, diss, fdp, damping,
-                          friction, update)
+            v_rel = contact_point_velocity(
+                DIM, vi0 - v[DIM * j], vi1 - v[DIM * j + 1],
+                vi2 - v[DIM * j + 2] if DIM == 3 else 0.0, W0, W1, W2, nx, ny, nz)
+            f_n, ft0, ft1, ft2, wfric, wdamp = contact_law(
+                False, DIM, law, step, (rstar, delta, nx, ny, nz), v_rel, mi, mass, j, wfr, 0,
+                s, state, xi, diss, fdp, (wfric, wdamp))
             incoming[j] = 1  # other threads may write the same 1 (benign)
             # force on i, its opposite on j; moments l x f_t with l_i = -ai n, l_j = +aj n
             f0 = f_n * nx + ft0
@@ -464,7 +468,7 @@ def chunk_contact_forces(DIM, c, p, law, fp, nl, hist, walls, whist, out, chunk_
         # --- walls: spheres of infinite radius (r* = r_i, m* = m_i, lever r_i - delta/2)
         for q in range(wrow[i], wrow[i + 1]):
             w = wnbr[q]
-            k = i * nw + w  # the (particle, wall) slot
+            k = i * nw + w  # the (particle, wall) slot of the flat wall history
             h = (xi0 - wp[w, 0]) * wn[w, 0] + (xi1 - wp[w, 1]) * wn[w, 1]
             if DIM == 3:
                 h += (xi2 - wp[w, 2]) * wn[w, 2]
@@ -476,30 +480,21 @@ def chunk_contact_forces(DIM, c, p, law, fp, nl, hist, walls, whist, out, chunk_
             nx = wn[w, 0]
             ny = wn[w, 1]
             nz = wn[w, 2] if DIM == 3 else 0.0
-            ai = ri - 0.5 * delta
+            ai = ri - 0.5 * delta  # the middle of the overlap: a pair's lever as r_j -> inf
             if DIM == 3:
                 W0 = ai * wi0
                 W1 = ai * wi1
                 W2 = ai * wi2
-                dv2 = vi2 - wv[w, 2]
             else:
                 W0 = 0.0
                 W1 = 0.0
                 W2 = ai * wi0
-                dv2 = 0.0
-            vr0, vr1, vr2, vn = contact_point_velocity(DIM, vi0 - wv[w, 0], vi1 - wv[w, 1],
-                                                       dv2, W0, W1, W2, nx, ny, nz)
-            fw = wfr[w]  # the wall's factor on mu0, mu; 0: smooth, no tangential force
-            tangential = friction and fw > 0.0
-            x0 = wxi[DIM * k] if tangential else 0.0
-            x1 = wxi[DIM * k + 1] if tangential else 0.0
-            x2 = wxi[DIM * k + 2] if tangential and DIM == 3 else 0.0
-            f_n, ft0, ft1, ft2, x0, x1, x2, st, fdp_k, wk, wfric, wdamp = contact_force(
-                law, fw, tangential, damping, dt, update, ri, mi, delta, nx, ny, nz, vr0,
-                vr1, vr2, vn, x0, x1, x2, wstate[k] if tangential else 1,
-                wfdp[k] if damping and update else 0.0, wfric, wdamp)
-            store_history(DIM, k, st, x0, x1, x2, fdp_k, wk, wstate, wxi, wdiss, wfdp,
-                          damping, tangential, update)
+            v_rel = contact_point_velocity(
+                DIM, vi0 - wv[w, 0], vi1 - wv[w, 1], vi2 - wv[w, 2] if DIM == 3 else 0.0, W0,
+                W1, W2, nx, ny, nz)
+            f_n, ft0, ft1, ft2, wfric, wdamp = contact_law(
+                True, DIM, law, step, (ri, delta, nx, ny, nz), v_rel, mi, mass, i, wfr, w, k,
+                wstate, wxi, wdiss, wfdp, (wfric, wdamp))
             f0 = f_n * nx + ft0
             f1 = f_n * ny + ft1
             fx += f0
@@ -532,7 +527,8 @@ def chunk_contact_forces(DIM, c, p, law, fp, nl, hist, walls, whist, out, chunk_
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _contact_forces_all(DIM, p, law, fp, nl, hist, walls, whist, out, chunk_wf):
+def _contact_forces_all(DIM, PERIODIC, p, law, fp, nl, hist, walls, whist, out, chunk_wf,
+                        period):
     """Threaded pass: every particle's own row; second-particle shares stay in the slots.
     The arrays of the chunks are flat views (flat()), made here, outside the loop."""
     pf = ParticleArrays(flat(p.x), flat(p.v), flat(p.omega), p.phi, p.quat, p.mass,
@@ -543,31 +539,49 @@ def _contact_forces_all(DIM, p, law, fp, nl, hist, walls, whist, out, chunk_wf):
                       flat(whist.f))
     of = Resultants(flat(out.force), flat(out.torque), flat(out.work))
     for c in prange(chunk_wf.shape[0]):
-        chunk_contact_forces(DIM, c, pf, law, fp, nl, hf, walls, whf, of, chunk_wf)
+        chunk_contact_forces(DIM, PERIODIC, c, pf, law, fp, nl, hf, walls, whf, of, chunk_wf,
+                             period)
+
+
+# The periodic build compiles only where a box is given: `period is None` is decided when
+# numba compiles (the branch for the other type is pruned), and the literal PERIODIC lets
+# LLVM drop the nearest-image code of the open build (the same bits as without it).
+_NO_PERIOD = np.zeros(3)
 
 
 @njit(cache=True, error_model="numpy", parallel=True, fastmath=FASTMATH)
-def _contact_forces_3d(p, law, fp, nl, hist, walls, whist, out, chunk_wf):
-    _contact_forces_all(3, p, law, fp, nl, hist, walls, whist, out, chunk_wf)
+def _contact_forces_3d(p, law, fp, nl, hist, walls, whist, out, chunk_wf, period):
+    if period is None:
+        _contact_forces_all(3, False, p, law, fp, nl, hist, walls, whist, out, chunk_wf,
+                            _NO_PERIOD)
+    else:
+        _contact_forces_all(3, True, p, law, fp, nl, hist, walls, whist, out, chunk_wf,
+                            period)
 
 
 @njit(cache=True, error_model="numpy", parallel=True, fastmath=FASTMATH)
-def _contact_forces_2d(p, law, fp, nl, hist, walls, whist, out, chunk_wf):
-    _contact_forces_all(2, p, law, fp, nl, hist, walls, whist, out, chunk_wf)
+def _contact_forces_2d(p, law, fp, nl, hist, walls, whist, out, chunk_wf, period):
+    if period is None:
+        _contact_forces_all(2, False, p, law, fp, nl, hist, walls, whist, out, chunk_wf,
+                            _NO_PERIOD)
+    else:
+        _contact_forces_all(2, True, p, law, fp, nl, hist, walls, whist, out, chunk_wf,
+                            period)
 
 
 @njit(cache=True, error_model="numpy")
-def particle_contact_forces(p, law, fp, nl, hist, walls, whist, out, chunk_wf):
+def particle_contact_forces(p, law, fp, nl, hist, walls, whist, out, chunk_wf, period):
     """Pass over all particles' own slots and walls: the forces of the particles p
     (ParticleArrays) from the law (LawParams) under fp (PassSettings), over the pair list nl
     (PairList) with its history and the walls (WallPlanes) with theirs, into out
     (Resultants) and the per-chunk wall forces chunk_wf; the second-particle shares go into
     the slots, gathered by integrator.gather_kicks. fp.update=False evaluates forces
-    without advancing the contact history."""
+    without advancing the contact history. period: the box lengths of a periodic box (0
+    along open axes), or None."""
     if p.x.shape[1] == 3:
-        _contact_forces_3d(p, law, fp, nl, hist, walls, whist, out, chunk_wf)
+        _contact_forces_3d(p, law, fp, nl, hist, walls, whist, out, chunk_wf, period)
     else:
-        _contact_forces_2d(p, law, fp, nl, hist, walls, whist, out, chunk_wf)
+        _contact_forces_2d(p, law, fp, nl, hist, walls, whist, out, chunk_wf, period)
 
 
 @njit(cache=True, error_model="numpy")
@@ -589,8 +603,9 @@ def wall_reactions(chunk_wf, wv, dt, wall_force):
 
 
 @njit(cache=True, error_model="numpy")
-def contact_elastic_energy(x, radius, first, nbr, hist, walls, whist, law):
-    """Hertz energy of every open contact plus 0.5 E_t |xi|^2 of its tangential spring."""
+def contact_elastic_energy(x, radius, first, nbr, hist, walls, whist, law, period):
+    """Hertz energy of every open contact plus 0.5 E_t |xi|^2 of its tangential spring
+    (period: the box lengths, 0 along open axes)."""
     e = 0.0
     dim = x.shape[1]
     state, xi = hist.state, hist.xi
@@ -604,7 +619,7 @@ def contact_elastic_energy(x, radius, first, nbr, hist, walls, whist, law):
         j = nbr[s]
         d2 = 0.0
         for k in range(dim):
-            d2 += (x[i, k] - x[j, k]) ** 2
+            d2 += nearest_image(x[i, k] - x[j, k], period[k]) ** 2
         delta = radius[i] + radius[j] - math.sqrt(d2)
         if delta > 0.0:
             e += hertz_energy(E_n, radius[i] * radius[j] / (radius[i] + radius[j]), delta)

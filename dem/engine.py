@@ -4,7 +4,9 @@ API contract: docs/contracts/dem_engine_api.md (the engine implements it, the bi
 uses it). No renames. Additions beyond the contract: `Simulation.invalidate()` (after
 changing positions or radii by hand), `Simulation.neighbour_builds`, `Simulation.dim`,
 `Simulation.max_overlap_ratio()`, `time_step_limits()` (the three limits before safety),
-energies()["potential_gravity"] (with gravity), `SERIAL_BELOW`, `serial_below()`.
+energies()["potential_gravity"] (with gravity), `SERIAL_BELOW`, `serial_below()`,
+`Simulation(..., box=walls.PeriodicBox(lo, hi, periodic))` (periodic axes: pairs interact
+through their nearest images, positions are not wrapped) and `Simulation.box`.
 Documentation of the law, the time-step rule (the explicit dashpot limit is 2 m/(lambda D_n),
 lambda = 6 / 8 for dense 2-d / 3-d packings) and the measured numbers: docs/dem_engine.md.
 
@@ -28,6 +30,8 @@ from typing import NamedTuple
 import numba
 import numpy as np
 from numba import njit
+
+from common.periodic import minimum_image
 
 from .contact_laws import (
     ContactParams,
@@ -55,7 +59,7 @@ from .integrator import (
 )
 from .neighbours import NeighbourList, PairList, transfer_history, wall_travel2
 from .particles import Particles
-from .walls import WallPlanes, Walls
+from .walls import PeriodicBox, WallPlanes, Walls
 
 # Assumed Poisson ratio for the Rayleigh time (E_n is a contact modulus E* = E/(2(1-nu^2))).
 NU_RAYLEIGH = 0.3
@@ -86,6 +90,7 @@ class StepArrays(NamedTuple):
     chunk_wf: np.ndarray  # (chunks, W, D) the wall forces summed per chunk
     wall_force: np.ndarray  # (W, D) force by the particles on each wall
     acc: np.ndarray  # (2,) t, work of the moving walls on the particles
+    period: np.ndarray | None  # (D,) lengths of a periodic box (0: open axis), or None
 
 
 class DivergenceError(RuntimeError):
@@ -147,7 +152,8 @@ def forces_and_kicks(integrate, drift, law, fp, a):
     complete (second particles included), and the walls' reactions; integrate: then the
     second half kick; drift: then the next step's first half kick and drift. Two passes
     over memory: the rows, then the gather with the kicks."""
-    particle_contact_forces(a.p, law, fp, a.nl, a.hist, a.walls, a.whist, a.out, a.chunk_wf)
+    particle_contact_forces(a.p, law, fp, a.nl, a.hist, a.walls, a.whist, a.out, a.chunk_wf,
+                            a.period)
     gather_kicks(integrate, drift, a.nl, a.hist, a.p, a.out, a.kicks, a.travel, fp.dt)
     a.acc[1] += wall_reactions(a.chunk_wf, a.walls.velocity, fp.dt, a.wall_force)
 
@@ -175,7 +181,7 @@ class Simulation:
     def __init__(self, particles: Particles, walls: Walls | None, params: ContactParams, *,
                  dt: float | None = None, dt_safety: float = 0.2, gravity=None,
                  thickness: float | None = None, skin: float | None = None,
-                 dt_check: bool = True):
+                 dt_check: bool = True, box: PeriodicBox | None = None):
         dim = particles.dim
         walls = Walls.empty(dim) if walls is None else walls
         if walls.dim != dim and walls.n > 0:
@@ -183,6 +189,9 @@ class Simulation:
         if walls.n == 0:
             walls = Walls.empty(dim)
         self.particles, self.walls, self.params = particles, walls, params
+        if box is not None and box.lo.shape != (dim,):
+            raise ValueError(f"box is {box.lo.size}-d; allowed: {dim}-d like the particles")
+        self.box = box if box is not None and np.any(box.periodic) else None
         if dt is None:
             dt = stable_time_step(particles, params, safety=dt_safety)
         elif dt_check:
@@ -208,7 +217,7 @@ class Simulation:
         self.step_count = 0
         self._acc = np.zeros(2)  # t, work done by moving walls on the particles
         self._work = np.zeros((n, 2))  # frictional, dashpot work of each particle's contacts
-        self._nl = NeighbourList(self.skin)
+        self._nl = NeighbourList(self.skin, self._box_view())
         self._nl.build(particles.x, particles.radius, walls.point, walls.normal)
         self._hist = empty_history(self._nl.nbr.size, dim, params.friction)
         self._whist = empty_wall_history(n, walls.n, dim, params.friction)
@@ -260,7 +269,20 @@ class Simulation:
             ParticleArrays(p.x, p.v, p.omega, p.phi, quat, p.mass, p.inertia, p.radius),
             Resultants(self.force, self.torque, self._work), Kicks(self._hm, self._hi),
             Travel(self._nl.x_build, r_build, self._cmax), self._nl.kernel_view, self._hist,
-            self.walls.kernel_view, self._whist, self._cwf, self.walls.force, self._acc)
+            self.walls.kernel_view, self._whist, self._cwf, self.walls.force, self._acc,
+            None if self.box is None else self.box.period)
+
+    def _box_view(self):
+        """(box_lo, period) of the periodic box, or None (neighbours.NeighbourList)."""
+        return None if self.box is None else (self.box.lo, self.box.period)
+
+    def _period_or_zero(self) -> np.ndarray:
+        return np.zeros(self.dim) if self.box is None else self.box.period
+
+    def _branch(self, i, j):
+        """x_i - x_j of the pairs (i, j), nearest images in a periodic box."""
+        d = self.particles.x[i] - self.particles.x[j]
+        return d if self.box is None else minimum_image(d, self.box.period)
 
     def _law(self) -> LawParams:
         return self.params.kernel_params()
@@ -351,7 +373,7 @@ class Simulation:
         s = np.nonzero(state)[0]
         i = self._nl.first[s]
         j = self._nl.nbr[s]
-        dx = p.x[i] - p.x[j]
+        dx = self._branch(i, j)
         dist = np.linalg.norm(dx, axis=1)
         nrm = dx / dist[:, None]
         delta = p.radius[i] + p.radius[j] - dist
@@ -383,7 +405,7 @@ class Simulation:
                               + np.sum(p.inertia * np.sum(p.omega**2, axis=1)))
         elastic = contact_elastic_energy(p.x, p.radius, self._nl.first, self._nl.nbr,
                                          self._hist, self.walls.kernel_view, self._whist,
-                                         prm.kernel_params())
+                                         prm.kernel_params(), self._period_or_zero())
         out = {
             "kinetic": kinetic,
             "elastic": float(elastic),
@@ -404,7 +426,7 @@ class Simulation:
         i, j = c["pair"][:, 0], c["pair"][:, 1]
         wall = j < 0
         jj = np.where(wall, 0, j)
-        dist = np.linalg.norm(p.x[i] - p.x[jj], axis=1)
+        dist = np.linalg.norm(self._branch(i, jj), axis=1)
         delta = np.where(wall, 0.0, p.radius[i] + p.radius[jj] - dist)
         rmin = np.where(wall, p.radius[i], np.minimum(p.radius[i], p.radius[jj]))
         if np.any(wall):
@@ -446,7 +468,7 @@ class Simulation:
         if s.size == 0:
             return
         i, j = self._nl.first[s], self._nl.nbr[s]
-        dist = np.linalg.norm(p.x[i] - p.x[j], axis=1)
+        dist = np.linalg.norm(self._branch(i, j), axis=1)
         delta = np.maximum(p.radius[i] + p.radius[j] - dist, 0.0)
         rstar = p.radius[i] * p.radius[j] / (p.radius[i] + p.radius[j])
         mstar = p.mass[i] * p.mass[j] / (p.mass[i] + p.mass[j])
@@ -479,6 +501,9 @@ class Simulation:
                   "nl_wp_build": self._nl.wp_build}
         if p.quat is not None:
             arrays["quat"] = p.quat
+        if self.box is not None:
+            arrays.update(box_lo=self.box.lo, box_hi=self.box.hi,
+                          box_periodic=self.box.periodic.astype(np.uint8))
         for k, a in self._hist._asdict().items():
             arrays["hist_" + k] = a
         for k, a in self._whist._asdict().items():
@@ -504,6 +529,8 @@ class Simulation:
                              f"contact history (friction = {saved_friction})")
         sim = cls.__new__(cls)
         sim.particles, sim.walls, sim.params = p, w, params
+        sim.box = (PeriodicBox(a["box_lo"], a["box_hi"], a["box_periodic"].astype(bool))
+                   if "box_lo" in a else None)
         sim.dt = float(a["dt"])
         sim.dt_check = bool(a["dt_check"])
         sim.gravity = a["gravity"]
@@ -514,7 +541,7 @@ class Simulation:
         sim.force, sim.torque = a["force"], a["torque"]
         sim.step_count = int(a["step_count"])
         sim._acc, sim._work = a["acc"], a["work"]
-        nl = NeighbourList(sim.skin)
+        nl = NeighbourList(sim.skin, sim._box_view())
         nl.set_pairs(a["nl_row"], a["nl_nbr"], a["nl_wrow"], a["nl_wnbr"])
         nl.x_build, nl.r_build = a["nl_x_build"], a["nl_r_build"]
         nl.wp_build = a["nl_wp_build"]

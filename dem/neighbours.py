@@ -7,6 +7,12 @@ guarantees no contact is missed in between.
 Walls: each particle keeps the walls closer than r_i + skin; a wall that travels more than
 skin/2 (a platen) also triggers a rebuild.
 
+Periodic boxes (walls.PeriodicBox): along a periodic axis the grid holds a whole number of
+cells over the box, particles are binned by their position wrapped into the box and
+distances are those of the nearest images; the positions themselves are never wrapped (the
+force kernel takes nearest images too). A box must be longer than 2 (2 r_max + skin), so
+that a neighbour has one image within reach.
+
 Polydispersity (size ratio 10 and more): the cell size comes from the mean diameter, and
 each pair is searched for by its LARGER particle only, over the cells within its own reach
 2 r_i + skin (ties broken by index). A small grain therefore scans only nearby cells while
@@ -27,6 +33,8 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit, prange
 
+from common.periodic import minimum_image, nearest_image, wrap_into_box
+
 
 class PairList(NamedTuple):
     """The neighbour list as the force and gather kernels read it (INDEX entries)."""
@@ -41,25 +49,33 @@ class PairList(NamedTuple):
 
 
 @njit(cache=True, error_model="numpy")
-def _cell_grid(x, h, n_max_cells):
+def _cell_grid(x, h, n_max_cells, box_lo, period):
+    """Origin, cell counts and widths of the grid: cells of width h over the cloud, or a
+    whole number of cells of width >= h over the box along a periodic axis (period > 0)."""
     n, dim = x.shape
     lo = np.empty(dim)
     nc = np.empty(dim, np.int64)
+    hc = np.empty(dim)
     for d in range(dim):
-        lo[d] = x[:, d].min()
+        lo[d] = box_lo[d] if period[d] > 0.0 else x[:, d].min()
     while True:
         total = 1
         for d in range(dim):
-            nc[d] = int((x[:, d].max() - lo[d]) / h) + 1
+            if period[d] > 0.0:
+                nc[d] = max(int(period[d] / h), 1)
+                hc[d] = period[d] / nc[d]
+            else:
+                nc[d] = int((x[:, d].max() - lo[d]) / h) + 1
+                hc[d] = h
             total *= nc[d]
         if total <= n_max_cells:
             break
         h *= 1.26  # a sparse cloud: coarser cells keep the grid O(N)
-    return lo, nc, h
+    return lo, nc, hc
 
 
 @njit(cache=True, error_model="numpy")
-def _bin_particles(x, lo, nc, h):
+def _bin_particles(x, lo, nc, hc):
     """Counting sort of particles into cells (particles in index order within a cell)."""
     n, dim = x.shape
     total = 1
@@ -69,7 +85,7 @@ def _bin_particles(x, lo, nc, h):
     for i in range(n):
         c = 0
         for d in range(dim - 1, -1, -1):
-            k = min(max(int((x[i, d] - lo[d]) / h), 0), nc[d] - 1)
+            k = min(max(int((x[i, d] - lo[d]) / hc[d]), 0), nc[d] - 1)
             c = c * nc[d] + k
         cell[i] = c
     start = np.zeros(total + 1, np.int64)
@@ -85,10 +101,23 @@ def _bin_particles(x, lo, nc, h):
     return start, order
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _cell_span(xd, reach, lo, nc, hc, L):
+    """The cells within reach of the coordinate xd along an axis: clipped to the grid, or
+    (periodic, L > 0) unclipped, to be taken modulo nc, and at most nc of them."""
+    k_lo = int(math.floor((xd - reach - lo) / hc))
+    k_hi = int(math.floor((xd + reach - lo) / hc))
+    if L > 0.0:
+        return k_lo, min(k_hi, k_lo + nc - 1)
+    return min(max(k_lo, 0), nc - 1), min(max(k_hi, 0), nc - 1)
+
+
 @njit(cache=True, error_model="numpy", parallel=True)
-def _search(x, radius, skin, lo, nc, h, start, order, count, out_first, out_j, fill):
+def _search(x, radius, skin, lo, nc, hc, period, start, order, count, out_first, out_j,
+            fill):
     """For every particle i, the partners j it owns (r_j < r_i, or equal radii and j > i)
-    within r_i + r_j + skin. Pass 1 (fill=False) counts, pass 2 writes at out_first[i]."""
+    within r_i + r_j + skin (nearest images along periodic axes). Pass 1 (fill=False)
+    counts, pass 2 writes at out_first[i]."""
     n, dim = x.shape
     for i in prange(n):
         ri = radius[i]
@@ -96,14 +125,16 @@ def _search(x, radius, skin, lo, nc, h, start, order, count, out_first, out_j, f
         lo_k = np.zeros(3, np.int64)
         hi_k = np.zeros(3, np.int64)
         for d in range(dim):
-            lo_k[d] = min(max(int(math.floor((x[i, d] - reach - lo[d]) / h)), 0), nc[d] - 1)
-            hi_k[d] = min(max(int(math.floor((x[i, d] + reach - lo[d]) / h)), 0), nc[d] - 1)
+            lo_k[d], hi_k[d] = _cell_span(x[i, d], reach, lo[d], nc[d], hc[d], period[d])
         cnt = 0
         pos = out_first[i] if fill else 0
         k2_hi = hi_k[2] if dim == 3 else 0
-        for k2 in range(lo_k[2] if dim == 3 else 0, k2_hi + 1):
-            for k1 in range(lo_k[1], hi_k[1] + 1):
-                for k0 in range(lo_k[0], hi_k[0] + 1):
+        for k2_ in range(lo_k[2] if dim == 3 else 0, k2_hi + 1):
+            k2 = k2_ % nc[2] if dim == 3 else 0
+            for k1_ in range(lo_k[1], hi_k[1] + 1):
+                k1 = k1_ % nc[1]
+                for k0_ in range(lo_k[0], hi_k[0] + 1):
+                    k0 = k0_ % nc[0]
                     c = (k2 * nc[1] + k1) * nc[0] + k0 if dim == 3 else k1 * nc[0] + k0
                     for p in range(start[c], start[c + 1]):
                         j = order[p]
@@ -112,7 +143,7 @@ def _search(x, radius, skin, lo, nc, h, start, order, count, out_first, out_j, f
                             continue
                         d2 = 0.0
                         for d in range(dim):
-                            d2 += (x[i, d] - x[j, d]) ** 2
+                            d2 += nearest_image(x[i, d] - x[j, d], period[d]) ** 2
                         cut = ri + rj + skin
                         if d2 < cut * cut:
                             if fill:
@@ -174,21 +205,26 @@ def transpose(n, row, nbr):
     return tr_row, tr_slot
 
 
-def build_pairs(x, radius, skin):
-    """Half neighbour list (row, nbr) of all pairs closer than r_i + r_j + skin."""
+def build_pairs(x, radius, skin, box=None):
+    """Half neighbour list (row, nbr) of all pairs closer than r_i + r_j + skin; box:
+    (box_lo, period) of a periodic box (nearest images; positions need not lie in it)."""
     x = np.ascontiguousarray(x, dtype=np.float64)
-    n = x.shape[0]
+    n, dim = x.shape
     if n == 0:
         return np.zeros(1, np.int64), np.zeros(0, np.int64)
+    period = np.zeros(dim) if box is None else np.asarray(box[1], np.float64)
+    box_lo = np.zeros(dim) if box is None else np.asarray(box[0], np.float64)
+    if np.any(period > 0.0):
+        x = wrap_into_box(x, box_lo, period)  # binned in the box
     h = 2.0 * float(np.mean(radius)) + skin
-    lo, nc, h = _cell_grid(x, h, 4 * n + 64)
-    start, order = _bin_particles(x, lo, nc, h)
+    lo, nc, hc = _cell_grid(x, h, 4 * n + 64, box_lo, period)
+    start, order = _bin_particles(x, lo, nc, hc)
     count = np.zeros(n, np.int64)
-    _search(x, radius, skin, lo, nc, h, start, order, count, count, count, False)
+    _search(x, radius, skin, lo, nc, hc, period, start, order, count, count, count, False)
     own_first = np.zeros(n + 1, np.int64)
     np.cumsum(count, out=own_first[1:])
     own_j = np.empty(own_first[n], np.int64)
-    _search(x, radius, skin, lo, nc, h, start, order, count, own_first, own_j, True)
+    _search(x, radius, skin, lo, nc, hc, period, start, order, count, own_first, own_j, True)
     return _canonical_rows(n, own_first, own_j)
 
 
@@ -275,13 +311,15 @@ def wall_travel2(wp, wp_build):
     return m
 
 
-def brute_force_pairs(x, radius, skin):
-    """Reference O(N^2) pair set (P, 2), i < j, sorted: for tests only."""
+def brute_force_pairs(x, radius, skin, period=None):
+    """Reference O(N^2) pair set (P, 2), i < j, sorted (nearest images along the axes of
+    period > 0): for tests only."""
     x = np.asarray(x, dtype=np.float64)
     n = x.shape[0]
+    period = np.zeros(x.shape[1]) if period is None else period
     out = []
     for i in range(n - 1):
-        d = np.linalg.norm(x[i + 1:] - x[i], axis=1)
+        d = np.linalg.norm(minimum_image(x[i + 1:] - x[i], period), axis=1)
         j = np.nonzero(d < radius[i] + radius[i + 1:] + skin)[0] + i + 1
         out.append(np.stack([np.full(j.size, i), j], axis=1))
     if not out:
@@ -296,12 +334,14 @@ INDEX = np.uint32
 
 
 class NeighbourList:
-    """Half Verlet list with skin; rebuilt when max travel > skin/2."""
+    """Half Verlet list with skin; rebuilt when max travel > skin/2. box: (box_lo, period)
+    of a periodic box (nearest images), None for none."""
 
-    def __init__(self, skin: float):
+    def __init__(self, skin: float, box=None):
         if not skin > 0:
             raise ValueError(f"skin = {skin!r}; allowed: > 0")
         self.skin = float(skin)
+        self.box = box
         self.n_builds = 0
         self.row = np.zeros(1, INDEX)
         self.nbr = np.zeros(0, INDEX)
@@ -321,7 +361,13 @@ class NeighbourList:
             wall_point = wall_normal = np.zeros((0, dim))
         wrow, wnbr = wall_candidates(x, radius, wall_point, wall_normal, self.skin)
         self.wp_build = wall_point.copy()
-        self.set_pairs(*build_pairs(x, radius, self.skin), wrow, wnbr)
+        if self.box is not None:
+            L = self.box[1][self.box[1] > 0.0].min()
+            reach = 2.0 * float(radius.max()) + self.skin
+            if not L > 2.0 * reach:
+                raise ValueError(f"periodic box length {L:.6g} mm; allowed: > 2 (2 r_max + "
+                                 f"skin) = {2.0 * reach:.6g} mm (one image per neighbour)")
+        self.set_pairs(*build_pairs(x, radius, self.skin, self.box), wrow, wnbr)
         self.x_build = x.copy()
         self.r_build = radius.copy()
         self.n_builds += 1

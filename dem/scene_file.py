@@ -7,6 +7,10 @@ Particles, CSV with a header (one row per grain) or HDF5 datasets of the same na
 Walls (optional), CSV: px, py, [pz], nx, ny, [nz], [vx, vy, [vz]], [kind] (0 fixed, 1 platen),
     the normal pointing into the domain; or an HDF5 group `walls` with point, normal,
     velocity, kind in the particles file.
+Periodic box (optional): file.periodic (one boolean per axis), file.box_lo, file.box_hi
+(mm): pairs interact through their nearest images along the periodic axes (longer than
+2 (2 r_max + skin)); positions are not wrapped; dem.h5 carries the box as the root
+attributes box_lo, box_hi, periodic.
 The contact law is the scene's [material] (one law per scene). The run lasts
 file.duration seconds at file.dt (0: the engine's stable step) with file.gravity, writes
 file.n_frames frames to dem.h5 and a history of energies and total momenta.
@@ -127,7 +131,7 @@ def load_scene(cfg: dict):
     from dem.biaxial import contact_params
     from dem.engine import Simulation
     from dem.particles import Particles
-    from dem.walls import Walls
+    from dem.walls import PeriodicBox, Walls
 
     dim = cfg["dim"]
     fc = cfg["file"]
@@ -140,11 +144,29 @@ def load_scene(cfg: dict):
     if len(w["point"]):
         walls.velocity[:] = w["velocity"]
     h = fc["thickness"] or float(2 * p["radius"].mean())
+    per = np.asarray(fc["periodic"][:dim], dtype=bool)
+    box = PeriodicBox(fc["box_lo"], fc["box_hi"], per) if per.any() else None
+    if box is not None:
+        skin = 0.1 * float(p["radius"].mean())   # the engine's default skin
+        need = 2.0 * (2.0 * float(p["radius"].max()) + skin)
+        for k in np.nonzero(per)[0]:
+            if not box.hi[k] - box.lo[k] > need:
+                raise ConfigError(f"file.box_hi[{k}]", fc["box_hi"][k], f"a periodic box "
+                                  f"longer than 2 (2 r_max + skin) = {need:.4g} mm along axis "
+                                  f"{k} (file.box_lo[{k}] = {fc['box_lo'][k]})")
     sim = Simulation(parts, walls, contact_params(cfg), dt=fc["dt"] or None,
                      dt_safety=cfg["loading"]["dt_safety"],
                      gravity=g if np.any(g != 0) else None,
-                     thickness=h if dim == 2 else None)
+                     thickness=h if dim == 2 else None, box=box)
     return sim, h
+
+
+def box_attrs(sim) -> dict:
+    """The dem.h5 root attributes of a periodic box (box_lo, box_hi, periodic), or none."""
+    if sim.box is None:
+        return {}
+    return {"box_lo": sim.box.lo, "box_hi": sim.box.hi,
+            "periodic": sim.box.periodic.astype(np.uint8)}
 
 
 def momenta(sim) -> tuple[np.ndarray, np.ndarray]:
@@ -201,7 +223,8 @@ class SceneRun:
                                 walls={"id": [-(k + 1) for k in range(nw)],
                                        "kind": ["platen" if k == 1 else "wall"
                                                 for k in self.sim.walls.kind]},
-                                attrs={"scene": "file", "dt": self.sim.dt}, resume=resume)
+                                attrs={"scene": "file", "dt": self.sim.dt, **box_attrs(self.sim)},
+                                resume=resume)
 
     @classmethod
     def from_checkpoint(cls, meta: dict, groups: dict, out_dir, progress=None) -> SceneRun:

@@ -1,4 +1,5 @@
-"""Rigid infinite planes: fixed walls and displacement-controlled platens (DESIGN.md §3).
+"""Boundaries: rigid infinite planes (fixed walls and displacement-controlled platens,
+DESIGN.md §3) and periodic box axes.
 
 A wall is a point on the plane and the unit normal pointing into the domain. Wall w
 translates by velocity[w]*dt every step; its id in contact lists is -(w+1). The contact law
@@ -86,3 +87,32 @@ class Walls:
         z = np.zeros((0, dim))
         return cls(point=z, normal=z.copy(), velocity=z.copy(), kind=np.zeros(0, np.uint8),
                    force=z.copy())
+
+
+@dataclass
+class PeriodicBox:
+    """A simulation box periodic along the axes with periodic[k] (the others may have
+    walls or be open). A pair interacts through its nearest image; positions are not
+    wrapped (they stay continuous, like LAMMPS's unwrapped coordinates)."""
+
+    lo: np.ndarray  # (D,) mm
+    hi: np.ndarray  # (D,) mm
+    periodic: np.ndarray  # (D,) bool
+
+    def __post_init__(self):
+        self.lo = np.asarray(self.lo, dtype=np.float64).reshape(-1)
+        self.hi = np.asarray(self.hi, dtype=np.float64).reshape(-1)
+        self.periodic = np.asarray(self.periodic, dtype=bool).reshape(-1)
+        if not self.lo.shape == self.hi.shape == self.periodic.shape:
+            raise ValueError(f"box lo, hi, periodic have shapes {self.lo.shape}, "
+                             f"{self.hi.shape}, {self.periodic.shape}; allowed: equal")
+        for k in np.nonzero(self.periodic)[0]:
+            if not (math.isfinite(self.lo[k]) and math.isfinite(self.hi[k])
+                    and self.hi[k] > self.lo[k]):
+                raise ValueError(f"box axis {k}: lo = {self.lo[k]!r}, hi = {self.hi[k]!r}; "
+                                 "allowed: finite, hi > lo")
+
+    @property
+    def period(self) -> np.ndarray:
+        """(D,) box length along the periodic axes, 0 along the others."""
+        return np.where(self.periodic, self.hi - self.lo, 0.0)
