@@ -107,7 +107,9 @@ def periodic_dem_h5(dim, out, n, fraction, duration, seed=11):
     import subprocess
     import sys
 
-    x, r, L = periodic_random_packing(n, dim, seed=seed, ratio=1.5, fraction=fraction)
+    # above jamming the overlaps cannot vanish: a few sweeps, the DEM relaxes the rest
+    x, r, L = periodic_random_packing(n, dim, seed=seed, ratio=1.5, fraction=fraction,
+                                      iters=60)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     np.savetxt(out / "grains.csv", np.column_stack([x, r]), delimiter=",",
