@@ -126,11 +126,13 @@ def main(argv=None) -> int:
     ap.add_argument("--new", default=str(ROOT))
     ap.add_argument("--scene", nargs="+", choices=["dense", "loose"], default=["loose"])
     ap.add_argument("--n", type=int, choices=[1000, 8000, 64000], default=1000)
-    ap.add_argument("--steps", type=int, default=None, help="default: the scene's (SCENE.md)")
+    ap.add_argument("--steps", type=int, default=None,
+                    help="default: the scene's (docs/performance.md)")
     ap.add_argument("--seg", type=int, default=100)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--law", nargs="+", choices=["paper", "restitution"], default=["paper"])
-    ap.add_argument("--work", default=str(Path(tempfile.gettempdir()) / "dem-ab"))
+    ap.add_argument("--work", default=str(Path(tempfile.gettempdir()) / "dem-ab"),
+                    help="where the two versions are copied (default: the temp folder)")
     a = ap.parse_args(argv)
     for scene in a.scene:
         if not (DATA / f"scene_{scene}_{a.n}.data").exists():
@@ -149,7 +151,9 @@ def main(argv=None) -> int:
         for law in a.law:
             row, ratios[f"{scene} {law}"] = ab(scene, law, a)
             rows.append(row)
-    write_results("dem_ab", {"args": vars(a), "ratios": ratios},
+    args = dict(vars(a), new="this working tree" if Path(a.new).resolve() == ROOT else a.new,
+                work="(temporary)")
+    write_results("dem_ab", {"args": args, "ratios": ratios},
                   ["scene", "law", "N", "segment pairs", "new/ref min", "new/ref median",
                    "quartiles", "ref us/p-step", "new us/p-step", "same bits"], rows)
     return 0

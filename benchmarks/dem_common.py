@@ -1,4 +1,5 @@
-"""Shared helpers of the dem_* benchmarks: timing statistics, JSON + markdown output."""
+"""Shared helpers of the dem_* benchmarks: timing statistics, JSON + markdown output.
+Importing it sets the engine's threading-layer order, as `python -m dem` does."""
 
 from __future__ import annotations
 
@@ -10,8 +11,12 @@ import tempfile
 import time
 from pathlib import Path
 
+import dem
+
+dem.prefer_openmp()
+
 RESULTS = Path(__file__).resolve().parent / "results"
-# the peer scene files (benchmarks/dem_peers.py writes them)
+# the peer scene's initial-state files (written by benchmarks/dem_peers.py, read by the others)
 PEER_DATA = Path(tempfile.gettempdir()) / "dem-peers-data"
 
 

@@ -1,4 +1,4 @@
-"""Where a step's time goes on the peer scene (SCENE.md, 3-d dense and loose): CPU time per
+"""Where a step's time goes on the peer scene (docs/performance.md, 3-d dense and loose): CPU time per
 particle-step of each kernel of the fused step, called K times inside one compiled loop
 (no Python between the calls), next to the whole fused run and the per-call step(1) path.
 

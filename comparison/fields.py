@@ -1,7 +1,7 @@
 """Reading one state of each model through the file contracts, and the compared quantities.
 
-homog.h5 (DESIGN.md §4): `/frames/NNNNNN` rows per REV (`x`, `T`, `M`, `Mbar`, `eps`, `kappa`,
-`phi`, `valid`) and optionally a regular grid. fem.h5 (team/fem_h5_contract.md):
+homog.h5 (docs/design.md §4): `/frames/NNNNNN` rows per REV (`x`, `T`, `M`, `Mbar`, `eps`, `kappa`,
+`phi`, `valid`) and optionally a regular grid. fem.h5 (docs/file-formats.md 'fem.h5'):
 `/points` and `/steps/NNNNNN` datasets `u`, `phi`, `T`, `M`, `eps`, `kappa`, `eps_p_eq`.
 
 Both sides use tension-positive stresses and ε_ij = u_i,j + e_ij3 φ, so the scalar quantities
@@ -20,6 +20,7 @@ import h5py
 import numpy as np
 
 from common.config import ConfigError
+from common.h5meta import input_h5
 
 from .sampling import GridSampler, KernelSampler, ScatteredLinearSampler, regular_grid_axes
 
@@ -192,7 +193,7 @@ def read_fem(path: str | Path, step=None, order: int = 1) -> ModelState:
     path = Path(path)
     if path.is_dir():
         path = path / "fem.h5"
-    with h5py.File(path, "r") as f:
+    with input_h5(path, "fem_out", "fem.h5") as f:
         check_format(f, path, "fem")
         pts = f["points"][()][:, :2].astype(float)
         names = _frame_names(f["steps"])
@@ -227,7 +228,7 @@ def read_homog(path: str | Path, frame=None, kernel_length: float | None = None,
     path = Path(path)
     if couple_source not in ("Mbar", "M"):
         raise ValueError(f"couple_source {couple_source!r}; allowed: 'Mbar', 'M'")
-    with h5py.File(path, "r") as f:
+    with input_h5(path, "homog_h5", "homog.h5") as f:
         check_format(f, path, "homog")
         names = _frame_names(f["frames"])
         if not names:
@@ -298,3 +299,61 @@ def _read_homog_grid(gg: h5py.Group, couple_source: str):
     if "phi" in fields:
         fields["phi"] = _as2(fields["phi"], P)
     return pts, fields
+
+
+def disc_average_grid(state: ModelState, radius: float) -> dict[str, np.ndarray]:
+    """Every field of a grid state averaged over a disc of `radius` (mm) around each node,
+    normalised over the nodes that carry a value (the specimen's edge is not a zero)."""
+    from scipy.ndimage import convolve
+
+    if state.grid is None:
+        raise ValueError("disc_average_grid needs a state on a regular grid (fem.h5)")
+    xs, ys, order = state.grid
+    hx, hy = float(np.diff(xs).mean()), float(np.diff(ys).mean())
+    rx, ry = int(radius // hx), int(radius // hy)
+    yy, xx = np.mgrid[-ry:ry + 1, -rx:rx + 1]
+    disc = ((xx * hx) ** 2 + (yy * hy) ** 2 <= radius**2 * (1 + 1e-9)).astype(float)
+    out = {}
+    for name, v in state.fields.items():
+        a = np.asarray(v, float)[order]
+        flat = a.reshape(a.shape[0], a.shape[1], -1)
+        res = np.empty_like(flat)
+        for c in range(flat.shape[2]):
+            comp = flat[:, :, c]
+            ok = np.isfinite(comp)
+            num = convolve(np.where(ok, comp, 0.0), disc, mode="constant")
+            den = convolve(ok.astype(float), disc, mode="constant")
+            res[:, :, c] = np.where(ok, num / np.where(den > 0, den, 1.0), np.nan)
+        back = np.empty((len(state.points),) + a.shape[2:])
+        back[order.ravel()] = res.reshape((-1,) + a.shape[2:])
+        out[name] = back
+    return out
+
+
+def as_homogenised(fem: ModelState, dem: ModelState, configuration: str = "current"
+                   ) -> ModelState:
+    """The continuum as the homogeniser sees it: every field of the FEM state (on its
+    reference grid, as read from fem.h5) averaged over the REV disc (radius = the homog.h5
+    REV radius) and sampled at the DEM's REV centres, in the current configuration
+    x = X + u(X) by default; with the DEM's own kernel sampler. From here on both models
+    pass the same smoothing, sampling and detector (docs/design.md §7)."""
+    from .sampling import DeformedGridSampler
+
+    radius = float(dem.meta.get("rev_radius", np.nan))
+    if not (np.isfinite(radius) and radius > 0):
+        raise ValueError("the DEM state has no rev_radius (homog.h5 attribute)")
+    avg = disc_average_grid(fem, radius)
+    sampler = fem.sampler
+    if configuration == "current":
+        sampler = DeformedGridSampler(fem.sampler, fem.fields["u"])
+    fields = {k: sampler(v, dem.points) for k, v in avg.items()}
+    inside = np.all(np.isfinite(fields["eps"].reshape(len(dem.points), -1)), axis=1)
+    pts = dem.points[inside]
+    fields = {k: v[inside] for k, v in fields.items()}
+    meta = {k: v for k, v in fem.meta.items() if k != "_cache"}
+    meta.update(window="REV disc", rev_radius=radius, deformed=configuration == "current",
+                kernel_length=dem.meta.get("kernel_length"))
+    length = (dem.sampler.length if isinstance(dem.sampler, KernelSampler)
+              else dem.meta.get("kernel_length") or radius / 2)
+    ks = KernelSampler(pts, length)
+    return ModelState("fem", pts, fields, ks, ks.spacing, fem.axial_strain, fem.label, meta)

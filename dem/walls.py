@@ -1,5 +1,5 @@
 """Boundaries: rigid infinite planes (fixed walls and displacement-controlled platens,
-DESIGN.md §3) and periodic box axes.
+docs/design.md §3) and periodic box axes.
 
 A wall is a point on the plane and the unit normal pointing into the domain. Wall w
 translates by velocity[w]*dt every step; its id in contact lists is -(w+1). The contact law

@@ -1,4 +1,4 @@
-"""Reading a dem.h5 through the file contract of DESIGN.md §4 only (never `import dem`).
+"""Reading a dem.h5 through the file contract of docs/design.md §4 only (never `import dem`).
 
 A file written by another DEM code works once it has this layout. Checked on open: the
 format_version (dem-1.x; a bare 1.x is accepted too), `dim`, `/particles/radius`, `/frames`; per frame the
@@ -14,10 +14,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-import h5py
 import numpy as np
 
 from common.config import ConfigError
+from common.h5meta import input_h5
 
 KNOWN_MAJOR = ("1",)
 KIND_PARTICLE, KIND_WALL, KIND_MEMBRANE, KIND_PRESSURE = 0, 1, 2, 3
@@ -55,7 +55,7 @@ class DemFile:
         if number not in self.frame_numbers:
             raise ConfigError("frames", number, f"frames stored in {self.path}: "
                               f"{_ranges(self.frame_numbers)}")
-        with h5py.File(self.path, "r") as f:
+        with input_h5(self.path, "dem_h5", "dem.h5") as f:
             g = f["frames"][self._names[number]]
             for key in ("x", "phi", "pair", "force", "point", "kind"):
                 if key not in g:
@@ -97,18 +97,12 @@ def _ranges(nums: list[int]) -> str:
 def open_dem(path: str | Path) -> DemFile:
     """Open and validate a dem.h5; a wrong file gets a ConfigError naming what is wrong."""
     path = Path(path)
-    if not path.is_file():
-        raise ConfigError("dem_h5", str(path), "an existing dem.h5 file")
-    try:
-        f = h5py.File(path, "r")
-    except OSError as err:
-        raise ConfigError("dem_h5", str(path), f"an HDF5 file ({err})") from err
-    with f:
+    with input_h5(path, "dem_h5", "dem.h5 file") as f:
         fv = f.attrs.get("format_version")
         fv = fv.decode() if isinstance(fv, bytes) else (None if fv is None else str(fv))
         if fv is None or fv.removeprefix("dem-").split(".")[0] not in KNOWN_MAJOR:
             raise ConfigError(f"{path}:format_version", fv,
-                              "a dem.h5 of format_version dem-1.x (DESIGN.md §4)")
+                              "a dem.h5 of format_version dem-1.x (docs/design.md §4)")
         dim = int(f.attrs.get("dim", 0))
         if dim not in (2, 3):
             raise ConfigError(f"{path}:dim", dim, "2 or 3")

@@ -19,6 +19,7 @@ from petsc4py import PETSc
 from common.config import ConfigError
 from micropolar_fem import elastic
 from micropolar_fem import mesh as meshes
+from micropolar_fem.config import check_sampling_grid
 from micropolar_fem.material import Material
 from micropolar_fem.solver import CosseratSolver
 
@@ -70,7 +71,7 @@ def _phi_value(v):
 
 
 def biaxial_setup(cfg: dict, comm=MPI.COMM_WORLD) -> Setup:
-    """DESIGN.md §6: rough rigid platens (u1 = 0; u2 = 0 at the bottom, prescribed at the
+    """docs/design.md §6: rough rigid platens (u1 = 0; u2 = 0 at the bottom, prescribed at the
     top; phi = bc.platen_phi or free), lateral traction -p n, initial isotropic state -p."""
     g = cfg["geometry"]
     W, H, h = g["width"], g["height"], g["h"]
@@ -176,13 +177,9 @@ def mesh_setup(cfg: dict, comm=MPI.COMM_WORLD) -> Setup:
         R = s.reaction(grp)
         return {"reaction_x": R.get("u1", 0.0), "reaction_y": R.get("u2", 0.0)}
 
-    x = msh.geometry.x
-    lo = comm.allreduce(x[:, :2].min(axis=0), op=MPI.MIN)
-    hi = comm.allreduce(x[:, :2].max(axis=0), op=MPI.MAX)
+    lo, hi = meshes.bounding_box(msh)
     sp = cfg["output"]["grid_spacing"]
-    if np.prod((hi - lo) / sp) > 2e6:
-        raise ConfigError("output.grid_spacing", sp, f">= {np.sqrt(np.prod(hi - lo) / 2e6):.3g}"
-                          " (at most 2e6 sampling points)")
+    check_sampling_grid(hi - lo, sp)
     xs, ys = np.arange(lo[0] + sp / 2, hi[0], sp), np.arange(lo[1] + sp / 2, hi[1], sp)
     X, Y = np.meshgrid(xs, ys)
     pts = np.column_stack([X.ravel(), Y.ravel()])
