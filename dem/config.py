@@ -11,6 +11,7 @@ Units: mm, N, s, tonne (stress N/mm² = MPa, density t/mm³).
 from __future__ import annotations
 
 import copy
+import math
 from pathlib import Path
 
 from common.config import ConfigError, deep_merge, get, load_toml
@@ -129,6 +130,13 @@ SCHEMA = Schema("dem", [
       lo=0.0),
     P("file.allow_overlap", 0.0, "", "largest initial overlap of two grains, x the smaller "
       "radius (0: touching only; a duplicated grain overlaps by 2)", lo=0.0, hi=0.5),
+    P("file.periodic", [False, False, False], "", "periodic axes (x, y, z) of the box: pairs "
+      "interact through their nearest images", allowed="a list of dim (or 3) booleans"),
+    P("file.box_lo", [], "mm", "lower corner of the box (with a periodic axis)",
+      allowed="a list of dim finite numbers"),
+    P("file.box_hi", [], "mm", "upper corner of the box (with a periodic axis)",
+      allowed="a list of dim finite numbers, > box_lo and longer than 2 (2 r_max + skin) "
+      "along the periodic axes"),
 ], title="python -m dem run: scene TOML")
 DEFAULTS: dict = SCHEMA.defaults()
 _S = SCHEMA.check
@@ -268,7 +276,31 @@ def _validate_file_scene(cfg: dict, dim: int) -> None:
     if (not isinstance(g, list) or len(g) not in (dim, 3)
             or not all(isinstance(c, int | float) and not isinstance(c, bool) for c in g)):
         raise ConfigError("file.gravity", g, f"a list of {dim} numbers (mm/s²)")
+    _validate_box(cfg, dim)
     _validate_output(cfg)
+
+
+def _validate_box(cfg: dict, dim: int) -> None:
+    """file.periodic: dim (or 3) booleans; with a periodic axis, file.box_lo/box_hi: dim
+    numbers each, hi > lo along the periodic axes."""
+    fc = cfg["file"]
+    per = fc["periodic"]
+    if (not isinstance(per, list) or len(per) not in (dim, 3)
+            or not all(isinstance(c, bool) for c in per)):
+        raise ConfigError("file.periodic", per, f"a list of {dim} booleans (periodic axes)")
+    if not any(per[:dim]):
+        return
+    for key in ("box_lo", "box_hi"):
+        b = fc[key]
+        if (not isinstance(b, list) or len(b) != dim or not all(
+                isinstance(c, int | float) and not isinstance(c, bool) and math.isfinite(c)
+                for c in b)):
+            raise ConfigError(f"file.{key}", b, f"a list of {dim} finite numbers (mm) with a "
+                              "periodic axis")
+    for k in range(dim):
+        if per[k] and not fc["box_hi"][k] > fc["box_lo"][k]:
+            raise ConfigError(f"file.box_hi[{k}]", fc["box_hi"][k],
+                              f"> file.box_lo[{k}] = {fc['box_lo'][k]} (a periodic axis)")
 
 
 def contact_params(cfg: dict):

@@ -7,6 +7,10 @@ Particles, CSV with a header (one row per grain) or HDF5 datasets of the same na
 Walls (optional), CSV: px, py, [pz], nx, ny, [nz], [vx, vy, [vz]], [kind] (0 fixed, 1 platen),
     the normal pointing into the domain; or an HDF5 group `walls` with point, normal,
     velocity, kind in the particles file.
+Periodic box (optional): file.periodic (one boolean per axis), file.box_lo, file.box_hi
+(mm): pairs interact through their nearest images along the periodic axes (longer than
+2 (2 r_max + skin)); positions are not wrapped; dem.h5 carries the box as the root
+attributes box_lo, box_hi, periodic.
 The contact law is the scene's [material] (one law per scene). The run lasts
 file.duration seconds at file.dt (0: the engine's stable step; above the stability limit
 refused) with file.gravity, writes file.n_frames frames to dem.h5 and a history of energies
@@ -132,18 +136,28 @@ def read_walls(path: str | Path | None, dim: int, particles_path: str | Path) ->
     return {"point": point, "normal": normal, "velocity": vel, "kind": kind}
 
 
-def check_overlaps(x: np.ndarray, radius: np.ndarray, allow: float, path) -> None:
+def check_overlaps(x: np.ndarray, radius: np.ndarray, allow: float, path, box=None) -> None:
     """Refuse two grains that overlap by more than `allow` x the smaller radius (a
-    duplicated row overlaps by twice its radius), naming the first such pair."""
+    duplicated row overlaps by twice its radius), naming the first such pair; in a
+    periodic box (walls.PeriodicBox) through their nearest images."""
     from scipy.spatial import cKDTree
+
+    from common.periodic import minimum_image, wrap_into_box
 
     if len(radius) < 2:
         return
-    pairs = cKDTree(x).query_pairs(2.0 * float(radius.max()), output_type="ndarray")
+    period = np.zeros(x.shape[1]) if box is None else box.period
+    xs = x
+    if np.any(period > 0):   # cKDTree's periodic box [0, L); the open axes in a wider one
+        xs = wrap_into_box(x, box.lo, period) - np.where(period > 0, box.lo, x.min(0))
+    size = np.where(period > 0, period, 2.0 * (np.ptp(x, axis=0) + 1.0))
+    tree = cKDTree(xs, boxsize=size if np.any(period > 0) else None)
+    pairs = tree.query_pairs(2.0 * float(radius.max()), output_type="ndarray")
     if not len(pairs):
         return
     i, j = pairs[:, 0], pairs[:, 1]
-    delta = radius[i] + radius[j] - np.linalg.norm(x[i] - x[j], axis=1)
+    delta = radius[i] + radius[j] - np.linalg.norm(minimum_image(x[i] - x[j], period),
+                                                   axis=1)
     rel = delta / np.minimum(radius[i], radius[j])
     worst = np.flatnonzero(rel > max(allow, TOUCH_TOL))
     if worst.size:
@@ -158,12 +172,22 @@ def load_scene(cfg: dict):
     """(Simulation, thickness) of a file scene; every input is validated first."""
     from dem.engine import Simulation, stable_time_step
     from dem.particles import Particles
-    from dem.walls import Walls
+    from dem.walls import PeriodicBox, Walls
 
     dim = cfg["dim"]
     fc = cfg["file"]
     p = read_particles(fc["particles"], dim, cfg["material"]["density"])
-    check_overlaps(p["x"], p["radius"], fc["allow_overlap"], fc["particles"])
+    per = np.asarray(fc["periodic"][:dim], dtype=bool)
+    box = PeriodicBox(fc["box_lo"], fc["box_hi"], per) if per.any() else None
+    if box is not None:
+        skin = 0.1 * float(p["radius"].mean())   # the engine's default skin
+        need = 2.0 * (2.0 * float(p["radius"].max()) + skin)
+        for k in np.nonzero(per)[0]:
+            if not box.hi[k] - box.lo[k] > need:
+                raise ConfigError(f"file.box_hi[{k}]", fc["box_hi"][k], f"a periodic box "
+                                  f"longer than 2 (2 r_max + skin) = {need:.4g} mm along axis "
+                                  f"{k} (file.box_lo[{k}] = {fc['box_lo'][k]})")
+    check_overlaps(p["x"], p["radius"], fc["allow_overlap"], fc["particles"], box)
     w = read_walls(fc["walls"], dim, fc["particles"])
     g = np.asarray(fc["gravity"], float)[:dim]
     parts = Particles.spheres(p["x"], p["radius"], p["density"], v=p["v"], omega=p["omega"])
@@ -182,8 +206,16 @@ def load_scene(cfg: dict):
     sim = Simulation(parts, walls, params, dt=fc["dt"] or None,
                      dt_safety=cfg["loading"]["dt_safety"],
                      gravity=g if np.any(g != 0) else None,
-                     thickness=h if dim == 2 else None)
+                     thickness=h if dim == 2 else None, box=box)
     return sim, h
+
+
+def box_attrs(sim) -> dict:
+    """The dem.h5 root attributes of a periodic box (box_lo, box_hi, periodic), or none."""
+    if sim.box is None:
+        return {}
+    return {"box_lo": sim.box.lo, "box_hi": sim.box.hi,
+            "periodic": sim.box.periodic.astype(np.uint8)}
 
 
 def momenta(sim) -> tuple[np.ndarray, np.ndarray]:
@@ -249,7 +281,8 @@ class SceneRun:
                                        "kind": ["platen" if k == 1 else "wall"
                                                 for k in self.sim.walls.kind]},
                                 attrs={"scene": "file", "dt": self.sim.dt,
-                                       "config_hash": self.hash}, resume=resume)
+                                       "config_hash": self.hash, **box_attrs(self.sim)},
+                                resume=resume)
 
     @classmethod
     def from_checkpoint(cls, meta: dict, groups: dict, out_dir, progress=None) -> SceneRun:
