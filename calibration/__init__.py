@@ -3,7 +3,7 @@
 Public API (docs/calibration.md):
 
     locate(dem_h5, cfg=None) -> dict
-        band onset (incremental strain concentration), collapse, compared frame.
+        band onset (concentration of the strain over a window), collapse, compared frame.
     calibrate(dem_h5, homog_h5, homog_moduli_h5, out, cfg=None, located=None) -> dict
         material at onset, Cosserat moduli from the homogenised fields, internal length by
         FEM reruns; writes out/calibration.json and out/fem_NN/ (the FEM runs).

@@ -2,7 +2,7 @@
 
 Steps (each documented in its module):
 
-1. `locate` (onset.py): the band onset from the incremental strain concentration, the
+1. `locate` (onset.py): the band onset from the concentration of the strain over a window, the
    collapse from the deviator, and the compared frame (the last before the collapse);
 2. `calibrate`:
    - material (material.py): E, ν from the initial slope; φ, ψ at onset; softening from the
@@ -51,9 +51,11 @@ P = Param
 # fitted couple modulus if significant, else w_DEM / width_per_length, the FEM's measured
 # band width per l on this specimen).
 SCHEMA = Schema("calibration", [
-    P("calibration.onset.rev_size", 1.0, "mean diameters", "REV of the incremental strain",
+    P("calibration.onset.rev_size", 1.0, "mean diameters", "REV of the windowed strain",
       lo=0.5, hi=10),
-    P("calibration.onset.persist", 2, "increments", "increments at the half level in a row",
+    P("calibration.onset.window", 0.005, "axial strain", "strain window of each "
+      "concentration (at least one frame interval)", lo=0, hi=0.1),
+    P("calibration.onset.persist", 2, "windows", "windows at the half level in a row",
       lo=1, hi=10, integer=True),
     P("calibration.onset.min_rise", 1.5, "", "C_hi / C_lo below which there is no onset",
       lo=1, hi=100),
@@ -102,7 +104,7 @@ SCHEMA = Schema("calibration", [
       "config", allowed="a table of FEM sections"),
 ], title="calibration options ([calibration] / --config)")
 DEFAULTS = SCHEMA.defaults()["calibration"]
-_ORDER = ("onset.rev_size", "onset.persist", "onset.min_rise", "collapse.drop",
+_ORDER = ("onset.rev_size", "onset.window", "onset.persist", "onset.min_rise", "collapse.drop",
           "collapse.window", "dilatancy_window", "moduli.rev_size", "moduli.alpha",
           "internal_length.rule", "internal_length.l0", "internal_length.width_per_length",
           "internal_length.factor", "internal_length.exponent", "internal_length.min",
@@ -142,9 +144,10 @@ def locate(dem_h5, cfg: dict | None = None) -> dict:
     c = validate(cfg or {})
     curves = shearing_curves(dem_h5)
     collapse = collapse_strain(curves, c["collapse"]["drop"], c["collapse"]["window"])
-    conc = strain_concentration(dem_h5, c["onset"]["rev_size"])
+    conc = strain_concentration(dem_h5, c["onset"]["rev_size"], window=c["onset"]["window"])
     on = band_onset(conc["strain"], conc["concentration"], end_strain=collapse,
-                    persist=c["onset"]["persist"], min_rise=c["onset"]["min_rise"])
+                    persist=c["onset"]["persist"], min_rise=c["onset"]["min_rise"],
+                    ends=conc["strain_end"])
     strains = frame_strains(dem_h5)
     frame = compared_frame(strains, collapse, on.strain)
     out = {"onset": on.to_json(), "collapse_strain": collapse, "compared_frame": frame,

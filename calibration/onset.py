@@ -10,18 +10,22 @@ A biaxial DEM specimen passes three states that matter here:
    mean normal force falls from 41 to 13 N, the contact count jumps from 1832 to 2366).
    No continuum describes that state; the compared frame is the last one before it.
 
-Onset rule (`band_onset`). For each increment between stored shearing frames k−1, k the
-homogeniser gives the incremental deviatoric strain Δε_dev of REVs of one mean diameter on a
-grid of centres one diameter apart (`strain_concentration`). Its concentration
+Onset rule (`band_onset`). For each stored shearing frame k the homogeniser gives the
+deviatoric strain Δε_dev accumulated since the frame one strain `window` earlier (0.5 % of
+axial strain by default; at least one frame), on REVs of one mean diameter on a grid of
+centres one diameter apart (`strain_concentration`). Its concentration
 
     C_k = mean of the largest 10 % of Δε_dev / mean of all Δε_dev
 
 is ≈ 1 for homogeneous deformation and ≈ 1/(band area fraction) once a band carries it.
-With C_lo the median of the first fifth of the increments (at least two) and C_hi the
-maximum of the three-point running median before the collapse, the onset is the first
-increment whose C and that of the next `persist` − 1 increments all reach the half level
-C_lo + (C_hi − C_lo)/2; its end strain is the onset strain (resolution: the frame
-spacing). If C_hi < `min_rise` × C_lo the specimen never localised and there is no onset.
+The window is there for polydisperse packings: over one frame interval their non-affine
+grain-scale fluctuations alone give C ≈ 3, and these partly cancel over a window while a
+band's strain accumulates. Each window is placed at its mid strain. With C_lo the median
+of the first fifth of the windows (at least two) and C_hi the maximum of the three-point
+running median of the windows that end before the collapse, the onset is the mid strain of
+the first window whose C and that of the next `persist` − 1 windows all reach the half
+level C_lo + (C_hi − C_lo)/2 (resolution: the frame spacing). If C_hi < `min_rise` × C_lo
+the specimen never localised and there is no onset.
 
 Collapse rule (`collapse_strain`): the first history row whose deviator is below
 (1 − `drop`) × its maximum over the preceding `window` of axial strain.
@@ -46,11 +50,12 @@ def concentration(values: np.ndarray, top: float = TOP_FRACTION) -> float:
     return float(np.partition(v, v.size - k)[v.size - k:].mean() / v.mean())
 
 
-def strain_concentration(dem_h5, rev_size: float = 1.0, spacing: float | None = None) -> dict:
-    """C_k (module docstring) of every increment of the shearing stage of a dem.h5.
+def strain_concentration(dem_h5, rev_size: float = 1.0, spacing: float | None = None,
+                         window: float = 0.005) -> dict:
+    """C_k (module docstring) of every strain window of the shearing stage of a dem.h5.
 
-    Returns arrays `frame` (end frame of each increment), `strain` (its axial strain,
-    re-zeroed at the consolidated frame), `strain_start`, `concentration`."""
+    Returns arrays `frame` (end frame of each window), `strain` (its mid axial strain,
+    re-zeroed at the consolidated frame), `strain_start`, `strain_end`, `concentration`."""
     from common.demh5 import frame_strains
     from homogenisation import homogenise_frame, open_dem
 
@@ -58,21 +63,24 @@ def strain_concentration(dem_h5, rev_size: float = 1.0, spacing: float | None = 
     dem = open_dem(dem_h5)
     frames = sorted(strains)
     S = float(spacing) if spacing else 2.0 * float(dem.radius.mean())
-    out = {"frame": [], "strain": [], "strain_start": [], "concentration": []}
-    for a, b in zip(frames[:-1], frames[1:], strict=True):
+    out = {"frame": [], "strain": [], "strain_start": [], "strain_end": [], "concentration": []}
+    for i, b in enumerate(frames[1:], 1):
+        earlier = [a for a in frames[:i] if strains[a] <= strains[b] - window + 1e-12]
+        a = earlier[-1] if earlier else frames[0]
+        a = min(a, frames[i - 1])
         rev = homogenise_frame(dem, b, rev_size=rev_size, centres=f"grid:{S}", reference=a)
-        c = concentration(rev["eps_dev"][rev["valid"]])
         out["frame"].append(b)
-        out["strain"].append(strains[b])
+        out["strain"].append(0.5 * (strains[a] + strains[b]))
         out["strain_start"].append(strains[a])
-        out["concentration"].append(c)
+        out["strain_end"].append(strains[b])
+        out["concentration"].append(concentration(rev["eps_dev"][rev["valid"]]))
     return {k: np.asarray(v) for k, v in out.items()}
 
 
 @dataclass
 class Onset:
-    strain: float | None        # axial strain at onset (end of the onset increment)
-    index: int | None           # index of the onset increment
+    strain: float | None        # axial strain at onset (mid strain of the onset window)
+    index: int | None           # index of the onset window
     level: float                # half level C_lo + (C_hi - C_lo)/2
     baseline: float             # C_lo
     plateau: float              # C_hi
@@ -88,18 +96,20 @@ def running_median(x: np.ndarray, k: int = 3) -> np.ndarray:
 
 
 def band_onset(strain, conc, *, end_strain: float | None = None, persist: int = 2,
-               min_rise: float = 1.5) -> Onset:
+               min_rise: float = 1.5, ends=None) -> Onset:
     """The onset of localisation from a concentration curve C(ε) (module docstring);
-    increments ending after `end_strain` (the collapse) are ignored."""
+    windows ending (`ends`, default `strain`) after `end_strain` (the collapse) are
+    ignored."""
     e, c = np.asarray(strain, float), np.asarray(conc, float)
-    keep = np.isfinite(c) & (e <= (np.inf if end_strain is None else end_strain))
+    ends = e if ends is None else np.asarray(ends, float)
+    keep = np.isfinite(c) & (ends <= (np.inf if end_strain is None else end_strain))
     e, c = e[keep], c[keep]
     idx = np.flatnonzero(keep)
-    rule = (f"first of {persist} increments at C >= C_lo + (C_hi - C_lo)/2; C = top "
-            f"{TOP_FRACTION:.0%} / mean of the incremental deviatoric strain")
+    rule = (f"first of {persist} windows at C >= C_lo + (C_hi - C_lo)/2; C = top "
+            f"{TOP_FRACTION:.0%} / mean of the deviatoric strain over a strain window")
     if c.size < 4:
         return Onset(None, None, float("nan"), float("nan"), float("nan"),
-                     rule + f": only {c.size} increments")
+                     rule + f": only {c.size} windows")
     lo = float(np.median(c[: max(2, c.size // 5)]))
     hi = float(running_median(c).max())
     level = lo + 0.5 * (hi - lo)
@@ -111,7 +121,7 @@ def band_onset(strain, conc, *, end_strain: float | None = None, persist: int = 
         if above[k: k + persist].all():
             return Onset(float(e[k]), int(idx[k]), level, lo, hi, rule)
     k = int(np.argmax(above))
-    return Onset(float(e[k]), int(idx[k]), level, lo, hi, rule + " (last increments)")
+    return Onset(float(e[k]), int(idx[k]), level, lo, hi, rule + " (last windows)")
 
 
 def collapse_strain(curves: dict, drop: float = 0.3, window: float = 0.005) -> float | None:

@@ -85,7 +85,7 @@ def plot_stress_strain(out, dem_runs: dict, fem_runs: dict, dpi=100) -> Path:
 
 
 def plot_onset(out, runs: dict, dpi=100) -> Path:
-    """Per run: the incremental strain concentration C (calibration.onset) with its half
+    """Per run: the windowed strain concentration C (calibration.onset) with its half
     level, the onset, the collapse and the compared strain, over the stress ratio."""
     fig, axes = plt.subplots(1, len(runs), figsize=(5.5 * len(runs), 3.6), squeeze=False)
     for ax, (name, (dem_h5, located)) in zip(axes[0], runs.items(), strict=True):

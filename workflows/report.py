@@ -32,7 +32,7 @@ FIGURES = (
     ("fig6_poly", "Fig. 6 for the polydisperse run: cuts normal to each model's own band"),
     ("dissipation", "Dissipation maps: DEM frictional work density (homogenised) and FEM "
                     "plastic dissipation, mono, compared state"),
-    ("onset", "Band onset and collapse: incremental strain concentration and stress ratio"),
+    ("onset", "Band onset and collapse: strain concentration over a 0.5 % window and stress ratio"),
     ("rev_study", "REV-size study on the compared mono frame: fitted moduli and correlations"),
     ("stress_strain", "Stress-strain and volumetric curves of the DEM runs and their FEMs"),
     ("band_angles", "Band angles against the Mohr-Coulomb / Roscoe / Arthur predictions"),

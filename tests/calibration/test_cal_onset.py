@@ -89,3 +89,82 @@ def test_compared_frame_is_the_last_before_the_collapse():
     assert compared_frame(strains, 0.0899) == 18       # 0.085 < 0.0899 < 0.09
     assert compared_frame(strains, None) == 21
     assert compared_frame(strains, 0.0199, onset=0.03) == 7   # never before the onset
+
+
+def test_windows_ending_after_the_collapse_do_not_count():
+    mid = STRAIN - DE                          # windows of 2 increments, placed at mid strain
+    c = np.where(mid < 0.03, 1.2, 2.0)
+    c[STRAIN > 0.08] = 8.0                     # these windows end after the collapse
+    on = band_onset(mid, c, end_strain=0.08, ends=STRAIN)
+    assert on.plateau == pytest.approx(2.0)
+    assert on.strain == pytest.approx(mid[np.argmax(mid >= 0.03)])
+
+
+def _lattice_dem_h5(path, n_frames=24, de=0.0025, onset_frame=10, noise=0.003, seed=0):
+    """A hexagonal lattice compressed affinely by de per frame; from `onset_frame` a
+    horizontal band two diameters wide takes a shear of 10 de per frame; every frame the
+    grains also scatter by `noise` diameters about their mean path (non-affine fluctuations
+    that do not accumulate, as the grain-scale jitter of a polydisperse packing)."""
+    import h5py
+
+    from common.h5meta import standard_attrs
+
+    rng = np.random.default_rng(seed)
+    nx, ny, d = 16, 30, 1.0
+    i, j = np.meshgrid(np.arange(nx), np.arange(ny))
+    x = np.column_stack([((i + 0.5 * (j % 2)) * d).ravel() + 0.5,
+                         (j * d * np.sqrt(3) / 2).ravel() + 0.5])
+    N, H = len(x), x[:, 1].max()
+    r = np.full(N, 0.5 * d)
+    in_band = np.abs(x[:, 1] - H / 2) < d
+    from scipy.spatial import cKDTree
+    pair = np.array(sorted(cKDTree(x).query_pairs(1.05 * d)), dtype=np.int64)
+    C = len(pair)
+    with h5py.File(path, "w") as f:
+        for k, v in standard_attrs("dem-1.0", {"loading": {"pressure": 20.0}}).items():
+            f.attrs[k] = v
+        f.attrs.update({"dim": 2, "thickness": d, "seed": seed, "status": "complete"})
+        P = f.create_group("particles")
+        P["radius"], P["mass"], P["inertia"] = r, r**2, 0.4 * r**4
+        P["group"] = np.zeros(N, np.uint8)
+        P["x0"] = x
+        for k in range(n_frames + 1):
+            e = max(k - 1, 0) * de               # frame 0 consolidation, 1 the start
+            gamma = 10 * de * max(k - onset_frame, 0)
+            xk = x * np.array([1 + 0.5 * e, 1 - e])
+            xk[:, 0] += gamma * np.clip((x[:, 1] - H / 2) / d, -1, 1) * d
+            xk += noise * d * rng.standard_normal(xk.shape) * (k > 0)
+            g = f.create_group(f"frames/{k:06d}")
+            g.attrs.update({"t": float(k), "step": k, "axial_strain": e,
+                            "stage": "consolidation" if k == 0 else "shearing"})
+            g["x"], g["u"], g["phi"] = xk, xk - x, np.zeros((N, 1))
+            g["v"], g["omega"] = np.zeros_like(x), np.zeros((N, 1))
+            g["pair"], g["force"] = pair, np.zeros((C, 2))
+            g["point"] = 0.5 * (xk[pair[:, 0]] + xk[pair[:, 1]])
+            g["state"], g["kind"] = np.ones(C, np.uint8), np.zeros(C, np.uint8)
+            g["dissipation"] = np.zeros(C)
+        h = f.create_group("history")
+        e = np.arange(n_frames) * de
+        h["t"] = np.arange(n_frames, dtype=float) + 1
+        h["axial_strain"], h["volumetric_strain"] = e, 0.5 * e
+        h["axial_stress"], h["lateral_stress"] = 20 + 500 * e, np.full(n_frames, 20.0)
+        h["stage"] = np.ones(n_frames)
+    return path, in_band
+
+
+def test_a_strain_window_finds_the_band_the_frame_jitter_hides(tmp_path):
+    """Frame-to-frame jitter dominates single frame intervals (C high and flat); over a
+    0.5 % window the band's accumulated shear stands out and its onset is found within one
+    window of where it starts."""
+    from calibration.onset import strain_concentration
+
+    path, _ = _lattice_dem_h5(tmp_path / "dem.h5")
+    one = strain_concentration(path, window=0.0)
+    win = strain_concentration(path, window=0.005)
+    on_one = band_onset(one["strain"], one["concentration"], ends=one["strain_end"])
+    on_win = band_onset(win["strain"], win["concentration"], ends=win["strain_end"])
+    assert on_one.strain is None                  # the jitter hides it
+    e_on = 0.0225 + 0.00125                       # the band starts after frame 10 (2.25 %)
+    assert on_win.strain is not None
+    assert abs(on_win.strain - e_on) <= 0.005
+    assert on_win.baseline < on_one.baseline      # the window averages the jitter down
