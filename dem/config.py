@@ -21,6 +21,7 @@ DEFAULTS: dict = {
     "title": "",
     "seed": 1,
     "scene": "biaxial",          # "biaxial" or "file" (generic scene from CSV/HDF5)
+    "engine": "numba",           # "numba" (dem.engine) or "lammps" (docs/dem-lammps.md)
     "dim": 2,
     "material": {                # paper Table 1
         "E_n": 1.0e4,            # N/mm², Hertz contact modulus (eq. 4)
@@ -83,6 +84,11 @@ DEFAULTS: dict = {
         "checkpoint_every_s": 300.0,  # and at least every this many wall seconds (0 = none)
         "progress": True,
     },
+    "lammps": {                  # engine = "lammps" only
+        "single_mu": False,      # run mu0 != mu with LAMMPS' one mu = material.mu
+        "ranks": 1,              # MPI ranks the workflow launches the engine on
+        "membrane_every": 1,     # steps between membrane and pressure force updates
+    },
     "file": {                    # scene = "file"
         "particles": "",         # CSV or HDF5 with x, y, (z), radius, v*, omega*, density
         "walls": "",             # optional CSV: point, normal, velocity, kind per row
@@ -143,6 +149,13 @@ def validate(cfg: dict) -> dict:
     check_number(cfg, "material.restitution", lo=0.0, lo_open=True, hi=1.0)
     check_number(cfg, "material.D_t", lo=0.0)
     check_number(cfg, "material.density", lo=0.0, lo_open=True)
+    if check_choice(cfg, "engine", ["numba", "lammps"]) == "lammps":
+        from dem.lammps_engine import check_representable
+
+        check_choice(cfg, "lammps.single_mu", [False, True])
+        check_number(cfg, "lammps.ranks", lo=1, integer=True)
+        check_number(cfg, "lammps.membrane_every", lo=1, hi=1000, integer=True)
+        check_representable(cfg)
     if scene == "file":
         _validate_file_scene(cfg, dim)
         return cfg

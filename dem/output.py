@@ -110,15 +110,19 @@ class DemWriter:
         if self.dim == 2:   # ParaView wants 3-component points and vectors
             g["x3"] = np.column_stack([x, np.zeros(len(x))])
             g["v3"] = np.column_stack([v, np.zeros(len(v))])
+        self.append_walls(k, wall_point, wall_normal, wall_force)
+        self.n_frames = k + 1
+        self.f.flush()
+        return k
+
+    def append_walls(self, k: int, wall_point, wall_normal, wall_force) -> None:
+        """Row k of /walls/point, normal, force (also used by the LAMMPS frame pieces)."""
         w = self.f["walls"]
         if len(w["id"]):
             for key, val in (("point", wall_point), ("normal", wall_normal),
                              ("force", wall_force)):
                 w[key].resize(k + 1, axis=0)
                 w[key][k] = val
-        self.n_frames = k + 1
-        self.f.flush()
-        return k
 
     def close(self, history: dict, status: str = "complete", extra_attrs: dict | None = None):
         h = self.f.require_group("history")
