@@ -217,6 +217,36 @@ def love_weber_stress(rows: dict, x: np.ndarray, volume: float) -> np.ndarray:
     return -0.5 * (s + s.T) / volume
 
 
+def specimen_walls(cfg: dict, box: np.ndarray):
+    """(Walls, walls_meta, pressure ids) of the specimen box: platens 0 (bottom) and 1 (top)
+    normal to e2, in 3-d the plane-strain walls 2 and 3 normal to e3; friction factors from
+    specimen.platens and specimen.plane_strain_walls."""
+    from dem.walls import Walls
+
+    dim = cfg["dim"]
+    H = box[1]
+    pts = [np.zeros(dim), np.eye(dim)[1] * H]
+    nrm = [np.eye(dim)[1], -np.eye(dim)[1]]
+    kinds = [1, 1]
+    names = ["bottom platen", "top platen"]
+    if dim == 3:
+        T = box[2]
+        pts += [np.zeros(3), np.array([0.0, 0.0, T])]
+        nrm += [np.eye(3)[2], -np.eye(3)[2]]
+        kinds += [0, 0]
+        names += ["front wall (plane strain)", "back wall (plane strain)"]
+    nw = len(kinds)
+    factor = {"rough": 1.0, "smooth": 0.0}  # on the grains' mu0, mu
+    sp = cfg["specimen"]
+    friction = [factor[sp["platens"]]] * 2 + [factor[sp["plane_strain_walls"]]] * (nw - 2)
+    walls = Walls.planes(np.array(pts), np.array(nrm), np.array(kinds), friction=friction)
+    pids = (-(nw + 1), -(nw + 2))
+    meta = {"id": [-(w + 1) for w in range(nw)] + list(pids),
+            "kind": ["platen" if k == 1 else "wall" for k in kinds] + ["pressure", "pressure"],
+            "name": names + ["left membrane pressure", "right membrane pressure"]}
+    return walls, meta, pids
+
+
 # --------------------------------------------------------------------------- the run
 class BiaxialTest:
     """Pack -> consolidate -> shear, with history, frames, checkpoints and resume."""
@@ -236,7 +266,6 @@ class BiaxialTest:
         from common.progress import Progress
         from dem.engine import Simulation
         from dem.particles import Particles
-        from dem.walls import Walls
 
         cfg = self.cfg
         self.est = estimate_steps(cfg)
@@ -252,26 +281,7 @@ class BiaxialTest:
         rho = scaled_density(cfg, d)
         self.density = rho
         H = pack.box[1]
-        pts = [np.zeros(dim), np.eye(dim)[1] * H]
-        nrm = [np.eye(dim)[1], -np.eye(dim)[1]]
-        kinds = [1, 1]
-        names = ["bottom platen", "top platen"]
-        if dim == 3:
-            T = pack.box[2]
-            pts += [np.zeros(3), np.array([0.0, 0.0, T])]
-            nrm += [np.eye(3)[2], -np.eye(3)[2]]
-            kinds += [0, 0]
-            names += ["front wall (plane strain)", "back wall (plane strain)"]
-        nw = len(kinds)
-        factor = {"rough": 1.0, "smooth": 0.0}  # on the grains' mu0, mu
-        sp = cfg["specimen"]
-        friction = [factor[sp["platens"]]] * 2 + [factor[sp["plane_strain_walls"]]] * (nw - 2)
-        walls = Walls.planes(np.array(pts), np.array(nrm), np.array(kinds), friction=friction)
-        pids = (-(nw + 1), -(nw + 2))
-        self.walls_meta = {"id": [-(w + 1) for w in range(nw)] + list(pids),
-                           "kind": ["platen" if k == 1 else "wall" for k in kinds]
-                           + ["pressure", "pressure"],
-                           "name": names + ["left membrane pressure", "right membrane pressure"]}
+        walls, self.walls_meta, pids = specimen_walls(cfg, pack.box)
         parts = Particles.spheres(pack.x, pack.radius, rho)
         memb = mb.Membrane(parts.x, parts.radius, pressure=cfg["loading"]["pressure"],
                            E_m=cfg["membrane"]["E_m"], thickness=h, platens=(BOTTOM, TOP),

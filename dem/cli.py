@@ -21,6 +21,9 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--out", default=None, help="output directory (default results/dem/SCENE)")
     r.add_argument("--quick", action="store_true", help="the scene's small [quick] size")
     r.add_argument("--no-progress", action="store_true")
+    r.add_argument("--engine", choices=("numba", "lammps"), default=None,
+                   help="DEM engine (default: the scene's `engine`, numba); lammps also "
+                   "under `mpirun -n N` (docs/dem-lammps.md)")
     i = sub.add_parser("info", help="summarise a dem.h5")
     i.add_argument("file")
     p = sub.add_parser("plot", help="PNG of a frame (particles coloured by a field) or curves")
@@ -42,6 +45,13 @@ def cmd_run(a) -> int:
     out = Path(a.out) if a.out else Path("results/dem") / (Path(a.scene).stem
                                                            + ("-quick" if a.quick else ""))
     show = False if a.no_progress else None
+    if a.engine is not None and a.engine != cfg["engine"]:
+        from dem.config import validate
+
+        cfg["engine"] = a.engine
+        validate(cfg)                                    # the engine's own refusals
+    if cfg["engine"] == "lammps":
+        return _run_lammps(cfg, a, out, show)
     if cfg["scene"] == "file":
         from dem.scene_file import read_particles, read_walls, run_scene
 
@@ -58,16 +68,39 @@ def cmd_run(a) -> int:
     return _guard(lambda: run_biaxial(cfg, out, show))
 
 
-def _guard(fn) -> int:
+def _run_lammps(cfg, a, out, show) -> int:
+    from mpi4py import MPI
+
+    from dem.lammps_run import run_lammps
+
+    if cfg["scene"] == "file":
+        from dem.scene_file import read_particles, read_walls
+
+        read_particles(cfg["file"]["particles"], cfg["dim"], cfg["material"]["density"])
+        read_walls(cfg["file"]["walls"], cfg["dim"], cfg["file"]["particles"])
+    else:
+        from dem.biaxial import estimate_steps
+
+        est = estimate_steps(cfg)
+        if MPI.COMM_WORLD.rank == 0:
+            print(f"dem: {cfg.get('title') or a.scene} on LAMMPS ({MPI.COMM_WORLD.size} "
+                  f"ranks): dt = {est['dt']:.3g} s, ~{est['n_shear_steps']} shearing steps "
+                  f"-> {out}", file=sys.stderr)
+    return _guard(lambda: run_lammps(cfg, out, show), quiet=MPI.COMM_WORLD.rank != 0)
+
+
+def _guard(fn, quiet: bool = False) -> int:
     from dem.engine import DivergenceError
     from dem.membrane import MembraneError
 
     try:
         path = fn()
     except (DivergenceError, MembraneError) as err:
-        print(f"error: run stopped: {err} (frames so far kept in dem.h5)", file=sys.stderr)
+        if not quiet:
+            print(f"error: run stopped: {err} (frames so far kept in dem.h5)", file=sys.stderr)
         return EXIT_DIVERGED
-    print(f"dem: wrote {path}", file=sys.stderr)
+    if not quiet:
+        print(f"dem: wrote {path}", file=sys.stderr)
     return 0
 
 

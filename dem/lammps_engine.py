@@ -80,8 +80,7 @@ def law_args(params, friction_factor: float = 1.0, single_mu: bool = False) -> s
 
 def lammps_instance(comm=None):
     """A quiet LAMMPS instance (libmpi loaded through mpi4py first)."""
-    from mpi4py import MPI
-
+    from mpi4py import MPI  # noqa: I001  (libmpi is loaded before LAMMPS links to it)
     import lammps
 
     return lammps.lammps(cmdargs=["-log", "none", "-screen", "none", "-nocite"],
@@ -152,6 +151,8 @@ timestep {_f(self.dt)}
 thermo_modify lost error
 variable halt internal 0
 fix P all property/atom d2_x0 3 d2_phi 3 i_track ghost no
+compute PL all pair/local dist fx fy fz p1 p2 p3 p10 p11 p12
+compute PI all property/local patom1 patom2
 """)
         pos = np.zeros((self.n, 3))
         pos[:, :dim] = x
@@ -334,17 +335,13 @@ fix P all property/atom d2_x0 3 d2_phi 3 i_track ghost no
         """This rank's open particle contacts as contact rows (dem.h5 convention): the
         force on pair[:, 0] re-evaluated by LAMMPS' pair single() at the end of the step
         (its dashpot sees the full-step velocity), the point in the middle of the overlap."""
-        from lammps import LMP_STYLE_LOCAL, LMP_TYPE_ARRAY
+        from lammps import LMP_SIZE_ROWS, LMP_STYLE_LOCAL, LMP_TYPE_ARRAY
 
         L, D = self.lmp, self.dim
-        if not getattr(self, "_pair_computes", False):
-            L.command("compute PL all pair/local dist fx fy fz p1 p2 p3 p10 p11 p12")
-            L.command("compute PI all property/local patom1 patom2")
-            self._pair_computes = True
+        if not L.extract_compute("PL", LMP_STYLE_LOCAL, LMP_SIZE_ROWS):
+            return empty_rows(D)
         pl = L.numpy.extract_compute("PL", LMP_STYLE_LOCAL, LMP_TYPE_ARRAY)
         pi = L.numpy.extract_compute("PI", LMP_STYLE_LOCAL, LMP_TYPE_ARRAY)
-        if pl is None or pi is None or len(np.atleast_2d(pl)) == 0:
-            return empty_rows(D)
         pl, pi = np.atleast_2d(pl).copy(), np.atleast_2d(pi).astype(np.int64)
         n_all = self.nlocal() + int(L.extract_global("nghost"))
         tags = L.numpy.extract_atom("id", nelem=n_all).astype(np.int64)
@@ -364,10 +361,12 @@ fix P all property/atom d2_x0 3 d2_phi 3 i_track ghost no
         point = xa[ii] - (ri - 0.5 * delta)[:, None] * nvec
         ft = np.linalg.norm(pl[:, 4:7], axis=1)
         fn = np.linalg.norm(pl[:, 1:4], axis=1)
+        bi = point - xa[ii]
         return {"pair": pi - 1, "force": f[:, :D], "point": point[:, :D],
                 "state": self._state(ft, fn, self.params.mu),
                 "kind": np.zeros(len(pi), np.uint8), "delta": delta,
-                "rstar": ri * rj / (ri + rj), "rmin": np.minimum(ri, rj), "ft": ft}
+                "rstar": ri * rj / (ri + rj), "rmin": np.minimum(ri, rj), "ft": ft,
+                "bi": bi[:, :D], "bj": (bi + pl[:, 7:10])[:, :D]}
 
     def _state(self, ft, fn, mu):
         if not self.params.friction:
@@ -399,13 +398,20 @@ fix P all property/atom d2_x0 3 d2_phi 3 i_track ghost no
                         "state": self._state(ft, np.abs(fn),
                                              self.params.mu * self.walls.friction[w]),
                         "kind": np.ones(len(on), np.uint8), "delta": r[on] - h,
-                        "rstar": r[on].copy(), "rmin": r[on].copy(), "ft": ft})
+                        "rstar": r[on].copy(), "rmin": r[on].copy(), "ft": ft,
+                        "bi": c[on, 4:4 + D] - x[on], "bj": np.zeros((len(on), D))})
         return concat_rows(out, D)
+
+    def rows(self) -> dict:
+        """This rank's pair and wall rows of the current step (computed once per step)."""
+        if getattr(self, "_rows_step", None) != self.step_count:
+            self._last_rows = concat_rows([self.pair_rows(), self.wall_rows()], self.dim)
+            self._rows_step = self.step_count
+        return self._last_rows
 
     def contacts(self) -> dict:
         """This rank's pair and wall rows (pair, force, point, state, kind)."""
-        rows = concat_rows([self.pair_rows(), self.wall_rows()], self.dim)
-        self._last_rows = rows
+        rows = self.rows()
         return {k: rows[k] for k in ("pair", "force", "point", "state", "kind")}
 
     def energies(self, rows: dict | None = None) -> dict:
@@ -415,7 +421,7 @@ fix P all property/atom d2_x0 3 d2_phi 3 i_track ghost no
         I = 0.4 * loc["mass"] * loc["radius"] ** 2
         ke = 0.5 * float(np.sum(loc["mass"][:, None] * loc["v"] ** 2)) \
             + 0.5 * float(np.sum(I[:, None] * loc["omega"] ** 2))
-        rows = self._last_rows if rows is None else rows
+        rows = self.rows() if rows is None else rows
         E_n, E_t = self.params.E_n, self.params.E_t
         d = np.maximum(rows["delta"], 0.0)
         el = float(np.sum(8.0 / 15.0 * E_n * np.sqrt(rows["rstar"] * d) * d * d))
@@ -426,7 +432,7 @@ fix P all property/atom d2_x0 3 d2_phi 3 i_track ghost no
                 "dissipated_damping": math.nan}
 
     def n_pair_contacts(self, rows: dict | None = None) -> int:
-        rows = self._last_rows if rows is None else rows
+        rows = self.rows() if rows is None else rows
         return int(self.comm.allreduce(int(np.sum(rows["kind"] == 0))))
 
     def coordination(self, rows: dict | None = None) -> float:
@@ -443,9 +449,9 @@ fix P all property/atom d2_x0 3 d2_phi 3 i_track ghost no
         k_travel = int(np.argmax(travel)) if len(travel) else -1
         worst = (float(travel[k_travel]) if k_travel >= 0 else 0.0,
                  int(loc["id"][k_travel]) if k_travel >= 0 else -1)
-        rows = getattr(self, "_last_rows", None)
+        rows = self.rows()
         ov = 0.0
-        if rows is not None and len(rows["delta"]):
+        if len(rows["delta"]):
             ov = float(np.max(rows["delta"] / rows["rmin"]))
         nbad = self.comm.allreduce(int(bad.sum()))
         if nbad:
@@ -474,7 +480,8 @@ def empty_rows(dim: int) -> dict:
     return {"pair": np.zeros((0, 2), np.int64), "force": np.zeros((0, dim)),
             "point": np.zeros((0, dim)), "state": np.zeros(0, np.uint8),
             "kind": np.zeros(0, np.uint8), "delta": np.zeros(0), "rstar": np.zeros(0),
-            "rmin": np.zeros(0), "ft": np.zeros(0)}
+            "rmin": np.zeros(0), "ft": np.zeros(0), "bi": np.zeros((0, dim)),
+            "bj": np.zeros((0, dim))}
 
 
 def concat_rows(parts: list[dict], dim: int) -> dict:

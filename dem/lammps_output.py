@@ -63,7 +63,7 @@ class FramePieces:
         """This rank's block of [x, x0, phi, v, omega, group] rows in id order."""
         from mpi4py import MPI
 
-        D, R = self.dim, self.rdim
+        R = self.rdim
         ids = loc["id"]
         cols = [loc["x"], loc["x0"], loc["phi"].reshape(-1, R), loc["v"],
                 loc["omega"].reshape(-1, R), loc["group"].reshape(-1, 1).astype(float)]

@@ -1,0 +1,530 @@
+"""File scenes and the biaxial test on the LAMMPS engine (`python -m dem run SCENE --engine
+lammps`, also under `mpirun -n N`): the Numba runners' stages, history, frames and exit
+codes, with every measure summed over ranks (docs/dem-lammps.md).
+
+The runners subclass dem.scene_file.SceneRun and dem.biaxial.BiaxialTest and replace only
+what touches particle data: set-up, measures, frames, checks. The membrane of eq. (8) and
+the confining pressure are `DistributedMembrane`: the dem.membrane kernels on the tracked
+membrane grains only (their positions gathered from all ranks every
+`lammps.membrane_every` steps, O(surface) data), their forces applied on each rank through
+fix external; a topology check gathers the grains near the sides (3 r_max band).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+
+from dem import membrane as mb
+from dem.biaxial import BiaxialTest, PlatenServo, Specimen, contact_params
+from dem.lammps_engine import LAMMPS_VERSION, LammpsSim, concat_rows
+from dem.lammps_output import FramePieces
+from dem.scene_file import SceneRun
+
+
+def _comm():
+    from mpi4py import MPI
+
+    return MPI.COMM_WORLD
+
+
+class RankWriter:
+    """The DemWriter interface the runners use, on every rank: rank 0 owns the main file,
+    every rank its frame piece (dem/lammps_output.py)."""
+
+    def __init__(self, comm, writer, pieces: FramePieces):
+        self.comm, self.main, self.pieces = comm, writer, pieces
+
+    @property
+    def n_frames(self) -> int:
+        return self.comm.bcast(self.main.n_frames if self.main is not None else None)
+
+    def close(self, history: dict, status: str = "complete", extra_attrs: dict | None = None):
+        self.pieces.close()
+        path = self.main.close(history, status, extra_attrs) if self.main is not None else None
+        return self.comm.bcast(str(path) if path is not None else None)
+
+    def abandon(self) -> None:
+        self.pieces.close()
+        if self.main is not None:
+            self.main.abandon()
+
+
+def engine_attrs(comm) -> dict:
+    return {"engine": f"lammps {LAMMPS_VERSION}", "lammps_ranks": int(comm.size)}
+
+
+def love_weber_sum(rows: dict) -> np.ndarray:
+    """sum over rows of f (x) (x_c - x_p), both partners of pair rows (the Love-Weber
+    numerator of biaxial.love_weber_stress) of this rank's rows."""
+    f, bi = rows["force"], rows["bi"]
+    s = np.einsum("ca,cb->ab", f, bi)
+    inner = rows["pair"][:, 1] >= 0
+    s -= np.einsum("ca,cb->ab", f[inner], rows["bj"][inner])
+    return s
+
+
+def momenta_local(loc: dict, dim: int) -> tuple[np.ndarray, np.ndarray]:
+    m, x, v, om = loc["mass"], loc["x"], loc["v"], loc["omega"]
+    inertia = 0.4 * m * loc["radius"] ** 2
+    lin = (m[:, None] * v).sum(axis=0)
+    if dim == 2:
+        ang = np.array([float(np.sum(m * (x[:, 0] * v[:, 1] - x[:, 1] * v[:, 0])
+                                     + inertia * om[:, 0]))])
+    else:
+        ang = (m[:, None] * np.cross(x, v) + inertia[:, None] * om).sum(axis=0)
+    return lin, ang
+
+
+# --------------------------------------------------------------------------- file scenes
+class LammpsSceneRun(SceneRun):
+    """A file scene on LAMMPS (SceneRun's loop; measures summed over ranks)."""
+
+    def start(self) -> LammpsSceneRun:
+        from common.config import ConfigError
+        from dem.engine import stable_time_step
+        from dem.output import HISTORY_FIELDS
+        from dem.particles import Particles
+        from dem.scene_file import SCENE_HISTORY, read_particles, read_walls
+        from dem.walls import Walls
+
+        cfg, comm = self.cfg, _comm()
+        self.comm = comm
+        self.show = self.show and comm.rank == 0
+        dim, fc = cfg["dim"], cfg["file"]
+        p = read_particles(fc["particles"], dim, cfg["material"]["density"])
+        w = read_walls(fc["walls"], dim, fc["particles"])
+        parts = Particles.spheres(p["x"], p["radius"], p["density"], v=p["v"], omega=p["omega"])
+        walls = Walls.planes(w["point"], w["normal"], w["kind"]) if len(w["point"]) \
+            else Walls.empty(dim)
+        if len(w["point"]):
+            walls.velocity[:] = w["velocity"]
+        params = contact_params(cfg)
+        if fc["dt"]:
+            crit = stable_time_step(parts, params, safety=1.0)
+            if fc["dt"] > crit:
+                raise ConfigError("file.dt", fc["dt"], f"(0, {crit:.4g}] (stability limit)")
+            dt = fc["dt"]
+        else:
+            dt = stable_time_step(parts, params, safety=cfg["loading"]["dt_safety"])
+        g = np.asarray(fc["gravity"], float)[:dim]
+        self.h = fc["thickness"] or float(2 * p["radius"].mean())
+        self.n_steps = max(1, int(math.ceil(fc["duration"] / dt)))
+        if self.n_steps > cfg["loading"]["max_steps"]:
+            raise ConfigError("file.duration", fc["duration"],
+                              f"<= loading.max_steps x dt = "
+                              f"{cfg['loading']['max_steps'] * dt:.3g} s (dt = {dt:.3g} s)")
+        self.sim = LammpsSim(parts.x, parts.radius, parts.mass, walls, params, dt=dt,
+                             v=parts.v, omega=parts.omega, gravity=g,
+                             single_mu=cfg["lammps"]["single_mu"], comm=comm)
+        self.hist = {k: [] for k in HISTORY_FIELDS + SCENE_HISTORY}
+        self._open(parts)
+        self.sim.step(0)
+        self.record()
+        self.frame()
+        return self
+
+    def _open(self, parts) -> None:
+        from dem.config import public
+        from dem.output import DemWriter
+
+        comm, nw = self.comm, self.sim.walls.n
+        main = None
+        if comm.rank == 0:
+            main = DemWriter(self.out / "dem.h5", config=public(self.cfg), dim=parts.dim,
+                             thickness=self.h,
+                             particles={"radius": parts.radius, "mass": parts.mass,
+                                        "inertia": parts.inertia, "group": parts.group,
+                                        "x0": parts.x0},
+                             walls={"id": [-(k + 1) for k in range(nw)],
+                                    "kind": ["platen" if k == 1 else "wall"
+                                             for k in self.sim.walls.kind]},
+                             attrs={"scene": "file", "dt": self.sim.dt,
+                                    **engine_attrs(comm), **box_attrs(parts.x, parts.dim)})
+        pieces = FramePieces(self.out, comm, parts.n, parts.dim, main)
+        self.writer = RankWriter(comm, main, pieces)
+
+    def checkpoint(self) -> None:   # checkpoints of LAMMPS runs: not yet (docs)
+        return
+
+    def record(self) -> None:
+        sim, hist = self.sim, self.hist
+        rows = sim.rows()
+        e = sim.energies(rows)
+        loc = sim.local()
+        lin, ang = momenta_local(loc, sim.dim)
+        lin, ang = self.comm.allreduce(lin), self.comm.allreduce(ang)
+        for key, val in (("t", sim.t), ("kinetic_energy", e["kinetic"]),
+                         ("elastic_energy", e["elastic"]),
+                         ("dissipated_friction", e["dissipated_friction"]),
+                         ("dissipated_damping", e["dissipated_damping"]),
+                         ("coordination", sim.coordination(rows)),
+                         ("work_external", np.nan),
+                         ("n_contacts", float(sim.n_pair_contacts(rows)))):
+            hist[key].append(float(val))
+        for key in ("axial_strain", "axial_stress", "lateral_stress", "volumetric_strain",
+                    "inertia_number"):
+            hist[key].append(np.nan)
+        hist["momentum"].append(lin)
+        hist["angular_momentum"].append(ang)
+
+    def frame(self) -> None:
+        sim = self.sim
+        loc = sim.local()
+        loc["group"] = np.zeros(len(loc["id"]), np.uint8)
+        rows = sim.rows()
+        self.writer.pieces.write_frame(t=sim.t, step=sim.step_count, axial_strain=0.0,
+                                       stage="run", loc=loc, rows=rows,
+                                       wall_point=sim.walls.point,
+                                       wall_normal=sim.walls.normal,
+                                       wall_force=sim.walls.force, with_group=False)
+
+    def run(self) -> Path:
+        return Path(super().run())
+
+
+def box_attrs(x: np.ndarray, dim: int) -> dict:
+    """The dem.h5 box contract of a non-periodic run: the initial particle extent."""
+    return {"box_lo": x.min(axis=0).astype(float), "box_hi": x.max(axis=0).astype(float),
+            "periodic": np.zeros(dim, np.uint8)}
+
+
+# --------------------------------------------------------------------------- membrane
+class DistributedMembrane(mb.Membrane):
+    """dem.membrane.Membrane on the tracked grains only: `ids` are the global ids of the
+    membrane grains, sides and links index them (compact numbering). As a LammpsSim hook
+    it gathers their positions, computes eq. (8) and the pressure loads, and adds each
+    rank's share into the fix external forces."""
+
+    @classmethod
+    def compact(cls, mem: mb.Membrane, every: int = 1) -> DistributedMembrane:
+        m = cls.__new__(cls)
+        m.__dict__.update(mem.__dict__)
+        m.every = int(every)
+        m.ids = np.asarray(mem.members(), np.int64)
+        m._renumber(None)
+        m.xc = None
+        m.fc = None
+        return m
+
+    def _renumber(self, old_to_global: np.ndarray | None, new_ids: np.ndarray | None = None):
+        """Rewrite sides and links from a numbering `old_to_global` (None: the global ids
+        themselves) into `new_ids` (default: the compact numbering of self.ids)."""
+        target = self.ids if new_ids is None else new_ids
+        pos = {int(g): k for k, g in enumerate(target)}
+
+        def remap(a):
+            g = np.ravel(a) if old_to_global is None else old_to_global[np.ravel(a)]
+            return np.array([pos[int(i)] for i in g], np.int64).reshape(np.shape(a))
+
+        self.sides = [remap(s) for s in self.sides]
+        self.links = remap(self.links)
+
+    def bind(self, sim: LammpsSim) -> None:
+        sim.set_track(self.ids)
+        self.radius_c = None
+
+    def _ns(self, sim, x, radius):
+        return SimpleNamespace(step_count=sim.step_count, walls=sim.walls,
+                               particles=SimpleNamespace(x=x, radius=radius),
+                               force=np.zeros_like(x))
+
+    def __call__(self, sim) -> None:
+        if self.xc is None or sim.step_count % self.every == 0 or self.fc is None:
+            self.xc = sim.gather_tracked(len(self.ids))
+            if self.radius_c is None:
+                self.radius_c = self._radius_of(sim, self.ids)
+            ns = self._ns(sim, self.xc, self.radius_c)
+            mb.Membrane.__call__(self, ns)
+            self.fc = ns.force
+        tr = sim.track()
+        sel = np.flatnonzero(tr > 0)
+        sim.cb_force[sel] += self.fc[tr[sel] - 1]
+
+    def _radius_of(self, sim, ids) -> np.ndarray:
+        """Radii of the grains `ids` (global), on every rank."""
+        mine = sim.local_ids()
+        r = sim.lmp.numpy.extract_atom("radius")[:len(mine)]
+        hit = np.isin(mine, ids)
+        parts = sim.comm.allgather((mine[hit], r[hit].copy()))
+        out = np.zeros(len(ids))
+        order = np.argsort(ids)
+        for g, rr in parts:
+            out[order[np.searchsorted(ids[order], g)]] = rr
+        return out
+
+    def check_topology(self, ns) -> None:
+        """The Numba membrane's check on the grains near the sides: the opening test on the
+        tracked grains; when it or the outer-layer test is due, the band of grains within
+        3 r_max of the chains is gathered and the base check runs on it."""
+        x = ns.particles.x
+        opening, _ = mb.max_link_opening(x, self.rest, self.links)
+        due = opening > self.gap or (self.dim == 2 and (ns.step_count + 1)
+                                     % (4 * self.check_every) == 0)
+        if not due:
+            return
+        sim = self._sim
+        near_ids, xn, rn = self._gather_near(sim, x)
+        self._renumber(self.ids, near_ids)
+        n_events = len(self.events)
+        near = SimpleNamespace(step_count=ns.step_count, walls=ns.walls,
+                               particles=SimpleNamespace(x=xn, radius=rn))
+        try:
+            mb.Membrane.check_topology(self, near)
+        finally:
+            members = np.unique(np.concatenate(self.sides))
+            new_ids = near_ids[members]
+            self._renumber(near_ids, new_ids)
+            changed = len(self.events) != n_events
+            self.ids = new_ids
+            if changed:
+                sim.set_track(self.ids)
+                self.xc = xn[members]
+                self.radius_c = rn[members]
+                ns.particles.x = self.xc
+                ns.particles.radius = self.radius_c
+                ns.force = np.zeros_like(self.xc)
+                self.link_force = np.zeros((len(self.links), self.dim))
+                self.loads = [np.zeros((len(s), self.dim)) for s in self.sides]
+
+    def _gather_near(self, sim, xc):
+        """(ids, x, radius) of the grains within 3 r_max of the membrane sides, sorted."""
+        loc = sim.local()
+        band = 3.0 * float(sim.comm.allreduce(loc["radius"].max(initial=0.0),
+                                              op=_max_op()))
+        left, right = self.sides
+        xl, xr = float(xc[left, 0].max()), float(xc[right, 0].min())
+        sel = (loc["x"][:, 0] < xl + band) | (loc["x"][:, 0] > xr - band)
+        parts = sim.comm.allgather((loc["id"][sel], loc["x"][sel], loc["radius"][sel]))
+        ids = np.concatenate([p[0] for p in parts])
+        order = np.argsort(ids)
+        return (ids[order], np.vstack([p[1] for p in parts])[order],
+                np.concatenate([p[2] for p in parts])[order])
+
+    def global_rows(self) -> dict:
+        """Membrane link and pressure rows with global particle ids (rank 0 writes them)."""
+        rows = self.contact_rows(self.xc)
+        pair = rows["pair"].copy()
+        pair[:, 0] = self.ids[pair[:, 0]]
+        inner = pair[:, 1] >= 0
+        pair[inner, 1] = self.ids[pair[inner, 1]]
+        rows["pair"] = pair
+        x = self.xc
+        c = rows["pair"].shape[0]
+        bi = np.zeros((c, self.dim))
+        bj = np.zeros((c, self.dim))
+        links = rows["kind"] == 2
+        li = self.links[np.linalg.norm(self.link_force, axis=1) > 0.0]
+        bi[links] = rows["point"][links] - x[li[:, 0]]
+        bj[links] = rows["point"][links] - x[li[:, 1]]
+        rows.update({"bi": bi, "bj": bj})
+        return rows
+
+
+def _max_op():
+    from mpi4py import MPI
+
+    return MPI.MAX
+
+
+class LammpsSpecimen(Specimen):
+    """Specimen measures from the tracked membrane grains (no global particle array)."""
+
+    def volume(self, sim) -> float:
+        x = self.membrane.xc
+        left, right = self.membrane.sides
+        if self.dim == 2:
+            poly = mb.specimen_polygon_2d(x, left, right, sim.walls.point[0, 1],
+                                          sim.walls.point[1, 1])
+            return mb.polygon_area(poly) * self.h
+        return self.membrane.enclosed_volume_3d(x, sim.walls)
+
+    def polygon(self, sim) -> np.ndarray:
+        left, right = self.membrane.sides
+        return mb.specimen_polygon_2d(self.membrane.xc, left, right, sim.walls.point[0, 1],
+                                      sim.walls.point[1, 1])
+
+
+# --------------------------------------------------------------------------- biaxial
+class LammpsBiaxialTest(BiaxialTest):
+    """The biaxial test on LAMMPS: BiaxialTest's stages, the measures summed over ranks."""
+
+    def setup(self) -> None:
+        from common.progress import Progress
+        from dem.biaxial import (
+            build_packing,
+            estimate_steps,
+            scaled_density,
+            specimen_walls,
+            time_step,
+        )
+        from dem.particles import Particles
+
+        cfg, comm = self.cfg, _comm()
+        self.comm = comm
+        self.show = self.show and comm.rank == 0
+        self.est = estimate_steps(cfg)
+        pack = None
+        if comm.rank == 0:   # the packing (Numba, deterministic) once, then broadcast
+            rng = np.random.default_rng(cfg["seed"])
+            pack = build_packing(cfg, rng, Progress("pack", cfg["packing"]["max_cycles"],
+                                                    enabled=self.show))
+        pack = comm.bcast(pack)
+        self.pack_info = pack.info
+        self.timings = {}
+        dim = cfg["dim"]
+        d = float(2 * pack.radius.mean())
+        h = cfg["specimen"]["thickness"] or d
+        rho = scaled_density(cfg, d)
+        self.density = rho
+        H = pack.box[1]
+        walls, self.walls_meta, pids = specimen_walls(cfg, pack.box)
+        parts = Particles.spheres(pack.x, pack.radius, rho)
+        memb = mb.Membrane(parts.x, parts.radius, pressure=cfg["loading"]["pressure"],
+                           E_m=cfg["membrane"]["E_m"], thickness=h, platens=(0, 1),
+                           y_bottom=0.0, y_top=H, gap_factor=cfg["membrane"]["gap_factor"],
+                           pressure_ids=pids, walls=walls)
+        parts.group[memb.members()] = 1
+        self.parts0 = parts
+        dmem = DistributedMembrane.compact(memb, cfg["lammps"]["membrane_every"])
+        self.spec = LammpsSpecimen(dim, cfg["loading"]["pressure"], h, dmem)
+        dt = time_step(cfg, float(2 * pack.radius.min()), d, rho, h)
+        self.servo = PlatenServo(self.spec, cfg["loading"]["consolidation_rate"] * H)
+        self.sim = LammpsSim(parts.x, parts.radius, parts.mass, walls, contact_params(cfg),
+                             dt=dt, single_mu=cfg["lammps"]["single_mu"], comm=comm)
+        dmem._sim = self.sim
+        dmem.bind(self.sim)
+        self.sim.hooks = [dmem, self.servo]
+        self.sim.step(0)
+
+    def open_writer(self, resume=None) -> None:
+        from dem.config import public
+        from dem.output import DemWriter
+
+        p, comm = self.parts0, self.comm
+        main = None
+        if comm.rank == 0:
+            attrs = {"density_scaled": self.density,
+                     "density_material": self.cfg["material"]["density"],
+                     "mass_scaling": bool(self.cfg["loading"]["mass_scaling"]),
+                     "numerical_damping": "none (contact dashpot D_n only)",
+                     "dt": self.sim.dt, "pressure": self.spec.p, "scene": "biaxial",
+                     **engine_attrs(comm), **box_attrs(p.x, p.dim)}
+            main = DemWriter(self.out / "dem.h5", config=public(self.cfg), dim=p.dim,
+                             thickness=self.spec.h,
+                             particles={"radius": p.radius, "mass": p.mass,
+                                        "inertia": p.inertia, "group": p.group, "x0": p.x0},
+                             walls=self.walls_meta, attrs=attrs, resume=resume)
+        self.writer = RankWriter(comm, main, FramePieces(self.out, comm, p.n, p.dim, main))
+
+    def _rows(self) -> dict:
+        return self.sim.rows()
+
+    def record(self) -> None:
+        from dem.biaxial import inertia_number
+
+        sim, spec, comm = self.sim, self.spec, self.comm
+        rows = self._rows()
+        mem_rows = spec.membrane.global_rows()
+        V = spec.volume(sim)
+        s = comm.allreduce(love_weber_sum(rows)) + love_weber_sum(mem_rows)
+        sig = -0.5 * (s + s.T) / V
+        e = sim.energies(rows)
+        H = spec.height(sim)
+        H0, V0 = spec.ref.get("H0", H), spec.ref.get("V0", V)
+        rate = abs(sim.walls.velocity[1, 1] - sim.walls.velocity[0, 1]) / H
+        d = float(2 * self.parts0.radius.mean())
+        hist = self.history
+        hist["t"].append(sim.t)
+        hist["axial_strain"].append((H0 - H) / H0)
+        hist["axial_stress"].append(spec.axial_stress(sim))
+        hist["lateral_stress"].append(float(sig[0, 0]))
+        hist["volumetric_strain"].append((V0 - V) / V0)
+        hist["kinetic_energy"].append(e["kinetic"])
+        hist["elastic_energy"].append(e["elastic"] + spec.membrane.energy)
+        hist["dissipated_friction"].append(e["dissipated_friction"])
+        hist["dissipated_damping"].append(e["dissipated_damping"])
+        hist["inertia_number"].append(inertia_number(rate, d, self.density, spec.p))
+        hist["n_contacts"].append(float(sim.n_pair_contacts(rows)))
+        hist["coordination"].append(float(sim.coordination(rows)))
+        hist["stage"].append(0 if self.stage == "consolidation" else 1)
+
+    def frame(self) -> None:
+        sim, spec = self.sim, self.spec
+        rows = self._rows()
+        if self.comm.rank == 0:
+            rows = concat_rows([rows, spec.membrane.global_rows()], sim.dim)
+        H = spec.height(sim)
+        H0 = spec.ref.get("H0", H)
+        nw = sim.walls.n
+        wp = np.full((len(self.walls_meta["id"]), sim.dim), np.nan)
+        wn, wf = wp.copy(), wp.copy()
+        wp[:nw], wn[:nw], wf[:nw] = sim.walls.point, sim.walls.normal, sim.walls.force
+        for side in (0, 1):
+            wf[nw + side] = -spec.membrane.loads[side].sum(axis=0)
+        loc = sim.local()
+        loc["group"] = (sim.track() > 0).astype(np.uint8)
+        self.writer.pieces.write_frame(t=sim.t, step=sim.step_count,
+                                       axial_strain=(H0 - H) / H0, stage=self.stage, loc=loc,
+                                       rows=rows, wall_point=wp, wall_normal=wn,
+                                       wall_force=wf, with_group=True)
+        self.frame_steps.append(sim.step_count)
+
+    def check(self) -> None:
+        sim, comm = self.sim, self.comm
+        sim.check_state()
+        loc = sim.local()
+        rmax = comm.allreduce(float(loc["radius"].max(initial=0.0)), op=_max_op())
+        margin = 2.0 * rmax
+        if self.cfg["dim"] == 2:
+            out = mb.points_outside_polygon(loc["x"], self.spec.polygon(sim), margin)
+        else:
+            left, right = self.spec.membrane.sides
+            xc = self.spec.membrane.xc
+            out = np.flatnonzero((loc["x"][:, 0] < xc[left, 0].min() - margin)
+                                 | (loc["x"][:, 0] > xc[right, 0].max() + margin))
+        first = int(loc["id"][out[0]]) if len(out) else -1
+        first = max(comm.allgather(first))
+        if first >= 0:
+            raise mb.MembraneError(sim.step_count, first,
+                                   "grain left the specimen through the membrane")
+
+    def unbalanced(self) -> float:
+        """Mean |resultant| / mean |contact force| over all grains (packing's ratio): the
+        resultant of the last step from LAMMPS' per-atom force (contacts, walls, hooks)."""
+        sim, comm = self.sim, self.comm
+        rows = sim.rows()
+        n = sim.nlocal()
+        f = sim.lmp.numpy.extract_atom("f")[:n, :sim.dim]
+        fc = np.linalg.norm(rows["force"], axis=1)
+        tot = comm.allreduce(np.array([np.linalg.norm(f, axis=1).sum(), fc.sum(),
+                                       float(len(fc))]))
+        if tot[2] == 0 or tot[1] == 0:
+            return 0.0
+        return float((tot[0] / sim.n) / (tot[1] / tot[2]))
+
+    def maybe_checkpoint(self, force: bool = False) -> None:   # not yet for LAMMPS (docs)
+        return
+
+    def finish(self, status="complete") -> Path:
+        return Path(super().finish(status))
+
+
+def run_lammps(cfg: dict, out_dir, progress: bool | None = None) -> Path:
+    """Run a validated config on the LAMMPS engine (every MPI rank calls this)."""
+    if cfg["scene"] == "file":
+        return LammpsSceneRun(cfg, out_dir, progress).start().run()
+    test = LammpsBiaxialTest(cfg, out_dir, progress)
+    test.setup()
+    test.open_writer()
+    test.record()
+    test.frame()
+    return test.run()
+
+
+def describe(cfg: dict) -> str:
+    return json.dumps({"engine": "lammps", "ranks": _comm().size})
