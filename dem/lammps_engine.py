@@ -488,4 +488,5 @@ def concat_rows(parts: list[dict], dim: int) -> dict:
     parts = [p for p in parts if len(p["pair"])]
     if not parts:
         return empty_rows(dim)
-    return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+    keys = set.intersection(*(set(p) for p in parts))
+    return {k: np.concatenate([p[k] for p in parts]) for k in parts[0] if k in keys}
