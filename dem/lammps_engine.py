@@ -265,7 +265,8 @@ compute PI all property/local patom1 patom2
                 n = self.nlocal()
                 om = self.lmp.numpy.extract_atom("omega")[:n]
                 self.lmp.numpy.extract_atom("d2_phi")[:n] += om * self.dt
-            self._wall_forces()
+            if self.hooks:            # the servo reads them; otherwise read on demand
+                self._wall_forces()
             self.cb_x = x[:, :self.dim]
             self.cb_force = fext[:, :self.dim]
             self.step_count = ntimestep if setup else ntimestep - 1
@@ -322,6 +323,8 @@ compute PI all property/local patom1 patom2
         self._started = True
         self.step_count = int(self.lmp.extract_global("ntimestep"))
         self.t = self.step_count * self.dt
+        if not self.hooks:
+            self._wall_forces()
         if self._error is not None:
             err, self._error = self._error, None
             self.lmp.set_internal_variable("halt", 0)

@@ -285,3 +285,40 @@ def test_single_mu_option_accepts_mu0_above_mu(tmp_path):
     args = law_args(contact_params(cfg), 1.0, single_mu=True)
     assert args.endswith("linear_history 100.0 0.0 0.6 limit_damping")
     assert args.startswith(f"hertz {4.0 / 3.0 * 1e4!r} 100.0 damping velocity")
+
+
+def _quick_biaxial(tmp_path, scene, engine):
+    """The built-in scene's quick specimen with mu0 = mu (the one mu both engines run)."""
+    from dem.biaxial import run_biaxial
+    from dem.config import validate
+
+    cfg = load_config(scene, quick=True)
+    cfg["material"]["mu0"] = cfg["material"]["mu"]
+    cfg["output"].update({"progress": False, "checkpoint_every": 0, "checkpoint_every_s": 0.0})
+    cfg["engine"] = engine
+    validate(cfg)
+    out = tmp_path / engine
+    return run_lammps(cfg, out) if engine == "lammps" else run_biaxial(cfg, out)
+
+
+def _peak_and_band(path):
+    from dem.plot import band_inclination
+
+    with h5py.File(path) as f:
+        h = f["history"]
+        q = h["axial_stress"][()] - h["lateral_stress"][()]
+        shear = h["stage"][()] == 1
+    return float(q[shear].max()), band_inclination(path)["current"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scene", ["biaxial-2d-mono", "biaxial-3d-mono"])
+def test_quick_biaxial_same_peak_and_band(tmp_path, scene):
+    """The quick biaxial tests on both engines (mu0 = mu): the same peak deviator within
+    3 % and the same band inclination within 3 degrees (docs/dem-lammps.md)."""
+    qn, bn = _peak_and_band(_quick_biaxial(tmp_path, scene, "numba"))
+    ql, bl = _peak_and_band(_quick_biaxial(tmp_path, scene, "lammps"))
+    print(f"{scene}: peak deviator numba {qn:.4g} lammps {ql:.4g} N/mm², band "
+          f"{bn:.1f} / {bl:.1f} deg")
+    assert ql == pytest.approx(qn, rel=0.03)
+    assert abs(bl - bn) <= 3.0
