@@ -101,16 +101,18 @@ def dem_scene(name: str, size: str, overrides: dict | None = None) -> dict:
 
 
 def run_tool(ctx: StageContext, args: list[str], log_name: str = "log.txt",
-             ok_codes=(0,)) -> int:
-    """`python -m ...` in the repository root; output to the stage's log; raise on failure."""
+             ok_codes=(0,), ranks: int = 1) -> int:
+    """`python -m ...` in the repository root (under the venv's `mpirun -n ranks` when
+    ranks > 1); output to the stage's log; raise on failure."""
     env = dict(os.environ)
     env.setdefault("NUMBA_CACHE_DIR", str(ROOT / ".cache" / "numba"))
     env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
     if ctx.jobs > 1:   # concurrent stages: one Numba thread each, not a pool per stage
         env["NUMBA_NUM_THREADS"] = "1"
     log = ctx.dir / log_name
-    cmd = [sys.executable, "-m", *args]
-    ctx.log(f"[workflow] {ctx.name}: {' '.join(cmd[2:])}")
+    mpi = [str(Path(sys.executable).parent / "mpirun"), "-n", str(ranks)] if ranks > 1 else []
+    cmd = [*mpi, sys.executable, "-m", *args]
+    ctx.log(f"[workflow] {ctx.name}: {' '.join(cmd[len(mpi) + 2:])}")
     with log.open("a") as fh:
         fh.write("$ " + " ".join(cmd) + "\n")
         fh.flush()
@@ -143,8 +145,10 @@ def stage_dem(ctx: StageContext) -> dict:
         for old in ("checkpoint.npz", "dem.h5", "dem.h5.partial"):
             (d / old).unlink(missing_ok=True)
         (d / "scene.toml").write_text(scene)
+        sc = ctx.config["scene"]   # engine = "lammps": its rank count from the scene
+        ranks = sc["lammps"]["ranks"] if sc.get("engine") == "lammps" else 1
         run_tool(ctx, ["dem", "run", str(d / "scene.toml"), "--out", str(d), "--no-progress"],
-                 ok_codes=(0, 3))
+                 ok_codes=(0, 3), ranks=ranks)
     status = _dem_status(d / "dem.h5")
     if status is None:
         raise RuntimeError(f"the DEM wrote no dem.h5 in {d}")

@@ -279,9 +279,8 @@ def test_single_mu_option_accepts_mu0_above_mu(tmp_path):
     toml.write_text('engine = "lammps"\n[material]\nmu0 = 0.8\nmu = 0.6\n'
                     "[lammps]\nsingle_mu = true\n")
     cfg = load_config(toml)
-    from dem.lammps_engine import law_args
-
     from dem.biaxial import contact_params
+    from dem.lammps_engine import law_args
     args = law_args(contact_params(cfg), 1.0, single_mu=True)
     assert args.endswith("linear_history 100.0 0.0 0.6 limit_damping")
     assert args.startswith(f"hertz {4.0 / 3.0 * 1e4!r} 100.0 damping velocity")
