@@ -98,6 +98,9 @@ def resume_test(out_dir: str | Path, progress: bool | None = None):
     out_dir = Path(out_dir)
     meta, g = load_checkpoint(out_dir / "checkpoint.npz")
     cfg = meta["config"]
+    if meta.get("engine") == "lammps":
+        from dem.lammps_run import resume_lammps
+        return resume_lammps(meta, g, out_dir, progress)
     if meta.get("scene") == "file":
         from dem.scene_file import SceneRun
         return SceneRun.from_checkpoint(meta, g, out_dir, progress)

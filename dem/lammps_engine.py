@@ -131,7 +131,8 @@ class LammpsSim:
         if self.walls.n:
             lo = np.minimum(lo, self.walls.point.min(axis=0) - radius.max())
             hi = np.maximum(hi, self.walls.point.max(axis=0) + radius.max())
-        zlo, zhi = (lo[2], hi[2]) if dim == 3 else (-0.5, 0.5)
+        zr = 4.0 * radius.max() + self.skin   # 2-d: a periodic e3 extent above the cutoff
+        zlo, zhi = (lo[2], hi[2]) if dim == 3 else (-zr, zr)
         law = law_args(self.params, 1.0, self.single_mu)
         L.commands_string(f"""
 units si
@@ -140,20 +141,12 @@ atom_style sphere
 atom_modify map yes
 boundary m m {'m' if dim == 3 else 'p'}
 newton off
-comm_modify vel yes
 region box block {_f(lo[0])} {_f(hi[0])} {_f(lo[1])} {_f(hi[1])} {_f(zlo)} {_f(zhi)} units box
 create_box 1 box
-neighbor {_f(self.skin)} bin
-neigh_modify delay 0 every 1 check yes
 pair_style granular
 pair_coeff * * {law}
-timestep {_f(self.dt)}
-thermo_modify lost error
-variable halt internal 0
-fix P all property/atom d2_x0 3 d2_phi 3 i_track ghost no
-compute PL all pair/local dist fx fy fz p1 p2 p3 p10 p11 p12
-compute PI all property/local patom1 patom2
 """)
+        self._settings()
         pos = np.zeros((self.n, 3))
         pos[:, :dim] = x
         vel = np.zeros((self.n, 3))
@@ -175,6 +168,25 @@ compute PI all property/local patom1 patom2
         x0 = L.numpy.extract_atom("d2_x0")[:len(ids)]
         x0[:] = pos[ids]
         L.numpy.extract_atom("d2_phi")[:len(ids)] = 0.0
+        self._fixes()
+
+    def _settings(self):
+        """What a restart file does not keep (set after create_box or read_restart)."""
+        self.lmp.commands_string(f"""
+comm_modify vel yes
+neighbor {_f(self.skin)} bin
+neigh_modify delay 0 every 1 check yes
+timestep {_f(self.dt)}
+thermo_modify lost error
+atom_modify sort 0 0.0
+variable halt internal 0
+fix P all property/atom d2_x0 3 d2_phi 3 d2_fs 3 d2_ts 3 i_track ghost no
+compute PL all pair/local dist fx fy fz p1 p2 p3 p10 p11 p12
+compute PI all property/local patom1 patom2
+""")
+
+    def _fixes(self):
+        L, dim = self.lmp, self.dim
         for w in range(self.walls.n):
             self._add_wall(w)
         if np.any(self.gravity != 0):
@@ -198,11 +210,15 @@ compute PI all property/local patom1 patom2
                 self.lmp.command(f"variable wd{a}{w} internal 0.0")
             parts = [f"v_wd{a}{w}" for a in "xyz"[:self.dim]] + ["NULL"] * (3 - self.dim)
             move = "move " + " ".join(parts)
-        self.lmp.command(f"region rw{w} plane {_f(p[0])} {_f(p[1])} {_f(p[2])} {_f(nrm[0])} "
+        # a resumed run defines its regions anew (LAMMPS 2025.7 fails to re-create a wall
+        # fix on a region read from a restart file); the fix keeps its ID and so its
+        # contact history
+        rid = f"rw{w}s{self.step_count}"
+        self.lmp.command(f"region {rid} plane {_f(p[0])} {_f(p[1])} {_f(p[2])} {_f(nrm[0])} "
                          f"{_f(nrm[1])} {_f(nrm[2])} side in {move} units box")
         fr = float(self.walls.friction[w])
         self.lmp.command(f"fix {WALL_FIX.format(w)} all wall/gran/region granular "
-                         f"{law_args(self.params, fr, self.single_mu)} region rw{w} contacts")
+                         f"{law_args(self.params, fr, self.single_mu)} region {rid} contacts")
 
     # ------------------------------------------------------------------ rank-local data
     def nlocal(self) -> int:
@@ -265,7 +281,8 @@ compute PI all property/local patom1 patom2
                 n = self.nlocal()
                 om = self.lmp.numpy.extract_atom("omega")[:n]
                 self.lmp.numpy.extract_atom("d2_phi")[:n] += om * self.dt
-            if self.hooks:            # the servo reads them; otherwise read on demand
+            resumed = setup and getattr(self, "_saved_forces", False)
+            if self.hooks and not resumed:   # the servo reads them; else read on demand
                 self._wall_forces()
             self.cb_x = x[:, :self.dim]
             self.cb_force = fext[:, :self.dim]
@@ -273,6 +290,8 @@ compute PI all property/local patom1 patom2
             for hook in self.hooks:
                 hook(self)
             self.step_count = ntimestep
+            if resumed:   # the saved step's forces, not the setup's re-evaluation
+                self._restore_forces(fext)
             for w in range(self.walls.n):   # where the wall will be at the next step
                 if self.moving[w]:
                     d = self.walls.point[w] + self.walls.velocity[w] * self.dt \
@@ -282,6 +301,17 @@ compute PI all property/local patom1 patom2
         except BaseException as err:     # a ctypes callback cannot raise: stop the run
             self._error = err
             self.lmp.set_internal_variable("halt", 1)
+
+    def _restore_forces(self, fext):
+        """At the set-up of a resumed run: the forces and torques of the checkpointed step
+        (a restart keeps v of the full step; the contact dashpots of that step saw the
+        half-step velocity, so a re-evaluation would differ in the last bits)."""
+        n = self.nlocal()
+        L = self.lmp.numpy
+        fext[:] = 0.0
+        L.extract_atom("f")[:n] = L.extract_atom("d2_fs")[:n]
+        L.extract_atom("torque")[:n] = L.extract_atom("d2_ts")[:n]
+        self._saved_forces = False
 
     def _wall_forces(self):
         nw = self.walls.n
@@ -332,6 +362,70 @@ compute PI all property/local patom1 patom2
 
     def close(self):
         self.lmp.close()
+
+    # ------------------------------------------------------------------ checkpoints
+    def save(self, directory) -> dict:
+        """LAMMPS restart files (one per rank, `directory/lammps.restart.%`: atoms, pair
+        and wall contact histories, per-atom x0, phi, track) and the Python side's state,
+        returned as arrays. Collective."""
+        from pathlib import Path
+
+        d = Path(directory)
+        if self.comm.rank == 0:
+            d.mkdir(parents=True, exist_ok=True)
+        self.comm.Barrier()
+        n, L = self.nlocal(), self.lmp.numpy
+        L.extract_atom("d2_fs")[:n] = L.extract_atom("f")[:n]
+        L.extract_atom("d2_ts")[:n] = L.extract_atom("torque")[:n]
+        self.lmp.command(f"write_restart {d / 'lammps.restart.%'}")
+        # continue through the set-up a resume goes through (neighbour lists built anew,
+        # the saved forces kept): the run and its resume then take the same steps
+        self._saved_forces, self._started = True, False
+        return {"step_count": np.array(self.step_count), "dt": np.array(self.dt),
+                "skin": np.array(self.skin), "gravity": self.gravity, "n": np.array(self.n),
+                "dim": np.array(self.dim), "single_mu": np.array(int(self.single_mu)),
+                "wall_point": self.walls.point, "wall_normal": self.walls.normal,
+                "wall_velocity": self.walls.velocity, "wall_kind": self.walls.kind,
+                "wall_force": self.walls.force, "wall_friction": self.walls.friction,
+                "wall_origin": self.wall_origin, "moving": np.array(self.moving, np.uint8)}
+
+    @classmethod
+    def restore(cls, directory, state: dict, params, comm=None) -> LammpsSim:
+        """The run saved by `save` in `directory`, ready to continue (its next steps are
+        those of the uninterrupted run: the same bits on the same number of ranks)."""
+        from pathlib import Path
+
+        from mpi4py import MPI
+
+        from dem.walls import Walls
+
+        sim = cls.__new__(cls)
+        sim.comm = comm if comm is not None else MPI.COMM_WORLD
+        a = {k: np.asarray(v) for k, v in state.items()}
+        sim.n, sim.dim = int(a["n"]), int(a["dim"])
+        sim.rdim = 1 if sim.dim == 2 else 3
+        sim.params, sim.dt, sim.skin = params, float(a["dt"]), float(a["skin"])
+        sim.single_mu = bool(int(a["single_mu"]))
+        sim.gravity = a["gravity"].astype(float)
+        sim.walls = Walls(point=a["wall_point"], normal=a["wall_normal"],
+                          velocity=a["wall_velocity"], kind=a["wall_kind"],
+                          force=a["wall_force"], friction=a["wall_friction"])
+        sim.walls.normal = a["wall_normal"].astype(float)   # the saved bits
+        sim.wall_origin = a["wall_origin"].astype(float)
+        sim.moving = [bool(m) for m in a["moving"]]
+        sim.hooks, sim.step_count = [], int(a["step_count"])
+        sim.t = sim.step_count * sim.dt
+        sim._error, sim._started = None, False
+        sim.lmp = lammps_instance(sim.comm)
+        sim.lmp.command(f"read_restart {Path(directory) / 'lammps.restart.%'}")
+        # the pair style again: compute pair/local finds no pairs of a restored one (the
+        # contact histories are restored all the same, by their fix IDs)
+        sim.lmp.command("pair_style granular")
+        sim.lmp.command(f"pair_coeff * * {law_args(params, 1.0, sim.single_mu)}")
+        sim._settings()
+        sim._fixes()
+        sim._saved_forces = True
+        return sim
 
     # ------------------------------------------------------------------ measures
     def pair_rows(self) -> dict:

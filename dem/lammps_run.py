@@ -128,13 +128,17 @@ class LammpsSceneRun(SceneRun):
         self.frame()
         return self
 
-    def _open(self, parts) -> None:
+    def _open(self, parts, resume: int | None = None) -> None:
+        """The writers; parts: the initial particles (None on a resume of n frames)."""
         from dem.config import public
         from dem.output import DemWriter
 
-        comm, nw = self.comm, self.sim.walls.n
+        comm, nw, sim = self.comm, self.sim.walls.n, self.sim
         main = None
-        if comm.rank == 0:
+        if comm.rank == 0 and resume is not None:
+            main = DemWriter(self.out / "dem.h5", config=None, dim=sim.dim, thickness=self.h,
+                             particles=None, walls=None, resume=(resume, 0))
+        elif comm.rank == 0:
             main = DemWriter(self.out / "dem.h5", config=public(self.cfg), dim=parts.dim,
                              thickness=self.h,
                              particles={"radius": parts.radius, "mass": parts.mass,
@@ -145,11 +149,18 @@ class LammpsSceneRun(SceneRun):
                                              for k in self.sim.walls.kind]},
                              attrs={"scene": "file", "dt": self.sim.dt,
                                     **engine_attrs(comm), **box_attrs(parts.x, parts.dim)})
-        pieces = FramePieces(self.out, comm, parts.n, parts.dim, main)
+        pieces = FramePieces(self.out, comm, sim.n, sim.dim, main, resume_frames=resume)
         self.writer = RankWriter(comm, main, pieces)
 
-    def checkpoint(self) -> None:   # checkpoints of LAMMPS runs: not yet (docs)
-        return
+    def checkpoint_due(self, clock) -> bool:   # rank 0's clock decides for all
+        return self.comm.bcast(clock.due(self.sim.step_count) if self.comm.rank == 0
+                               else None)
+
+    def checkpoint(self) -> None:
+        meta = {"scene": "file", "config": self.cfg, "n_frames": self.writer.n_frames,
+                "thickness": self.h, "n_steps": self.n_steps}
+        arrays = {f"hist/{k}": np.asarray(v, dtype=float) for k, v in self.hist.items()}
+        save_checkpoint(self, meta, arrays)
 
     def record(self) -> None:
         sim, hist = self.sim, self.hist
@@ -185,6 +196,51 @@ class LammpsSceneRun(SceneRun):
 
     def run(self) -> Path:
         return Path(super().run())
+
+
+def save_checkpoint(run, meta: dict, arrays: dict) -> Path:
+    """LAMMPS restart files in DIR/lammps-STEP/ (every rank), then rank 0's
+    DIR/checkpoint.npz naming them (written last and atomically: a kill at any point
+    leaves the previous checkpoint whole); older restart folders are removed."""
+    import shutil
+
+    from dem.checkpoint import write_checkpoint
+
+    comm, step = run.comm, run.sim.step_count
+    ck = run.out / f"lammps-{step:012d}"
+    arrays = dict(arrays)
+    arrays.update({f"sim/{k}": v for k, v in run.sim.save(ck).items()})
+    meta = dict(meta, engine="lammps", restart=ck.name, ranks=comm.size)
+    path = run.out / "checkpoint.npz"
+    if comm.rank == 0:
+        write_checkpoint(path, meta, arrays)
+        for old in run.out.glob("lammps-*"):
+            if old.name != ck.name:
+                shutil.rmtree(old, ignore_errors=True)
+    comm.Barrier()
+    return path
+
+
+def resume_lammps(meta: dict, groups: dict, out_dir, progress=None):
+    """The LAMMPS run of DIR/checkpoint.npz, ready for `.run()` (dem.checkpoint.resume_test
+    dispatches here)."""
+    out_dir = Path(out_dir)
+    comm = _comm()
+    cfg = meta["config"]
+    sim = LammpsSim.restore(out_dir / meta["restart"], groups["sim"], contact_params(cfg),
+                            comm=comm)
+    if meta["scene"] == "file":
+        run = LammpsSceneRun(cfg, out_dir, progress)
+        run.comm, run.sim = comm, sim
+        run.show = run.show and comm.rank == 0
+        run.h, run.n_steps = meta["thickness"], meta["n_steps"]
+        run.hist = {}
+        for k, v in groups["hist"].items():
+            arr = np.asarray(v, dtype=float)
+            run.hist[k] = list(arr) if arr.ndim == 2 else [float(a) for a in np.atleast_1d(arr)]
+        run._open(None, resume=meta["n_frames"])
+        return run
+    return LammpsBiaxialTest.from_checkpoint(meta, groups, out_dir, sim, progress)
 
 
 def box_attrs(x: np.ndarray, dim: int) -> dict:
@@ -390,6 +446,7 @@ class LammpsBiaxialTest(BiaxialTest):
                            pressure_ids=pids, walls=walls)
         parts.group[memb.members()] = 1
         self.parts0 = parts
+        self.d_mean = d
         dmem = DistributedMembrane.compact(memb, cfg["lammps"]["membrane_every"])
         self.spec = LammpsSpecimen(dim, cfg["loading"]["pressure"], h, dmem)
         dt = time_step(cfg, float(2 * pack.radius.min()), d, rho, h)
@@ -405,9 +462,12 @@ class LammpsBiaxialTest(BiaxialTest):
         from dem.config import public
         from dem.output import DemWriter
 
-        p, comm = self.parts0, self.comm
+        p, comm, sim = getattr(self, "parts0", None), self.comm, self.sim
         main = None
-        if comm.rank == 0:
+        if comm.rank == 0 and resume is not None:
+            main = DemWriter(self.out / "dem.h5", config=None, dim=sim.dim,
+                             thickness=self.spec.h, particles=None, walls=None, resume=resume)
+        elif comm.rank == 0:
             attrs = {"density_scaled": self.density,
                      "density_material": self.cfg["material"]["density"],
                      "mass_scaling": bool(self.cfg["loading"]["mass_scaling"]),
@@ -419,7 +479,9 @@ class LammpsBiaxialTest(BiaxialTest):
                              particles={"radius": p.radius, "mass": p.mass,
                                         "inertia": p.inertia, "group": p.group, "x0": p.x0},
                              walls=self.walls_meta, attrs=attrs, resume=resume)
-        self.writer = RankWriter(comm, main, FramePieces(self.out, comm, p.n, p.dim, main))
+        pieces = FramePieces(self.out, comm, sim.n, sim.dim, main,
+                             resume_frames=None if resume is None else resume[0])
+        self.writer = RankWriter(comm, main, pieces)
 
     def _rows(self) -> dict:
         return self.sim.rows()
@@ -437,7 +499,7 @@ class LammpsBiaxialTest(BiaxialTest):
         H = spec.height(sim)
         H0, V0 = spec.ref.get("H0", H), spec.ref.get("V0", V)
         rate = abs(sim.walls.velocity[1, 1] - sim.walls.velocity[0, 1]) / H
-        d = float(2 * self.parts0.radius.mean())
+        d = self.d_mean
         hist = self.history
         hist["t"].append(sim.t)
         hist["axial_strain"].append((H0 - H) / H0)
@@ -507,8 +569,62 @@ class LammpsBiaxialTest(BiaxialTest):
             return 0.0
         return float((tot[0] / sim.n) / (tot[1] / tot[2]))
 
-    def maybe_checkpoint(self, force: bool = False) -> None:   # not yet for LAMMPS (docs)
-        return
+    def maybe_checkpoint(self, force: bool = False) -> None:
+        from dem.checkpoint import CheckpointClock
+
+        if getattr(self, "clock", None) is None:
+            self.clock = CheckpointClock(self.cfg["output"])
+        comm = self.comm
+        due = comm.bcast(self.clock.due(self.sim.step_count, force) if comm.rank == 0
+                         else None)
+        if not due:
+            return
+        spec, mem = self.spec, self.spec.membrane
+        mem_meta, mem_arrays = mem.checkpoint()
+        arrays = {f"mem/{k}": np.asarray(v) for k, v in mem_arrays.items()}
+        arrays.update({"mem/ids": mem.ids, "mem/xc": mem.xc, "mem/fc": mem.fc,
+                       "mem/radius_c": mem.radius_c})
+        arrays.update({f"hist/{k}": np.asarray(v) for k, v in self.history.items()})
+        meta = {"scene": "biaxial", "config": self.cfg, "stage": self.stage, "ref": spec.ref,
+                "frame_steps": self.frame_steps, "n_frames": self.writer.n_frames,
+                "density": self.density, "d_mean": self.d_mean, "est": self.est,
+                "walls_meta": self.walls_meta, "servo_active": self.servo.active,
+                "servo": [self.servo.v_max, self.servo.gain], "timings": self.timings,
+                "consolidation": getattr(self, "consolidation", None), "membrane": mem_meta,
+                "every": mem.every,
+                "pack_info": {k: v for k, v in self.pack_info.items()
+                              if not isinstance(v, np.ndarray)},
+                "spec": {"dim": spec.dim, "p": spec.p, "h": spec.h}}
+        save_checkpoint(self, meta, arrays)
+
+    @classmethod
+    def from_checkpoint(cls, meta, g, out_dir, sim, progress=None) -> LammpsBiaxialTest:
+        test = cls(meta["config"], out_dir, progress)
+        test.comm, test.sim = sim.comm, sim
+        test.show = test.show and sim.comm.rank == 0
+        m = g["mem"]
+        base = mb.Membrane.restore(meta["membrane"], m)
+        memb = DistributedMembrane.__new__(DistributedMembrane)
+        memb.__dict__.update(base.__dict__)
+        memb.ids = np.asarray(m["ids"], np.int64)
+        memb.every = int(meta["every"])
+        memb.xc, memb.fc = np.asarray(m["xc"], float), np.asarray(m["fc"], float)
+        memb.radius_c = np.asarray(m["radius_c"], float)
+        memb._sim = sim
+        s = meta["spec"]
+        test.spec = LammpsSpecimen(s["dim"], s["p"], s["h"], memb, ref=meta["ref"])
+        test.servo = PlatenServo(test.spec, *meta["servo"])
+        test.servo.active = meta["servo_active"]
+        sim.hooks = [memb, test.servo]
+        test.stage, test.frame_steps = meta["stage"], list(meta["frame_steps"])
+        test.density, test.d_mean, test.est = meta["density"], meta["d_mean"], meta["est"]
+        test.walls_meta, test.timings = meta["walls_meta"], meta["timings"]
+        if meta["consolidation"] is not None:
+            test.consolidation = meta["consolidation"]
+        test.pack_info = dict(meta["pack_info"])
+        test.history = {k: list(np.atleast_1d(v)) for k, v in g["hist"].items()}
+        test.open_writer(resume=(meta["n_frames"], 0))
+        return test
 
     def finish(self, status="complete") -> Path:
         return Path(super().finish(status))

@@ -227,6 +227,9 @@ class SceneRun:
                 "thickness": self.h, "n_steps": self.n_steps}
         write_checkpoint(self.out / "checkpoint.npz", meta, arrays)
 
+    def checkpoint_due(self, clock) -> bool:
+        return clock.due(self.sim.step_count)
+
     def record(self) -> None:
         sim, hist = self.sim, self.hist
         e = sim.energies()
@@ -276,7 +279,7 @@ class SceneRun:
                     self.record()
                 if sim.step_count % frame_every == 0 or sim.step_count == n_steps:
                     self.frame()
-                if recorded and sim.step_count < n_steps and clock.due(sim.step_count):
+                if recorded and sim.step_count < n_steps and self.checkpoint_due(clock):
                     self.checkpoint()
                 prog.update(sim.step_count)
         except DivergenceError as err:

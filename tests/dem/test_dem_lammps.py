@@ -2,6 +2,7 @@
 the conventions agree (round-off), the derived difference where they do not (the wall
 lever), the dem.h5 contract of its output, and the configs it refuses."""
 
+import json
 import math
 import subprocess
 import sys
@@ -307,7 +308,9 @@ def _peak_and_band(path):
         h = f["history"]
         q = h["axial_stress"][()] - h["lateral_stress"][()]
         shear = h["stage"][()] == 1
-    return float(q[shear].max()), band_inclination(path)["current"]
+    b = band_inclination(path)
+    print(path, "band current", b["current"], "reference", b["reference"])
+    return float(q[shear].max()), b["current"]
 
 
 @pytest.mark.slow
@@ -321,3 +324,135 @@ def test_quick_biaxial_same_peak_and_band(tmp_path, scene):
           f"{bn:.1f} / {bl:.1f} deg")
     assert ql == pytest.approx(qn, rel=0.03)
     assert abs(bl - bn) <= 3.0
+
+
+class Kill(Exception):
+    pass
+
+
+def _killer(at_step):
+    def hook(sim):
+        if sim.step_count >= at_step:
+            raise Kill()
+    return hook
+
+
+def _final(path):
+    with h5py.File(path) as f:
+        frames = sorted(f["frames"], key=int)
+        g = f["frames"][frames[-1]]
+        out = {k: g[k][()] for k in ("x", "v", "phi", "omega", "force", "pair")}
+        out["history"] = {k: f["history"][k][()] for k in f["history"]}
+        out["n_frames"] = len(frames)
+    return out
+
+
+def _close(a, b, rel):
+    return np.abs(a - b).max() <= rel * max(np.abs(a).max(), 1e-300)
+
+
+def test_scene_resume_after_kill_continues_the_run(tmp_path):
+    """LAMMPS restart files keep the pair and wall contact histories and the saved step's
+    forces: a frictional file scene killed after a checkpoint and resumed ends where the
+    uninterrupted run does, but for the last bits (LAMMPS builds its ghost atoms and
+    neighbour lists anew: 6e-12 relative in v 500 steps on, measured; amplified here by
+    the frictional pile over 1500 steps to 1e-8 of the box)."""
+    from dem.checkpoint import resume_test
+    from dem.lammps_run import LammpsSceneRun
+
+    cfg = load_config(_grains_scene(tmp_path, 0.5))
+    cfg["engine"] = "lammps"
+    cfg["output"].update({"checkpoint_every": 500, "checkpoint_every_s": 0.0})
+    ref = _final(run_lammps(cfg, tmp_path / "ref", progress=False))
+    run = LammpsSceneRun(cfg, tmp_path / "cut", progress=False).start()
+    run.sim.hooks.append(_killer(1700))
+    with pytest.raises(Kill):
+        run.run()
+    run.sim.close()
+    assert (tmp_path / "cut" / "checkpoint.npz").is_file()
+    assert not (tmp_path / "cut" / "dem.h5").exists()
+    resumed = resume_test(tmp_path / "cut", progress=False)
+    assert resumed.sim.step_count == 1500
+    got = _final(resumed.run())
+    assert got["n_frames"] == ref["n_frames"]
+    # the same contacts (a new neighbour list may list a pair the other way round)
+    assert {tuple(sorted(p)) for p in got["pair"].tolist()} == \
+        {tuple(sorted(p)) for p in ref["pair"].tolist()}
+    for key in ("x", "v", "phi", "omega"):
+        assert _close(got[key], ref[key], 1e-6), key
+    assert _close(got["history"]["kinetic_energy"], ref["history"]["kinetic_energy"], 1e-4)
+
+
+def test_small_biaxial_on_lammps_consolidates_to_p(tmp_path):
+    """A 6 x 8 specimen on LAMMPS: consolidation ends with the Love-Weber lateral stress
+    at p (the membrane and pressure forces of the fix external hook balance the grains:
+    the virial check of dem/biaxial.py), and dem.h5 carries the membrane rows."""
+    from dem.config import from_dict
+    from homogenisation.demfile import open_dem
+
+    cfg = from_dict({"engine": "lammps", "seed": 3, "material": {"mu0": 0.6, "mu": 0.6},
+                     "packing": {"kind": "hexagonal", "nx": 6, "ny": 8, "diameter": 1.0},
+                     "loading": {"pressure": 20.0, "final_strain": 0.0005},
+                     "output": {"n_frames": 1, "history_every": 100, "checkpoint_every": 0,
+                                "checkpoint_every_s": 0.0, "progress": False}})
+    path = run_lammps(cfg, tmp_path / "b")
+    with h5py.File(path) as f:
+        cons = json.loads(f.attrs["consolidation"])
+        assert f.attrs["status"] == "complete"
+    assert abs(cons["axial_stress"] - 20.0) < 0.01 * 20.0
+    assert abs(cons["lateral_error"]) < 0.02
+    dem = open_dem(path)
+    fr = dem.read_frame(dem.frame_numbers[-1])
+    kinds = set(np.unique(fr.kind).tolist())
+    assert {0, 1, 3} <= kinds <= {0, 1, 2, 3}       # links under compression are slack
+    with h5py.File(path) as f:
+        last = f["frames"][sorted(f["frames"], key=int)[-1]]
+        assert np.array_equal(np.flatnonzero(last["group"][()]),
+                              np.unique(fr.pair[fr.kind == 3, 0]))
+    # the pressure rows sum to p h x (the specimen height) on each side
+    load = fr.force[fr.kind == 3]
+    H = fr.x[:, 1].max() - fr.x[:, 1].min()
+    assert np.abs(load[:, 0]).sum() == pytest.approx(2 * 20.0 * dem.thickness * H, rel=0.1)
+
+
+@pytest.mark.slow
+def test_biaxial_on_lammps_matches_numba_and_resumes(tmp_path):
+    """A small 2-d biaxial test (mu0 = mu): the LAMMPS engine's consolidation and first
+    shearing steps follow the Numba engine's (axial stress within 0.5 %, lateral stress
+    and volumetric strain close: the engines differ by the slip lever only), and a run
+    killed in consolidation resumes to the uninterrupted run (but for the last bits)."""
+    from dem.biaxial import run_biaxial
+    from dem.checkpoint import resume_test
+    from dem.config import from_dict
+    from dem.lammps_run import LammpsBiaxialTest
+
+    user = {"seed": 3, "material": {"mu0": 0.6, "mu": 0.6},
+            "packing": {"kind": "hexagonal", "nx": 8, "ny": 12, "diameter": 1.0},
+            "loading": {"pressure": 20.0, "final_strain": 0.002, "consolidation_tol": 0.005},
+            "output": {"n_frames": 2, "history_every": 100, "checkpoint_every": 1000,
+                       "checkpoint_every_s": 0.0, "progress": False}}
+    cfg = from_dict(user)
+    num = _final(run_biaxial(cfg, tmp_path / "numba", progress=False))
+    cfg = from_dict({**user, "engine": "lammps"})
+    ref = _final(run_lammps(cfg, tmp_path / "ref", progress=False))
+    hn, hl = num["history"], ref["history"]
+    assert len(hn["t"]) == len(hl["t"])
+    assert np.allclose(hl["axial_stress"][1:], hn["axial_stress"][1:], rtol=5e-3)
+    assert np.allclose(hl["lateral_stress"][1:], hn["lateral_stress"][1:], rtol=5e-3)
+    assert np.abs(hl["volumetric_strain"] - hn["volumetric_strain"]).max() < 1e-4
+    test = LammpsBiaxialTest(cfg, tmp_path / "cut", progress=False)
+    test.setup()
+    test.sim.hooks.append(_killer(2300))
+    test.open_writer()
+    test.record()
+    test.frame()
+    with pytest.raises(Kill):
+        test.run()
+    test.sim.close()
+    resumed = resume_test(tmp_path / "cut", progress=False)
+    assert resumed.sim.step_count == 2000
+    got = _final(resumed.run())
+    for key in ("x", "phi"):
+        assert _close(got[key], ref[key], 1e-8), key
+    for key in ("axial_stress", "lateral_stress"):
+        assert _close(got["history"][key], ref["history"][key], 1e-6), key
