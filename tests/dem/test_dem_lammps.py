@@ -409,10 +409,13 @@ def test_small_biaxial_on_lammps_consolidates_to_p(tmp_path):
         last = f["frames"][sorted(f["frames"], key=int)[-1]]
         assert np.array_equal(np.flatnonzero(last["group"][()]),
                               np.unique(fr.pair[fr.kind == 3, 0]))
-    # the pressure rows sum to p h x (the specimen height) on each side
+        pids = f["walls/id"][()][f["walls/kind"][()] == 2].tolist()
+        H = float(np.diff(f["walls/point"][-1][:2, 1])[0])
+    # each side's pressure rows sum to p h H along e1 (H: platen to platen, dem/membrane.py)
     load = fr.force[fr.kind == 3]
-    H = fr.x[:, 1].max() - fr.x[:, 1].min()
-    assert np.abs(load[:, 0]).sum() == pytest.approx(2 * 20.0 * dem.thickness * H, rel=0.1)
+    for pid in pids:
+        side = load[fr.pair[fr.kind == 3, 1] == pid]
+        assert abs(side[:, 0].sum()) == pytest.approx(20.0 * dem.thickness * H, rel=1e-9)
 
 
 @pytest.mark.slow
