@@ -247,6 +247,26 @@ def specimen_walls(cfg: dict, box: np.ndarray):
     return walls, meta, pids
 
 
+def specimen_of_packing(cfg: dict, pack: Packing):
+    """(Particles, Walls, walls_meta, Membrane, {density, h, d, dt}) of a packing: grains
+    at the scaled density, platens (and e3 walls), the membrane identified on the outer
+    layers (its grains in group 1), the stable time step."""
+    from dem.particles import Particles
+
+    d = float(2 * pack.radius.mean())
+    h = cfg["specimen"]["thickness"] or d
+    rho = scaled_density(cfg, d)
+    walls, meta, pids = specimen_walls(cfg, pack.box)
+    parts = Particles.spheres(pack.x, pack.radius, rho)
+    memb = mb.Membrane(parts.x, parts.radius, pressure=cfg["loading"]["pressure"],
+                       E_m=cfg["membrane"]["E_m"], thickness=h, platens=(BOTTOM, TOP),
+                       y_bottom=0.0, y_top=pack.box[1], gap_factor=cfg["membrane"]["gap_factor"],
+                       pressure_ids=pids, walls=walls)
+    parts.group[memb.members()] = 1
+    dt = time_step(cfg, float(2 * pack.radius.min()), d, rho, h)
+    return parts, walls, meta, memb, {"density": rho, "h": h, "d": d, "dt": dt}
+
+
 # --------------------------------------------------------------------------- the run
 class BiaxialTest:
     """Pack -> consolidate -> shear, with history, frames, checkpoints and resume."""
@@ -265,7 +285,6 @@ class BiaxialTest:
     def setup(self) -> None:
         from common.progress import Progress
         from dem.engine import Simulation
-        from dem.particles import Particles
 
         cfg = self.cfg
         self.est = estimate_steps(cfg)
@@ -276,20 +295,9 @@ class BiaxialTest:
         self.pack_info = pack.info
         self.timings = {"pack_s": time.perf_counter() - t0}
         dim = cfg["dim"]
-        d = float(2 * pack.radius.mean())
-        h = cfg["specimen"]["thickness"] or d
-        rho = scaled_density(cfg, d)
-        self.density = rho
-        H = pack.box[1]
-        walls, self.walls_meta, pids = specimen_walls(cfg, pack.box)
-        parts = Particles.spheres(pack.x, pack.radius, rho)
-        memb = mb.Membrane(parts.x, parts.radius, pressure=cfg["loading"]["pressure"],
-                           E_m=cfg["membrane"]["E_m"], thickness=h, platens=(BOTTOM, TOP),
-                           y_bottom=0.0, y_top=H, gap_factor=cfg["membrane"]["gap_factor"],
-                           pressure_ids=pids, walls=walls)
-        parts.group[memb.members()] = 1
+        parts, walls, self.walls_meta, memb, geo = specimen_of_packing(cfg, pack)
+        self.density, h, H, dt = geo["density"], geo["h"], pack.box[1], geo["dt"]
         self.spec = Specimen(dim, cfg["loading"]["pressure"], h, memb)
-        dt = time_step(cfg, float(2 * pack.radius.min()), d, rho, h)
         self.servo = PlatenServo(self.spec, cfg["loading"]["consolidation_rate"] * H)
         self.sim = Simulation(parts, walls, contact_params(cfg), dt=dt,
                               thickness=h if dim == 2 else None)

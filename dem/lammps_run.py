@@ -130,25 +130,18 @@ class LammpsSceneRun(SceneRun):
 
     def _open(self, parts, resume: int | None = None) -> None:
         """The writers; parts: the initial particles (None on a resume of n frames)."""
-        from dem.config import public
         from dem.output import DemWriter
+        from dem.scene_file import scene_writer
 
-        comm, nw, sim = self.comm, self.sim.walls.n, self.sim
+        comm, sim = self.comm, self.sim
         main = None
         if comm.rank == 0 and resume is not None:
             main = DemWriter(self.out / "dem.h5", config=None, dim=sim.dim, thickness=self.h,
                              particles=None, walls=None, resume=(resume, 0))
         elif comm.rank == 0:
-            main = DemWriter(self.out / "dem.h5", config=public(self.cfg), dim=parts.dim,
-                             thickness=self.h,
-                             particles={"radius": parts.radius, "mass": parts.mass,
-                                        "inertia": parts.inertia, "group": parts.group,
-                                        "x0": parts.x0},
-                             walls={"id": [-(k + 1) for k in range(nw)],
-                                    "kind": ["platen" if k == 1 else "wall"
-                                             for k in self.sim.walls.kind]},
-                             attrs={"scene": "file", "dt": self.sim.dt,
-                                    **engine_attrs(comm), **box_attrs(parts.x, parts.dim)})
+            main = scene_writer(self.out / "dem.h5", self.cfg, parts, sim.walls.kind, self.h,
+                                sim.dt, attrs={**engine_attrs(comm),
+                                               **box_attrs(parts.x, parts.dim)})
         pieces = FramePieces(self.out, comm, sim.n, sim.dim, main, resume_frames=resume)
         self.writer = RankWriter(comm, main, pieces)
 
@@ -411,14 +404,7 @@ class LammpsBiaxialTest(BiaxialTest):
 
     def setup(self) -> None:
         from common.progress import Progress
-        from dem.biaxial import (
-            build_packing,
-            estimate_steps,
-            scaled_density,
-            specimen_walls,
-            time_step,
-        )
-        from dem.particles import Particles
+        from dem.biaxial import build_packing, estimate_steps, specimen_of_packing
 
         cfg, comm = self.cfg, _comm()
         self.comm = comm
@@ -433,23 +419,11 @@ class LammpsBiaxialTest(BiaxialTest):
         self.pack_info = pack.info
         self.timings = {}
         dim = cfg["dim"]
-        d = float(2 * pack.radius.mean())
-        h = cfg["specimen"]["thickness"] or d
-        rho = scaled_density(cfg, d)
-        self.density = rho
-        H = pack.box[1]
-        walls, self.walls_meta, pids = specimen_walls(cfg, pack.box)
-        parts = Particles.spheres(pack.x, pack.radius, rho)
-        memb = mb.Membrane(parts.x, parts.radius, pressure=cfg["loading"]["pressure"],
-                           E_m=cfg["membrane"]["E_m"], thickness=h, platens=(0, 1),
-                           y_bottom=0.0, y_top=H, gap_factor=cfg["membrane"]["gap_factor"],
-                           pressure_ids=pids, walls=walls)
-        parts.group[memb.members()] = 1
-        self.parts0 = parts
-        self.d_mean = d
+        parts, walls, self.walls_meta, memb, geo = specimen_of_packing(cfg, pack)
+        self.density, h, H, dt = geo["density"], geo["h"], pack.box[1], geo["dt"]
+        self.parts0, self.d_mean = parts, geo["d"]
         dmem = DistributedMembrane.compact(memb, cfg["lammps"]["membrane_every"])
         self.spec = LammpsSpecimen(dim, cfg["loading"]["pressure"], h, dmem)
-        dt = time_step(cfg, float(2 * pack.radius.min()), d, rho, h)
         self.servo = PlatenServo(self.spec, cfg["loading"]["consolidation_rate"] * H)
         self.sim = LammpsSim(parts.x, parts.radius, parts.mass, walls, contact_params(cfg),
                              dt=dt, single_mu=cfg["lammps"]["single_mu"], comm=comm)

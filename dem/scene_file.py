@@ -162,6 +162,21 @@ def momenta(sim) -> tuple[np.ndarray, np.ndarray]:
 SCENE_HISTORY = ("momentum", "angular_momentum", "work_external")
 
 
+def scene_writer(path, cfg: dict, p, wall_kinds, h: float, dt: float,
+                 attrs: dict | None = None, resume=None):
+    """The DemWriter of a file scene (particles p at their initial state)."""
+    from dem.config import public
+    from dem.output import DemWriter
+
+    nw = len(wall_kinds)
+    return DemWriter(path, config=public(cfg), dim=p.dim, thickness=h,
+                     particles={"radius": p.radius, "mass": p.mass, "inertia": p.inertia,
+                                "group": p.group, "x0": p.x0},
+                     walls={"id": [-(k + 1) for k in range(nw)],
+                            "kind": ["platen" if k == 1 else "wall" for k in wall_kinds]},
+                     attrs={"scene": "file", "dt": dt, **(attrs or {})}, resume=resume)
+
+
 class SceneRun:
     """A file scene's run: frames and history to dem.h5, checkpoints to DIR/checkpoint.npz
     (every output.checkpoint_every steps and output.checkpoint_every_s wall seconds, at
@@ -189,19 +204,8 @@ class SceneRun:
         return self
 
     def open_writer(self, resume=None) -> None:
-        from dem.config import public
-        from dem.output import DemWriter
-
-        p, nw = self.sim.particles, self.sim.walls.n
-        self.writer = DemWriter(self.out / "dem.h5", config=public(self.cfg), dim=p.dim,
-                                thickness=self.h,
-                                particles={"radius": p.radius, "mass": p.mass,
-                                           "inertia": p.inertia, "group": p.group,
-                                           "x0": p.x0},
-                                walls={"id": [-(k + 1) for k in range(nw)],
-                                       "kind": ["platen" if k == 1 else "wall"
-                                                for k in self.sim.walls.kind]},
-                                attrs={"scene": "file", "dt": self.sim.dt}, resume=resume)
+        self.writer = scene_writer(self.out / "dem.h5", self.cfg, self.sim.particles,
+                                   self.sim.walls.kind, self.h, self.sim.dt, resume=resume)
 
     @classmethod
     def from_checkpoint(cls, meta: dict, groups: dict, out_dir, progress=None) -> SceneRun:

@@ -1,35 +1,14 @@
 """Checkpoint + resume continues to the bitwise-same final state as an uninterrupted run."""
 
-import h5py
 import numpy as np
 import pytest
-from dem_helpers import small_biaxial_cfg
+from dem_helpers import Kill, small_biaxial_cfg
+from dem_helpers import final_frame as _final
+from dem_helpers import killer as _killer
 
 from dem.biaxial import run_biaxial
 from dem.checkpoint import resume_test
 from dem.cli import main
-
-
-class Kill(Exception):
-    pass
-
-
-def _killer(at_step):
-    def hook(sim):
-        if sim.step_count >= at_step:
-            raise Kill()
-    return hook
-
-
-def _final(path):
-    with h5py.File(path) as f:
-        frames = sorted(f["frames"], key=int)
-        g = f["frames"][frames[-1]]
-        out = {k: g[k][()] for k in ("x", "v", "phi", "omega", "force", "pair")}
-        out["history"] = {k: f["history"][k][()] for k in f["history"]}
-        out["n_frames"] = len(frames)
-        out["t"] = g.attrs["t"]
-    return out
 
 
 @pytest.mark.parametrize("kill_stage", ["consolidation", "shearing"])

@@ -14,6 +14,10 @@ import pytest
 
 pytest.importorskip("lammps")
 
+from dem_helpers import Kill  # noqa: E402
+from dem_helpers import final_frame as _final
+from dem_helpers import killer as _killer
+
 from dem.cli import main  # noqa: E402
 from dem.config import load_config  # noqa: E402
 from dem.contact_laws import ContactParams  # noqa: E402
@@ -324,27 +328,6 @@ def test_quick_biaxial_same_peak_and_band(tmp_path, scene):
           f"{bn:.1f} / {bl:.1f} deg")
     assert ql == pytest.approx(qn, rel=0.03)
     assert abs(bl - bn) <= 3.0
-
-
-class Kill(Exception):
-    pass
-
-
-def _killer(at_step):
-    def hook(sim):
-        if sim.step_count >= at_step:
-            raise Kill()
-    return hook
-
-
-def _final(path):
-    with h5py.File(path) as f:
-        frames = sorted(f["frames"], key=int)
-        g = f["frames"][frames[-1]]
-        out = {k: g[k][()] for k in ("x", "v", "phi", "omega", "force", "pair")}
-        out["history"] = {k: f["history"][k][()] for k in f["history"]}
-        out["n_frames"] = len(frames)
-    return out
 
 
 def _close(a, b, rel):
