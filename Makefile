@@ -30,7 +30,7 @@ test-slow: $(STAMP)
 test-all: $(STAMP)
 	$(PY) -m pytest -q
 
-BENCHES := dem_hertz_accuracy dem_scaling dem_peers homog_scaling fem_return_map fem_hole_scf \
+BENCHES := dem_hertz_accuracy dem_scaling dem_peers dem_lammps homog_scaling fem_return_map fem_hole_scf \
            fem_newton_cost fem_biaxial workflows_band_detector
 bench: $(STAMP)
 	@for b in $(BENCHES); do echo "== $$b"; $(PY) benchmarks/$$b.py || exit 1; done
