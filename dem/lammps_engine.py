@@ -499,9 +499,22 @@ compute PI all property/local patom1 patom2
                         "bi": c[on, 4:4 + D] - x[on], "bj": np.zeros((len(on), D))})
         return concat_rows(out, D)
 
+    def _refresh_ghosts(self):
+        """Ghost atoms carry the velocities of the last communication (the half step); a
+        set-up run brings them to the full step, so that LAMMPS' re-evaluation of a pair
+        across ranks sees what it sees within a rank. The step's forces are kept (as at a
+        resume), so the trajectory does not change."""
+        n, L = self.nlocal(), self.lmp.numpy
+        L.extract_atom("d2_fs")[:n] = L.extract_atom("f")[:n]
+        L.extract_atom("d2_ts")[:n] = L.extract_atom("torque")[:n]
+        self._saved_forces, self._started = True, False
+        self.step(0)
+
     def rows(self) -> dict:
         """This rank's pair and wall rows of the current step (computed once per step)."""
         if getattr(self, "_rows_step", None) != self.step_count:
+            if self.comm.size > 1 and self._started:
+                self._refresh_ghosts()
             self._last_rows = concat_rows([self.pair_rows(), self.wall_rows()], self.dim)
             self._rows_step = self.step_count
         return self._last_rows
