@@ -442,3 +442,18 @@ def test_biaxial_on_lammps_matches_numba_and_resumes(tmp_path):
         assert _close(got[key], ref[key], 1e-8), key
     for key in ("axial_stress", "lateral_stress"):
         assert _close(got["history"][key], ref["history"][key], 1e-6), key
+
+
+def test_diverged_run_exits_3_and_keeps_its_frames(tmp_path, capsys):
+    """Two grains put down overlapping by more than half a radius: the overlap check stops
+    the run with exit 3; dem.h5 is closed with the diagnosis and the first frame."""
+    (tmp_path / "g.csv").write_text("x,y,radius\n0.0,0.0,0.5\n0.6,0.0,0.5\n")
+    toml = tmp_path / "s.toml"
+    toml.write_text('scene = "file"\nengine = "lammps"\ndim = 2\n[material]\nmu0 = 0.6\n'
+                    'density = 1e-3\nD_n = 0.0\n[file]\nparticles = "g.csv"\n'
+                    "duration = 1e-3\ndt = 1e-7\nn_frames = 2\n[output]\nhistory_every = 10\n"
+                    "progress = false\n")
+    assert main(["run", str(toml), "--out", str(tmp_path / "out")]) == 3
+    assert "run stopped" in capsys.readouterr().err
+    with h5py.File(tmp_path / "out" / "dem.h5") as f:
+        assert f.attrs["status"].startswith("diverged") and len(f["frames"]) >= 1
