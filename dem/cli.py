@@ -182,7 +182,8 @@ def cmd_resume(a) -> int:
         print(f"dem: {d} is finished ({status}); nothing to resume", file=sys.stderr)
         return 0 if status == "complete" else EXIT_DIVERGED
     test = resume_test(d, False if a.no_progress else None)
-    return _guard(test.run)
+    comm = getattr(test, "comm", None)            # a LAMMPS run: rank 0 reports
+    return _guard(test.run, quiet=comm is not None and comm.rank != 0)
 
 
 @cli_main

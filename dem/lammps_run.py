@@ -12,7 +12,6 @@ fix external; a topology check gathers the grains near the sides (3 r_max band).
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 from types import SimpleNamespace
@@ -614,7 +613,3 @@ def run_lammps(cfg: dict, out_dir, progress: bool | None = None) -> Path:
     test.record()
     test.frame()
     return test.run()
-
-
-def describe(cfg: dict) -> str:
-    return json.dumps({"engine": "lammps", "ranks": _comm().size})
