@@ -8,7 +8,8 @@ rows, to its own piece; rank 0 writes the virtual datasets that stitch the block
 phi, v, omega, group, x3, v3: the blocks in rank order; contact rows: the pieces' rows one
 after the other). No rank ever holds more than its share of a frame: memory O(N / P).
 Any HDF5 reader (h5py, homogenisation/demfile.py, ParaView through the XDMF) sees
-ordinary datasets; the parts folder must stay beside dem.h5 (`frames_layout` attribute).
+ordinary datasets; the parts folder must stay beside dem.h5 (`frames_layout` attribute):
+without it the frames read NaN (and -1 ids), which the readers refuse.
 """
 
 from __future__ import annotations
@@ -24,6 +25,14 @@ PARTS = "dem.parts"
 PARTICLE_FIELDS = ("x", "u", "phi", "v", "omega", "group")
 ROW_DTYPES = {"pair": np.int64, "force": float, "point": float, "state": np.uint8,
               "kind": np.uint8}
+
+
+def _fill(dtype):
+    """What a virtual dataset reads where its piece is missing: NaN (readers refuse
+    non-finite frames), -1 for ids, 255 for codes; never a plausible zero."""
+    if np.issubdtype(np.dtype(dtype), np.floating):
+        return np.nan
+    return -1 if np.issubdtype(np.dtype(dtype), np.signedinteger) else 255
 
 
 def block_bounds(n: int, size: int) -> np.ndarray:
@@ -130,7 +139,7 @@ class FramePieces:
                     lay[lo:hi] = h5py.VirtualSource(f"{PARTS}/rank{r:04d}.h5",
                                                     f"frames/{name}/{key}",
                                                     shape=(hi - lo,) + shapes[key])
-            main.create_virtual_dataset(key, lay)
+            main.create_virtual_dataset(key, lay, fillvalue=_fill(dtypes.get(key, float)))
         row_shapes = {"pair": (2,), "force": (D,), "point": (D,), "state": (), "kind": ()}
         total = int(sum(counts))
         for key in CONTACT_FIELDS:
@@ -148,7 +157,7 @@ class FramePieces:
                                                           f"frames/{name}/{key}",
                                                           shape=(c,) + row_shapes[key])
                 off += c
-            main.create_virtual_dataset(key, lay)
+            main.create_virtual_dataset(key, lay, fillvalue=_fill(dt))
         self.writer.append_walls(k, wall_point, wall_normal, wall_force)
         self.writer.n_frames = k + 1
         self.writer.f.flush()

@@ -461,3 +461,25 @@ def test_diverged_run_exits_3_and_keeps_its_frames(tmp_path, capsys):
     assert "run stopped" in capsys.readouterr().err
     with h5py.File(tmp_path / "out" / "dem.h5") as f:
         assert f.attrs["status"].startswith("diverged") and len(f["frames"]) >= 1
+
+
+def test_frames_without_their_pieces_are_refused(tmp_path):
+    """dem.h5 moved without dem.parts/: the virtual frames read NaN, and the
+    homogenisation reader refuses them instead of seeing zeros."""
+    import shutil
+
+    from common.config import ConfigError
+    from homogenisation.demfile import open_dem
+
+    cfg = load_config(_grains_scene(tmp_path, 0.0))
+    cfg["engine"] = "lammps"
+    cfg["file"]["duration"] = 0.002
+    path = run_lammps(cfg, tmp_path / "run", progress=False)
+    moved = tmp_path / "moved"
+    moved.mkdir()
+    shutil.copy(path, moved / "dem.h5")
+    dem = open_dem(moved / "dem.h5")
+    with pytest.raises(ConfigError, match="non-finite"):
+        dem.read_frame(dem.frame_numbers[-1])
+    shutil.copytree(Path(path).parent / "dem.parts", moved / "dem.parts")
+    assert np.isfinite(open_dem(moved / "dem.h5").read_frame(dem.frame_numbers[-1]).x).all()
