@@ -10,6 +10,7 @@ on TARGET/.lock for an output folder, on FOLDER/.NAME.lock for a single output f
 second run on the same target is refused with `OutputBusy` (exit 2) naming the process
 that holds it. The kernel drops the lock when its process ends, `kill -9` included, so a
 lock is never stale; the lock files stay (removing them would race with a new holder).
+`hold_on_rank0(target, comm)` is `hold` for an MPI run: rank 0 holds it for every rank.
 """
 
 from __future__ import annotations
@@ -113,6 +114,23 @@ def hold(target: str | Path, field: str = "--out", is_file: bool = False) -> Ite
                 os.unlink(lock)     # refused before any output: leave nothing behind
                 os.rmdir(lock.parent)
             os.close(fd)            # releases the flock
+
+
+@contextlib.contextmanager
+def hold_on_rank0(target: str | Path, comm, field: str = "--out") -> Iterator[Path]:
+    """`hold` for an MPI run: rank 0 holds the lock for all ranks; a refusal (OutputBusy)
+    is raised on every rank."""
+    with contextlib.ExitStack() as stack:
+        holder = None
+        if comm.rank == 0:
+            try:
+                stack.enter_context(hold(target, field))
+            except OutputBusy as err:
+                holder = err.holder or "holder unknown"
+        holder = comm.bcast(holder, root=0)
+        if holder is not None:
+            raise OutputBusy(field, Path(target), holder)
+        yield Path(target)
 
 
 def _read_holder(fd: int) -> str:

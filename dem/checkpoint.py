@@ -41,6 +41,8 @@ from common.outdir import hold
 CHECKPOINT = "checkpoint.npz"
 SNAPSHOT = "checkpoint.h5"
 EXIT_PAUSED = 4
+LAMMPS_RESTARTS = "lammps-*"                          # LAMMPS restart folders, one per step
+LAMMPS_PIECE_SNAPSHOTS = "dem.parts/*.checkpoint.h5"  # per-rank frame pieces
 
 
 class Paused(Exception):
@@ -206,28 +208,48 @@ def _check_snapshot(snap: Path, stored: str, n_frames: int) -> None:
                           f"{stored}, >= {n_frames} frames; found {mine}, {n} frames)")
 
 
-def checkpoint_hash(out_dir: str | Path) -> str | None:
-    """The config hash of DIR's checkpoint; None without a readable one."""
+def checkpoint_meta(out_dir: str | Path) -> dict | None:
+    """The meta of DIR's checkpoint, unchecked; None without a readable one."""
     try:
         with np.load(Path(out_dir) / CHECKPOINT, allow_pickle=False) as z:
-            return json.loads(str(z["meta"]))["config_hash"]
+            return json.loads(str(z["meta"]))
     except (OSError, ValueError, KeyError, TypeError, EOFError, zipfile.BadZipFile):
         return None
 
 
+def checkpoint_hash(out_dir: str | Path) -> str | None:
+    """The config hash of DIR's checkpoint; None without a readable one."""
+    return (checkpoint_meta(out_dir) or {}).get("config_hash")
+
+
 def remove_checkpoint(out_dir: str | Path) -> None:
+    """The checkpoint's files: npz and snapshot, and a LAMMPS run's restart folders and
+    frame-piece snapshots (dem/lammps_run.py)."""
+    import shutil
+
+    out_dir = Path(out_dir)
     for name in (CHECKPOINT, SNAPSHOT):
-        (Path(out_dir) / name).unlink(missing_ok=True)
+        (out_dir / name).unlink(missing_ok=True)
+    for restart in out_dir.glob(LAMMPS_RESTARTS):
+        shutil.rmtree(restart, ignore_errors=True)
+    for piece in out_dir.glob(LAMMPS_PIECE_SNAPSHOTS):
+        piece.unlink(missing_ok=True)
 
 
 @contextlib.contextmanager
-def run_folder(out_dir: str | Path, fresh: bool) -> Iterator[Path]:
+def run_folder(out_dir: str | Path, fresh: bool, comm=None) -> Iterator[Path]:
     """Hold the run folder's lock for the block; remove the temporary files of dead runs
-    (and, for a fresh run, an old checkpoint, which must never be resumed into it)."""
+    (and, for a fresh run, an old checkpoint, which must never be resumed into it).
+    comm: the MPI communicator of a LAMMPS run, whose rank 0 holds the lock for all."""
+    from common.outdir import hold_on_rank0
+
     out_dir = Path(out_dir)
-    with hold(out_dir):
-        for stale in out_dir.glob("*.partial"):
-            stale.unlink(missing_ok=True)
-        if fresh:
-            remove_checkpoint(out_dir)
+    with hold(out_dir) if comm is None else hold_on_rank0(out_dir, comm):
+        if comm is None or comm.rank == 0:
+            for stale in out_dir.glob("*.partial"):
+                stale.unlink(missing_ok=True)
+            if fresh:
+                remove_checkpoint(out_dir)
+        if comm is not None:
+            comm.Barrier()
         yield out_dir

@@ -25,6 +25,9 @@ SCHEMA = Schema("dem", [
     P("seed", 1, lo=0, integer=True, help="drives every random choice (packing, jitter)"),
     P("scene", "biaxial", choices=("biaxial", "file"),
       help="the built-in biaxial test, or a generic scene read from files (`[file]`)"),
+    P("engine", "numba", choices=("numba", "lammps"),
+      help="the DEM engine: \"numba\" (dem/engine.py) or \"lammps\" (docs/dem-lammps.md; "
+           "also under `mpirun -n N`)"),
     P("dim", 2, choices=(2, 3), help="2-d discs (plane strain) or 3-d spheres"),
     # paper Table 1
     P("material.E_n", 1.0e4, "N/mm²", "Hertz contact modulus (eq. 4)", lo=0.0, lo_open=True),
@@ -115,6 +118,13 @@ SCHEMA = Schema("dem", [
     P("output.checkpoint_every_s", 300.0, "s", "and at least every this many wall seconds "
       "(0 = none)", lo=0.0),
     P("output.progress", True, help="progress line on stderr"),
+    # engine = "lammps" only
+    P("lammps.single_mu", False, help="run mu0 != mu with LAMMPS' one friction coefficient "
+      "(mu = material.mu for sticking and sliding)"),
+    P("lammps.ranks", 1, "", "MPI ranks the paper workflow launches the engine on "
+      "(`mpirun -n`)", lo=1, integer=True),
+    P("lammps.membrane_every", 1, "", "steps between membrane and pressure force updates",
+      lo=1, hi=1000, integer=True),
     # scene = "file"
     P("file.particles", "", help="CSV or HDF5 with x, y, (z), radius, v*, omega*, density",
       allowed="an existing .csv, .h5 or .hdf5 file"),
@@ -190,8 +200,10 @@ def validate(cfg: dict) -> dict:
     _S(cfg, "material.restitution")
     _S(cfg, "material.D_t")
     _S(cfg, "material.density")
+    _S(cfg, "engine")
     if scene == "file":
         _validate_file_scene(cfg, dim)
+        _validate_engine(cfg)
         return cfg
     _S(cfg, "membrane.E_m")
     _S(cfg, "membrane.gap_factor")
@@ -242,7 +254,19 @@ def validate(cfg: dict) -> dict:
     _S(cfg, "loading.dt_safety")
     _S(cfg, "loading.max_steps")
     _validate_output(cfg)
+    _validate_engine(cfg)
     return cfg
+
+
+def _validate_engine(cfg: dict) -> None:
+    if cfg["engine"] != "lammps":
+        return
+    from dem.lammps_engine import check_representable
+
+    _S(cfg, "lammps.single_mu")
+    _S(cfg, "lammps.ranks")
+    _S(cfg, "lammps.membrane_every")
+    check_representable(cfg)
 
 
 def _validate_output(cfg: dict) -> None:

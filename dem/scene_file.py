@@ -168,9 +168,10 @@ def check_overlaps(x: np.ndarray, radius: np.ndarray, allow: float, path, box=No
                           f"{worst.size} pairs beyond file.allow_overlap = {allow})")
 
 
-def load_scene(cfg: dict):
-    """(Simulation, thickness) of a file scene; every input is validated first."""
-    from dem.engine import Simulation, stable_time_step
+def scene_inputs(cfg: dict) -> dict:
+    """Every input of a file scene, validated (ConfigError): particles, walls, params, dt
+    (0: loading.dt_safety x the stability limit), gravity, thickness h, box (or None)."""
+    from dem.engine import stable_time_step
     from dem.particles import Particles
     from dem.walls import PeriodicBox, Walls
 
@@ -189,7 +190,6 @@ def load_scene(cfg: dict):
                                   f"{k} (file.box_lo[{k}] = {fc['box_lo'][k]})")
     check_overlaps(p["x"], p["radius"], fc["allow_overlap"], fc["particles"], box)
     w = read_walls(fc["walls"], dim, fc["particles"])
-    g = np.asarray(fc["gravity"], float)[:dim]
     parts = Particles.spheres(p["x"], p["radius"], p["density"], v=p["v"], omega=p["omega"])
     params = contact_params(cfg)
     if fc["dt"]:
@@ -202,12 +202,33 @@ def load_scene(cfg: dict):
         else Walls.empty(dim)
     if len(w["point"]):
         walls.velocity[:] = w["velocity"]
-    h = fc["thickness"] or float(2 * p["radius"].mean())
-    sim = Simulation(parts, walls, params, dt=fc["dt"] or None,
+    return {"particles": parts, "walls": walls, "params": params, "dt": fc["dt"],
+            "gravity": np.asarray(fc["gravity"], float)[:dim],
+            "h": fc["thickness"] or float(2 * p["radius"].mean()), "box": box}
+
+
+def load_scene(cfg: dict):
+    """(Simulation, thickness) of a file scene; every input is validated first."""
+    from dem.engine import Simulation
+
+    inp = scene_inputs(cfg)
+    g, h = inp["gravity"], inp["h"]
+    sim = Simulation(inp["particles"], inp["walls"], inp["params"], dt=inp["dt"] or None,
                      dt_safety=cfg["loading"]["dt_safety"],
                      gravity=g if np.any(g != 0) else None,
-                     thickness=h if dim == 2 else None, box=box)
+                     thickness=h if cfg["dim"] == 2 else None, box=inp["box"])
     return sim, h
+
+
+def scene_steps(cfg: dict, dt: float) -> int:
+    """Steps of file.duration at dt, refused beyond loading.max_steps."""
+    fc = cfg["file"]
+    n_steps = max(1, int(math.ceil(fc["duration"] / dt)))
+    if n_steps > cfg["loading"]["max_steps"]:
+        raise ConfigError("file.duration", fc["duration"],
+                          f"<= loading.max_steps x dt = "
+                          f"{cfg['loading']['max_steps'] * dt:.3g} s (dt = {dt:.3g} s)")
+    return n_steps
 
 
 def box_attrs(sim) -> dict:
@@ -233,6 +254,20 @@ def momenta(sim) -> tuple[np.ndarray, np.ndarray]:
 SCENE_HISTORY = ("momentum", "angular_momentum", "work_external")
 
 
+def scene_writer(path, cfg: dict, p, wall_kinds, h: float, dt: float,
+                 attrs: dict | None = None, resume=None):
+    """The DemWriter of a file scene (particles p at their initial state)."""
+    from dem.output import DemWriter
+
+    nw = len(wall_kinds)
+    return DemWriter(path, config=public(cfg), dim=p.dim, thickness=h,
+                     particles={"radius": p.radius, "mass": p.mass, "inertia": p.inertia,
+                                "group": p.group, "x0": p.x0},
+                     walls={"id": [-(k + 1) for k in range(nw)],
+                            "kind": ["platen" if k == 1 else "wall" for k in wall_kinds]},
+                     attrs={"scene": "file", "dt": dt, **(attrs or {})}, resume=resume)
+
+
 class SceneRun:
     """A file scene's run: frames and history to dem.h5, checkpoints to DIR/checkpoint.npz
     (every output.checkpoint_every steps and output.checkpoint_every_s wall seconds, at
@@ -246,13 +281,7 @@ class SceneRun:
     def prepare(self) -> SceneRun:
         """Read and check every input (ConfigError) before anything is written."""
         self.sim, self.h = load_scene(self.cfg)
-        fc = self.cfg["file"]
-        self.n_steps = max(1, int(math.ceil(fc["duration"] / self.sim.dt)))
-        if self.n_steps > self.cfg["loading"]["max_steps"]:
-            raise ConfigError("file.duration", fc["duration"],
-                              f"<= loading.max_steps x dt = "
-                              f"{self.cfg['loading']['max_steps'] * self.sim.dt:.3g} s "
-                              f"(dt = {self.sim.dt:.3g} s)")
+        self.n_steps = scene_steps(self.cfg, self.sim.dt)
         return self
 
     def start(self) -> SceneRun:
@@ -269,27 +298,20 @@ class SceneRun:
         return self
 
     def open_writer(self, resume=None) -> None:
-        from dem.output import DemWriter
-
-        p, nw = self.sim.particles, self.sim.walls.n
-        self.writer = DemWriter(self.out / "dem.h5", config=public(self.cfg), dim=p.dim,
-                                thickness=self.h,
-                                particles={"radius": p.radius, "mass": p.mass,
-                                           "inertia": p.inertia, "group": p.group,
-                                           "x0": p.x0},
-                                walls={"id": [-(k + 1) for k in range(nw)],
-                                       "kind": ["platen" if k == 1 else "wall"
-                                                for k in self.sim.walls.kind]},
-                                attrs={"scene": "file", "dt": self.sim.dt,
-                                       "config_hash": self.hash, **box_attrs(self.sim)},
-                                resume=resume)
+        self.writer = scene_writer(self.out / "dem.h5", self.cfg, self.sim.particles,
+                                   self.sim.walls.kind, self.h, self.sim.dt,
+                                   attrs={"config_hash": self.hash, **box_attrs(self.sim)},
+                                   resume=resume)
 
     @classmethod
-    def from_checkpoint(cls, meta: dict, groups: dict, out_dir, progress=None) -> SceneRun:
+    def from_checkpoint(cls, meta: dict, groups: dict, out_dir, progress=None,
+                        sim=None) -> SceneRun:
+        """The run of a checkpoint, ready for `run()`; sim: the engine already restored
+        (LAMMPS), else the Numba engine of groups["sim"]."""
         from dem.engine import Simulation
 
         run = cls(meta["config"], out_dir, progress)
-        run.sim = Simulation.from_state_dict(groups["sim"], contact_params(run.cfg))
+        run.sim = sim or Simulation.from_state_dict(groups["sim"], contact_params(run.cfg))
         run.h, run.n_steps = meta["thickness"], meta["n_steps"]
         run.hist = {}
         for k, v in groups["hist"].items():   # rows of (momenta) vectors or scalars
@@ -305,6 +327,9 @@ class SceneRun:
         meta = {"scene": "file", "config": self.cfg, "config_hash": self.hash,
                 "thickness": self.h, "n_steps": self.n_steps}
         ck.write_checkpoint(self.out, meta, arrays, self.writer)
+
+    def maybe_checkpoint(self) -> None:
+        ck.checkpoint_when_due(self.clock, self.sim.step_count, self.checkpoint, self.out)
 
     def record(self) -> None:
         sim, hist = self.sim, self.hist
@@ -342,7 +367,6 @@ class SceneRun:
         every = self.cfg["output"]["history_every"]
         frame_every = max(1, n_steps // self.cfg["file"]["n_frames"])
         prog = Progress("scene", n_steps, enabled=self.show)
-        clock = self.clock
         try:
             while sim.step_count < n_steps:
                 n = min(every, n_steps - sim.step_count,
@@ -355,7 +379,7 @@ class SceneRun:
                 if sim.step_count % frame_every == 0 or sim.step_count == n_steps:
                     self.frame()
                 if recorded and sim.step_count < n_steps:
-                    ck.checkpoint_when_due(clock, sim.step_count, self.checkpoint, self.out)
+                    self.maybe_checkpoint()
                 prog.update(sim.step_count)
         except DivergenceError as err:
             self.writer.close(self.hist, status=f"diverged: {err}")

@@ -18,7 +18,6 @@ Config keys, probes and outputs: docs/micropolar_fem.md.
 
 from __future__ import annotations
 
-import contextlib
 import sys
 from pathlib import Path
 
@@ -132,37 +131,19 @@ def _check_checkpoint(folder: Path) -> None:
         check_input_h5(f, "checkpoint", "FEM checkpoint file")
 
 
-@contextlib.contextmanager
-def _locked_on_rank0(out: Path, comm):
-    """The output folder's lock, held by rank 0 for all ranks (refused on every rank)."""
-    from common.outdir import OutputBusy, hold
-
-    with contextlib.ExitStack() as stack:
-        holder = None
-        if comm.rank == 0:
-            try:
-                stack.enter_context(hold(out))
-            except OutputBusy as err:
-                holder = err.holder or "holder unknown"
-        holder = comm.bcast(holder, root=0)
-        if holder is not None:
-            raise OutputBusy("--out", out, holder)
-        yield
-
-
 def _solve(cfg: dict, out: str, args, resume: bool) -> int:
     import signal
 
     from mpi4py import MPI
 
-    from common.outdir import check_writable
+    from common.outdir import check_writable, hold_on_rank0
     from micropolar_fem import checkpoint
     from micropolar_fem.checkpoint import request_stop
     from micropolar_fem.run import run
 
     check_writable(out, "--out")
     comm = MPI.COMM_WORLD
-    with _locked_on_rank0(Path(out), comm):
+    with hold_on_rank0(Path(out), comm):
         if resume and (folder := checkpoint.latest(Path(out), comm)) is not None:
             _check_checkpoint(folder)
         signal.signal(signal.SIGTERM, request_stop)  # stop at the next step with a checkpoint
