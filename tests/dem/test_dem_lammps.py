@@ -318,11 +318,7 @@ def _peak_and_band(path):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("scene", [
-    pytest.param("biaxial-2d-mono", marks=pytest.mark.xfail(
-        strict=True, reason="band 64.0 (Numba) vs 60.0 deg (LAMMPS): the pair slip lever "
-        "differs by delta/2r ~ 2 % at p = 20 N/mm² (docs/dem-lammps.md); peak +0.35 %")),
-    "biaxial-3d-mono"])
+@pytest.mark.parametrize("scene", ["biaxial-2d-mono", "biaxial-3d-mono"])
 def test_quick_biaxial_same_peak_and_band(tmp_path, scene):
     """The quick biaxial tests on both engines (mu0 = mu): the same peak deviator within
     3 % and the same band inclination within 3 degrees (docs/dem-lammps.md)."""
@@ -350,7 +346,6 @@ def test_sigterm_pauses_with_a_checkpoint_and_resume_finishes(tmp_path, capsys):
 
     from dem import checkpoint as ck
     from dem.cli import main as dem_main
-
     from dem.lammps_run import LammpsSceneRun
 
     cfg = load_config(_grains_scene(tmp_path, 0.5))
