@@ -339,7 +339,7 @@ def _resume(out):
 
 
 def test_sigterm_pauses_with_a_checkpoint_and_resume_finishes(tmp_path, capsys):
-    """A stop request (what SIGTERM sets) pauses a LAMMPS scene with exit 4 after a
+    """A stop request (what SIGTERM sets) pauses a LAMMPS scene (Paused: exit 4) after a
     checkpoint at the next history sample; `dem resume` finishes it (exit 0) with every
     frame, and the folder keeps no checkpoint files afterwards."""
     import signal
@@ -354,15 +354,12 @@ def test_sigterm_pauses_with_a_checkpoint_and_resume_finishes(tmp_path, capsys):
     out = tmp_path / "paused"
     run = LammpsSceneRun(cfg, out, progress=False).start()
 
-    def stop_at(sim):
-        if sim.step_count == 700:
-            ck._request_stop(signal.SIGTERM, None)
-    run.sim.hooks.append(stop_at)
     with ck.stop_on_signals(), pytest.raises(ck.Paused) as info:
+        ck._request_stop(signal.SIGTERM, None)      # what a SIGTERM on any rank sets
         run.run()
     run.sim.close()
     every = cfg["output"]["history_every"]
-    assert info.value.step % every == 0 and 700 <= info.value.step <= 700 + every  # next sample
+    assert info.value.step == every                  # the next history sample
     meta = ck.checkpoint_meta(out)
     assert meta["engine"] == "lammps" and meta["config_hash"] == ck.run_hash(cfg)
     assert (out / ck.SNAPSHOT).is_file() and list(out.glob(ck.LAMMPS_PIECE_SNAPSHOTS))
@@ -484,9 +481,9 @@ def test_biaxial_on_lammps_matches_numba_and_resumes(tmp_path):
 
 
 def test_diverged_run_exits_3_and_keeps_its_frames(tmp_path, capsys):
-    """Two grains put down overlapping by more than half a radius: the overlap check stops
+    """A grain fired at 1e8 mm/s travels many radii per step: the engine's checks stop
     the run with exit 3; dem.h5 is closed with the diagnosis and the first frame."""
-    (tmp_path / "g.csv").write_text("x,y,radius\n0.0,0.0,0.5\n0.6,0.0,0.5\n")
+    (tmp_path / "g.csv").write_text("x,y,radius,vx\n0.0,0.0,0.5,1.0e8\n1.5,0.0,0.5,0.0\n")
     toml = tmp_path / "s.toml"
     toml.write_text('scene = "file"\nengine = "lammps"\ndim = 2\n[material]\nmu0 = 0.6\n'
                     'density = 1e-3\nD_n = 0.0\n[file]\nparticles = "g.csv"\n'

@@ -22,7 +22,8 @@ def test_scene_carries_the_engine_keys():
 @pytest.mark.skipif(not MPIRUN.exists(), reason="the venv's mpirun is missing")
 def test_run_tool_launches_ranks_under_mpirun(tmp_path):
     ctx = StageContext("dem_mono2d", tmp_path, {}, {}, tmp_path, log=lambda s: None)
-    code = "from mpi4py import MPI; print('rank', MPI.COMM_WORLD.rank, 'of', MPI.COMM_WORLD.size)"
+    code = ("import sys; from mpi4py import MPI; c = MPI.COMM_WORLD; "   # one write a line
+            "sys.stdout.write(f'rank {c.rank} of {c.size}\\n')")
     run_tool(ctx, ["mpi4py.run", "-c", code], ranks=2)
     log = (tmp_path / "log.txt").read_text()
     assert "mpirun -n 2" in log and "rank 1 of 2" in log
