@@ -220,6 +220,56 @@ def love_weber_stress(rows: dict, x: np.ndarray, volume: float) -> np.ndarray:
     return -0.5 * (s + s.T) / volume
 
 
+def specimen_walls(cfg: dict, box: np.ndarray):
+    """(Walls, walls_meta, pressure ids) of the specimen box: platens 0 (bottom) and 1 (top)
+    normal to e2, in 3-d the plane-strain walls 2 and 3 normal to e3; friction factors from
+    specimen.platens and specimen.plane_strain_walls."""
+    from dem.walls import Walls
+
+    dim = cfg["dim"]
+    H = box[1]
+    pts = [np.zeros(dim), np.eye(dim)[1] * H]
+    nrm = [np.eye(dim)[1], -np.eye(dim)[1]]
+    kinds = [1, 1]
+    names = ["bottom platen", "top platen"]
+    if dim == 3:
+        T = box[2]
+        pts += [np.zeros(3), np.array([0.0, 0.0, T])]
+        nrm += [np.eye(3)[2], -np.eye(3)[2]]
+        kinds += [0, 0]
+        names += ["front wall (plane strain)", "back wall (plane strain)"]
+    nw = len(kinds)
+    factor = {"rough": 1.0, "smooth": 0.0}  # on the grains' mu0, mu
+    sp = cfg["specimen"]
+    friction = [factor[sp["platens"]]] * 2 + [factor[sp["plane_strain_walls"]]] * (nw - 2)
+    walls = Walls.planes(np.array(pts), np.array(nrm), np.array(kinds), friction=friction)
+    pids = (-(nw + 1), -(nw + 2))
+    meta = {"id": [-(w + 1) for w in range(nw)] + list(pids),
+            "kind": ["platen" if k == 1 else "wall" for k in kinds] + ["pressure", "pressure"],
+            "name": names + ["left membrane pressure", "right membrane pressure"]}
+    return walls, meta, pids
+
+
+def specimen_of_packing(cfg: dict, pack: Packing):
+    """(Particles, Walls, walls_meta, Membrane, {density, h, d, dt}) of a packing: grains
+    at the scaled density, platens (and e3 walls), the membrane identified on the outer
+    layers (its grains in group 1), the stable time step."""
+    from dem.particles import Particles
+
+    d = float(2 * pack.radius.mean())
+    h = cfg["specimen"]["thickness"] or d
+    rho = scaled_density(cfg, d)
+    walls, meta, pids = specimen_walls(cfg, pack.box)
+    parts = Particles.spheres(pack.x, pack.radius, rho)
+    memb = mb.Membrane(parts.x, parts.radius, pressure=cfg["loading"]["pressure"],
+                       E_m=cfg["membrane"]["E_m"], thickness=h, platens=(BOTTOM, TOP),
+                       y_bottom=0.0, y_top=pack.box[1], gap_factor=cfg["membrane"]["gap_factor"],
+                       pressure_ids=pids, walls=walls)
+    parts.group[memb.members()] = 1
+    dt = time_step(cfg, float(2 * pack.radius.min()), d, rho, h)
+    return parts, walls, meta, memb, {"density": rho, "h": h, "d": d, "dt": dt}
+
+
 # --------------------------------------------------------------------------- the run
 class BiaxialTest:
     """Pack -> consolidate -> shear, with history, frames, checkpoints and resume."""
@@ -250,8 +300,6 @@ class BiaxialTest:
     def setup(self, pack_state: dict | None = None) -> None:
         from common.progress import Progress
         from dem.engine import Simulation
-        from dem.particles import Particles
-        from dem.walls import Walls
 
         cfg = self.cfg
         self.est = estimate_steps(cfg)
@@ -265,37 +313,8 @@ class BiaxialTest:
         self.pack_info = pack.info
         self.timings = {"pack_s": time.perf_counter() - t0}
         dim = cfg["dim"]
-        d = float(2 * pack.radius.mean())
-        h = cfg["specimen"]["thickness"] or d
-        rho = scaled_density(cfg, d)
-        self.density = rho
-        H = pack.box[1]
-        pts = [np.zeros(dim), np.eye(dim)[1] * H]
-        nrm = [np.eye(dim)[1], -np.eye(dim)[1]]
-        kinds = [1, 1]
-        names = ["bottom platen", "top platen"]
-        if dim == 3:
-            T = pack.box[2]
-            pts += [np.zeros(3), np.array([0.0, 0.0, T])]
-            nrm += [np.eye(3)[2], -np.eye(3)[2]]
-            kinds += [0, 0]
-            names += ["front wall (plane strain)", "back wall (plane strain)"]
-        nw = len(kinds)
-        factor = {"rough": 1.0, "smooth": 0.0}  # on the grains' mu0, mu
-        sp = cfg["specimen"]
-        friction = [factor[sp["platens"]]] * 2 + [factor[sp["plane_strain_walls"]]] * (nw - 2)
-        walls = Walls.planes(np.array(pts), np.array(nrm), np.array(kinds), friction=friction)
-        pids = (-(nw + 1), -(nw + 2))
-        self.walls_meta = {"id": [-(w + 1) for w in range(nw)] + list(pids),
-                           "kind": ["platen" if k == 1 else "wall" for k in kinds]
-                           + ["pressure", "pressure"],
-                           "name": names + ["left membrane pressure", "right membrane pressure"]}
-        parts = Particles.spheres(pack.x, pack.radius, rho)
         try:
-            memb = mb.Membrane(parts.x, parts.radius, pressure=cfg["loading"]["pressure"],
-                               E_m=cfg["membrane"]["E_m"], thickness=h, platens=(BOTTOM, TOP),
-                               y_bottom=0.0, y_top=H, gap_factor=cfg["membrane"]["gap_factor"],
-                               pressure_ids=pids, walls=walls)
+            parts, walls, self.walls_meta, memb, geo = specimen_of_packing(cfg, pack)
         except ValueError as err:   # a config whose packing no membrane can wrap
             from common.config import ConfigError
 
@@ -304,9 +323,8 @@ class BiaxialTest:
                               f"can wrap ({err}; cycles {pack.info.get('cycles', '-')} of "
                               "packing.max_cycles: widen the specimen or pack longer)"
                               ) from err
-        parts.group[memb.members()] = 1
+        self.density, h, H, dt = geo["density"], geo["h"], pack.box[1], geo["dt"]
         self.spec = Specimen(dim, cfg["loading"]["pressure"], h, memb)
-        dt = time_step(cfg, float(2 * pack.radius.min()), d, rho, h)
         self.servo = PlatenServo(self.spec, cfg["loading"]["consolidation_rate"] * H)
         self.sim = Simulation(parts, walls, contact_params(cfg), dt=dt,
                               thickness=h if dim == 2 else None)

@@ -26,6 +26,9 @@ SCHEMA = Schema("dem-cli", [
       flag="--out", metavar="DIR"),
     P("run.quick", False, help="the scene's small [quick] size (minutes)", flag="--quick"),
     P("run.no_progress", False, help="no progress line", flag="--no-progress"),
+    P("run.engine", None, choices=("numba", "lammps"), flag="--engine",
+      help="DEM engine (default: the scene's `engine`, numba); lammps also under "
+      "`mpirun -n N` (docs/dem-lammps.md)"),
     P("run.resume", False, help="continue the checkpoint in --out if there is one (refused if "
       "it belongs to another config)", flag="--resume"),
     P("info.file", MISSING, help="dem.h5 to summarise", metavar="DEM_H5"),
@@ -65,6 +68,11 @@ def cmd_run(a) -> int:
     from dem.config import load_config
 
     cfg = load_config(a.scene, quick=a.quick)          # validated: nothing written before
+    if a.engine is not None and a.engine != cfg["engine"]:
+        from dem.config import validate
+
+        cfg["engine"] = a.engine
+        validate(cfg)                                    # the engine's own refusals
     out = Path(a.out) if a.out else Path("results/dem") / (Path(a.scene).stem
                                                            + ("-quick" if a.quick else ""))
     check_writable(out, "--out")
@@ -73,6 +81,8 @@ def cmd_run(a) -> int:
     resume = a.resume and (out / CHECKPOINT).is_file()
     if resume:
         load_checkpoint(out, expect_hash=want)         # refused before any work
+    if cfg["engine"] == "lammps":
+        return _run_lammps(cfg, a, out, show, resume, want)
     if cfg["scene"] == "file":
         from dem.scene_file import SceneRun, run_scene
 
@@ -95,14 +105,19 @@ def cmd_run(a) -> int:
 
 def resume_run(out_dir: str | Path, progress: bool | None = None,
                expect_hash: str | None = None) -> Path:
-    """Continue the run of DIR/checkpoint.npz (a biaxial test or a file scene) to the end,
-    with DIR locked; refused (ConfigError) if the checkpoint's inputs changed or, with
-    expect_hash, if it belongs to another config (dem.checkpoint)."""
+    """Continue the run of DIR/checkpoint.npz (a biaxial test or a file scene, on either
+    engine) to the end, with DIR locked (a LAMMPS run: by rank 0 for all ranks); refused
+    (ConfigError) if the checkpoint's inputs changed or, with expect_hash, if it belongs to
+    another config (dem.checkpoint)."""
     from dem.checkpoint import load_checkpoint, run_folder
 
-    with run_folder(out_dir, fresh=False):
+    with run_folder(out_dir, fresh=False, comm=_lammps_comm(out_dir)):
         meta, groups = load_checkpoint(out_dir, expect_hash)
-        if meta.get("scene") == "file":
+        if meta.get("engine") == "lammps":
+            from dem.lammps_run import resume_lammps
+
+            run = resume_lammps(meta, groups, out_dir, progress)
+        elif meta.get("scene") == "file":
             from dem.scene_file import SceneRun
 
             run = SceneRun.from_checkpoint(meta, groups, out_dir, progress)
@@ -113,7 +128,45 @@ def resume_run(out_dir: str | Path, progress: bool | None = None,
         return run.run()
 
 
-def _guard(fn) -> int:
+def _lammps_comm(out_dir):
+    """MPI.COMM_WORLD when DIR's checkpoint is a LAMMPS run's, else None."""
+    from dem.checkpoint import checkpoint_meta
+
+    if (checkpoint_meta(out_dir) or {}).get("engine") != "lammps":
+        return None
+    from mpi4py import MPI
+
+    return MPI.COMM_WORLD
+
+
+def _run_lammps(cfg, a, out, show, resume: bool, want: str) -> int:
+    """cmd_run on the LAMMPS engine: every MPI rank runs this; rank 0 reports."""
+    from mpi4py import MPI
+
+    from dem.checkpoint import stop_on_signals
+    from dem.lammps_run import run_lammps
+
+    rank = MPI.COMM_WORLD.rank
+    if cfg["scene"] == "file":
+        from dem.scene_file import scene_inputs
+
+        scene_inputs(cfg)           # the files read and checked before any output exists
+    elif rank == 0:
+        from dem.biaxial import estimate_steps
+
+        est = estimate_steps(cfg)
+        print(f"dem: {cfg.get('title') or a.scene} on LAMMPS ({MPI.COMM_WORLD.size} "
+              f"ranks): dt = {est['dt']:.3g} s, ~{est['n_shear_steps']} shearing steps "
+              f"-> {out}", file=sys.stderr)
+    start = lambda: run_lammps(cfg, out, show)  # noqa: E731
+    if resume:
+        start = lambda: resume_run(out, show, expect_hash=want)  # noqa: E731
+    with stop_on_signals():
+        return _guard(start, quiet=rank != 0)
+
+
+def _guard(fn, quiet: bool = False) -> int:
+    """fn()'s exit status; quiet: a LAMMPS rank other than 0 (rank 0 reports)."""
     from dem.checkpoint import EXIT_PAUSED, Paused
     from dem.engine import DivergenceError
     from dem.membrane import MembraneError
@@ -121,12 +174,15 @@ def _guard(fn) -> int:
     try:
         path = fn()
     except (DivergenceError, MembraneError) as err:
-        print(f"error: run stopped: {err} (frames so far kept in dem.h5)", file=sys.stderr)
+        if not quiet:
+            print(f"error: run stopped: {err} (frames so far kept in dem.h5)", file=sys.stderr)
         return EXIT_DIVERGED
     except Paused as err:
-        print(f"dem: {err}", file=sys.stderr)
+        if not quiet:
+            print(f"dem: {err}", file=sys.stderr)
         return EXIT_PAUSED
-    print(f"dem: wrote {path}", file=sys.stderr)
+    if not quiet:
+        print(f"dem: wrote {path}", file=sys.stderr)
     return 0
 
 
@@ -212,8 +268,10 @@ def cmd_resume(a) -> int:
         print(f"dem: {d} is finished ({status}); nothing to resume", file=sys.stderr)
         return 0 if status == "complete" else EXIT_DIVERGED
     check_writable(d, "dir")
+    comm = _lammps_comm(d)                             # a LAMMPS run: rank 0 reports
     with stop_on_signals():
-        return _guard(lambda: resume_run(d, False if a.no_progress else None))
+        return _guard(lambda: resume_run(d, False if a.no_progress else None),
+                      quiet=comm is not None and comm.rank != 0)
 
 
 @cli_main

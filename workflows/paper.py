@@ -111,11 +111,13 @@ def dem_scene(name: str, size: str, overrides: dict | None = None) -> dict:
 
 
 def run_tool(ctx: StageContext, args: list[str], log_name: str = "log.txt",
-             ok_codes=(0,)) -> int:
-    """`python -m ...` in the repository root; output to the stage's log; raise on failure.
-    The tool runs in its own process group and ends with the workflow (common.lifeline);
-    a tool stopped by the workflow's own termination (exit 4 after a checkpoint, or a
-    signal) raises KeyboardInterrupt: the stage is interrupted, not failed."""
+             ok_codes=(0,), ranks: int = 1) -> int:
+    """`python -m ...` in the repository root (under the venv's `mpirun -n ranks` when
+    ranks > 1); output to the stage's log; raise on failure. The tool runs in its own
+    process group and ends with the workflow (common.lifeline: every rank inherits the
+    lifeline); a tool stopped by the workflow's own termination (exit 4 after a
+    checkpoint, or a signal) raises KeyboardInterrupt: the stage is interrupted, not
+    failed."""
     from common import lifeline
 
     env = dict(os.environ)
@@ -124,18 +126,20 @@ def run_tool(ctx: StageContext, args: list[str], log_name: str = "log.txt",
     if ctx.jobs > 1:   # concurrent stages: one Numba thread each, not a pool per stage
         env["NUMBA_NUM_THREADS"] = "1"
     log = ctx.dir / log_name
-    cmd = [sys.executable, "-m", *args]
-    ctx.log(f"[workflow] {ctx.name}: {' '.join(cmd[2:])}")
+    mpi = [str(Path(sys.executable).parent / "mpirun"), "-n", str(ranks)] if ranks > 1 else []
+    cmd = [*mpi, sys.executable, "-m", *args]
+    shown = " ".join(cmd[len(mpi) + 2:])   # python -m TOOL ...: the tool and its arguments
+    ctx.log(f"[workflow] {ctx.name}: {shown}")
     with log.open("a") as fh:
         fh.write("$ " + " ".join(cmd) + "\n")
         fh.flush()
         code = lifeline.wait(lifeline.spawn(cmd, cwd=ROOT, env=env, stdout=fh,
                                             stderr=subprocess.STDOUT))
     if code not in ok_codes and (code == EXIT_PAUSED or code < 0):
-        raise KeyboardInterrupt(f"`{' '.join(cmd[2:])}` stopped ({code})")
+        raise KeyboardInterrupt(f"`{shown}` stopped ({code})")
     if code not in ok_codes:
         tail = "".join(log.read_text().splitlines(keepends=True)[-15:])
-        raise RuntimeError(f"`{' '.join(cmd[2:])}` exited with {code}; log "
+        raise RuntimeError(f"`{shown}` exited with {code}; log "
                            f"{log}:\n{tail}")
     return code
 
@@ -164,8 +168,10 @@ def stage_dem(ctx: StageContext) -> dict:
         ctx.log(f"[workflow] {ctx.name}: keeping the stopped run of this scene ({status})")
     else:   # a checkpoint of another scene is not resumed: `dem run` starts afresh
         resume = ["--resume"] if checkpoint_hash(d) == want else []
+        sc = ctx.config["scene"]   # engine = "lammps": its rank count from the scene
+        ranks = sc["lammps"]["ranks"] if sc.get("engine") == "lammps" else 1
         run_tool(ctx, ["dem", "run", str(scene_toml), "--out", str(d), "--no-progress",
-                       *resume], ok_codes=(0, 3))
+                       *resume], ok_codes=(0, 3), ranks=ranks)
         status, made_by = _dem_status(d / "dem.h5")
     if status is None or made_by != want:
         raise RuntimeError(f"the DEM wrote no dem.h5 of this scene in {d}")
