@@ -105,7 +105,8 @@ def plot_rev_study(result: dict, path) -> Path:
     ax[2].set_title("DEM/FEM correlation along the band normals", fontsize=9)
     ax[2].set_xlabel("REV size d [mean diameters]")
     ax[2].set_ylabel("r [-]")
-    ax[2].legend(fontsize=6, ncol=2)
+    if qs:
+        ax[2].legend(fontsize=6, ncol=2)
     ax[2].grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=100)

@@ -64,7 +64,7 @@ def _parser() -> Parser:
 
 def cmd_run(a) -> int:
     from common.outdir import check_writable
-    from dem.checkpoint import CHECKPOINT, load_checkpoint, run_hash, stop_on_signals
+    from dem.checkpoint import CHECKPOINT, load_checkpoint, run_hash
     from dem.config import load_config
 
     cfg = load_config(a.scene, quick=a.quick)          # validated: nothing written before
@@ -97,10 +97,7 @@ def cmd_run(a) -> int:
               f"{est['density']:.3g} t/mm³, I = {est['inertia_number']:.2g}, "
               f"~{est['n_shear_steps']} shearing steps -> {out}", file=sys.stderr)
         start = lambda: run_biaxial(cfg, out, show)  # noqa: E731
-    if resume:
-        start = lambda: resume_run(out, show, expect_hash=want)  # noqa: E731
-    with stop_on_signals():
-        return _guard(start)
+    return _launch(start, out, show, resume, want)
 
 
 def resume_run(out_dir: str | Path, progress: bool | None = None,
@@ -143,7 +140,6 @@ def _run_lammps(cfg, a, out, show, resume: bool, want: str) -> int:
     """cmd_run on the LAMMPS engine: every MPI rank runs this; rank 0 reports."""
     from mpi4py import MPI
 
-    from dem.checkpoint import stop_on_signals
     from dem.lammps_run import run_lammps
 
     rank = MPI.COMM_WORLD.rank
@@ -158,11 +154,17 @@ def _run_lammps(cfg, a, out, show, resume: bool, want: str) -> int:
         print(f"dem: {cfg.get('title') or a.scene} on LAMMPS ({MPI.COMM_WORLD.size} "
               f"ranks): dt = {est['dt']:.3g} s, ~{est['n_shear_steps']} shearing steps "
               f"-> {out}", file=sys.stderr)
-    start = lambda: run_lammps(cfg, out, show)  # noqa: E731
-    if resume:
-        start = lambda: resume_run(out, show, expect_hash=want)  # noqa: E731
+    return _launch(lambda: run_lammps(cfg, out, show), out, show, resume, want,
+                   quiet=rank != 0)
+
+
+def _launch(fresh, out, show, resume: bool, want: str, quiet: bool = False) -> int:
+    """fresh() or, when resuming, the checkpoint in OUT continued; SIGTERM/SIGINT pause."""
+    from dem.checkpoint import stop_on_signals
+
+    start = (lambda: resume_run(out, show, expect_hash=want)) if resume else fresh
     with stop_on_signals():
-        return _guard(start, quiet=rank != 0)
+        return _guard(start, quiet=quiet)
 
 
 def _guard(fn, quiet: bool = False) -> int:

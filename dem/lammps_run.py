@@ -24,7 +24,7 @@ from dem.biaxial import BiaxialTest, PlatenServo, Specimen
 from dem.config import contact_params
 from dem.lammps_engine import LAMMPS_VERSION, LammpsSim, concat_rows
 from dem.lammps_output import FramePieces
-from dem.scene_file import SceneRun
+from dem.scene_file import SceneRun, append_record
 
 
 def _comm():
@@ -147,19 +147,9 @@ class LammpsSceneRun(SceneRun):
         loc = sim.local()
         lin, ang = momenta_local(loc, sim.dim)
         lin, ang = self.comm.allreduce(lin), self.comm.allreduce(ang)
-        for key, val in (("t", sim.t), ("kinetic_energy", e["kinetic"]),
-                         ("elastic_energy", e["elastic"]),
-                         ("dissipated_friction", e["dissipated_friction"]),
-                         ("dissipated_damping", e["dissipated_damping"]),
-                         ("coordination", sim.coordination(rows)),
-                         ("work_external", np.nan),
-                         ("n_contacts", float(sim.n_pair_contacts(rows)))):
-            hist[key].append(float(val))
-        for key in ("axial_strain", "axial_stress", "lateral_stress", "volumetric_strain",
-                    "inertia_number"):
-            hist[key].append(np.nan)
-        hist["momentum"].append(lin)
-        hist["angular_momentum"].append(ang)
+        e = dict(e, work_external=np.nan)
+        append_record(hist, sim.t, e, sim.coordination(rows), float(sim.n_pair_contacts(rows)),
+                      lin, ang)
 
     def frame(self) -> None:
         sim = self.sim

@@ -268,6 +268,24 @@ def scene_writer(path, cfg: dict, p, wall_kinds, h: float, dt: float,
                      attrs={"scene": "file", "dt": dt, **(attrs or {})}, resume=resume)
 
 
+def append_record(hist: dict, t: float, e: dict, coordination: float, n_contacts: float,
+                  lin, ang) -> None:
+    """One history row of a file scene (no specimen: the biaxial columns are NaN)."""
+    for key, val in (("t", t), ("kinetic_energy", e["kinetic"]),
+                     ("elastic_energy", e["elastic"]),
+                     ("dissipated_friction", e["dissipated_friction"]),
+                     ("dissipated_damping", e["dissipated_damping"]),
+                     ("coordination", coordination),
+                     ("work_external", e.get("work_external", np.nan)),
+                     ("n_contacts", n_contacts)):
+        hist[key].append(float(val))
+    for key in ("axial_strain", "axial_stress", "lateral_stress", "volumetric_strain",
+                "inertia_number"):
+        hist[key].append(np.nan)
+    hist["momentum"].append(lin)
+    hist["angular_momentum"].append(ang)
+
+
 class SceneRun:
     """A file scene's run: frames and history to dem.h5, checkpoints to DIR/checkpoint.npz
     (every output.checkpoint_every steps and output.checkpoint_every_s wall seconds, at
@@ -332,23 +350,10 @@ class SceneRun:
         ck.checkpoint_when_due(self.clock, self.sim.step_count, self.checkpoint, self.out)
 
     def record(self) -> None:
-        sim, hist = self.sim, self.hist
-        e = sim.energies()
-        lin, ang = momenta(sim)
-        for key, val in (("t", sim.t), ("kinetic_energy", e["kinetic"]),
-                         ("elastic_energy", e["elastic"]),
-                         ("dissipated_friction", e["dissipated_friction"]),
-                         ("dissipated_damping", e["dissipated_damping"]),
-                         ("coordination", sim.coordination()),
-                         ("work_external", e.get("work_external", np.nan))):
-            hist[key].append(float(val))
+        sim = self.sim
         con = sim.contacts()
-        hist["n_contacts"].append(float(np.sum(np.asarray(con["kind"]) == 0)))
-        for key in ("axial_strain", "axial_stress", "lateral_stress", "volumetric_strain",
-                    "inertia_number"):
-            hist[key].append(np.nan)
-        hist["momentum"].append(lin)
-        hist["angular_momentum"].append(ang)
+        append_record(self.hist, sim.t, sim.energies(), sim.coordination(),
+                      float(np.sum(np.asarray(con["kind"]) == 0)), *momenta(sim))
 
     def frame(self) -> None:
         sim, p = self.sim, self.sim.particles

@@ -282,6 +282,25 @@ def polytope_volume(An, Ao, S, use, areas):
 
 
 @njit(cache=True)
+def exact_cell_volume(An, Ao, S, tol_scale, use, areas):
+    """polytope_volume of a Laguerre cell whose candidate planes `use` start as a subset:
+    a plane farther from the centre than every vertex of the current polytope cannot cut
+    it, so add the planes nearer than the farthest vertex and repeat until none is
+    missing (exact; usually one pass). Returns the volume and the farthest vertex's
+    squared distance."""
+    while True:
+        V, R2 = polytope_volume(An, Ao, S, use, areas)
+        R = np.sqrt(R2) * (1.0 + 1e-9) + 1e-12 * tol_scale
+        added = False
+        for q in range(An.shape[0]):
+            if not use[q] and Ao[q] <= R:
+                use[q] = True
+                added = True
+        if not added:
+            return V, R2
+
+
+@njit(cache=True)
 def laguerre_weights_3d(P, r, Hn, Ho, weights):
     """Volumes of the Laguerre cells of the REV particles P (radii r) clipped to the convex
     polytope {Hn.y <= Ho} (the hull's facet planes); they partition it.
@@ -325,17 +344,7 @@ def laguerre_weights_3d(P, r, Hn, Ho, weights):
         near = 0.6 * (r[i] + rmax)
         for l in range(L):
             use[l] = Ao[l] <= near
-        while True:
-            V, R2 = polytope_volume(An, Ao, S, use, areas)
-            R = np.sqrt(R2) * (1.0 + 1e-9) + 1e-12 * S
-            added = False
-            for l in range(L):
-                if not use[l] and Ao[l] <= R:
-                    use[l] = True
-                    added = True
-            if not added:
-                break
-        weights[i] = V
+        weights[i] = exact_cell_volume(An, Ao, S, S, use, areas)[0]
 
 
 @njit(cache=True)

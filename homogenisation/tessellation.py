@@ -37,7 +37,7 @@ from numba import njit
 from common.config import ConfigError
 from common.periodic import nearest_image
 
-from .geometry import polytope_volume
+from .geometry import exact_cell_volume
 from .rev import neighbour_csr
 
 FIRST_CUTOFF = 2.5  # x r_max: enough for every cell of a dense packing
@@ -173,16 +173,7 @@ def _cells(x, radius, queries, nb_ptr, nb_idx, cutoff, lo, hi, period, S, rmax, 
             near = 0.6 * (radius[a] + rmax)
             for q in range(P):
                 use[q] = Ao[q] <= near
-            while True:
-                V, R2 = polytope_volume(An[:P], Ao[:P], 4.0 * S, use[:P], areas[:P])
-                Rv = np.sqrt(R2) * (1.0 + 1e-9) + 1e-12 * S
-                added = False
-                for q in range(P):
-                    if not use[q] and Ao[q] <= Rv:
-                        use[q] = True
-                        added = True
-                if not added:
-                    break
+            V, R2 = exact_cell_volume(An[:P], Ao[:P], 4.0 * S, S, use[:P], areas[:P])
             for q in range(m):
                 if areas[q] > 0.0 and nb_idx[s0 + q] > a:
                     out_idx[s0 + n] = nb_idx[s0 + q]

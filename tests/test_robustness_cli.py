@@ -171,6 +171,7 @@ def test_workflow_refuses_a_folder_another_workflow_runs(tmp_path):
         p = subprocess.run([sys.executable, "-m", "workflows", "run", "paper", "--size",
                             "tiny", "--out", str(out)], capture_output=True, text=True,
                            cwd=Path(__file__).resolve().parents[1])
+        assert listing(tmp_path) == ["wf", "wf/.lock"]    # the refused run wrote nothing
     assert p.returncode == 2 and "in use by another run" in p.stderr
     assert len(p.stderr.strip().splitlines()) == 1
-    assert listing(tmp_path) == ["wf", "wf/.lock"]
+    assert listing(tmp_path) == []     # the holder made the folder and wrote nothing: removed
