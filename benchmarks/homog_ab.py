@@ -67,7 +67,9 @@ def main(argv=None) -> int:
     sys.path.insert(0, str(work))
     ref = importlib.import_module("homog_ref").homogenise
     new = importlib.import_module("homog_new").homogenise
-    rows, payload = [], {"args": vars(a), "cases": []}
+    args = dict(vars(a), new="this working tree" if Path(a.new).resolve() == ROOT else a.new,
+                work="(temporary)")
+    rows, payload = [], {"args": args, "cases": []}
     for dim, n in ((2, a.n[0]), (3, a.n[1])):
         frame = packing(n, dim)
         for volume in a.volume:
