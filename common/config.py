@@ -10,6 +10,7 @@ import copy
 import hashlib
 import json
 import math
+import os
 import sys
 import tomllib
 from collections.abc import Callable, Iterable, Mapping
@@ -96,6 +97,17 @@ def config_hash(*parts: Any) -> str:
     return hashlib.sha256(blob).hexdigest()[:16]
 
 
+def launcher_rank() -> int:
+    """This process's rank as the MPI launcher set it (MPICH/Hydra, Open MPI, PMIx); 0
+    when not started by one. Read from the environment: no MPI import for a message."""
+    for key in ("PMI_RANK", "OMPI_COMM_WORLD_RANK", "PMIX_RANK"):
+        try:
+            return int(os.environ[key])
+        except (KeyError, ValueError):
+            continue
+    return 0
+
+
 def cli_main(main: Callable[[list[str] | None], int | None]) -> Callable[[list[str] | None], int]:
     """Wrap a CLI entry point: ConfigError -> one line on stderr and exit status 2. A tool
     started by a workflow (common.lifeline.spawn) also ends when the workflow dies."""
@@ -107,7 +119,8 @@ def cli_main(main: Callable[[list[str] | None], int | None]) -> Callable[[list[s
         try:
             return int(main(argv) or 0)
         except ConfigError as err:
-            print(f"error: {err}", file=sys.stderr)
+            if launcher_rank() == 0:    # under mpirun every rank refuses; one says why
+                print(f"error: {err}", file=sys.stderr)
             return EXIT_CONFIG
         except KeyboardInterrupt:
             print("interrupted", file=sys.stderr)

@@ -1,5 +1,9 @@
 """The shared config validation and atomic output behave as the conventions promise."""
 
+import subprocess
+import sys
+from pathlib import Path
+
 import h5py
 import pytest
 
@@ -132,3 +136,19 @@ def test_numba_cache_dropped_when_a_sibling_source_changes(tmp_path, monkeypatch
     assert not drop_stale_cache(str(pkg / "__init__.py")) and cached.exists()
     (pkg / "law.py").write_text("A = 2\n")  # a file a kernel imports changed
     assert drop_stale_cache(str(pkg / "__init__.py")) and not cached.exists()
+
+
+@pytest.mark.skipif(not (Path(sys.executable).parent / "mpirun").exists(),
+                    reason="the venv's mpirun is missing")
+def test_bad_input_under_mpirun_is_reported_once(tmp_path):
+    """Every rank refuses the config (exit 2); only the launcher's rank 0 says why."""
+    bad = tmp_path / "bad.toml"
+    bad.write_text('engine = "lammps"\ndim = 2\n[loading]\npressure = -10.0\n')
+    r = subprocess.run([str(Path(sys.executable).parent / "mpirun"), "-n", "2",
+                        sys.executable, "-m", "dem", "run", str(bad), "--out",
+                        str(tmp_path / "o")], capture_output=True, text=True,
+                       cwd=Path(__file__).resolve().parents[1], timeout=300)
+    assert r.returncode == 2
+    lines = [ln for ln in r.stderr.splitlines() if ln.startswith("error:")]
+    assert len(lines) == 1 and "loading.pressure" in lines[0], r.stderr
+    assert not (tmp_path / "o").exists()
