@@ -63,6 +63,8 @@ SCHEMA = Schema("calibration", [
       lo_open=True, hi_open=True),
     P("calibration.collapse.window", 0.005, "axial strain", "within this much strain", lo=0,
       hi=1, lo_open=True),
+    P("calibration.collapse.min_level", 0.5, "", "from a deviator of at least this x the "
+      "test's largest", lo=0, hi=1),
     P("calibration.dilatancy_window", 0.01, "axial strain", "ψ's slope window after onset",
       lo=0, hi=0.2, lo_open=True),
     P("calibration.moduli.rev_size", 3.0, "mean diameters", "REV of the homog_moduli file "
@@ -104,8 +106,9 @@ SCHEMA = Schema("calibration", [
       "config", allowed="a table of FEM sections"),
 ], title="calibration options ([calibration] / --config)")
 DEFAULTS = SCHEMA.defaults()["calibration"]
-_ORDER = ("onset.rev_size", "onset.window", "onset.persist", "onset.min_rise", "collapse.drop",
-          "collapse.window", "dilatancy_window", "moduli.rev_size", "moduli.alpha",
+_ORDER = ("onset.rev_size", "onset.window", "onset.persist", "onset.min_rise",
+          "collapse.drop", "collapse.window", "collapse.min_level", "dilatancy_window",
+          "moduli.rev_size", "moduli.alpha",
           "internal_length.rule", "internal_length.l0", "internal_length.width_per_length",
           "internal_length.factor", "internal_length.exponent", "internal_length.min",
           "internal_length.max", "internal_length.tol", "internal_length.max_iter")
@@ -143,7 +146,8 @@ def locate(dem_h5, cfg: dict | None = None) -> dict:
 
     c = validate(cfg or {})
     curves = shearing_curves(dem_h5)
-    collapse = collapse_strain(curves, c["collapse"]["drop"], c["collapse"]["window"])
+    collapse = collapse_strain(curves, c["collapse"]["drop"], c["collapse"]["window"],
+                               c["collapse"]["min_level"])
     conc = strain_concentration(dem_h5, c["onset"]["rev_size"], window=c["onset"]["window"])
     on = band_onset(conc["strain"], conc["concentration"], end_strain=collapse,
                     persist=c["onset"]["persist"], min_rise=c["onset"]["min_rise"],

@@ -28,7 +28,9 @@ level C_lo + (C_hi − C_lo)/2 (resolution: the frame spacing). If C_hi < `min_r
 the specimen never localised and there is no onset.
 
 Collapse rule (`collapse_strain`): the first history row whose deviator is below
-(1 − `drop`) × its maximum over the preceding `window` of axial strain.
+(1 − `drop`) × its maximum over the preceding `window` of axial strain, that maximum being
+a loaded state (at least `min_level` × the largest deviator of the test; the servo's
+transient at the start of shearing dips by more than `drop` at a few % of the peak).
 """
 
 from __future__ import annotations
@@ -124,14 +126,16 @@ def band_onset(strain, conc, *, end_strain: float | None = None, persist: int = 
     return Onset(float(e[k]), int(idx[k]), level, lo, hi, rule + " (last windows)")
 
 
-def collapse_strain(curves: dict, drop: float = 0.3, window: float = 0.005) -> float | None:
+def collapse_strain(curves: dict, drop: float = 0.3, window: float = 0.005,
+                    min_level: float = 0.5) -> float | None:
     """Axial strain of the first collapse (module docstring), None if none."""
     e = np.asarray(curves["axial_strain"], float)
     q = np.asarray(curves["axial_stress"], float) - np.asarray(curves["lateral_stress"], float)
+    loaded = min_level * np.nanmax(q)
     for i in range(1, e.size):
         j0 = int(np.searchsorted(e, e[i] - window))
         qmax = q[j0:i].max() if i > j0 else q[i - 1]
-        if qmax > 0 and q[i] < (1.0 - drop) * qmax:
+        if qmax >= loaded and qmax > 0 and q[i] < (1.0 - drop) * qmax:
             return float(e[i])
     return None
 

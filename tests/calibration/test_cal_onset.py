@@ -84,6 +84,18 @@ def test_softening_is_not_a_collapse():
     assert collapse_strain(curves(e, q)) is None
 
 
+def test_start_up_transient_is_not_a_collapse():
+    """The platen servo's first steps: the deviator rises to 1.5, dips to 0.1 within 0.1 %
+    of strain, then the test loads to 25 N/mm² and collapses at 9 %."""
+    e = np.linspace(0, 0.1, 801)
+    q = (25 * (1 - np.exp(-np.clip(e - 0.0015, 0, None) / 0.02))
+         + 1.4 * np.exp(-(((e - 0.0003) / 0.0004) ** 2)) + 0.1)
+    q[e >= 0.09] *= 0.3
+    assert q[(e > 0.0005) & (e < 0.0015)].min() < 0.5 * q[e < 0.0005].max()  # a 30 % dip
+    assert collapse_strain(curves(e, q), min_level=0.0) < 0.002      # without the guard
+    assert collapse_strain(curves(e, q)) == pytest.approx(0.09, abs=e[1])
+
+
 def test_compared_frame_is_the_last_before_the_collapse():
     strains = {k: 0.005 * (k - 1) for k in range(1, 22)}
     assert compared_frame(strains, 0.0899) == 18       # 0.085 < 0.0899 < 0.09
