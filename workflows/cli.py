@@ -135,8 +135,8 @@ def main(argv: list[str] | None = None) -> int:
         print(launch(a.param, values, a.size, out, a.n))
         return 0
     size = _size(a)
-    stages = _workflow(a.workflow)(size, parse_sets(a.set) or None)
     out = _out(a, a.workflow, size)
+    stages = _workflow(a.workflow)(size, parse_sets(a.set) or None, out)
     if a.cmd == "status":
         rows = status(stages, out)
         for r in rows:

@@ -83,3 +83,29 @@ def test_set_overrides_reach_the_stage_config():
     assert cal["mesh"]["min_h"] == 0.4 and cal["internal_length"]["rule"] == "grain_diameter"
     assert stages["calibrate_poly2d"]["calibration"]["mesh"]["min_h"] == 0.5   # the default
     assert stages["compare_poly2d"]["own_band_cuts"] is False
+
+
+def test_full_size_starts_its_loop_from_the_quick_calibration(tmp_path, capsys):
+    """`workflows status/run paper --out ROOT/paper-full` builds its calibrate stages with
+    l0 = the l of ROOT/paper-quick's calibration of the same run (and 0, automatic, for a
+    run the quick result lacks)."""
+    from workflows import cli
+
+    quick = tmp_path / "paper-quick" / "calibrate_mono2d"
+    quick.mkdir(parents=True)
+    (quick / "calibration.json").write_text(json.dumps({"internal_length": {"l": 0.0808}}))
+    seen = {}
+    real = cli._workflow("paper")
+
+    def spy(size, overrides=None, out=None):
+        stages = real(size, overrides, out)
+        seen.update({s.name: s.config for s in stages})
+        return stages
+
+    cli.WORKFLOWS["paper"] = spy
+    try:
+        assert cli.main(["status", "paper", "--out", str(tmp_path / "paper-full")]) == 0
+    finally:
+        cli.WORKFLOWS["paper"] = real
+    il = lambda run: seen[f"calibrate_{run}"]["calibration"]["internal_length"]  # noqa: E731
+    assert il("mono2d")["l0"] == 0.0808 and il("poly2d")["l0"] == 0.0
