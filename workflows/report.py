@@ -186,7 +186,8 @@ def verdict_section(v: dict) -> list[str]:
                                   for k, r in v.get("rules", {}).items()) + "</ul>")
     parts.append("<h3>Quantitative targets</h3>")
     parts.append(_table([{"target": t["name"], "value": t["value"], "allowed": t["allowed"],
-                          "met": t["met"]} for t in v["targets"]]))
+                          "met": t["met"], "why not, measured": t.get("evidence", "")}
+                         for t in v["targets"]]))
     return parts
 
 

@@ -130,6 +130,66 @@ def targets(runs: dict) -> list[dict]:
     return rows
 
 
+def dem_dilatancy_before(dem_h5, strain: float, window: float = 0.01) -> float | None:
+    """ψ (deg) of a DEM run over the `window` of axial strain before `strain`."""
+    from calibration.material import dilatancy_at
+    from common.demh5 import shearing_curves
+
+    try:
+        return dilatancy_at(shearing_curves(dem_h5), max(strain - window, 0.0), window)
+    except (OSError, KeyError, ValueError):
+        return None
+
+
+def target_evidence(rows: list[dict], runs: dict, inputs: dict) -> list[dict]:
+    """Add to each unmet target the measured reason this model misses it, where one is
+    known: the band angles against the continuum's own Roscoe / Arthur / Coulomb angles,
+    the dilatancy the FEM keeps from onset against the DEM's before the compared strain
+    (normal strains),
+    ε12's share cos 2θ of the shear across bands of different angle, the loop's stop."""
+    mono, poly = runs.get("mono", {}), runs.get("poly", {})
+    for t in rows:
+        if t["met"] is not False:
+            continue
+        name, ev = t["name"], None
+        if name.startswith("poly band angle"):
+            c = poly.get("calibration", {})
+            phi, psi = c.get("phi_deg"), c.get("psi_deg")
+            if phi is not None and psi is not None:
+                angles = {"Roscoe": 45 + psi / 2, "Arthur": 45 + (phi + psi) / 4,
+                          "Coulomb": 45 + phi / 2}
+                a, b = poly["angle_dem_deg"], poly["angle_fem_deg"]
+                near_fem, near_dem = (min(angles, key=lambda k, x=x: abs(angles[k] - x))
+                                      for x in (b, a))
+                ev = (f"the FEM band ({b:.1f}°) lies nearest {near_fem}'s angle of its own "
+                      f"φ = {phi:.1f}°, ψ = {psi:.1f}° ("
+                      + ", ".join(f"{k} {v:.1f}°" for k, v in angles.items())
+                      + f"); the DEM's ({a:.1f}°) nearest {near_dem}'s")
+        elif "band width ratio" in name:
+            run = mono if name.startswith("mono") else poly
+            c = run.get("calibration", {})
+            ev = (f"the internal-length loop stopped ({c.get('stop')}) at l = "
+                  f"{_num(c.get('internal_length'))} mm after "
+                  f"{len(c.get('iterations') or [])} FEM runs")
+        elif name.split()[-1] in ("eps11", "eps22") and name.startswith("mono amplitude"):
+            c = mono.get("calibration", {})
+            psi_on, e_cmp = c.get("psi_deg"), c.get("compared_axial_strain")
+            dem = _file(inputs, "dem_mono2d", "dem_h5")
+            late = dem_dilatancy_before(dem, e_cmp) if dem and e_cmp else None
+            if psi_on is not None and late is not None:
+                ev = (f"the FEM keeps the dilatancy of the onset (ψ = {psi_on:.1f}°) to the "
+                      f"compared strain; the DEM's is {late:.1f}° over the 1 % before it")
+        elif name == "mono amplitude ratio DEM/FEM eps12":
+            a, b = mono.get("angle_dem_deg"), mono.get("angle_fem_deg")
+            if a is not None and b is not None and abs(math.cos(math.radians(2 * b))) > 1e-3:
+                k = math.cos(math.radians(2 * a)) / math.cos(math.radians(2 * b))
+                ev = (f"ε12 = (γ/2) cos 2θ across a band at θ: the two band angles alone give "
+                      f"a ratio {abs(k):.2f}")
+        if ev:
+            t["evidence"] = ev
+    return rows
+
+
 def _num(v) -> str:
     return "n/a" if v is None else f"{v:.3g}"
 
@@ -244,7 +304,8 @@ def write_verdict(out: Path, inputs: dict) -> dict:
                                 _json(_file(inputs, f"calibrate_{run}", "calibration")))
     cal = runs["mono"].get("calibration", {})
     v = {"format_version": "verdict-1", "runs": runs, "calibration": cal,
-         "targets": targets(runs), "figures": figure_verdicts(inputs, runs),
+         "targets": target_evidence(targets(runs), runs, inputs),
+         "figures": figure_verdicts(inputs, runs),
          "rules": FIGURE_RULES}
     atomic_write_text(Path(out) / "verdict.json", json.dumps(v, indent=1))
     return v
