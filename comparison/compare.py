@@ -73,12 +73,11 @@ def specimen_box(fem: ModelState) -> tuple[tuple[float, float], tuple[float, flo
     return (float(lo[0]), float(lo[1])), (float(hi[0]), float(hi[1]))
 
 
-def align_on(dem: ModelState, fem: ModelState) -> tuple[ModelState, np.ndarray]:
-    """Translate the DEM so that the centroid of its REV centres is the centroid of the FEM
-    points (both sample the material about uniformly; unlike the bounding box, the centroid
-    does not follow one block that slides out at a smooth platen)."""
-    offset = fem.points.mean(axis=0) - dem.points.mean(axis=0)
-    return dem.shifted(offset), offset
+def align_offset(dem: ModelState, fem: ModelState) -> np.ndarray:
+    """The translation of the DEM that puts the centroid of its REV centres on the centroid
+    of the FEM points (both sample the material about uniformly; unlike the bounding box,
+    the centroid does not follow one block that slides out at a smooth platen)."""
+    return fem.points.mean(axis=0) - dem.points.mean(axis=0)
 
 
 def deformed(state: ModelState) -> ModelState:
@@ -165,8 +164,13 @@ def matched_states(homog_h5, fem_out, *, dem_frame=None, fem_step=None, kernel_l
     if fem_step is None and np.isfinite(dem.axial_strain):
         fem_step = ("strain", dem.axial_strain)
     fem_ref = read_fem(fem_out, fem_step)
-    fem_pts = deformed(fem_ref) if configuration == "current" else fem_ref
-    dem, offset = align_on(dem, fem_pts)
+    current = (lambda st: deformed(st)) if configuration == "current" else (lambda st: st)
+    # the FEM moves onto the DEM, not the DEM onto the FEM: the DEM's band must not depend
+    # on which FEM run it is compared with (its detection is sensitive to round-off of the
+    # grid coordinates where two bands compete)
+    offset = align_offset(dem, current(fem_ref))
+    fem_ref = fem_ref.shifted(-offset)
+    fem_pts = current(fem_ref)
     fem = as_homogenised(fem_ref, dem, configuration) if window == "rev" else fem_pts
     return dem, fem, fem_pts, offset
 

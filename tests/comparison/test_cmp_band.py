@@ -269,3 +269,20 @@ def test_band_from_a_hot_trigger_corner():
     # the same band without the gradient: back to the resolution bounds
     b0 = detect_band(XS, YS, gaussian_band(angle, width, centre=tuple(corner))[0], n_boot=0)
     assert abs(_errors(b0, angle, width, corner, n)[0]) <= 0.05
+
+
+def test_detection_does_not_depend_on_where_the_grid_lies():
+    """The same field on a grid translated by fractions of a spacing (what aligning the DEM
+    on each FEM run does) gives the same bands: the Hough strips are not cut through grid
+    rows, where round-off of 1e-13 would move whole rows between strips."""
+    from common.band import detect_bands
+
+    f, _ = _x_field((55.0, 3.0, (18.0, 40.0), 1.0), (125.0, 2.5, (22.0, 42.0), 0.97), "max",
+                    noise=0.05, seed=3)
+    ref = detect_bands(XS, YS, f, n_boot=0)
+    for dx, dy in ((0.21156595, -0.34145198), (0.35833678, -0.22985857), (-0.1, 0.3)):
+        p = detect_bands(XS + dx, YS + dy, f, n_boot=0)
+        assert p.kind == ref.kind
+        for a, b in zip(p.bands, ref.bands, strict=True):
+            assert a.angle_deg == pytest.approx(b.angle_deg, abs=1e-6)
+            assert a.width == pytest.approx(b.width, rel=1e-6)
