@@ -69,7 +69,6 @@ def strain_concentration(dem_h5, rev_size: float = 1.0, spacing: float | None = 
     for i, b in enumerate(frames[1:], 1):
         earlier = [a for a in frames[:i] if strains[a] <= strains[b] - window + 1e-12]
         a = earlier[-1] if earlier else frames[0]
-        a = min(a, frames[i - 1])
         rev = homogenise_frame(dem, b, rev_size=rev_size, centres=f"grid:{S}", reference=a)
         out["frame"].append(b)
         out["strain"].append(0.5 * (strains[a] + strains[b]))

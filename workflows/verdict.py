@@ -148,6 +148,7 @@ def target_evidence(rows: list[dict], runs: dict, inputs: dict) -> list[dict]:
     (normal strains),
     ε12's share cos 2θ of the shear across bands of different angle, the loop's stop."""
     mono, poly = runs.get("mono", {}), runs.get("poly", {})
+    late_psi: list = []                 # the DEM's late dilatancy, read once if needed
     for t in rows:
         if t["met"] is not False:
             continue
@@ -174,8 +175,10 @@ def target_evidence(rows: list[dict], runs: dict, inputs: dict) -> list[dict]:
         elif name.split()[-1] in ("eps11", "eps22") and name.startswith("mono amplitude"):
             c = mono.get("calibration", {})
             psi_on, e_cmp = c.get("psi_deg"), c.get("compared_axial_strain")
-            dem = _file(inputs, "dem_mono2d", "dem_h5")
-            late = dem_dilatancy_before(dem, e_cmp) if dem and e_cmp else None
+            if not late_psi:
+                dem = _file(inputs, "dem_mono2d", "dem_h5")
+                late_psi.append(dem_dilatancy_before(dem, e_cmp) if dem and e_cmp else None)
+            late = late_psi[0]
             if psi_on is not None and late is not None:
                 ev = (f"the FEM keeps the dilatancy of the onset (ψ = {psi_on:.1f}°) to the "
                       f"compared strain; the DEM's is {late:.1f}° over the 1 % before it")
