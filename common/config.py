@@ -108,14 +108,28 @@ def launcher_rank() -> int:
     return 0
 
 
+def _interrupt(signum, _frame):
+    import signal
+
+    raise KeyboardInterrupt(signal.Signals(signum).name)
+
+
 def cli_main(main: Callable[[list[str] | None], int | None]) -> Callable[[list[str] | None], int]:
     """Wrap a CLI entry point: ConfigError -> one line on stderr and exit status 2. A tool
-    started by a workflow (common.lifeline.spawn) also ends when the workflow dies."""
+    started by a workflow (common.lifeline.spawn) also ends when the workflow dies. SIGTERM
+    (a batch system, `kill`) interrupts as Ctrl-C does, so that the tools this one started
+    are ended first and keep their checkpoints (the DEM and the FEM install their own
+    handler, which stops them after a checkpoint)."""
 
     def wrapped(argv: list[str] | None = None) -> int:
+        import signal
+
         from common.lifeline import watch_parent
 
         watch_parent()
+        old = signal.getsignal(signal.SIGTERM)
+        if old == signal.SIG_DFL:
+            signal.signal(signal.SIGTERM, _interrupt)
         try:
             return int(main(argv) or 0)
         except ConfigError as err:
@@ -125,6 +139,9 @@ def cli_main(main: Callable[[list[str] | None], int | None]) -> Callable[[list[s
         except KeyboardInterrupt:
             print("interrupted", file=sys.stderr)
             return 130
+        finally:
+            if old == signal.SIG_DFL:
+                signal.signal(signal.SIGTERM, old)
 
     wrapped.__doc__ = main.__doc__
     return wrapped

@@ -1,7 +1,9 @@
 """Child processes that end with their parent.
 
 A workflow runs each stage tool as a child process (`spawn`). The child gets its own
-process group, so that `terminate` reaches the tool and anything it started, and the read
+process group, so that `terminate` reaches the tool and anything it started (and, on Linux,
+its descendants that left the group: MPICH's mpirun puts every rank in a group of its own,
+so a signal to mpirun's group alone would leave the ranks running), and the read
 end of a pipe whose write end only the parent holds: when the parent dies, even by
 `kill -9`, the kernel closes the write end, the child's `watch_parent` thread reads EOF and
 sends its own process SIGTERM (the DEM then checkpoints at its next history sample and
@@ -62,34 +64,91 @@ def _forget(p: subprocess.Popen) -> None:
 
 
 def terminate(p: subprocess.Popen, grace_s: float = GRACE_S) -> None:
-    """SIGTERM to the child's process group, SIGKILL after grace_s if it still runs."""
-    if p.poll() is not None:
-        return
-    _signal_group(p, signal.SIGTERM)
-    try:
-        p.wait(timeout=grace_s)
-    except subprocess.TimeoutExpired:
-        _signal_group(p, signal.SIGKILL)
-        p.wait()
+    """SIGTERM to the child's process tree, SIGKILL after grace_s to whatever still runs."""
+    if p.poll() is None:
+        _end_trees({p.pid: (p, _signal_tree(p, signal.SIGTERM))}, grace_s)
 
 
 def terminate_all(grace_s: float = GRACE_S) -> None:
     """terminate() every live child of this process (all at once, then wait)."""
     with _lock:
         procs = [p for p, _ in _children.values()]
+    _end_trees({p.pid: (p, _signal_tree(p, signal.SIGTERM)) for p in procs
+                if p.poll() is None}, grace_s)
     for p in procs:
-        if p.poll() is None:
-            _signal_group(p, signal.SIGTERM)
-    for p in procs:
-        terminate(p, grace_s)
         _forget(p)
 
 
-def _signal_group(p: subprocess.Popen, sig: int) -> None:
+def _end_trees(trees: dict, grace_s: float) -> None:
+    """Wait up to grace_s for the signalled children and their descendants (MPI ranks that
+    write a checkpoint after mpirun has gone), then SIGKILL what is left."""
+    deadline = time.monotonic() + grace_s
+
+    def alive(p, tree):
+        return p.poll() is None or any(_start_time(pid) == t for pid, t in tree)
+
+    while any(alive(p, tree) for p, tree in trees.values()) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    for p, tree in trees.values():
+        if alive(p, tree):
+            _signal_tree(p, signal.SIGKILL, tree)
+        p.wait()
+
+
+def _signal_tree(p: subprocess.Popen, sig: int, known: set | None = None) -> set:
+    """Send sig to p's process group and to every descendant of p: those seen now and the
+    `known` ones from an earlier call, which an exited parent has orphaned. Returns the
+    descendants, each as (pid, start time) so that a reused pid is never hit."""
+    tree = set(known or ()) | _descendants(p.pid)
     try:
         os.killpg(p.pid, sig)
     except ProcessLookupError:
         pass
+    for pid, started in tree:
+        if _start_time(pid) == started:
+            try:
+                os.kill(pid, sig)
+            except ProcessLookupError:
+                pass
+    return tree
+
+
+def _start_time(pid: int) -> int | None:
+    """The process's start time in clock ticks (field 22 of /proc/PID/stat); None when
+    it is gone (or a zombie) or there is no /proc."""
+    try:
+        with open(f"/proc/{pid}/stat", "rb") as fh:
+            fields = fh.read().rpartition(b")")[2].split()
+    except OSError:
+        return None
+    return None if fields[0] == b"Z" else int(fields[19])
+
+
+def _descendants(root: int) -> set:
+    """{(pid, start time)} of every live descendant of root, from /proc (empty elsewhere)."""
+    children: dict[int, list[int]] = {}
+    try:
+        entries = os.listdir("/proc")
+    except OSError:
+        return set()
+    for name in entries:
+        if not name.isdigit():
+            continue
+        try:
+            with open(f"/proc/{name}/stat", "rb") as fh:
+                stat = fh.read()
+        except OSError:
+            continue
+        ppid = int(stat.rpartition(b")")[2].split()[1])
+        children.setdefault(ppid, []).append(int(name))
+    out, todo = set(), list(children.get(root, ()))
+    while todo:
+        pid = todo.pop()
+        started = _start_time(pid)
+        if started is not None:
+            out.add((pid, started))
+        todo.extend(children.get(pid, ()))
+    return out
 
 
 def watch_parent() -> None:

@@ -160,3 +160,103 @@ def test_terminate_reaches_the_tools_process_group(tmp_path):
     lifeline.terminate(child, grace_s=5.0)
     lifeline.wait(child)
     assert child.returncode == -signal.SIGTERM and _gone(grandchild, 10.0)
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").is_file(), reason="needs /proc")
+def test_terminate_reaches_mpi_ranks_outside_mpiruns_process_group(tmp_path):
+    """MPICH's mpirun gives every rank a process group of its own: a tool's FEM ranks that
+    ignore SIGTERM (busy in a long step) must still end when the grace time is over, not
+    run on as orphans after mpirun has been killed."""
+    from common import lifeline
+
+    mpirun = Path(sys.executable).parent / "mpirun"
+    if not mpirun.is_file():
+        pytest.skip("no mpirun in the venv")
+    rank = ("import os, signal, time; signal.signal(signal.SIGTERM, signal.SIG_IGN); "
+            "print(os.getpid(), os.getpgrp(), flush=True); time.sleep(600)")
+    p = lifeline.spawn([str(mpirun), "-n", "2", sys.executable, "-c", rank],
+                       stdout=subprocess.PIPE, text=True)
+    ranks = [tuple(map(int, p.stdout.readline().split())) for _ in range(2)]
+    assert all(pgid != p.pid for _, pgid in ranks)     # the premise: outside mpirun's group
+    t0 = time.monotonic()
+    lifeline.terminate(p, grace_s=2.0)
+    lifeline.wait(p)
+    assert all(_gone(pid, 10.0) for pid, _ in ranks)
+    assert time.monotonic() - t0 < 12.0
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").is_file(), reason="needs /proc")
+def test_terminate_waits_for_orphaned_ranks_to_finish_their_checkpoint(tmp_path):
+    """A tool that dies at once on SIGTERM leaves its MPI ranks writing their checkpoint:
+    terminate must give them the grace time, not kill them when the tool has gone."""
+    from common import lifeline
+
+    mpirun = Path(sys.executable).parent / "mpirun"
+    if not mpirun.is_file():
+        pytest.skip("no mpirun in the venv")
+    up, done = tmp_path / "up", tmp_path / "ckpt"
+    rank = ("import os, signal, sys, time\n"
+            "def stop(*a):\n"
+            "    time.sleep(1.5)\n"
+            "    open(os.path.join(sys.argv[2], str(os.getpid())), 'w').close()\n"
+            "    os._exit(4)\n"
+            "signal.signal(signal.SIGTERM, stop)\n"
+            "open(os.path.join(sys.argv[1], str(os.getpid())), 'w').close()\n"
+            "time.sleep(600)\n")
+    tool = ("import subprocess, sys, time; "
+            f"p = subprocess.Popen([{str(mpirun)!r}, '-n', '2', sys.executable, '-c', "
+            f"{rank!r}, {str(up)!r}, {str(done)!r}]); time.sleep(600)")
+    up.mkdir()
+    done.mkdir()
+    p = lifeline.spawn([sys.executable, "-c", tool])
+    deadline = time.monotonic() + 30
+    while len(list(up.iterdir())) < 2 and time.monotonic() < deadline:
+        time.sleep(0.1)
+    ranks = sorted(int(f.name) for f in up.iterdir())
+    assert len(ranks) == 2
+    lifeline.terminate(p, grace_s=20.0)
+    lifeline.wait(p)
+    assert p.returncode == -signal.SIGTERM                   # the tool died at once
+    assert sorted(int(f.name) for f in done.iterdir()) == ranks
+
+
+def test_terminate_all_gives_every_tool_one_grace_time_not_one_each(tmp_path):
+    """The workflow's stop must be bounded by one grace time however many tools run."""
+    from common import lifeline
+
+    ignore = "import signal, time; signal.signal(signal.SIGTERM, signal.SIG_IGN); time.sleep(600)"
+    procs = [lifeline.spawn([sys.executable, "-c", ignore]) for _ in range(3)]
+    time.sleep(1.0)
+    t0 = time.monotonic()
+    lifeline.terminate_all(grace_s=2.0)
+    assert all(p.returncode == -signal.SIGKILL for p in procs)
+    assert time.monotonic() - t0 < 4.0           # one 2 s grace, not three in a row
+
+
+def test_a_cli_tool_passes_sigterm_on_to_the_tools_it_started(tmp_path):
+    """A tool without its own handler (calibration, homogenisation) turns SIGTERM into an
+    interruption: the FEM it started is terminated first (it checkpoints), then it exits
+    130, instead of dying at once and leaving its children on their own."""
+    tool = _python(f"""
+        import signal, sys, time
+        from common import lifeline
+        from common.config import cli_main
+
+        @cli_main
+        def main(argv):
+            child = lifeline.spawn([sys.executable, "-c",
+                "import signal, sys, time\\n"
+                "def stop(*a):\\n"
+                "    open({str(tmp_path / 'checkpoint')!r}, 'w').close()\\n"
+                "    sys.exit(4)\\n"
+                "signal.signal(signal.SIGTERM, stop)\\n"
+                "print('up', flush=True)\\n"
+                "time.sleep(600)\\n"], stdout=sys.stdout)
+            return lifeline.wait(child)
+
+        sys.exit(main([]))
+    """, stderr=subprocess.PIPE)
+    assert tool.stdout.readline().strip() == "up"
+    tool.send_signal(signal.SIGTERM)
+    assert tool.wait(timeout=30) == 130
+    assert (tmp_path / "checkpoint").is_file()

@@ -5,7 +5,6 @@
 
 from __future__ import annotations
 
-import signal
 import sys
 import tomllib
 from pathlib import Path
@@ -71,10 +70,6 @@ def _parser() -> Parser:
          "sweep": "independent cases in parallel (mpirun, mpi4py.futures)"},
         extra={"run.force": many, "run.set": many, "status.workflow": {"nargs": "?"},
                "status.set": many, "sweep.values": {"required": True}})
-
-
-def _interrupt(signum, _frame):
-    raise KeyboardInterrupt(signal.Signals(signum).name)
 
 
 def parse_sets(items: list[str]) -> dict:
@@ -145,9 +140,8 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     SCHEMA["run.jobs"].check_value(a.jobs, "--jobs")
     check_writable(out, "--out")
-    # SIGTERM (a batch system, `kill`) ends the workflow as Ctrl-C does: the running tools
-    # are terminated first (they checkpoint), and a rerun continues
-    old = signal.signal(signal.SIGTERM, _interrupt)
+    # SIGTERM ends the workflow as Ctrl-C does (common.config.cli_main): the running
+    # tools are terminated first (they checkpoint), and a rerun continues
     try:
         recs = run_stages(stages, out, force=a.force, jobs=a.jobs)
     except StageFailed as err:
@@ -158,8 +152,6 @@ def main(argv: list[str] | None = None) -> int:
         print(f"workflow: interrupted; completed stages are cached, rerun the same command "
               f"to continue ({out})", file=sys.stderr)
         return 130
-    finally:
-        signal.signal(signal.SIGTERM, old)
     total = sum(r["wall_s"] for r in recs.values())
     print(f"workflow {a.workflow} ({size}): {len(recs)} stages, {total:.0f} s of stage time; "
           f"report: {out / 'report.html'}")
