@@ -152,6 +152,8 @@ def write(out_dir: Path, comm, cfg: dict, solver, st: LoadState) -> Path:
                           ("stress", s.stress()), ("strain", s.strain()),
                           ("tangent", s.q_C.x.array), ("qpoints", s.qpoints)):
             f[name] = arr
+        if s.w_rate is not None:    # the next step's predictor: a resumed run repeats it
+            f["w_rate"] = s.w_rate
     comm.barrier()
     if comm.rank == 0:
         attrs = {"t": st.t, "step": st.step, "dt": st.dt, "mpi_ranks": comm.size,
@@ -195,6 +197,8 @@ def restore(folder: Path, comm, solver) -> LoadState:
     # the restored state is the converged reference: a failed first step must fall back to
     # these copies, not to a new material call (with viscosity that relaxes the overstress)
     s.commit()
+    with h5py.File(folder / f"rank-{comm.rank}.h5", "r") as f:
+        s.w_rate = f["w_rate"][:] if "w_rate" in f else None
     with h5py.File(folder / "state.h5", "r") as f:
         a = f.attrs
         st = LoadState(float(a["t"]), int(a["step"]), float(a["dt"]),

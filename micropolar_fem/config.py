@@ -133,6 +133,8 @@ SCHEMA = Schema("micropolar_fem", [
       integer=True),
     P("newton.rtol", 1e-9, "", "relative residual tolerance", lo=0, hi=1e-3, lo_open=True),
     P("newton.atol", 1e-10, "", "absolute residual tolerance", lo=0, lo_open=True),
+    P("newton.predictor", True, help="start each step from the last step's increment "
+      "(false: from the converged state)"),
     P("solver.quadrature_degree", 2, "", "quadrature degree of the constitutive points",
       lo=2, hi=6, integer=True),
     P("solver.linear_solver", "mumps", choices=("mumps", "petsc"),
@@ -265,6 +267,7 @@ def validate(cfg: dict) -> None:
     _S(cfg, "newton.max_iter")
     _S(cfg, "newton.rtol")
     _S(cfg, "newton.atol")
+    _S(cfg, "newton.predictor")
     _S(cfg, "solver.quadrature_degree")
     _S(cfg, "solver.linear_solver")
     _S(cfg, "output.every")

@@ -219,12 +219,14 @@ def _load_path(cfg, out, comm, verbose, setup, res, resumed, fo, sampler, probes
         dt = min(dt, 1.0 - t)
         setup.set_load(t + dt)
         s.material.set_time_increment(dt * setup.time_scale)  # viscous kernels: the step's dtau
+        if nw["predictor"]:
+            s.predict(dt)
         tn = time.perf_counter()
         r = s.newton(nw["max_iter"], nw["rtol"], nw["atol"])
         res.newton_time_s += time.perf_counter() - tn
         res.newton_total_iterations += len(r.residuals) - 1
         if r.converged:
-            s.commit()
+            s.commit(dt)
             t += dt
             step += 1
             failed_attempts = []

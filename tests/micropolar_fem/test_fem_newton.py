@@ -7,14 +7,19 @@ from micropolar_fem.config import build_config
 from micropolar_fem.problems import biaxial_setup
 
 
-def test_newton_quadratic_in_plastic_step():
+def _specimen_at_rest():
+    """The coarse biaxial specimen in its converged initial state: (setup, solver, axial
+    strain of the full load)."""
     cfg = build_config({"geometry": {"h": 4.0}, "trigger": {"size": 0.0}})
     st = biaxial_setup(cfg)
-    s = st.solver
-    end = cfg["loading"]["axial_strain"]
     st.set_load(0.0)
-    assert s.newton().converged
-    s.commit()
+    assert st.solver.newton().converged
+    st.solver.commit()
+    return st, st.solver, cfg["loading"]["axial_strain"]
+
+
+def test_newton_quadratic_in_plastic_step():
+    st, s, end = _specimen_at_rest()
     st.set_load(0.012 / end)  # elastic: one correction solves it exactly
     r = s.newton()
     assert r.converged and r.iterations == 1 and (s.status == 0).all()
@@ -40,13 +45,7 @@ def test_newton_quadratic_in_plastic_step():
 def test_restore_after_a_rejected_step_restores_the_stress():
     """A rejected Newton attempt leaves no trace: after `restore` the stress, tangent and
     yield status are those of the last converged state (what a failure snapshot writes)."""
-    cfg = build_config({"geometry": {"h": 4.0}, "trigger": {"size": 0.0}})
-    st = biaxial_setup(cfg)
-    s = st.solver
-    end = cfg["loading"]["axial_strain"]
-    st.set_load(0.0)
-    s.newton()
-    s.commit()
+    st, s, end = _specimen_at_rest()
     st.set_load(0.012 / end)
     s.newton()
     s.commit()
@@ -57,3 +56,23 @@ def test_restore_after_a_rejected_step_restores_the_stress():
     s.restore()
     assert np.allclose(s.q_s.x.array, stress, rtol=1e-12, atol=1e-12 * np.abs(stress).max())
     assert np.array_equal(s.status, status)
+
+
+def test_predictor_starts_an_elastic_step_at_its_solution():
+    """In the elastic range w is linear in the load: the last step's increment, scaled to
+    the next (larger) step, is that step's solution to round-off, and Newton accepts it
+    after one correction that changes nothing."""
+    st, s, end = _specimen_at_rest()
+    loads = [0.004 / end, 0.010 / end]       # elastic, the second increment 1.5 times larger
+    st.set_load(loads[0])
+    assert s.newton().converged
+    s.commit(loads[0])
+    w0 = s.w.x.array.copy()
+    st.set_load(loads[1])
+    s.predict(loads[1] - loads[0])
+    w_pred = s.w.x.array.copy()
+    r = s.newton()
+    assert r.converged and r.iterations == 1 and (s.status == 0).all()
+    step = np.linalg.norm(s.w.x.array - w0)
+    assert np.linalg.norm(w_pred - s.w.x.array) < 1e-9 * step
+    assert np.linalg.norm(w_pred - w0) > 0.99 * step     # it did move: not the old state
