@@ -8,9 +8,14 @@ REV window at the DEM's REV centres, at the compared axial strain, by the one de
 DEM-sized specimen, docs/verification.md), so the update is a secant step in log–log:
 
     l_{k+1} = l_k (w_DEM / w_k)^(1/a_k),   a_0 = `exponent`,
-    a_k = ln(w_k / w_{k−1}) / ln(l_k / l_{k−1}) clipped to [0.1, 1.5] from the second step,
+    a_k = ln(w_k / w_{k−1}) / ln(l_k / l_{k−1}) from the second step, at most 1.5,
 
-bounded to [l_min, l_max]. The loop stops when |w_k / w_DEM − 1| <= `tol` ("converged"),
+with the prior `exponent` again where a_k < 0.1: a band that does not widen with l (the
+mesh sets its width, or the detector's scatter is larger than the change) says nothing
+about the slope, and a secant through it would throw l to a bound (at full size the
+polydisperse band narrowed from 3.0 to 2.4 mm between l = 0.02 and 0.04 mm, and a clipped
+a = 0.1 sent l to 5 mm, where the FEM formed no band). A step changes l by at most a
+factor MAX_STEP, and l stays in [l_min, l_max]. The loop stops when |w_k / w_DEM − 1| <= `tol` ("converged"),
 after `max_iter` FEM runs ("iteration cap"), or when the step would leave the bounds from a
 bound already run ("bound"); the run whose ratio is nearest 1 is the result, and every
 iteration is recorded (l, width, width ratio w_DEM / w_k).
@@ -22,6 +27,8 @@ import math
 from collections.abc import Callable
 
 import numpy as np
+
+MAX_STEP = 10.0     # largest factor on l in one step
 
 
 def solve_internal_length(target_width: float, width_of: Callable[[float], float], l0: float,
@@ -51,10 +58,11 @@ def solve_internal_length(target_width: float, width_of: Callable[[float], float
         a = exponent
         good = [i for i in its if i["width_ratio"] is not None]
         if len(good) >= 2 and good[-1]["l"] != good[-2]["l"]:
-            a = math.log(good[-1]["width"] / good[-2]["width"]) / math.log(
+            a_k = math.log(good[-1]["width"] / good[-2]["width"]) / math.log(
                 good[-1]["l"] / good[-2]["l"])
-            a = exponent if not np.isfinite(a) else min(max(a, 0.1), 1.5)
-        new = float(min(max(ell * (target_width / w) ** (1.0 / a), lo), hi))
+            a = min(a_k, 1.5) if np.isfinite(a_k) and a_k >= 0.1 else exponent
+        step = min(max((target_width / w) ** (1.0 / a), 1.0 / MAX_STEP), MAX_STEP)
+        new = float(min(max(ell * step, lo), hi))
         if new == ell:
             stop = "bound"
             break
