@@ -70,6 +70,30 @@ def inertia_number(strain_rate: float, d: float, rho: float, p: float) -> float:
     return float(abs(strain_rate) * d * math.sqrt(rho / p))
 
 
+def append_history_row(h: dict, sim, spec, *, lateral_stress: float, energies: dict,
+                       n_contacts: float, coordination: float, d: float, density: float,
+                       stage: str) -> None:
+    """One row of the biaxial test's history (dem.h5 `history`), the same columns for the
+    Numba and the LAMMPS engine: strains against the reference height and volume of the
+    shearing stage, the membrane's energy counted as elastic."""
+    H, V = spec.height(sim), spec.volume(sim)
+    H0, V0 = spec.ref.get("H0", H), spec.ref.get("V0", V)
+    rate = abs(sim.walls.velocity[TOP, 1] - sim.walls.velocity[BOTTOM, 1]) / H
+    h["t"].append(sim.t)
+    h["axial_strain"].append((H0 - H) / H0)
+    h["axial_stress"].append(spec.axial_stress(sim))
+    h["lateral_stress"].append(float(lateral_stress))
+    h["volumetric_strain"].append((V0 - V) / V0)
+    h["kinetic_energy"].append(float(energies["kinetic"]))
+    h["elastic_energy"].append(float(energies["elastic"]) + spec.membrane.energy)
+    h["dissipated_friction"].append(float(energies["dissipated_friction"]))
+    h["dissipated_damping"].append(float(energies["dissipated_damping"]))
+    h["inertia_number"].append(inertia_number(rate, d, density, spec.p))
+    h["n_contacts"].append(float(n_contacts))
+    h["coordination"].append(float(coordination))
+    h["stage"].append(0 if stage == "consolidation" else 1)
+
+
 def hertz_overlap(E_n: float, rstar: float, force: float) -> float:
     """Overlap carrying `force` under eq. (4) without damping: f = 4/3 E_n sqrt(r*) delta^1.5."""
     return (3.0 * force / (4.0 * E_n * math.sqrt(rstar))) ** (2.0 / 3.0)
@@ -349,29 +373,12 @@ class BiaxialTest:
     def record(self) -> None:
         sim, spec = self.sim, self.spec
         rows = all_rows(sim, spec)
-        V = spec.volume(sim)
-        sig = love_weber_stress(rows, sim.particles.x, V)
-        e = sim.energies()
-        H = spec.height(sim)
-        ref = spec.ref
-        H0 = ref.get("H0", H)
-        V0 = ref.get("V0", V)
-        rate = abs(sim.walls.velocity[TOP, 1] - sim.walls.velocity[BOTTOM, 1]) / H
-        d = float(2 * sim.particles.radius.mean())
-        h = self.history
-        h["t"].append(sim.t)
-        h["axial_strain"].append((H0 - H) / H0)
-        h["axial_stress"].append(spec.axial_stress(sim))
-        h["lateral_stress"].append(float(sig[0, 0]))
-        h["volumetric_strain"].append((V0 - V) / V0)
-        h["kinetic_energy"].append(float(e["kinetic"]))
-        h["elastic_energy"].append(float(e["elastic"]) + spec.membrane.energy)
-        h["dissipated_friction"].append(float(e["dissipated_friction"]))
-        h["dissipated_damping"].append(float(e["dissipated_damping"]))
-        h["inertia_number"].append(inertia_number(rate, d, self.density, spec.p))
-        h["n_contacts"].append(float(np.sum(rows["kind"] == 0)))
-        h["coordination"].append(float(sim.coordination()))
-        h["stage"].append(0 if self.stage == "consolidation" else 1)
+        sig = love_weber_stress(rows, sim.particles.x, spec.volume(sim))
+        append_history_row(self.history, sim, spec, lateral_stress=sig[0, 0],
+                           energies=sim.energies(), n_contacts=np.sum(rows["kind"] == 0),
+                           coordination=sim.coordination(),
+                           d=float(2 * sim.particles.radius.mean()), density=self.density,
+                           stage=self.stage)
 
     def frame(self) -> None:
         sim = self.sim

@@ -455,33 +455,16 @@ class LammpsBiaxialTest(BiaxialTest):
         return self.sim.rows()
 
     def record(self) -> None:
-        from dem.biaxial import inertia_number
+        from dem.biaxial import append_history_row
 
         sim, spec, comm = self.sim, self.spec, self.comm
         rows = self._rows()
-        mem_rows = spec.membrane.global_rows()
-        V = spec.volume(sim)
-        s = comm.allreduce(love_weber_sum(rows)) + love_weber_sum(mem_rows)
-        sig = -0.5 * (s + s.T) / V
-        e = sim.energies(rows)
-        H = spec.height(sim)
-        H0, V0 = spec.ref.get("H0", H), spec.ref.get("V0", V)
-        rate = abs(sim.walls.velocity[1, 1] - sim.walls.velocity[0, 1]) / H
-        d = self.d_mean
-        hist = self.history
-        hist["t"].append(sim.t)
-        hist["axial_strain"].append((H0 - H) / H0)
-        hist["axial_stress"].append(spec.axial_stress(sim))
-        hist["lateral_stress"].append(float(sig[0, 0]))
-        hist["volumetric_strain"].append((V0 - V) / V0)
-        hist["kinetic_energy"].append(e["kinetic"])
-        hist["elastic_energy"].append(e["elastic"] + spec.membrane.energy)
-        hist["dissipated_friction"].append(e["dissipated_friction"])
-        hist["dissipated_damping"].append(e["dissipated_damping"])
-        hist["inertia_number"].append(inertia_number(rate, d, self.density, spec.p))
-        hist["n_contacts"].append(float(sim.n_pair_contacts(rows)))
-        hist["coordination"].append(float(sim.coordination(rows)))
-        hist["stage"].append(0 if self.stage == "consolidation" else 1)
+        s = comm.allreduce(love_weber_sum(rows)) + love_weber_sum(spec.membrane.global_rows())
+        sig = -0.5 * (s + s.T) / spec.volume(sim)
+        append_history_row(self.history, sim, spec, lateral_stress=sig[0, 0],
+                           energies=sim.energies(rows), n_contacts=sim.n_pair_contacts(rows),
+                           coordination=sim.coordination(rows), d=self.d_mean,
+                           density=self.density, stage=self.stage)
 
     def frame(self) -> None:
         sim, spec = self.sim, self.spec
