@@ -65,7 +65,7 @@ CALIBRATE_SIZE = {
              "fem": {"n_steps": 6, "grid_spacing": 1.0}},
     "quick": {"internal_length": {"max_iter": 4},
               "fem": {"n_steps": 20, "grid_spacing": 0.5}},
-    "full": {"internal_length": {"max_iter": 3},
+    "full": {"internal_length": {"max_iter": 4},
              "fem": {"n_steps": 40, "grid_spacing": 0.5, "ranks": os.cpu_count() or 1}},
 }
 RUNS = {"mono2d": "biaxial-2d-mono", "poly2d": "biaxial-2d-poly"}
