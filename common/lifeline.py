@@ -113,38 +113,36 @@ def _signal_tree(p: subprocess.Popen, sig: int, known: set | None = None) -> set
     return tree
 
 
-def _start_time(pid: int) -> int | None:
-    """The process's start time in clock ticks (field 22 of /proc/PID/stat); None when
-    it is gone (or a zombie) or there is no /proc."""
+def _stat(pid) -> list[bytes] | None:
+    """The fields of /proc/PID/stat after the command name (state, ppid, ...); None when
+    the process is gone or there is no /proc."""
     try:
         with open(f"/proc/{pid}/stat", "rb") as fh:
-            fields = fh.read().rpartition(b")")[2].split()
+            return fh.read().rpartition(b")")[2].split()
     except OSError:
         return None
-    return None if fields[0] == b"Z" else int(fields[19])
+
+
+def _start_time(pid: int, fields: list[bytes] | None = None) -> int | None:
+    """The process's start time in clock ticks (field 22 of /proc/PID/stat); None when
+    it is gone (or a zombie) or there is no /proc."""
+    fields = _stat(pid) if fields is None else fields
+    return None if fields is None or fields[0] == b"Z" else int(fields[19])
 
 
 def _descendants(root: int) -> set:
     """{(pid, start time)} of every live descendant of root, from /proc (empty elsewhere)."""
-    children: dict[int, list[int]] = {}
     try:
-        entries = os.listdir("/proc")
+        entries = [int(n) for n in os.listdir("/proc") if n.isdigit()]
     except OSError:
         return set()
-    for name in entries:
-        if not name.isdigit():
-            continue
-        try:
-            with open(f"/proc/{name}/stat", "rb") as fh:
-                stat = fh.read()
-        except OSError:
-            continue
-        ppid = int(stat.rpartition(b")")[2].split()[1])
-        children.setdefault(ppid, []).append(int(name))
+    children: dict[int, list[tuple[int, int | None]]] = {}
+    for pid in entries:
+        if (fields := _stat(pid)) is not None:
+            children.setdefault(int(fields[1]), []).append((pid, _start_time(pid, fields)))
     out, todo = set(), list(children.get(root, ()))
     while todo:
-        pid = todo.pop()
-        started = _start_time(pid)
+        pid, started = todo.pop()
         if started is not None:
             out.add((pid, started))
         todo.extend(children.get(pid, ()))

@@ -194,11 +194,11 @@ def restore(folder: Path, comm, solver) -> LoadState:
         s.stress()[:] = f["stress"][:]
         s.strain()[:] = f["strain"][:]
         s.q_C.x.array[:] = f["tangent"][:]
+        w_rate = f["w_rate"][:] if "w_rate" in f else None   # the next step's predictor
     # the restored state is the converged reference: a failed first step must fall back to
     # these copies, not to a new material call (with viscosity that relaxes the overstress)
     s.commit()
-    with h5py.File(folder / f"rank-{comm.rank}.h5", "r") as f:
-        s.w_rate = f["w_rate"][:] if "w_rate" in f else None
+    s.w_rate = w_rate
     with h5py.File(folder / "state.h5", "r") as f:
         a = f.attrs
         st = LoadState(float(a["t"]), int(a["step"]), float(a["dt"]),

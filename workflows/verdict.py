@@ -147,8 +147,17 @@ def target_evidence(rows: list[dict], runs: dict, inputs: dict) -> list[dict]:
     the dilatancy the FEM keeps from onset against the DEM's before the compared strain
     (normal strains),
     ε12's share cos 2θ of the shear across bands of different angle, the loop's stop."""
+    from functools import cache
+
+    from workflows.figures import band_predictions
+
     mono, poly = runs.get("mono", {}), runs.get("poly", {})
-    late_psi: list = []                 # the DEM's late dilatancy, read once if needed
+
+    @cache      # dem.h5 read once, and only if a normal-strain target is missed
+    def late_dilatancy(strain):
+        dem = _file(inputs, "dem_mono2d", "dem_h5")
+        return dem_dilatancy_before(dem, strain) if dem and strain else None
+
     for t in rows:
         if t["met"] is not False:
             continue
@@ -157,8 +166,9 @@ def target_evidence(rows: list[dict], runs: dict, inputs: dict) -> list[dict]:
             c = poly.get("calibration", {})
             phi, psi = c.get("phi_deg"), c.get("psi_deg")
             if phi is not None and psi is not None:
-                angles = {"Roscoe": 45 + psi / 2, "Arthur": 45 + (phi + psi) / 4,
-                          "Coulomb": 45 + phi / 2}
+                pred = band_predictions(phi, psi)
+                angles = {"Roscoe": pred["roscoe"], "Arthur": pred["arthur"],
+                          "Coulomb": pred["mohr_coulomb"]}
                 a, b = poly["angle_dem_deg"], poly["angle_fem_deg"]
                 near_fem, near_dem = (min(angles, key=lambda k, x=x: abs(angles[k] - x))
                                       for x in (b, a))
@@ -174,11 +184,8 @@ def target_evidence(rows: list[dict], runs: dict, inputs: dict) -> list[dict]:
                   f"{len(c.get('iterations') or [])} FEM runs")
         elif name.split()[-1] in ("eps11", "eps22") and name.startswith("mono amplitude"):
             c = mono.get("calibration", {})
-            psi_on, e_cmp = c.get("psi_deg"), c.get("compared_axial_strain")
-            if not late_psi:
-                dem = _file(inputs, "dem_mono2d", "dem_h5")
-                late_psi.append(dem_dilatancy_before(dem, e_cmp) if dem and e_cmp else None)
-            late = late_psi[0]
+            psi_on = c.get("psi_deg")
+            late = late_dilatancy(c.get("compared_axial_strain"))
             if psi_on is not None and late is not None:
                 ev = (f"the FEM keeps the dilatancy of the onset (ψ = {psi_on:.1f}°) to the "
                       f"compared strain; the DEM's is {late:.1f}° over the 1 % before it")
