@@ -22,7 +22,6 @@ The FEM of the chosen l is the calibrated result (`fem_dir`). Units mm, N, s.
 
 from __future__ import annotations
 
-import contextlib
 import json
 import math
 import os
@@ -89,15 +88,18 @@ SCHEMA = Schema("calibration", [
       lo_open=True, allowed="number in (0, 1000.0], < max"),
     P("calibration.internal_length.max", 5.0, "mm", "upper bound of l", lo=0, hi=1e3,
       lo_open=True),
-    P("calibration.mesh.h_per_length", 2.0, "", "element size h = this x l ...", lo=0,
-      hi=1e3, lo_open=True),
+    P("calibration.mesh.elements_per_band", 12.0, "", "element size h = w_DEM / this ...",
+      lo=1, hi=1e3),
     P("calibration.mesh.min_h", 0.5, "mm", "... not below this", lo=0, hi=1e3, lo_open=True),
     P("calibration.mesh.max_h", 1.0, "mm", "... nor above this", lo=0, hi=1e3, lo_open=True),
     P("calibration.fem.n_steps", 20, "", "FEM load steps to the compared strain", lo=2,
       hi=10000, integer=True),
     P("calibration.fem.grid_spacing", 0.5, "mm", "fem.h5 sampling grid", lo=0, hi=100,
       lo_open=True),
-    P("calibration.fem.ranks", 1, "", "MPI ranks per FEM run", lo=1, hi=4096, integer=True),
+    P("calibration.fem.ranks", 1, "", "MPI ranks per FEM run (at most; as many as are free)",
+      lo=1, hi=4096, integer=True),
+    P("calibration.fem.newton_rtol", 1e-6, "", "the FEM's Newton tolerance (its load curve "
+      "agrees with 1e-9's to 1e-9, in 12 % fewer iterations)", lo=0, hi=1e-3, lo_open=True),
     P("calibration.fem.top_platen", "dem", choices=TOP_PLATENS,
       help="FEM top platen (dem: the DEM's platens)"),
     P("calibration.fem.trigger_fraction", 0.2, "", "weak corner square, fraction of W",
@@ -129,8 +131,9 @@ def validate(cfg: dict) -> dict:
     if c["internal_length"]["rule"] == "fixed" and not c["internal_length"]["l0"] > 0:
         raise ConfigError("calibration.internal_length.l0", c["internal_length"]["l0"],
                           "> 0 (mm) with rule 'fixed'")
-    for key in ("mesh.h_per_length", "mesh.min_h", "mesh.max_h", "fem.n_steps",
-                "fem.grid_spacing", "fem.ranks", "fem.top_platen", "fem.trigger_fraction"):
+    for key in ("mesh.elements_per_band", "mesh.min_h", "mesh.max_h", "fem.n_steps",
+                "fem.grid_spacing", "fem.ranks", "fem.newton_rtol", "fem.top_platen",
+                "fem.trigger_fraction"):
         SCHEMA.check(w, "calibration." + key)
     if not isinstance(c["overrides"], dict):
         raise ConfigError("calibration.overrides", c["overrides"], "a table of FEM sections")
@@ -172,11 +175,14 @@ def locate(dem_h5, cfg: dict | None = None) -> dict:
 # ---------------------------------------------------------------- 2. the FEM
 
 
-def fem_config(dem_h5, located: dict, material: dict, ell: float, c: dict) -> dict:
+def fem_config(dem_h5, located: dict, material: dict, ell: float, c: dict,
+               band_width: float | None = None) -> dict:
     """The FEM biaxial config of the DEM specimen: W × H of the consolidated frame, p, the
-    DEM's platen friction, the axial strain of the compared frame, element size h_per_length
-    × l within [min_h, max_h], the trigger (weak corner square) `trigger_fraction` of the
-    width."""
+    DEM's platen friction, the axial strain of the compared frame, the trigger (weak corner
+    square) `trigger_fraction` of the width. The element size resolves the DEM's band,
+    h = `band_width` / elements_per_band within [min_h, max_h] (min_h without a band), and
+    is the same for every l, so the loop's width law measures l and not the mesh. Fields
+    are written at the compared strain only (the last step): nothing reads the others."""
     from common.demh5 import run_config, specimen_extent
 
     geo = specimen_extent(dem_h5)
@@ -184,53 +190,31 @@ def fem_config(dem_h5, located: dict, material: dict, ell: float, c: dict) -> di
     if platen == "dem":
         platen = str(run_config(dem_h5).get("specimen", {}).get("platens", "rough"))
     m = c["mesh"]
-    h = min(max(m["h_per_length"] * ell, m["min_h"]), m["max_h"],
-            min(geo["width"], geo["height"]) / 4)
+    h = m["min_h"]
+    if band_width is not None and np.isfinite(band_width) and band_width > 0:
+        h = min(max(band_width / m["elements_per_band"], m["min_h"]), m["max_h"])
+    h = min(h, min(geo["width"], geo["height"]) / 4)
+    n_steps = int(c["fem"]["n_steps"])
     fem = {"geometry": {"width": round(geo["width"], 6), "height": round(geo["height"], 6),
                         "h": round(h, 6)},
            "material": {**material, "l": float(ell), "p0": geo["pressure"]},
            "trigger": {"size": round(c["fem"]["trigger_fraction"] * geo["width"], 6)},
            "bc": {"top_platen": platen},
+           "newton": {"rtol": float(c["fem"]["newton_rtol"])},
            "loading": {"axial_strain": float(max(located["compared_strain"], 0.002)),
-                       "n_steps": int(c["fem"]["n_steps"])},
-           "output": {"grid_spacing": float(c["fem"]["grid_spacing"]), "every": 1}}
+                       "n_steps": n_steps},
+           "output": {"grid_spacing": float(c["fem"]["grid_spacing"]), "every": n_steps}}
     return deep_merge(fem, c["overrides"], "calibration.overrides.") if c["overrides"] else fem
-
-
-class CorePool:
-    """Cores handed to concurrent FEM runs of one process (the workflow runs the mono and
-    poly calibrations in threads): a run takes min(ranks, cores) of them and waits until
-    they are free, so MPI ranks never oversubscribe the machine (MPICH's ranks spin while
-    they wait)."""
-
-    def __init__(self, cores: int):
-        self.cores, self.free = cores, cores
-        self.cond = threading.Condition()
-
-    @contextlib.contextmanager
-    def take(self, n: int):
-        n = max(1, min(n, self.cores))
-        with self.cond:
-            self.cond.wait_for(lambda: self.free >= n)
-            self.free -= n
-        try:
-            yield n
-        finally:
-            with self.cond:
-                self.free += n
-                self.cond.notify_all()
-
-
-CORES = CorePool(os.cpu_count() or 1)
 
 
 def run_fem(config: dict, out: Path, ranks: int = 1, log=print) -> Path:
     """`python -m micropolar_fem run biaxial --config out/fem.toml --out out` (under the
-    venv's mpirun with `ranks` > 1); a run with the same config and a complete fem.h5 is
-    reused. Returns out; RuntimeError with the log's tail if the FEM failed to start."""
+    venv's mpirun on up to `ranks` ranks: as many cores as common.cores hands it); a run
+    with the same config and a complete fem.h5 is reused. Returns out; RuntimeError with
+    the log's tail if the FEM failed to start."""
+    from common.cores import CORES
     from common.tomlw import dumps
 
-    ranks = min(ranks, CORES.cores)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     text = dumps(config)
@@ -242,10 +226,10 @@ def run_fem(config: dict, out: Path, ranks: int = 1, log=print) -> Path:
     cmd = [sys.executable, "-m", "micropolar_fem", "run", "biaxial", "--config",
            str(cfg_path), "--out", str(out), "--quiet"]
     env = dict(os.environ)
-    if ranks > 1:
-        cmd = [str(Path(sys.executable).parent / "mpirun"), "-n", str(ranks)] + cmd
-        env["NUMBA_NUM_THREADS"] = "1"
-    with CORES.take(ranks), (out / "log.txt").open("a") as fh:
+    with CORES.take(ranks) as n, (out / "log.txt").open("a") as fh:
+        if n > 1:
+            cmd = [str(Path(sys.executable).parent / "mpirun"), "-n", str(n)] + cmd
+            env["NUMBA_NUM_THREADS"] = "1"
         fh.write("$ " + " ".join(cmd) + "\n")
         fh.flush()
         # its own process group, ended with this process (a killed workflow leaves no FEM)
@@ -349,7 +333,7 @@ def _calibrate(dem_h5, homog_h5, homog_moduli_h5, out, cfg, located, log, lock) 
 
     def width_of(ell: float) -> float:
         k = len(runs) + 1
-        fem_cfg = fem_config(dem_h5, located, mat, ell, c)
+        fem_cfg = fem_config(dem_h5, located, mat, ell, c, target)
         lock.release()   # held by the caller: free while the FEM runs
         try:
             d = run_fem(fem_cfg, out / f"fem_{k:02d}", c["fem"]["ranks"], log)
@@ -403,7 +387,7 @@ def _calibrate(dem_h5, homog_h5, homog_moduli_h5, out, cfg, located, log, lock) 
         "dem_band": None if band_dem is None else _band_summary(band_dem),
         "fem_band": runs[ell]["band"],
         "fem_dir": fem_dir.name,
-        "fem_h": fem_config(dem_h5, located, mat, ell, c)["geometry"]["h"],
+        "fem_h": fem_config(dem_h5, located, mat, ell, c, target)["geometry"]["h"],
         "material": mat,
         "specimen": geo,
     }

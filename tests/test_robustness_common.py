@@ -260,3 +260,47 @@ def test_a_cli_tool_passes_sigterm_on_to_the_tools_it_started(tmp_path):
     tool.send_signal(signal.SIGTERM)
     assert tool.wait(timeout=30) == 130
     assert (tmp_path / "checkpoint").is_file()
+
+
+def test_core_pool_never_oversubscribes_and_hands_out_what_is_free():
+    """Tools started side by side never hold more cores than the machine has: a tool asking
+    for 2 of 2 cores while one is busy starts on the free one; one asking while none is
+    free waits for a release."""
+    import threading
+
+    from common.cores import CorePool
+
+    pool = CorePool(2)
+    held, peak, got = [0], [0], {}
+    lock = threading.Lock()
+    release = threading.Event()
+
+    def tool(name, n, hold_until):
+        with pool.take(n) as k:
+            with lock:
+                got[name] = k
+                held[0] += k
+                peak[0] = max(peak[0], held[0])
+            hold_until.wait(5)
+            with lock:
+                held[0] -= k
+
+    dem = threading.Thread(target=tool, args=("dem", 1, release))
+    dem.start()
+    while pool.free != 1:
+        time.sleep(0.01)
+    fem = threading.Thread(target=tool, args=("fem", 2, release))
+    fem.start()
+    while pool.free != 0:
+        time.sleep(0.01)
+    at_once = threading.Event()
+    at_once.set()
+    late = threading.Thread(target=tool, args=("late", 2, at_once))
+    late.start()
+    time.sleep(0.2)
+    assert "late" not in got          # no core free: it waits
+    release.set()
+    for t in (dem, fem, late):
+        t.join(10)
+    assert got["dem"] == 1 and got["fem"] == 1   # the FEM got the one free core
+    assert got["late"] == 2 and peak[0] == 2 and pool.free == 2

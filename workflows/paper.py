@@ -58,14 +58,16 @@ DEM_TINY = {
                         "output": {"n_frames": 2, "progress": False}},
 }
 # The calibration's options per size (calibration.DEFAULTS merged under them): the FEM's
-# steps and sampling grid, the loop's iteration cap, the element size floor.
+# steps and sampling grid, the loop's iteration cap and tolerance (0.1: inside the verdict's
+# 0.85-1.15 target, one FEM run fewer than 0.05 at full size; 3 full-size runs of about
+# 6 min each keep `make run-full` near 30 min on 2 cores), the element size floor.
 CALIBRATE_SIZE = {
     "tiny": {"internal_length": {"max_iter": 2},
              "mesh": {"min_h": 2.0, "max_h": 2.5},
              "fem": {"n_steps": 6, "grid_spacing": 1.0}},
-    "quick": {"internal_length": {"max_iter": 4},
+    "quick": {"internal_length": {"max_iter": 4, "tol": 0.1},
               "fem": {"n_steps": 20, "grid_spacing": 0.5}},
-    "full": {"internal_length": {"max_iter": 4},
+    "full": {"internal_length": {"max_iter": 3, "tol": 0.1},
              "fem": {"n_steps": 40, "grid_spacing": 0.5, "ranks": os.cpu_count() or 1}},
 }
 RUNS = {"mono2d": "biaxial-2d-mono", "poly2d": "biaxial-2d-poly"}
@@ -112,13 +114,14 @@ def dem_scene(name: str, size: str, overrides: dict | None = None) -> dict:
 
 def run_tool(ctx: StageContext, args: list[str], log_name: str = "log.txt",
              ok_codes=(0,), ranks: int = 1) -> int:
-    """`python -m ...` in the repository root (under the venv's `mpirun -n ranks` when
-    ranks > 1); output to the stage's log; raise on failure. The tool runs in its own
+    """`python -m ...` in the repository root (under the venv's `mpirun` on up to `ranks`
+    ranks: the cores common.cores hands it); output to the stage's log; raise on failure. The tool runs in its own
     process group and ends with the workflow (common.lifeline: every rank inherits the
     lifeline); a tool stopped by the workflow's own termination (exit 4 after a
     checkpoint, or a signal) raises KeyboardInterrupt: the stage is interrupted, not
     failed."""
     from common import lifeline
+    from common.cores import CORES
 
     env = dict(os.environ)
     env.setdefault("NUMBA_CACHE_DIR", str(ROOT / ".cache" / "numba"))
@@ -126,11 +129,11 @@ def run_tool(ctx: StageContext, args: list[str], log_name: str = "log.txt",
     if ctx.jobs > 1:   # concurrent stages: one Numba thread each, not a pool per stage
         env["NUMBA_NUM_THREADS"] = "1"
     log = ctx.dir / log_name
-    mpi = [str(Path(sys.executable).parent / "mpirun"), "-n", str(ranks)] if ranks > 1 else []
-    cmd = [*mpi, sys.executable, "-m", *args]
-    shown = " ".join(cmd[len(mpi) + 2:])   # python -m TOOL ...: the tool and its arguments
+    shown = " ".join(args)
     ctx.log(f"[workflow] {ctx.name}: {shown}")
-    with log.open("a") as fh:
+    with CORES.take(ranks) as n, log.open("a") as fh:
+        mpi = [str(Path(sys.executable).parent / "mpirun"), "-n", str(n)] if n > 1 else []
+        cmd = [*mpi, sys.executable, "-m", *args]
         fh.write("$ " + " ".join(cmd) + "\n")
         fh.flush()
         code = lifeline.wait(lifeline.spawn(cmd, cwd=ROOT, env=env, stdout=fh,

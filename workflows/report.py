@@ -246,9 +246,9 @@ def calibration_tables(cal: dict) -> list[str]:
         {"parameter": "internal length l", "value": il["l"], "unit": "mm",
          "source": f"rule {il['rule']}: {il['stop']}"
          + (f" ({il['fallback']})" if il.get("fallback") else "")},
-        {"parameter": "element size h", "value": None, "unit": "mm", "source": "h_per_length l"},
+        {"parameter": "element size h", "value": cal.get("fem_h"), "unit": "mm",
+         "source": "DEM band width / elements_per_band, within [min_h, max_h]"},
     ]
-    rows[-1]["value"] = cal.get("fem_h")
     parts = ["<h3>Calibration</h3>", _table(rows, ["parameter", "value", "unit", "source"])]
     parts.append("<h4>Internal length iterations (FEM reruns; target: the DEM band width "
                  f"{_fmt((cal.get('dem_band') or {}).get('width'))} mm)</h4>")

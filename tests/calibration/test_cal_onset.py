@@ -180,3 +180,22 @@ def test_a_strain_window_finds_the_band_the_frame_jitter_hides(tmp_path):
     assert on_win.strain is not None
     assert abs(on_win.strain - e_on) <= 0.005
     assert on_win.baseline < on_one.baseline      # the window averages the jitter down
+
+
+def test_the_fem_mesh_resolves_the_dem_band_and_is_the_same_for_every_l(tmp_path):
+    """h = w_DEM / elements_per_band within [min_h, max_h], whatever l: the loop's width law
+    then measures l and not the mesh; fields are written at the compared strain only."""
+    from calibration.api import fem_config, validate
+
+    path, _ = _lattice_dem_h5(tmp_path / "dem.h5")
+    located = {"compared_strain": 0.04}
+    c = validate({"mesh": {"elements_per_band": 10, "min_h": 0.2, "max_h": 1.0},
+                  "fem": {"n_steps": 12}})
+    hs = {ell: fem_config(path, located, {}, ell, c, band_width=3.0)["geometry"]["h"]
+          for ell in (0.02, 0.2, 2.0)}
+    assert list(hs.values()) == pytest.approx([0.3] * 3)
+    assert fem_config(path, located, {}, 0.1, c, band_width=30.0)["geometry"]["h"] == 1.0
+    assert fem_config(path, located, {}, 0.1, c, band_width=1.0)["geometry"]["h"] == 0.2
+    assert fem_config(path, located, {}, 0.1, c)["geometry"]["h"] == 0.2   # no band: min_h
+    cfg = fem_config(path, located, {}, 0.1, c, band_width=3.0)
+    assert cfg["output"]["every"] == cfg["loading"]["n_steps"] == 12
