@@ -58,16 +58,14 @@ DEM_TINY = {
                         "output": {"n_frames": 2, "progress": False}},
 }
 # The calibration's options per size (calibration.DEFAULTS merged under them): the FEM's
-# steps and sampling grid, the loop's iteration cap and tolerance (0.1: inside the verdict's
-# 0.85-1.15 target, one FEM run fewer than 0.05 at full size; 3 full-size runs of about
-# 6 min each keep `make run-full` near 30 min on 2 cores), the element size floor.
+# steps and sampling grid, the loop's iteration cap, the element size floor.
 CALIBRATE_SIZE = {
     "tiny": {"internal_length": {"max_iter": 2},
              "mesh": {"min_h": 2.0, "max_h": 2.5},
              "fem": {"n_steps": 6, "grid_spacing": 1.0}},
-    "quick": {"internal_length": {"max_iter": 4, "tol": 0.1},
+    "quick": {"internal_length": {"max_iter": 4},
               "fem": {"n_steps": 20, "grid_spacing": 0.5}},
-    "full": {"internal_length": {"max_iter": 3, "tol": 0.1},
+    "full": {"internal_length": {"max_iter": 4},
              "fem": {"n_steps": 40, "grid_spacing": 0.5, "ranks": os.cpu_count() or 1}},
 }
 RUNS = {"mono2d": "biaxial-2d-mono", "poly2d": "biaxial-2d-poly"}
