@@ -141,12 +141,23 @@ def dem_dilatancy_before(dem_h5, strain: float, window: float = 0.01) -> float |
         return None
 
 
+def rev_correlations(study_json, quantity: str) -> dict[float, float]:
+    """REV size (mean diameters) -> band-normal r of `quantity` in the REV study ({} if
+    there is none)."""
+    if study_json is None:
+        return {}
+    rows = json.loads(Path(study_json).read_text()).get("rows", [])
+    return {float(r["rev_size"]): float(r["correlation"][quantity]) for r in rows
+            if r.get("correlation", {}).get(quantity) is not None}
+
+
 def target_evidence(rows: list[dict], runs: dict, inputs: dict) -> list[dict]:
     """Add to each unmet target the measured reason this model misses it, where one is
     known: the band angles against the continuum's own Roscoe / Arthur / Coulomb angles,
     the dilatancy the FEM keeps from onset against the DEM's before the compared strain
-    (normal strains),
-    ε12's share cos 2θ of the shear across bands of different angle, the loop's stop."""
+    (normal strains; φ shares their deficit), ε12's share cos 2θ of the shear across bands
+    of different angle, the loop's stop, a correlation that the REV study shows reached at
+    larger REVs."""
     from functools import cache
 
     from workflows.figures import band_predictions
@@ -189,6 +200,23 @@ def target_evidence(rows: list[dict], runs: dict, inputs: dict) -> list[dict]:
             if psi_on is not None and late is not None:
                 ev = (f"the FEM keeps the dilatancy of the onset (ψ = {psi_on:.1f}°) to the "
                       f"compared strain; the DEM's is {late:.1f}° over the 1 % before it")
+        elif name.startswith("mono band-normal r("):
+            q = name[len("mono band-normal r("):-1]
+            sizes = rev_correlations(_file(inputs, "revstudy_mono2d", "study"), q)
+            larger = {k: v for k, v in sizes.items() if k > 1.0}
+            if larger and max(larger.values()) >= TARGETS["r_min"]:
+                ev = (f"at the REV of one diameter the homogenised {q} carries grain-scale "
+                      f"scatter: r = " + ", ".join(f"{v:.2f} at {k:g} d̄"
+                                                  for k, v in sorted(sizes.items()))
+                      + " (REV study)")
+        elif name == "mono amplitude ratio DEM/FEM phi":
+            prof = mono.get("profiles", {})
+            normal = [(prof.get(k) or {}).get("amplitude_ratio") for k in ("eps11", "eps22")]
+            if None not in normal and (prof.get("phi") or {}).get("r") is not None:
+                ev = (f"the same deficit as the normal strains' (ε11 {normal[0]:.2f}, ε22 "
+                      f"{normal[1]:.2f}) with the same profile (r = {prof['phi']['r']:.2f}): "
+                      "the FEM band carries more of the deformation at the compared strain, "
+                      "not more rotation per shear")
         elif name == "mono amplitude ratio DEM/FEM eps12":
             a, b = mono.get("angle_dem_deg"), mono.get("angle_fem_deg")
             if a is not None and b is not None and abs(math.cos(math.radians(2 * b))) > 1e-3:

@@ -37,3 +37,28 @@ def test_eps12_ratio_from_the_band_angles_and_the_loop_stop():
     assert "stopped (bound) at l = 0.02 mm after 2 FEM runs" in _evidence(
         rows, "poly band width ratio")
     assert all("evidence" not in t for t in rows if t["met"])      # only unmet targets
+
+
+def test_a_correlation_reached_at_larger_revs_and_phi_sharing_the_strains_deficit(tmp_path):
+    import json
+
+    runs = _runs(55.0, 50.0, 47.0, 47.2, 30.0, 4.0)
+    prof = runs["mono"]["profiles"] = {q: dict(p) for q, p in runs["mono"]["profiles"].items()}
+    prof["kappa2"]["r"], prof["kappa1"]["r"] = 0.85, 0.5
+    prof["phi"]["amplitude_ratio"], prof["phi"]["r"] = 0.6, 0.99
+    prof["eps11"]["amplitude_ratio"], prof["eps22"]["amplitude_ratio"] = 0.5, 0.7
+    rows_study = [{"rev_size": s, "correlation": {"kappa2": k2, "kappa1": 0.5}}
+                  for s, k2 in ((1.0, 0.85), (2.0, 0.96), (3.0, 0.9))]
+    (tmp_path / "rev_study.json").write_text(json.dumps({"rows": rows_study}))
+    inputs = {"revstudy_mono2d": {"dir": str(tmp_path),
+                                  "summary": {"files": {"study": "rev_study.json"}}}}
+    rows = target_evidence(targets(runs), runs, inputs)
+    assert "r = 0.85 at 1 d̄, 0.96 at 2 d̄, 0.90 at 3 d̄" in _evidence(
+        rows, "mono band-normal r(kappa2)")
+    # kappa1 is no target; and no REV reaches the target: no such evidence is claimed
+    rows_study[1]["correlation"]["kappa2"] = rows_study[2]["correlation"]["kappa2"] = 0.88
+    (tmp_path / "rev_study.json").write_text(json.dumps({"rows": rows_study}))
+    rows = target_evidence(targets(runs), runs, inputs)
+    assert _evidence(rows, "mono band-normal r(kappa2)") == ""
+    ev = _evidence(rows, "mono amplitude ratio DEM/FEM phi")
+    assert "ε11 0.50, ε22 0.70" in ev and "r = 0.99" in ev
