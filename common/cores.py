@@ -20,11 +20,14 @@ class CorePool:
         self.cond = threading.Condition()
 
     @contextlib.contextmanager
-    def take(self, n: int):
-        """Wait for a free core, then hold min(n, free) of them; yields the count held."""
+    def take(self, n: int, exact: bool = False):
+        """Wait for a free core, then hold min(n, free) of them; with `exact` (a tool whose
+        rank count is part of its result or checkpoint: LAMMPS) wait for min(n, cores).
+        Yields the count held."""
+        need = max(1, min(n, self.cores)) if exact else 1
         with self.cond:
-            self.cond.wait_for(lambda: self.free >= 1)
-            got = max(1, min(n, self.free))
+            self.cond.wait_for(lambda: self.free >= need)
+            got = max(need, min(n, self.free))
             self.free -= got
         try:
             yield got

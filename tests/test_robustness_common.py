@@ -304,3 +304,23 @@ def test_core_pool_never_oversubscribes_and_hands_out_what_is_free():
         t.join(10)
     assert got["dem"] == 1 and got["fem"] == 1   # the FEM got the one free core
     assert got["late"] == 2 and peak[0] == 2 and pool.free == 2
+
+    # a tool whose rank count is part of its result (LAMMPS) waits for all it asks for
+    release.clear()
+    dem = threading.Thread(target=tool, args=("dem", 1, release))
+    dem.start()
+    while pool.free != 1:
+        time.sleep(0.01)
+
+    def lammps():
+        with pool.take(2, exact=True) as k:
+            got["lammps"] = k
+
+    t = threading.Thread(target=lammps)
+    t.start()
+    time.sleep(0.2)
+    assert "lammps" not in got        # one core free, two asked: it waits
+    release.set()
+    for th in (dem, t):
+        th.join(10)
+    assert got["lammps"] == 2 and pool.free == 2

@@ -112,10 +112,10 @@ def dem_scene(name: str, size: str, overrides: dict | None = None) -> dict:
 
 def run_tool(ctx: StageContext, args: list[str], log_name: str = "log.txt",
              ok_codes=(0,), ranks: int = 1) -> int:
-    """`python -m ...` in the repository root (under the venv's `mpirun` on up to `ranks`
-    ranks: the cores common.cores hands it); output to the stage's log; raise on failure. The tool runs in its own
-    process group and ends with the workflow (common.lifeline: every rank inherits the
-    lifeline); a tool stopped by the workflow's own termination (exit 4 after a
+    """`python -m ...` in the repository root (under the venv's `mpirun -n ranks` when
+    ranks > 1, once common.cores has that many free); output to the stage's log; raise on
+    failure. The tool runs in its own process group and ends with the workflow
+    (common.lifeline: every rank inherits the lifeline); a tool stopped by the workflow's own termination (exit 4 after a
     checkpoint, or a signal) raises KeyboardInterrupt: the stage is interrupted, not
     failed."""
     from common import lifeline
@@ -129,7 +129,7 @@ def run_tool(ctx: StageContext, args: list[str], log_name: str = "log.txt",
     log = ctx.dir / log_name
     shown = " ".join(args)
     ctx.log(f"[workflow] {ctx.name}: {shown}")
-    with CORES.take(ranks) as n, log.open("a") as fh:
+    with CORES.take(ranks, exact=True) as n, log.open("a") as fh:
         mpi = [str(Path(sys.executable).parent / "mpirun"), "-n", str(n)] if n > 1 else []
         cmd = [*mpi, sys.executable, "-m", *args]
         fh.write("$ " + " ".join(cmd) + "\n")
