@@ -340,7 +340,8 @@ def _calibrate(dem_h5, homog_h5, homog_moduli_h5, out, cfg, located, log, lock) 
         finally:
             lock.acquire()
         bd, bf, _ = fem_band(homog_h5, d, frame)
-        runs[ell] = {"dir": d.name, "band": None if bf is None else _band_summary(bf)}
+        runs[ell] = {"dir": d.name, "band": None if bf is None else _band_summary(bf),
+                     "h": fem_cfg["geometry"]["h"]}
         return float(bf.width) if bf is not None else float("nan")
 
     if il["rule"] == "inverse":
@@ -387,7 +388,7 @@ def _calibrate(dem_h5, homog_h5, homog_moduli_h5, out, cfg, located, log, lock) 
         "dem_band": None if band_dem is None else _band_summary(band_dem),
         "fem_band": runs[ell]["band"],
         "fem_dir": fem_dir.name,
-        "fem_h": fem_config(dem_h5, located, mat, ell, c, target)["geometry"]["h"],
+        "fem_h": runs[ell]["h"],
         "material": mat,
         "specimen": geo,
     }

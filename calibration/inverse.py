@@ -17,8 +17,8 @@ polydisperse band narrowed from 3.0 to 2.4 mm between l = 0.02 and 0.04 mm, and 
 a = 0.1 sent l to 5 mm, where the FEM formed no band). A step changes l by at most a
 factor MAX_STEP, and l stays in [l_min, l_max]. The loop stops when |w_k / w_DEM − 1| <=
 `tol` ("converged"), after `max_iter` FEM runs ("iteration cap"), or when the step would
-leave the bounds from a bound already run ("bound"); the run whose ratio is nearest 1 is the result, and every
-iteration is recorded (l, width, width ratio w_DEM / w_k).
+leave the bounds from a bound already run ("bound"); the run whose ratio is nearest 1 is
+the result, and every iteration is recorded (l, width, width ratio w_DEM / w_k).
 """
 
 from __future__ import annotations

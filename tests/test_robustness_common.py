@@ -303,7 +303,10 @@ def test_core_pool_never_oversubscribes_and_hands_out_what_is_free():
     for t in (dem, fem, late):
         t.join(10)
     assert got["dem"] == 1 and got["fem"] == 1   # the FEM got the one free core
-    assert got["late"] == 2 and peak[0] == 2 and pool.free == 2
+    # the waiting tool starts on the first core freed (1 or 2, by which release it saw)
+    assert got["late"] >= 1 and peak[0] == 2 and pool.free == 2
+    with pool.take(2) as k:                       # an idle pool hands out all it has
+        assert k == 2
 
     # a tool whose rank count is part of its result (LAMMPS) waits for all it asks for
     release.clear()

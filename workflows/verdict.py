@@ -144,9 +144,7 @@ def dem_dilatancy_before(dem_h5, strain: float, window: float = 0.01) -> float |
 def rev_correlations(study_json, quantity: str) -> dict[float, float]:
     """REV size (mean diameters) -> band-normal r of `quantity` in the REV study ({} if
     there is none)."""
-    if study_json is None:
-        return {}
-    rows = json.loads(Path(study_json).read_text()).get("rows", [])
+    rows = (_json(study_json) or {}).get("rows", [])
     return {float(r["rev_size"]): float(r["correlation"][quantity]) for r in rows
             if r.get("correlation", {}).get(quantity) is not None}
 
